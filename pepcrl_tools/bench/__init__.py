@@ -1,0 +1,1 @@
+"""Benchmarks behind `pepcrl-tools bench ...`: each prints figures, none asserts timings."""

@@ -1,0 +1,1 @@
+"""The typer command line: one sub-app or command per verb."""

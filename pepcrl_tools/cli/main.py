@@ -1,0 +1,71 @@
+"""Entry point of the ``pepcrl-tools`` console script.
+
+Each verb lives in its own module under ``pepcrl_tools.cli`` and is registered here.
+Library errors that describe bad input (a broken network, an impossible scenario, a
+corrupt log) become one line on stderr and exit code 2; see :func:`main`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import sys
+
+import typer
+
+from pepcrl_tools.cli.common import fail, user_error_types
+
+app = typer.Typer(
+    name="pepcrl-tools",
+    help="Multi-vehicle pursuit research: run, record, retrain, view and report PEPCRL-MVP.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+# (module, attribute, name): sub-apps are typer.Typer objects, commands are functions.
+_VERBS = [
+    ("pepcrl_tools.cli.maps", "app", "maps"),
+    ("pepcrl_tools.cli.record", "record", "record"),
+    ("pepcrl_tools.cli.inspect", "inspect", "inspect"),
+    ("pepcrl_tools.cli.retrain", "retrain", "retrain"),
+    ("pepcrl_tools.cli.report", "report", "report"),
+    ("pepcrl_tools.cli.view", "view", "view"),
+    ("pepcrl_tools.cli.bench", "app", "bench"),
+]
+
+
+def _register() -> None:
+    for module_name, attr, name in _VERBS:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name == module_name:
+                continue  # verb not built yet
+            raise
+        obj = getattr(module, attr)
+        if isinstance(obj, typer.Typer):
+            app.add_typer(obj, name=name)
+        else:
+            app.command(name=name)(obj)
+
+
+_register()
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        app(standalone_mode=True)
+    except user_error_types() as exc:
+        try:
+            fail(str(exc))
+        except typer.Exit as stop:
+            raise SystemExit(stop.exit_code) from None
+    except KeyboardInterrupt:
+        sys.stderr.write("interrupted\n")
+        raise SystemExit(130) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,409 @@
+"""The road network as the pursuit world sees it, read from a SUMO ``.net.xml``.
+
+Nothing here needs SUMO running: the lane graph, the L x L adjacency RT, the binary
+lane codes C_l, the left/straight/right turn table and the shortest-path tables are
+all derived from the file, so the recorder, the Rerun view and offline learners can
+rebuild them from a log's attached network.
+
+Conventions
+-----------
+* *Lanes* are the network's normal (non-internal) lanes, in file order; L of them.
+* *Edges* are normal directed edges, in file order.
+* Decisions are made on the *main component*: the largest strongly connected set of
+  edges. Successors outside it are ignored, so a vehicle steered by the turn table
+  never drives into a dead end it cannot leave.
+* Turn table: ``turn_edge[e, a]`` is the edge reached from edge ``e`` by action
+  ``a`` (0 left, 1 straight, 2 right). SUMO's connection ``dir`` attribute decides
+  the class ('l'/'L' left, 's' straight, 'r'/'R' right, 't' turnaround). A missing
+  turn falls back to the first available of left, straight, right, and only where
+  none exists (a dead end) to the turnaround.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+LEFT, STRAIGHT, RIGHT = 0, 1, 2
+ACTIONS = ("left", "straight", "right")
+_DIR_CLASS = {"l": LEFT, "L": LEFT, "s": STRAIGHT, "r": RIGHT, "R": RIGHT}
+_DIR_RANK = {"l": 0, "s": 0, "r": 0, "L": 1, "R": 1}
+
+
+class NetworkError(ValueError):
+    """The network file is missing, malformed, or unusable for pursuit."""
+
+
+@dataclass(frozen=True)
+class Lane:
+    id: str
+    edge: int
+    """Index of the edge this lane belongs to."""
+    length: float
+    speed: float
+    shape: np.ndarray
+    """float64 (P, 2) polyline."""
+
+
+@dataclass(frozen=True)
+class Edge:
+    id: str
+    from_node: str
+    to_node: str
+    lanes: tuple[int, ...]
+    length: float
+    speed: float
+    shape: np.ndarray
+    """float64 (P, 2): the centre polyline of the edge (its first lane's shape)."""
+
+
+@dataclass
+class RoadNetwork:
+    path: Path
+    sha256: str
+    junctions: list[str]
+    junction_xy: np.ndarray
+    junction_types: list[str]
+    edges: list[Edge]
+    lanes: list[Lane]
+    rt: np.ndarray
+    """bool (L, L): rt[i, j] iff a vehicle can drive directly from lane i to lane j."""
+    edge_succ: list[dict[int, str]]
+    """Per edge: successor edge -> SUMO dir letter (main component only)."""
+    main_component: np.ndarray
+    """bool (E,): edge lies on the largest strongly connected component."""
+    internal_to_lane: dict[str, int]
+    """Junction-internal lane id -> the normal lane it leads into."""
+    lane_index: dict[str, int] = field(init=False)
+    edge_index: dict[str, int] = field(init=False)
+    turn_edge: np.ndarray = field(init=False)
+    """int32 (E, 3): edge reached by left/straight/right after the fallback; -1 none."""
+    reverse_edge: np.ndarray = field(init=False)
+    """int32 (E,): the edge running the opposite way between the same junctions, or -1."""
+    _dist_cache: dict[int, np.ndarray] = field(init=False, default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        self.lane_index = {ln.id: i for i, ln in enumerate(self.lanes)}
+        self.edge_index = {e.id: i for i, e in enumerate(self.edges)}
+        self.turn_edge = self._build_turn_table()
+        pair = {(e.from_node, e.to_node): i for i, e in enumerate(self.edges)}
+        self.reverse_edge = np.array(
+            [pair.get((e.to_node, e.from_node), -1) for e in self.edges], dtype=np.int32
+        )
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def n_junctions(self) -> int:
+        return len(self.junctions)
+
+    @property
+    def n_edges(self) -> int:
+        return len(self.edges)
+
+    @property
+    def n_lanes(self) -> int:
+        return len(self.lanes)
+
+    @property
+    def code_bits(self) -> int:
+        """Bits of the binary lane code C_l: enough to number every lane."""
+        return max(1, math.ceil(math.log2(max(2, self.n_lanes))))
+
+    def lane_codes(self) -> np.ndarray:
+        """float32 (L, bits): row l is lane l's index in binary, most significant bit first."""
+        bits = self.code_bits
+        idx = np.arange(self.n_lanes, dtype=np.int64)[:, None]
+        shifts = np.arange(bits - 1, -1, -1, dtype=np.int64)[None, :]
+        return ((idx >> shifts) & 1).astype(np.float32)
+
+    def capacity(self, vehicle_space: float = 7.5) -> int:
+        """Vehicles the main component's lanes can hold bumper to bumper."""
+        total = sum(
+            ln.length for ln in self.lanes if self.main_component[ln.edge]
+        )
+        return int(total // vehicle_space)
+
+    # ------------------------------------------------------------ turn table
+    def _build_turn_table(self) -> np.ndarray:
+        table = np.full((self.n_edges, 3), -1, dtype=np.int32)
+        for e, succ in enumerate(self.edge_succ):
+            by_class: dict[int, tuple[int, int]] = {}
+            turnaround = -1
+            for nxt, d in sorted(succ.items()):
+                if d == "t":
+                    turnaround = nxt if turnaround < 0 else turnaround
+                    continue
+                cls = _DIR_CLASS.get(d)
+                if cls is None:
+                    continue
+                rank = _DIR_RANK[d]
+                if cls not in by_class or rank < by_class[cls][0]:
+                    by_class[cls] = (rank, nxt)
+            available = [by_class[c][1] for c in (LEFT, STRAIGHT, RIGHT) if c in by_class]
+            fallback = available[0] if available else turnaround
+            for a in (LEFT, STRAIGHT, RIGHT):
+                table[e, a] = by_class[a][1] if a in by_class else fallback
+        return table
+
+    def successors(self, edge: int, *, allow_turnaround: bool = False) -> list[int]:
+        """Main-component successors of ``edge``, turnarounds only where nothing else exists."""
+        succ = self.edge_succ[edge]
+        out = [n for n, d in sorted(succ.items()) if d != "t"]
+        if not out or allow_turnaround:
+            out += [n for n, d in sorted(succ.items()) if d == "t" and n not in out]
+        return out
+
+    # --------------------------------------------------------- shortest paths
+    def dist_from(self, edge: int) -> np.ndarray:
+        """float64 (E,): metres driven from the end of ``edge`` to the start of each edge.
+
+        The target edge's own length is not included; unreachable edges are inf.
+        """
+        cached = self._dist_cache.get(edge)
+        if cached is not None:
+            return cached
+        dist = np.full(self.n_edges, np.inf)
+        heap: list[tuple[float, int]] = []
+        for nxt in self.edge_succ[edge]:
+            if 0.0 < dist[nxt]:
+                dist[nxt] = 0.0
+                heap.append((0.0, nxt))
+        heapq.heapify(heap)
+        while heap:
+            d, e = heapq.heappop(heap)
+            if d > dist[e]:
+                continue
+            nd = d + self.edges[e].length
+            for nxt in self.edge_succ[e]:
+                if nd < dist[nxt]:
+                    dist[nxt] = nd
+                    heapq.heappush(heap, (nd, nxt))
+        dist.setflags(write=False)
+        self._dist_cache[edge] = dist
+        return dist
+
+    def route_distance(self, from_edge: int, from_pos: float, to_edge: int, to_pos: float) -> float:
+        """Metres along the road from (from_edge, from_pos) to (to_edge, to_pos)."""
+        if from_edge == to_edge and to_pos >= from_pos:
+            return to_pos - from_pos
+        rest = self.edges[from_edge].length - from_pos
+        return rest + float(self.dist_from(from_edge)[to_edge]) + to_pos
+
+    # ---------------------------------------------------------------- corners
+    def start_corners(self) -> tuple[str, str]:
+        """(pursuer corner, evader corner): the junctions nearest the bounding-box corners
+        at minimal and maximal x + y, among junctions with an outgoing edge."""
+        has_out = {e.from_node for e in self.edges}
+        cand = [i for i, j in enumerate(self.junctions) if j in has_out]
+        if not cand:
+            raise NetworkError(f"{self.path.name}: no junction has an outgoing edge")
+        s = self.junction_xy[cand].sum(axis=1)
+        return self.junctions[cand[int(np.argmin(s))]], self.junctions[cand[int(np.argmax(s))]]
+
+    def edges_leaving(self, junction: str, *, main_only: bool = True) -> list[int]:
+        return [
+            i
+            for i, e in enumerate(self.edges)
+            if e.from_node == junction and (self.main_component[i] or not main_only)
+        ]
+
+    def check_corners_connected(self) -> tuple[str, str]:
+        """The start corners, after checking both lie on the main component."""
+        p, e = self.start_corners()
+        for name, j in (("pursuer", p), ("evader", e)):
+            if not self.edges_leaving(j):
+                raise NetworkError(
+                    f"{self.path.name}: no route between the start corners "
+                    f"({name} corner {j!r} is not on the network's main connected component)"
+                )
+        return p, e
+
+    # ------------------------------------------------------------- loading
+    @classmethod
+    def from_file(cls, path: str | Path) -> RoadNetwork:
+        path = Path(path)
+        if not path.is_file():
+            raise NetworkError(f"{path}: network file not found")
+        data = path.read_bytes()
+        try:
+            root = ET.fromstring(data)
+        except ET.ParseError as exc:
+            raise NetworkError(f"{path.name}: malformed network XML ({exc})") from None
+        if root.tag != "net":
+            raise NetworkError(f"{path.name}: not a SUMO network (root element <{root.tag}>)")
+        try:
+            return cls._parse(path, hashlib.sha256(data).hexdigest(), root)
+        except (KeyError, ValueError) as exc:
+            if isinstance(exc, NetworkError):
+                raise
+            raise NetworkError(f"{path.name}: malformed network ({exc!r})") from None
+
+    @classmethod
+    def _parse(cls, path: Path, sha: str, root: ET.Element) -> RoadNetwork:
+        edges: list[Edge] = []
+        lanes: list[Lane] = []
+        for el in root.iter("edge"):
+            if el.get("function") in ("internal", "walkingarea", "crossing"):
+                continue
+            e_idx = len(edges)
+            lane_ids: list[int] = []
+            lane_els = [ln for ln in el.iter("lane") if _drivable(ln)]
+            if not lane_els:
+                continue
+            for ln in lane_els:
+                lane_ids.append(len(lanes))
+                lanes.append(
+                    Lane(
+                        id=ln.attrib["id"],
+                        edge=e_idx,
+                        length=float(ln.attrib["length"]),
+                        speed=float(ln.attrib["speed"]),
+                        shape=_shape(ln.get("shape", "")),
+                    )
+                )
+            first = lanes[lane_ids[0]]
+            edges.append(
+                Edge(
+                    id=el.attrib["id"],
+                    from_node=el.attrib["from"],
+                    to_node=el.attrib["to"],
+                    lanes=tuple(lane_ids),
+                    length=first.length,
+                    speed=max(lanes[i].speed for i in lane_ids),
+                    shape=_shape(el.get("shape", "")) if el.get("shape") else first.shape,
+                )
+            )
+        if not edges:
+            raise NetworkError(f"{path.name}: the network has no drivable edges")
+        lane_index = {ln.id: i for i, ln in enumerate(lanes)}
+        edge_index = {e.id: i for i, e in enumerate(edges)}
+
+        junctions: list[str] = []
+        jxy: list[tuple[float, float]] = []
+        jtypes: list[str] = []
+        for el in root.iter("junction"):
+            if el.get("type") == "internal":
+                continue
+            junctions.append(el.attrib["id"])
+            jxy.append((float(el.attrib["x"]), float(el.attrib["y"])))
+            jtypes.append(el.get("type", ""))
+
+        n_l = len(lanes)
+        rt = np.zeros((n_l, n_l), dtype=bool)
+        succ_all: list[dict[int, str]] = [{} for _ in edges]
+        internal_to_lane: dict[str, int] = {}
+        internal_links: list[tuple[str, str]] = []
+        for c in root.iter("connection"):
+            frm, to = c.attrib["from"], c.attrib["to"]
+            from_lane_id = f"{frm}_{c.attrib['fromLane']}"
+            to_lane_id = f"{to}_{c.attrib['toLane']}"
+            via = c.get("via")
+            if to in edge_index and to_lane_id in lane_index:
+                target = lane_index[to_lane_id]
+                if via:
+                    internal_to_lane[via] = target
+                if frm.startswith(":"):
+                    internal_to_lane[from_lane_id] = target
+            elif frm.startswith(":") and via:
+                internal_links.append((via, from_lane_id))
+            if frm in edge_index and to in edge_index:
+                fl, tl = lane_index.get(from_lane_id), lane_index.get(to_lane_id)
+                if fl is None or tl is None:
+                    continue
+                rt[fl, tl] = True
+                fe, te = edge_index[frm], edge_index[to]
+                d = c.get("dir", "s")
+                prev = succ_all[fe].get(te)
+                if prev is None or _DIR_RANK.get(d, 2) < _DIR_RANK.get(prev, 2):
+                    succ_all[fe][te] = d
+        # internal chains: a via lane of an internal connection leads where its source leads
+        for _ in range(4):
+            for via, src in internal_links:
+                if via not in internal_to_lane and src in internal_to_lane:
+                    internal_to_lane[via] = internal_to_lane[src]
+
+        main = _largest_scc(succ_all)
+        edge_succ = [
+            {n: d for n, d in s.items() if main[n]} if main[i] else {}
+            for i, s in enumerate(succ_all)
+        ]
+        return cls(
+            path=path,
+            sha256=sha,
+            junctions=junctions,
+            junction_xy=np.asarray(jxy, dtype=np.float64).reshape(-1, 2),
+            junction_types=jtypes,
+            edges=edges,
+            lanes=lanes,
+            rt=rt,
+            edge_succ=edge_succ,
+            main_component=main,
+            internal_to_lane=internal_to_lane,
+        )
+
+
+def _drivable(lane: ET.Element) -> bool:
+    allow = lane.get("allow")
+    disallow = lane.get("disallow", "")
+    if allow is not None:
+        return "passenger" in allow.split() or "all" in allow.split()
+    return "passenger" not in disallow.split() and "all" not in disallow.split()
+
+
+def _shape(text: str) -> np.ndarray:
+    pts = [tuple(float(v) for v in p.split(",")[:2]) for p in text.split()]
+    return np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+
+
+def _largest_scc(succ: list[dict[int, str]]) -> np.ndarray:
+    """Mask of the largest strongly connected component of the edge graph (iterative Tarjan)."""
+    n = len(succ)
+    index = [-1] * n
+    low = [0] * n
+    on_stack = [False] * n
+    stack: list[int] = []
+    best: list[int] = []
+    counter = 0
+    adj = [sorted(s) for s in succ]
+    for root in range(n):
+        if index[root] >= 0:
+            continue
+        work = [(root, 0)]
+        while work:
+            v, pi = work[-1]
+            if pi == 0:
+                index[v] = low[v] = counter
+                counter += 1
+                stack.append(v)
+                on_stack[v] = True
+            if pi < len(adj[v]):
+                work[-1] = (v, pi + 1)
+                w = adj[v][pi]
+                if index[w] < 0:
+                    work.append((w, 0))
+                elif on_stack[w]:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                u = work[-1][0]
+                low[u] = min(low[u], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on_stack[w] = False
+                    comp.append(w)
+                    if w == v:
+                        break
+                if len(comp) > len(best):
+                    best = comp
+    mask = np.zeros(n, dtype=bool)
+    mask[best] = True
+    return mask
