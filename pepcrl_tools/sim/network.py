@@ -230,7 +230,12 @@ class RoadNetwork:
         path = Path(path)
         if not path.is_file():
             raise NetworkError(f"{path}: network file not found")
-        data = path.read_bytes()
+        return cls.from_bytes(path.read_bytes(), name=path)
+
+    @classmethod
+    def from_bytes(cls, data: bytes, *, name: str | Path = "<net.xml>") -> RoadNetwork:
+        """Parse a network held in memory, e.g. the net.xml attached to a log."""
+        path = Path(name)
         try:
             root = ET.fromstring(data)
         except ET.ParseError as exc:
