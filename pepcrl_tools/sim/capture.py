@@ -1,0 +1,137 @@
+"""Capture rules: when is an evader within d_min of a pursuer?
+
+Two rules, both pure numpy so they are tested without SUMO:
+
+``point`` (the authors' rule)
+    Euclidean distance between the two *front bumpers* at the sample instant.
+    SUMO positions are front bumpers, and a follower keeps at least
+    length + minGap = 7.5 m between them, so this rule can never capture from
+    behind in the same lane; and at 1 s samples it misses most head-on passes
+    (two cars closing at 25 m/s are within 5 m for a fraction of a second).
+
+``swept`` (the default)
+    Distance between the vehicle *bodies* (each the segment from its front
+    bumper back ``length`` metres along its heading) at their closest approach
+    while both move from the previous sample to the current one. Positions and
+    headings are interpolated linearly between the samples and the minimum is
+    taken over ``substeps + 1`` evenly spaced instants (both ends included).
+    Lateral width is not subtracted, so a head-on pass in opposite lanes of a
+    two-lane road (about 3.2 m apart) counts, as does a follower at standstill gap.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pepcrl_tools.sim.config import CaptureRule
+
+
+def heading_vectors(angle_deg: np.ndarray) -> np.ndarray:
+    """Unit vectors (..., 2) of SUMO headings (degrees, 0 = north, clockwise)."""
+    rad = np.deg2rad(np.asarray(angle_deg, dtype=np.float64))
+    return np.stack([np.sin(rad), np.cos(rad)], axis=-1)
+
+
+def _point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points p to segments ab; all (..., 2), broadcasting."""
+    ab = b - a
+    denom = np.einsum("...i,...i->...", ab, ab)
+    t = np.einsum("...i,...i->...", p - a, ab) / np.where(denom > 0.0, denom, 1.0)
+    t = np.clip(np.where(denom > 0.0, t, 0.0), 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    return np.linalg.norm(p - closest, axis=-1)
+
+
+def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (
+        b[..., 0] - o[..., 0]
+    )
+
+
+def segment_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """Minimum distance between segments a0a1 and b0b1 (arrays (..., 2), broadcasting)."""
+    a0, a1, b0, b1 = np.broadcast_arrays(a0, a1, b0, b1)
+    d = np.minimum.reduce(
+        [
+            _point_segment(a0, b0, b1),
+            _point_segment(a1, b0, b1),
+            _point_segment(b0, a0, a1),
+            _point_segment(b1, a0, a1),
+        ]
+    )
+    d1, d2 = _cross(b0, b1, a0), _cross(b0, b1, a1)
+    d3, d4 = _cross(a0, a1, b0), _cross(a0, a1, b1)
+    crossing = (d1 * d2 < 0) & (d3 * d4 < 0)
+    return np.where(crossing, 0.0, d)
+
+
+def body_distance_swept(
+    p_prev: np.ndarray,
+    p_ang_prev: np.ndarray,
+    p_now: np.ndarray,
+    p_ang_now: np.ndarray,
+    e_prev: np.ndarray,
+    e_ang_prev: np.ndarray,
+    e_now: np.ndarray,
+    e_ang_now: np.ndarray,
+    *,
+    length: float,
+    substeps: int = 10,
+) -> np.ndarray:
+    """(N, M) closest body distance between N pursuers and M evaders over the interval."""
+    tau = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]  # (K, 1, 1)
+
+    def track(x0: np.ndarray, a0: np.ndarray, x1: np.ndarray, a1: np.ndarray):
+        x0 = np.asarray(x0, np.float64)[None]
+        x1 = np.asarray(x1, np.float64)[None]
+        front = x0 + tau * (x1 - x0)  # (K, V, 2)
+        h = heading_vectors(a0)[None] * (1.0 - tau) + heading_vectors(a1)[None] * tau
+        norm = np.linalg.norm(h, axis=-1, keepdims=True)
+        h = h / np.where(norm > 1e-9, norm, 1.0)
+        return front, front - length * h
+
+    pf, pr = track(p_prev, p_ang_prev, p_now, p_ang_now)  # (K, N, 2)
+    ef, er = track(e_prev, e_ang_prev, e_now, e_ang_now)  # (K, M, 2)
+    d = segment_distance(pf[:, :, None], pr[:, :, None], ef[:, None, :], er[:, None, :])
+    return d.min(axis=0)
+
+
+def point_distance(p_now: np.ndarray, e_now: np.ndarray) -> np.ndarray:
+    """(N, M) front-bumper distance at the sample."""
+    diff = np.asarray(p_now, np.float64)[:, None, :] - np.asarray(e_now, np.float64)[None, :, :]
+    return np.linalg.norm(diff, axis=-1)
+
+
+def capture_matrix(
+    rule: CaptureRule,
+    *,
+    d_min: float,
+    length: float,
+    p_prev: np.ndarray,
+    p_ang_prev: np.ndarray,
+    p_now: np.ndarray,
+    p_ang_now: np.ndarray,
+    e_prev: np.ndarray,
+    e_ang_prev: np.ndarray,
+    e_now: np.ndarray,
+    e_ang_now: np.ndarray,
+) -> np.ndarray:
+    """bool (N, M): pursuer n is within d_min of evader m under ``rule``."""
+    if rule == "point":
+        return point_distance(p_now, e_now) < d_min
+    # Cheap reject: the bodies cannot come closer than the front points' closest
+    # distance minus both lengths and the distance each point travelled.
+    near = point_distance(p_now, e_now)
+    reach = (
+        d_min
+        + 2.0 * length
+        + np.linalg.norm(np.asarray(p_now) - np.asarray(p_prev), axis=-1)[:, None]
+        + np.linalg.norm(np.asarray(e_now) - np.asarray(e_prev), axis=-1)[None, :]
+    )
+    out = np.zeros(near.shape, dtype=bool)
+    if not (near < reach).any():
+        return out
+    d = body_distance_swept(
+        p_prev, p_ang_prev, p_now, p_ang_now, e_prev, e_ang_prev, e_now, e_ang_now, length=length
+    )
+    return d < d_min
