@@ -1,0 +1,779 @@
+"""One recorded episode as one Rerun recording, built from the log alone.
+
+The map comes from the log's attached ``net.xml``; everything that changes over time
+is sent in bulk with ``send_columns`` on two timelines, ``step`` (sequence) and
+``sim_time`` (duration, seconds). Styling that never changes (lane shapes, labels,
+series names and colours) is logged once as static data.
+
+Entity layout (``P{n}`` pursuer n, ``E{m}`` evader m)::
+
+    episode/info                 TextDocument, static: run, map, scenario, policy, outcome
+    map/roads                    LineStrips2D, static: every lane's shape
+    map/junctions                Points2D, static
+    map/congestion               LineStrips2D: static shapes, per-step colour and width by BV
+    vehicles/pursuers            Points2D per step, static labels and colours
+    vehicles/evaders             Points2D per step, grey once captured
+    vehicles/background          Points2D per step (logs recorded at full detail only)
+    vehicles/trails              LineStrips2D per step: each pursuer's route so far
+    targets/lines                LineStrips2D per step: pursuer -> its target evader
+    events/captures              Points2D per step: every capture so far
+    events/log                   TextLog: episode start, each capture, episode end
+    attention/W_g                Tensor (N x M) per step           | attention/none:
+    attention/P{n}               BarChart over evaders per step    |   TextDocument placeholder
+    series/reward                Scalars, one series per pursuer
+    series/return                Scalars, cumulative reward per pursuer
+    series/distance              Scalars, distance to target per pursuer
+    series/q/P{n}                Scalars: Q(left), Q(straight), Q(right)   (when logged)
+    series/captured              Scalars: evaders captured so far
+    series/congested_lanes       Scalars: lanes above the congestion threshold
+    training/P{n}/pn_scores      BarChart over G per learner update (timeline ``update``)
+    training/P{n}/sampling_probs BarChart over G per learner update
+    training/P{n}/chosen         BarChart: how often each experience of G was chosen
+    training/P{n}/beta|loss|...  Scalars per update
+
+The reader's objects are used duck-typed: an episode is anything with the array
+attributes of ``recorders``' ``EpisodeData``, its metadata anything with the fields of
+``EpisodeRef``. Only :func:`convert_run` touches the reader itself.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from analysis.rerun_arrow import strips_array, tensors_array
+from pepcrl_tools.sim.network import RoadNetwork
+
+log = logging.getLogger(__name__)
+
+APPLICATION_ID = "pepcrl-tools"
+CONGESTED = 10
+"""A lane holding more background vehicles than this is congested (paper §V case study)."""
+
+Detail = Literal["full", "agents"]
+
+# --------------------------------------------------------------------- styling
+_PURSUER_COLORS = np.array(
+    [
+        [31, 119, 180],
+        [23, 190, 207],
+        [44, 160, 44],
+        [148, 103, 189],
+        [0, 90, 255],
+        [120, 200, 255],
+        [90, 210, 140],
+        [180, 140, 240],
+    ],
+    dtype=np.uint8,
+)
+_EVADER_COLORS = np.array(
+    [[214, 39, 40], [255, 127, 14], [227, 119, 194], [188, 60, 30], [250, 80, 120]],
+    dtype=np.uint8,
+)
+_CAPTURED = np.array([110, 110, 110], dtype=np.uint8)
+_BACKGROUND = np.array([150, 150, 150], dtype=np.uint8)
+_ROAD = np.array([70, 70, 78], dtype=np.uint8)
+_CAPTURE_MARK = np.array([255, 215, 0], dtype=np.uint8)
+_ACTIONS = ("left", "straight", "right")
+
+# Radii below zero are screen points, so the view reads at any zoom.
+_R_ROAD, _R_LOAD, _R_JAM = -2.5, -1.2, -3.5
+_R_PURSUER, _R_EVADER, _R_BACKGROUND, _R_CAPTURE = -6.0, -6.0, -2.0, -10.0
+_R_TRAIL, _R_TARGET = -1.5, -1.0
+_DRAW = {
+    "roads": 0.0,
+    "congestion": 1.0,
+    "trails": 2.0,
+    "targets": 3.0,
+    "background": 4.0,
+    "captures": 5.0,
+    "evaders": 6.0,
+    "pursuers": 7.0,
+}
+
+
+def role_colors(count: int, role: Literal["pursuer", "evader"]) -> np.ndarray:
+    """uint8 (count, 3): one colour per agent, cool hues for pursuers, warm for evaders."""
+    palette = _PURSUER_COLORS if role == "pursuer" else _EVADER_COLORS
+    return palette[np.arange(count) % len(palette)]
+
+
+def load_colors(bv_TL: np.ndarray, threshold: int = CONGESTED) -> tuple[np.ndarray, np.ndarray]:
+    """Per-lane colour and radius from background counts: green -> amber, congested red."""
+    level = np.clip(np.asarray(bv_TL, dtype=np.int64), 0, threshold + 1)
+    ramp = np.linspace(0.0, 1.0, threshold + 1)[:, None]
+    low, high = np.array([60.0, 160.0, 90.0]), np.array([240.0, 170.0, 40.0])
+    lut = np.vstack([low + (high - low) * ramp, [[235.0, 30.0, 30.0]]]).astype(np.uint8)
+    radius = np.where(level > threshold, _R_JAM, _R_LOAD).astype(np.float32)
+    return lut[level], radius
+
+
+# ------------------------------------------------------------------ metadata
+@dataclass(frozen=True, kw_only=True)
+class EpisodeInfo:
+    """What the view shows about an episode, read from the reader's ``EpisodeRef``."""
+
+    episode_id: int = 0
+    kind: str = "eval"
+    epoch: int = -1
+    seed: int = 0
+    map_name: str = "?"
+    scenario: str = "?"
+    algo: str = "?"
+    steps: int = 0
+    success: bool = False
+    captures: tuple[tuple[int, int, tuple[int, ...]], ...] = ()
+    run_id: str = ""
+    wall_time_s: float | None = None
+
+    @classmethod
+    def from_ref(cls, ref: Any, **extra: Any) -> EpisodeInfo:
+        def get(name: str, default: Any) -> Any:
+            value = getattr(ref, name, default)
+            return default if value is None else value
+
+        caps = []
+        for cap in get("captures", ()):
+            if isinstance(cap, tuple | list):
+                step, evader, capturers = cap
+            else:  # a record object
+                step, evader, capturers = cap.step, cap.evader, cap.capturers
+            caps.append((int(step), int(evader), tuple(int(c) for c in capturers)))
+        wall = get("wall_time_s", None)
+        return cls(
+            episode_id=int(get("episode_id", 0)),
+            kind=str(get("kind", "eval")),
+            epoch=int(get("epoch", -1)),
+            seed=int(get("seed", 0)),
+            map_name=str(get("map_name", "?")),
+            scenario=str(get("scenario", "?")),
+            algo=str(get("algo", "?")),
+            steps=int(get("steps", 0)),
+            success=bool(get("success", False)),
+            captures=tuple(caps),
+            run_id=str(get("run_id", "")),
+            wall_time_s=float(wall) if wall else None,
+            **extra,
+        )
+
+
+@dataclass(kw_only=True)
+class ViewStats:
+    """What went into a recording: rows sent per entity path, and the time it took."""
+
+    rows: dict[str, int] = field(default_factory=dict)
+    seconds: float = 0.0
+    has_attention: bool = False
+    has_q_values: bool = False
+    has_background: bool = False
+    has_training: bool = False
+
+
+# ------------------------------------------------------------------- logging
+class EpisodeLogger:
+    """Sends one episode (and optionally its training updates) into a recording stream."""
+
+    def __init__(
+        self,
+        rec: rr.RecordingStream,
+        *,
+        detail: Detail = "full",
+        congested: int = CONGESTED,
+        trail_stride: int = 5,
+    ) -> None:
+        self.rec = rec
+        self.detail = detail
+        self.congested = congested
+        self.trail_stride = max(1, int(trail_stride))
+        self.stats = ViewStats()
+        self._indexes: list[rr.TimeColumn] = []
+        self._step = np.zeros(0, dtype=np.int64)
+        self._sim_time = np.zeros(0)
+
+    # -- helpers
+    def _static(self, path: str, *archetypes: Any) -> None:
+        self.rec.log(path, *archetypes, static=True)
+        self.stats.rows.setdefault(path, 0)
+
+    def _columns(self, path: str, columns: Iterable[Any], rows: np.ndarray | None = None) -> None:
+        """Send columns on the episode timelines; ``rows`` picks a subset of frames."""
+        if rows is None:
+            indexes = self._indexes
+            n = len(self._step)
+        else:
+            indexes = [
+                rr.TimeColumn("step", sequence=self._step[rows]),
+                rr.TimeColumn("sim_time", duration=self._sim_time[rows]),
+            ]
+            n = int(np.size(self._step[rows]))
+        if n == 0:
+            return
+        self.rec.send_columns(path, indexes=indexes, columns=columns)
+        self.stats.rows[path] = self.stats.rows.get(path, 0) + n
+
+    # -- the whole episode
+    def log_episode(self, net: RoadNetwork, ep: Any, info: EpisodeInfo) -> ViewStats:
+        start = time.perf_counter()
+        self._step = np.asarray(ep.step, dtype=np.int64)
+        self._sim_time = np.asarray(ep.sim_time, dtype=np.float64)
+        self._indexes = [
+            rr.TimeColumn("step", sequence=self._step),
+            rr.TimeColumn("sim_time", duration=self._sim_time),
+        ]
+        self._log_info(info, ep)
+        self._log_map(net, np.asarray(ep.bv))
+        self._log_vehicles(ep)
+        self._log_targets(ep)
+        self._log_captures(ep, info)
+        self._log_attention(ep, info)
+        self._log_series(ep)
+        self.stats.seconds += time.perf_counter() - start
+        return self.stats
+
+    def _log_info(self, info: EpisodeInfo, ep: Any) -> None:
+        n = np.shape(ep.pursuer_xy)[1]
+        m = np.shape(ep.evader_xy)[1]
+        outcome = "all evaders captured" if info.success else "truncated"
+        lines = [
+            f"# Episode {info.episode_id}",
+            "",
+            f"* run: `{info.run_id or '?'}`  kind: {info.kind}"
+            + (f"  epoch: {info.epoch}" if info.epoch >= 0 else ""),
+            f"* map: **{info.map_name}**  scenario: **{info.scenario}** ({n} pursuers, {m} evaders)",
+            f"* policy: **{info.algo}**  seed: {info.seed}",
+            f"* outcome: {outcome} after {len(self._step) - 1} steps",
+        ]
+        for step, evader, capturers in info.captures:
+            who = ", ".join(f"P{c}" for c in capturers) or "?"
+            lines.append(f"  * step {step}: E{evader} captured by {who}")
+        self._static("episode/info", rr.TextDocument("\n".join(lines), media_type="text/markdown"))
+
+    def _log_map(self, net: RoadNetwork, bv_TL: np.ndarray) -> None:
+        shapes = [np.asarray(ln.shape, dtype=np.float32) for ln in net.lanes]
+        lengths = np.array([len(s) for s in shapes], dtype=np.int64)
+        strips = strips_array(np.concatenate(shapes), lengths)
+        self._static(
+            "map/roads",
+            rr.LineStrips2D(
+                strips,
+                radii=_R_ROAD,
+                colors=_ROAD,
+                labels=[ln.id for ln in net.lanes],
+                show_labels=False,
+                draw_order=_DRAW["roads"],
+            ),
+        )
+        if net.junction_xy is not None and len(net.junction_xy):
+            self._static(
+                "map/junctions",
+                rr.Points2D(
+                    np.asarray(net.junction_xy, dtype=np.float32),
+                    radii=-3.0,
+                    colors=_ROAD,
+                    labels=list(net.junctions),
+                    show_labels=False,
+                    draw_order=_DRAW["roads"],
+                ),
+            )
+        # Congestion: static shapes, per-step colour and width.
+        t1, n_lanes = bv_TL.shape
+        if n_lanes != net.n_lanes:
+            raise ValueError(f"log has BV for {n_lanes} lanes but its map has {net.n_lanes}")
+        self._static(
+            "map/congestion",
+            rr.LineStrips2D(
+                strips,
+                labels=[ln.id for ln in net.lanes],
+                show_labels=False,
+                draw_order=_DRAW["congestion"],
+            ),
+        )
+        colors, radii = load_colors(bv_TL, self.congested)
+        lanes = np.full(t1, n_lanes)
+        self._columns(
+            "map/congestion",
+            rr.LineStrips2D.columns(
+                colors=colors.reshape(-1, 3), radii=radii.reshape(-1)
+            ).partition(lanes),
+        )
+
+    def _log_vehicles(self, ep: Any) -> None:
+        p_xy = np.asarray(ep.pursuer_xy, dtype=np.float32)
+        e_xy = np.asarray(ep.evader_xy, dtype=np.float32)
+        t1, n = p_xy.shape[:2]
+        m = e_xy.shape[1]
+        p_colors = role_colors(n, "pursuer")
+        self._static(
+            "vehicles/pursuers",
+            rr.Points2D.from_fields(
+                labels=[f"P{i}" for i in range(n)],
+                colors=p_colors,
+                radii=_R_PURSUER,
+                show_labels=True,
+                draw_order=_DRAW["pursuers"],
+            ),
+        )
+        self._columns(
+            "vehicles/pursuers",
+            rr.Points2D.columns(positions=p_xy.reshape(-1, 2)).partition(np.full(t1, n)),
+        )
+        self._static(
+            "vehicles/evaders",
+            rr.Points2D.from_fields(
+                labels=[f"E{i}" for i in range(m)],
+                radii=_R_EVADER,
+                show_labels=True,
+                draw_order=_DRAW["evaders"],
+            ),
+        )
+        captured = np.asarray(ep.evader_captured, dtype=bool)
+        e_colors = np.where(captured[..., None], _CAPTURED, role_colors(m, "evader")[None])
+        self._columns(
+            "vehicles/evaders",
+            rr.Points2D.columns(
+                positions=e_xy.reshape(-1, 2), colors=e_colors.reshape(-1, 3).astype(np.uint8)
+            ).partition(np.full(t1, m)),
+        )
+        background = getattr(ep, "background_xy", None)
+        if self.detail == "full" and background is not None:
+            frames = [np.zeros((0, 2), np.float32) if b is None else b for b in background]
+            counts = np.array([len(b) for b in frames], dtype=np.int64)
+            if counts.sum():
+                self._static(
+                    "vehicles/background",
+                    rr.Points2D.from_fields(
+                        radii=_R_BACKGROUND, colors=_BACKGROUND, draw_order=_DRAW["background"]
+                    ),
+                )
+                flat = np.concatenate(frames).astype(np.float32, copy=False).reshape(-1, 2)
+                self._columns(
+                    "vehicles/background",
+                    rr.Points2D.columns(positions=flat).partition(counts),
+                )
+                self.stats.has_background = True
+        self._log_trails(ep, p_xy, p_colors)
+
+    def _log_trails(self, ep: Any, p_xy: np.ndarray, colors: np.ndarray) -> None:
+        """Each pursuer's route so far, one strip per pursuer per step.
+
+        A strip keeps every frame where the pursuer changed lane (both sides of the
+        junction) and every ``trail_stride``-th frame, plus the current position, so it
+        follows the roads while the data stays far below T^2 points.
+        """
+        t1, n = p_xy.shape[:2]
+        lane = np.asarray(ep.pursuer_lane)
+        frames = np.arange(t1)
+        per_step_points: list[np.ndarray] = []
+        per_step_lengths = np.zeros((t1, n), dtype=np.int64)
+        for k in range(n):
+            keep = frames % self.trail_stride == 0
+            change = np.flatnonzero(lane[1:, k] != lane[:-1, k])
+            keep[change] = True
+            keep[change + 1] = True
+            keys = np.flatnonzero(keep)
+            # at step t: keys <= t, then t itself unless it is already a key
+            n_keys = np.searchsorted(keys, frames, side="right")
+            is_key = keep
+            lengths = n_keys + (~is_key)
+            total = int(lengths.sum())
+            offsets = np.cumsum(lengths) - lengths
+            owner = np.repeat(frames, lengths)
+            within = np.arange(total) - np.repeat(offsets, lengths)
+            last = within == lengths[owner] - 1
+            idx = np.where(last, owner, keys[np.minimum(within, len(keys) - 1)])
+            per_step_points.append(p_xy[idx, k])
+            per_step_lengths[:, k] = lengths
+        # Interleave: rows are steps, each row holds the N strips in pursuer order.
+        starts = [np.cumsum(per_step_lengths[:, k]) - per_step_lengths[:, k] for k in range(n)]
+        flat_lengths = per_step_lengths.reshape(-1)
+        src = np.repeat(np.arange(t1 * n) % n, flat_lengths)
+        row = np.repeat(np.arange(t1 * n) // n, flat_lengths)
+        base = np.repeat(np.cumsum(flat_lengths) - flat_lengths, flat_lengths)
+        within = np.arange(int(flat_lengths.sum())) - base
+        start_tn = np.stack(starts, axis=1)  # (T1, N)
+        pos_in_pursuer = start_tn[row, src] + within
+        stacked = np.concatenate(per_step_points)
+        pursuer_base = np.concatenate([[0], np.cumsum([len(p) for p in per_step_points])[:-1]])
+        order = pursuer_base[src] + pos_in_pursuer
+        strips = strips_array(stacked[order], flat_lengths)
+        self._static(
+            "vehicles/trails",
+            rr.LineStrips2D.from_fields(
+                colors=colors,
+                radii=_R_TRAIL,
+                labels=[f"P{i}" for i in range(n)],
+                show_labels=False,
+                draw_order=_DRAW["trails"],
+            ),
+        )
+        self._columns(
+            "vehicles/trails", rr.LineStrips2D.columns(strips=strips).partition(np.full(t1, n))
+        )
+
+    def _log_targets(self, ep: Any) -> None:
+        p_xy = np.asarray(ep.pursuer_xy, dtype=np.float32)
+        e_xy = np.asarray(ep.evader_xy, dtype=np.float32)
+        target = np.asarray(ep.pursuer_target, dtype=np.int64)
+        t1, n = target.shape
+        m = e_xy.shape[1]
+        valid = (target >= 0) & (target < m)
+        tt, nn = np.nonzero(valid)
+        seg = np.stack([p_xy[tt, nn], e_xy[tt, target[tt, nn]]], axis=1)  # (K, 2, 2)
+        counts = valid.sum(axis=1)
+        colors = role_colors(n, "pursuer")[nn]
+        labels = [f"P{a}->E{b}" for a, b in zip(nn.tolist(), target[tt, nn].tolist(), strict=True)]
+        self._static(
+            "targets/lines",
+            rr.LineStrips2D.from_fields(
+                radii=_R_TARGET, show_labels=False, draw_order=_DRAW["targets"]
+            ),
+        )
+        self._columns(
+            "targets/lines",
+            rr.LineStrips2D.columns(
+                strips=strips_array(seg.reshape(-1, 2), np.full(len(seg), 2)),
+                colors=colors,
+                labels=labels,
+            ).partition(counts),
+        )
+
+    def _log_captures(self, ep: Any, info: EpisodeInfo) -> None:
+        e_xy = np.asarray(ep.evader_xy, dtype=np.float32)
+        captured = np.asarray(ep.evader_captured, dtype=bool)
+        t1, m = captured.shape
+        first = np.where(captured.any(axis=0), captured.argmax(axis=0), -1)
+        tt, mm = np.nonzero(captured)
+        # each marker stays where the evader was caught
+        where = e_xy[np.maximum(first[mm], 0), mm]
+        labels = [f"E{e} caught @{first[e]}" for e in mm.tolist()]
+        self._static(
+            "events/captures",
+            rr.Points2D.from_fields(
+                colors=_CAPTURE_MARK, radii=_R_CAPTURE, show_labels=True,
+                draw_order=_DRAW["captures"],
+            ),
+        )
+        counts = captured.sum(axis=1)
+        if counts.sum():
+            self._columns(
+                "events/captures",
+                rr.Points2D.columns(positions=where, labels=labels).partition(counts),
+            )
+        # the text log: start, captures (from the summary, else from the flags), end
+        steps = self._step
+        entries: list[tuple[int, str, str]] = [
+            (0, f"episode {info.episode_id} start: {info.map_name} {info.scenario} "
+                f"{info.algo} seed {info.seed}", "INFO"),
+        ]
+        caps = list(info.captures)
+        if not caps:
+            caps = [(int(steps[first[e]]), e, ()) for e in range(m) if first[e] >= 0]
+        step_to_row = {int(s): i for i, s in enumerate(steps.tolist())}
+        for step, evader, capturers in caps:
+            who = ", ".join(f"P{c}" for c in capturers) or "a pursuer"
+            entries.append(
+                (step_to_row.get(step, len(steps) - 1), f"E{evader} captured by {who}", "WARN")
+            )
+        outcome = "success: all evaders captured" if info.success else "truncated"
+        entries.append((len(steps) - 1, f"episode end after {int(steps[-1])} steps ({outcome})",
+                        "INFO"))
+        entries.sort(key=lambda e: e[0])
+        rows = np.array([e[0] for e in entries], dtype=np.int64)
+        self._columns(
+            "events/log",
+            rr.TextLog.columns(text=[e[1] for e in entries], level=[e[2] for e in entries]),
+            rows=rows,
+        )
+
+    def _log_attention(self, ep: Any, info: EpisodeInfo) -> None:
+        attention = getattr(ep, "attention", None)
+        if attention is None:
+            self._static(
+                "attention/none",
+                rr.TextDocument(
+                    f"The policy of this episode (**{info.algo}**) has no group attention "
+                    "W_g, so there is nothing to show here. Episodes of `pepcrl` and "
+                    "`a-mvp` log W_g at every step.",
+                    media_type="text/markdown",
+                ),
+            )
+            return
+        w = np.asarray(attention, dtype=np.float32)  # (T1, N, M)
+        t1, n, m = w.shape
+        self.stats.has_attention = True
+        self._columns(
+            "attention/W_g",
+            rr.Tensor.columns(data=tensors_array(w, ["pursuer", "evader"])),
+        )
+        colors = role_colors(n, "pursuer")
+        for k in range(n):
+            path = f"attention/P{k}"
+            # (BarChart.from_fields cannot hold a colour without values, so it rides along)
+            self._columns(
+                path,
+                rr.BarChart.columns(
+                    values=tensors_array(w[:, k]), color=np.tile(colors[k], (t1, 1))
+                ),
+            )
+
+    def _scalars(self, path: str, values_TK: np.ndarray, names: Sequence[str],
+                 colors: np.ndarray | None = None) -> None:
+        values = np.asarray(values_TK, dtype=np.float64)
+        t1, k = values.shape
+        self._static(
+            path,
+            rr.SeriesLines(names=list(names), colors=colors if colors is not None else None),
+        )
+        self._columns(
+            path,
+            rr.Scalars.columns(scalars=values.reshape(-1)).partition(np.full(t1, k)),
+        )
+
+    def _log_series(self, ep: Any) -> None:
+        reward = np.asarray(ep.pursuer_reward, dtype=np.float64)
+        t1, n = reward.shape
+        names = [f"P{i}" for i in range(n)]
+        colors = role_colors(n, "pursuer")
+        self._scalars("series/reward", reward, names, colors)
+        self._scalars("series/return", np.cumsum(reward, axis=0), names, colors)
+        self._scalars("series/distance", np.asarray(ep.pursuer_distance), names, colors)
+        q = getattr(ep, "q_values", None)
+        if q is not None:
+            q = np.asarray(q, dtype=np.float64)
+            self.stats.has_q_values = True
+            for k in range(n):
+                self._scalars(f"series/q/P{k}", q[:, k, :], _ACTIONS[: q.shape[2]])
+        captured = np.asarray(ep.evader_captured, dtype=bool).sum(axis=1)
+        self._scalars("series/captured", captured[:, None], ["captured"])
+        jams = (np.asarray(ep.bv) > self.congested).sum(axis=1)
+        self._scalars("series/congested_lanes", jams[:, None], [f"lanes > {self.congested}"])
+
+    # -- learner updates
+    def log_updates(self, updates: Iterable[Any]) -> int:
+        """Training views on the ``update`` timeline; returns how many records were shown."""
+        start = time.perf_counter()
+        by_agent: dict[int, list[Any]] = {}
+        for u in updates:
+            by_agent.setdefault(int(getattr(u, "agent", 0)), []).append(u)
+        total = 0
+        for agent, records in sorted(by_agent.items()):
+            records.sort(key=lambda u: int(getattr(u, "update", 0)))
+            upd = np.array([int(getattr(u, "update", i)) for i, u in enumerate(records)])
+            index = [rr.TimeColumn("update", sequence=upd)]
+            base = f"training/P{agent}"
+            color = role_colors(agent + 1, "pursuer")[agent]
+            for name in ("pn_scores", "sampling_probs"):
+                rows = [np.asarray(getattr(u, name, ()), dtype=np.float32) for u in records]
+                if not any(len(r) for r in rows):
+                    continue
+                g = max(len(r) for r in rows)
+                padded = np.zeros((len(rows), g), dtype=np.float32)
+                for i, r in enumerate(rows):
+                    padded[i, : len(r)] = r
+                path = f"{base}/{name}"
+                self.rec.send_columns(
+                    path,
+                    indexes=index,
+                    columns=rr.BarChart.columns(
+                        values=tensors_array(padded), color=np.tile(color, (len(rows), 1))
+                    ),
+                )
+                self.stats.rows[path] = len(rows)
+            chosen = [np.asarray(getattr(u, "chosen_ids", ()), dtype=np.int64) for u in records]
+            if any(len(c) for c in chosen):
+                g = max(int(c.max()) + 1 for c in chosen if len(c))
+                counts = np.zeros((len(chosen), g), dtype=np.float32)
+                for i, c in enumerate(chosen):
+                    if len(c):
+                        counts[i] = np.bincount(c[c >= 0], minlength=g)[:g]
+                path = f"{base}/chosen"
+                self.rec.send_columns(
+                    path,
+                    indexes=index,
+                    columns=rr.BarChart.columns(
+                        values=tensors_array(counts),
+                        color=np.tile(_CAPTURE_MARK, (len(chosen), 1)),
+                    ),
+                )
+                self.stats.rows[path] = len(chosen)
+            for name in ("beta", "dqn_loss", "epsilon"):
+                vals = np.array([float(getattr(u, name, np.nan)) for u in records])
+                if np.all(np.isnan(vals)):
+                    continue
+                path = f"{base}/{name}"
+                self.rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=vals))
+                self.stats.rows[path] = len(vals)
+            total += len(records)
+        self.stats.has_training = total > 0
+        self.stats.seconds += time.perf_counter() - start
+        return total
+
+
+# ------------------------------------------------------------------ blueprint
+def make_blueprint(
+    n_pursuers: int, stats: ViewStats, *, training_agents: Sequence[int] = ()
+) -> rrb.Blueprint:
+    """Map on the left; series, attention and the event log on the right."""
+    scene = rrb.Spatial2DView(
+        name="map",
+        origin="/",
+        contents=["+ /map/**", "+ /vehicles/**", "+ /targets/**", "+ /events/captures"],
+        background=[24, 24, 28],
+    )
+    series = rrb.Tabs(
+        rrb.TimeSeriesView(name="reward", origin="/series/reward"),
+        rrb.TimeSeriesView(name="return", origin="/series/return"),
+        rrb.TimeSeriesView(name="distance to target", origin="/series/distance"),
+        *(
+            [rrb.TimeSeriesView(name=f"Q P{k}", origin=f"/series/q/P{k}") for k in range(n_pursuers)]
+            if stats.has_q_values
+            else []
+        ),
+        rrb.TimeSeriesView(
+            name="captures & congestion",
+            contents=["+ /series/captured", "+ /series/congested_lanes"],
+        ),
+        name="series",
+    )
+    if stats.has_attention:
+        attention: rrb.Container | rrb.View = rrb.Tabs(
+            rrb.TensorView(name="W_g", origin="/attention/W_g"),
+            rrb.Grid(
+                *[
+                    rrb.BarChartView(name=f"W_g P{k}", origin=f"/attention/P{k}")
+                    for k in range(n_pursuers)
+                ],
+                name="per pursuer",
+            ),
+            name="attention",
+        )
+    else:
+        attention = rrb.TextDocumentView(name="attention", origin="/attention/none")
+    right: list[rrb.Container | rrb.View] = [series, attention]
+    if training_agents:
+        right.append(
+            rrb.Tabs(
+                *[
+                    rrb.Vertical(
+                        rrb.BarChartView(name="PN scores", origin=f"/training/P{a}/pn_scores"),
+                        rrb.BarChartView(
+                            name="sampling prob.", origin=f"/training/P{a}/sampling_probs"
+                        ),
+                        rrb.BarChartView(name="chosen", origin=f"/training/P{a}/chosen"),
+                        name=f"training P{a}",
+                    )
+                    for a in training_agents
+                ],
+                name="training",
+            )
+        )
+    right.append(
+        rrb.Tabs(
+            rrb.TextLogView(name="events", origin="/events/log"),
+            rrb.TextDocumentView(name="episode", origin="/episode/info"),
+            name="log",
+        )
+    )
+    shares = [3.0, 2.5, 1.5, 1.5][: len(right)]
+    if training_agents:
+        shares = [3.0, 2.0, 2.0, 1.2]
+    return rrb.Blueprint(
+        rrb.Horizontal(scene, rrb.Vertical(*right, row_shares=shares), column_shares=[3, 2]),
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+# ------------------------------------------------------------- one recording
+def recording_id_for(info: EpisodeInfo) -> str:
+    """Stable id per (run, episode): reopening the same episode replaces its recording."""
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"pepcrl:{info.run_id}:{info.episode_id}"))
+
+
+def _agents_of(updates: Sequence[Any]) -> list[int]:
+    return sorted({int(getattr(u, "agent", 0)) for u in updates})
+
+
+def plan_stats(ep: Any, updates: Sequence[Any] = (), *, detail: Detail = "full") -> ViewStats:
+    """What the recording will hold, known before logging so the blueprint can go first."""
+    return ViewStats(
+        has_attention=getattr(ep, "attention", None) is not None,
+        has_q_values=getattr(ep, "q_values", None) is not None,
+        has_background=detail == "full" and getattr(ep, "background_xy", None) is not None,
+        has_training=bool(updates),
+    )
+
+
+def episode_blueprint(ep: Any, updates: Sequence[Any] = (), *, detail: Detail = "full") -> rrb.Blueprint:
+    n = int(np.shape(ep.pursuer_xy)[1])
+    return make_blueprint(
+        n, plan_stats(ep, updates, detail=detail), training_agents=_agents_of(updates)
+    )
+
+
+def log_episode_recording(
+    rec: rr.RecordingStream,
+    net: RoadNetwork,
+    ep: Any,
+    info: EpisodeInfo,
+    *,
+    updates: Sequence[Any] = (),
+    detail: Detail = "full",
+) -> ViewStats:
+    """Log the episode (and its learner updates, if any) into ``rec``."""
+    logger = EpisodeLogger(rec, detail=detail)
+    rec.send_recording_name(f"{info.map_name} {info.scenario} {info.algo} ep{info.episode_id}")
+    logger.log_episode(net, ep, info)
+    if updates:
+        logger.log_updates(updates)
+    return logger.stats
+
+
+Sink = Literal["save", "spawn", "serve"]
+
+
+def episode_to_rerun(
+    net: RoadNetwork,
+    ep: Any,
+    info: EpisodeInfo,
+    *,
+    sink: Sink = "save",
+    path: str | Path | None = None,
+    updates: Iterable[Any] | None = None,
+    detail: Detail = "full",
+) -> tuple[ViewStats, rr.RecordingStream, str | None]:
+    """Build the recording of one episode and send it to a file, a spawned viewer or a server.
+
+    Returns the stats, the (flushed) stream, and for ``serve`` the gRPC URL. The
+    blueprint goes with the data: embedded in the .rrd, or sent as the default.
+    """
+    start = time.perf_counter()
+    records = list(updates) if updates is not None else []
+    blueprint = episode_blueprint(ep, records, detail=detail)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id_for(info))
+    url: str | None = None
+    if sink == "save":
+        if path is None:
+            raise ValueError("sink 'save' needs a path")
+        rec.save(path, default_blueprint=blueprint)
+    elif sink == "spawn":
+        rec.spawn(default_blueprint=blueprint)
+    elif sink == "serve":
+        url = rec.serve_grpc(default_blueprint=blueprint)
+    else:
+        raise ValueError(f"unknown sink {sink!r}")
+    stats = log_episode_recording(rec, net, ep, info, updates=records, detail=detail)
+    rec.flush()
+    if sink == "save":
+        rec.disconnect()
+    stats.seconds = time.perf_counter() - start
+    return stats, rec, url
