@@ -1,0 +1,652 @@
+"""Write pursuit runs to MCAP: a low-level :class:`LogWriter` on a stream you hand it, and
+a :class:`RunWriter` that owns a run folder and rotates files.
+
+File layout
+-----------
+Every file stands alone: MCAP header, a ``pepcrl.log`` metadata record (schema version,
+run id, part number), the map's ``net.xml`` as an attachment, then zstd chunks holding the
+channels of :data:`recorders.schema.TOPICS`. Each channel's schema is the full protobuf
+``FileDescriptorSet``.
+
+Time
+----
+``log_time`` and ``publish_time`` are a deterministic *run step clock*, not wall time:
+one second (1e9 ns) per decision step, counted from the start of the run over all
+episodes. An episode whose first frame is at clock ``c`` writes its meta and step 0 at
+``c``, step ``s`` at ``c + s``, its summary at ``c + T``; the next episode starts at
+``c + T + 1``. Learner records carry the clock at the moment they are written. The same
+inputs therefore give byte-identical files; wall-clock figures appear only in episode
+summaries (``wall_time_s``, which ``wall_times=False`` zeroes) and in the manifest.
+
+Crash safety
+------------
+:meth:`EpisodeWriter.end` closes the current chunk, flushes and ``fsync``s the file, so a
+process killed at any later moment leaves a file whose prefix holds every finished
+episode; the reader recovers them from a file without footer and names the partial one.
+Learner records written outside an episode become durable at the next episode end,
+checkpoint, :meth:`RunWriter.flush` or close. An exception or KeyboardInterrupt inside
+``with RunWriter(...)`` writes an ``/episode/aborted`` marker for the episode in progress
+and finishes the file with its index and footer.
+
+Rotation rule
+-------------
+A run folder holds ``manifest.json`` and ``part-00000.mcap``, ``part-00001.mcap``, ...
+Files rotate only at episode boundaries: :meth:`RunWriter.begin_episode` starts a new
+file when the current one already holds at least ``rotate_bytes`` (default 64 MiB), or,
+with ``rotate_on_epoch=True``, when the episode's epoch differs from the epoch of the
+episodes already in the file. An episode is never split across files; learner records go
+to the file that is open when they are written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Literal
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from pepcrl_tools.sim.config import Scenario, SimConfig
+from pepcrl_tools.sim.types import Capture, EpisodeSummary, StepFrame
+from recorders.errors import LogError
+from recorders.schema import (
+    MESSAGES,
+    METADATA_NAME,
+    NET_ATTACHMENT,
+    NET_MEDIA_TYPE,
+    SCHEMA_DATA,
+    SCHEMA_VERSION,
+    TOPICS,
+    full_name,
+)
+
+log = logging.getLogger(__name__)
+
+EpisodeKind = Literal["train", "test", "eval"]
+_NS = 1_000_000_000
+DEFAULT_ROTATE_BYTES = 64 * 1024 * 1024
+DEFAULT_CHUNK_BYTES = 1024 * 1024
+PROFILE = "pepcrl"
+LIBRARY = "pepcrl-tools recorders"
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class EpisodeMeta:
+    """Who and what an episode is; written once at its start on ``/episode/meta``."""
+
+    run_id: str
+    """The run this episode belongs to."""
+    episode_id: int
+    """Index of the episode within its run (unique per run)."""
+    seed: int
+    """The seed the world was reset with."""
+    map_name: str
+    """Name of the road network (e.g. 'grid3x3')."""
+    map_sha256: str
+    """sha256 of the network's net.xml bytes."""
+    scenario: str
+    """'P{N}-E{M}'."""
+    n_pursuers: int
+    """N."""
+    n_evaders: int
+    """M."""
+    algo: str
+    """The policy that drove the pursuers ('greedy', 'pepcrl', ...)."""
+    kind: EpisodeKind
+    """'train', 'test' or 'eval'."""
+    epoch: int = -1
+    """Training epoch, -1 if none."""
+    detail: str = "full"
+    """SimConfig.detail the frames were produced at."""
+    sim_config: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    """SimConfig.to_dict() of the world."""
+    extra: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    """Anything else worth keeping (JSON-serializable)."""
+
+
+
+def coerce_meta(meta: EpisodeMeta | Mapping[str, Any] | Any) -> EpisodeMeta:
+    """Accept an :class:`EpisodeMeta`, a dict or any dataclass with the same fields."""
+    if isinstance(meta, EpisodeMeta):
+        return meta
+    if dataclasses.is_dataclass(meta) and not isinstance(meta, type):
+        data = {f.name: getattr(meta, f.name) for f in dataclasses.fields(meta)}
+    elif isinstance(meta, Mapping):
+        data = dict(meta)
+    else:
+        raise LogError(f"episode meta: expected a dict or dataclass, got {type(meta).__name__}")
+    scenario = data.get("scenario")
+    if isinstance(scenario, Scenario):
+        data["scenario"] = scenario.name
+        data.setdefault("n_pursuers", scenario.n_pursuers)
+        data.setdefault("n_evaders", scenario.n_evaders)
+    elif isinstance(scenario, str) and ("n_pursuers" not in data or "n_evaders" not in data):
+        parsed = Scenario.parse(scenario)
+        data.setdefault("n_pursuers", parsed.n_pursuers)
+        data.setdefault("n_evaders", parsed.n_evaders)
+    cfg = data.get("sim_config")
+    if isinstance(cfg, SimConfig):
+        data["sim_config"] = cfg.to_dict()
+        data.setdefault("detail", cfg.detail)
+    elif cfg is None:
+        data["sim_config"] = {}
+    if data.get("extra") is None:
+        data["extra"] = {}
+    names = {f.name for f in dataclasses.fields(EpisodeMeta)}
+    unknown = set(data) - names
+    if unknown:
+        extra = dict(data.get("extra") or {})
+        extra.update({k: data.pop(k) for k in sorted(unknown)})
+        data["extra"] = extra
+    try:
+        return EpisodeMeta(**data)
+    except TypeError as exc:
+        raise LogError(f"episode meta: {exc}") from None
+
+
+def _json(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_json_default)
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.asdict(obj)
+    raise TypeError(f"not JSON-serializable: {type(obj).__name__}")
+
+
+def _capture_msgs(captures: Any) -> list[Any]:
+    cls = MESSAGES["Capture"]
+    return [
+        cls(step=int(c.step), evader=int(c.evader), capturers=[int(p) for p in c.capturers])
+        for c in captures
+    ]
+
+
+def _net_bytes(net_xml: bytes | str | Path | None) -> bytes | None:
+    if net_xml is None or isinstance(net_xml, bytes):
+        return net_xml
+    path = Path(net_xml)
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the network to attach: {exc.strerror}") from None
+
+
+class LogWriter:
+    """One MCAP log file on a stream it is handed (a file object or ``BytesIO``).
+
+    It does not close the stream. ``clock`` is the run step clock to start from, so a
+    :class:`RunWriter` keeps log times increasing across rotated files.
+    """
+
+    def __init__(
+        self,
+        stream: IO[bytes],
+        *,
+        net_xml: bytes | str | Path | None = None,
+        run_id: str = "",
+        part: int = 0,
+        clock: int = 0,
+        chunk_size: int = DEFAULT_CHUNK_BYTES,
+        fsync: bool = False,
+        wall_times: bool = True,
+    ) -> None:
+        self._stream = stream
+        self._fsync = fsync
+        self.wall_times = wall_times
+        self.clock = clock
+        self.run_id = run_id
+        self.episodes_ended = 0
+        self.epochs: set[int] = set()
+        self._episode: EpisodeWriter | None = None
+        self._closed = False
+        self._seq: dict[int, int] = {}
+        self._mcap = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._mcap.start(profile=PROFILE, library=LIBRARY)
+        self._mcap.add_metadata(
+            METADATA_NAME,
+            {"schema_version": SCHEMA_VERSION, "run_id": run_id, "part": str(part)},
+        )
+        net = _net_bytes(net_xml)
+        if net is not None:
+            self._mcap.add_attachment(
+                create_time=0, log_time=0, name=NET_ATTACHMENT, media_type=NET_MEDIA_TYPE, data=net
+            )
+        self._channels: dict[str, int] = {}
+        for topic, message in TOPICS.items():
+            schema_id = self._mcap.register_schema(full_name(message), "protobuf", SCHEMA_DATA)
+            self._channels[topic] = self._mcap.register_channel(topic, "protobuf", schema_id)
+
+    # -- low level ---------------------------------------------------------------------
+    def _write(self, topic: str, msg: Any, clock: int) -> None:
+        if self._closed:
+            raise LogError("log writer is closed")
+        channel = self._channels[topic]
+        seq = self._seq.get(channel, 0)
+        self._seq[channel] = seq + 1
+        t = clock * _NS
+        self._mcap.add_message(
+            channel, log_time=t, data=msg.SerializeToString(), publish_time=t, sequence=seq
+        )
+
+    def flush(self) -> None:
+        """Close the current chunk and push everything to the stream (and disk, if fsync)."""
+        self._mcap.flush()
+        if self._fsync:
+            try:
+                os.fsync(self._stream.fileno())
+            except (AttributeError, OSError, ValueError):
+                pass
+
+    def tell(self) -> int:
+        """Bytes written to the stream so far (after the last closed chunk)."""
+        return self._stream.tell()
+
+    @property
+    def episode_open(self) -> bool:
+        return self._episode is not None
+
+    # -- episodes ----------------------------------------------------------------------
+    def begin_episode(self, meta: EpisodeMeta | Mapping[str, Any] | Any) -> EpisodeWriter:
+        """Start an episode; write its frames with the returned handle."""
+        if self._episode is not None:
+            raise LogError(
+                f"episode {self._episode.meta.episode_id} is still open; end or abort it first"
+            )
+        m = coerce_meta(meta)
+        msg = MESSAGES["EpisodeMeta"](
+            schema_version=SCHEMA_VERSION,
+            run_id=m.run_id,
+            episode_id=int(m.episode_id),
+            seed=int(m.seed),
+            map_name=m.map_name,
+            map_sha256=m.map_sha256,
+            scenario=m.scenario,
+            n_pursuers=int(m.n_pursuers),
+            n_evaders=int(m.n_evaders),
+            algo=m.algo,
+            kind=m.kind,
+            epoch=int(m.epoch),
+            detail=m.detail,
+            sim_config_json=_json(dict(m.sim_config)),
+            extra_json=_json(dict(m.extra)),
+        )
+        self._write("/episode/meta", msg, self.clock)
+        self._episode = EpisodeWriter(self, m, self.clock)
+        return self._episode
+
+    def _episode_done(self, ep: EpisodeWriter, last_clock: int) -> None:
+        self._episode = None
+        self.clock = last_clock + 1
+        self.epochs.add(ep.meta.epoch)
+
+    # -- learner -----------------------------------------------------------------------
+    def write_update(
+        self,
+        *,
+        update: int,
+        agent: int,
+        pn_scores: np.ndarray,
+        sampling_probs: np.ndarray,
+        chosen_ids: np.ndarray,
+        beta: float,
+        is_weights: np.ndarray,
+        dqn_loss: float,
+        epsilon: float,
+        epoch: int = -1,
+    ) -> None:
+        """One agent's prioritized-replay DQN update (Algorithm 2)."""
+        msg = MESSAGES["LearnerUpdate"](
+            update=int(update),
+            epoch=int(epoch),
+            agent=int(agent),
+            pn_scores=np.asarray(pn_scores, np.float32).ravel().tolist(),
+            sampling_probs=np.asarray(sampling_probs, np.float32).ravel().tolist(),
+            chosen_ids=np.asarray(chosen_ids, np.int64).ravel().tolist(),
+            beta=float(beta),
+            is_weights=np.asarray(is_weights, np.float32).ravel().tolist(),
+            dqn_loss=float(dqn_loss),
+            epsilon=float(epsilon),
+        )
+        self._write("/learner/update", msg, self.clock)
+
+    def write_pn_update(
+        self, *, update: int, delta_r: np.ndarray, pn_loss: float, epoch: int = -1
+    ) -> None:
+        """One update of the prioritization network (Algorithm 1): Δr targets (N,) and loss."""
+        msg = MESSAGES["PNUpdate"](
+            update=int(update),
+            epoch=int(epoch),
+            delta_r=np.asarray(delta_r, np.float32).ravel().tolist(),
+            pn_loss=float(pn_loss),
+        )
+        self._write("/learner/pn", msg, self.clock)
+
+    def write_checkpoint(self, *, epoch: int, agent: int, sha256: str, path: str | Path) -> None:
+        """A saved checkpoint (agent -1 for the PN or a whole-learner file); made durable now."""
+        msg = MESSAGES["Checkpoint"](
+            epoch=int(epoch), agent=int(agent), sha256=str(sha256), path=str(path)
+        )
+        self._write("/learner/checkpoint", msg, self.clock)
+        if self._episode is None:
+            self.flush()
+
+    # -- closing -----------------------------------------------------------------------
+    def close(self, reason: str = "closed") -> None:
+        """Abort an open episode (marker on ``/episode/aborted``), then finish the file."""
+        if self._closed:
+            return
+        if self._episode is not None:
+            self._episode.abort(reason)
+        self._mcap.finish()
+        self._closed = True
+        self._stream.flush()
+        if self._fsync:
+            try:
+                os.fsync(self._stream.fileno())
+            except (AttributeError, OSError, ValueError):
+                pass
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close("closed" if exc_type is None else f"interrupted: {exc_type.__name__}")
+
+
+class EpisodeWriter:
+    """The handle of one open episode; made by ``begin_episode``."""
+
+    def __init__(self, log: LogWriter, meta: EpisodeMeta, clock0: int) -> None:
+        self._log = log
+        self.meta = meta
+        self._clock0 = clock0
+        self._last_step = -1
+        self.frames = 0
+        self._done = False
+        self._n = int(meta.n_pursuers)
+        self._m = int(meta.n_evaders)
+        self._id = int(meta.episode_id)
+
+    def write_step(
+        self,
+        frame: StepFrame,
+        q_values: np.ndarray | None = None,
+        attention: np.ndarray | None = None,
+        feature: np.ndarray | None = None,
+    ) -> None:
+        """Record one frame (step 0 is the reset state) and the policy's optional outputs:
+        ``q_values`` (N, 3), ``attention`` W_g (N, M), ``feature`` F (D,)."""
+        if self._done:
+            raise LogError(f"episode {self._id} has already ended")
+        step = int(frame.step)
+        if step <= self._last_step:
+            raise LogError(f"episode {self._id}: step {step} after step {self._last_step}")
+        n, m = self._n, self._m
+        if frame.pursuer_lane.shape != (n,) or frame.evader_lane.shape != (m,):
+            raise LogError(
+                f"episode {self._id}: frame has {frame.pursuer_lane.shape[0]} pursuers and "
+                f"{frame.evader_lane.shape[0]} evaders, meta says {n} and {m}"
+            )
+        pxy = np.asarray(frame.pursuer_xy, np.float32)
+        exy = np.asarray(frame.evader_xy, np.float32)
+        p = MESSAGES["Pursuers"](
+            lane=frame.pursuer_lane.tolist(),
+            pos=frame.pursuer_pos.tolist(),
+            x=pxy[:, 0].tolist(),
+            y=pxy[:, 1].tolist(),
+            speed=frame.pursuer_speed.tolist(),
+            angle=frame.pursuer_angle.tolist(),
+            action=frame.pursuer_action.tolist(),
+            reward=frame.pursuer_reward.tolist(),
+            target=frame.pursuer_target.tolist(),
+            distance=frame.pursuer_distance.tolist(),
+        )
+        e = MESSAGES["Evaders"](
+            lane=frame.evader_lane.tolist(),
+            pos=frame.evader_pos.tolist(),
+            x=exy[:, 0].tolist(),
+            y=exy[:, 1].tolist(),
+            speed=frame.evader_speed.tolist(),
+            angle=frame.evader_angle.tolist(),
+            captured=frame.evader_captured.tolist(),
+        )
+        msg = MESSAGES["Step"](
+            episode_id=self._id,
+            step=step,
+            sim_time=float(frame.sim_time),
+            pursuers=p,
+            evaders=e,
+            bv=frame.bv.tolist(),
+            captures=_capture_msgs(frame.captures),
+            teleports=int(frame.teleports),
+            agent_teleports=int(frame.agent_teleports),
+            terminated=bool(frame.terminated),
+            truncated=bool(frame.truncated),
+        )
+        clock = self._clock0 + step
+        log = self._log
+        log._write("/episode/step", msg, clock)
+        if frame.background_xy is not None:
+            bxy = np.asarray(frame.background_xy, np.float32).reshape(-1, 2)
+            bg = MESSAGES["Background"](
+                episode_id=self._id, step=step, x=bxy[:, 0].tolist(), y=bxy[:, 1].tolist()
+            )
+            log._write("/episode/background", bg, clock)
+        if q_values is not None or attention is not None or feature is not None:
+            pol = MESSAGES["PolicyOutput"](episode_id=self._id, step=step)
+            if q_values is not None:
+                q = np.asarray(q_values, np.float32)
+                if q.ndim != 2 or q.shape[0] != n:
+                    raise LogError(f"episode {self._id}: q_values shape {q.shape}, want ({n}, A)")
+                pol.q_values.extend(q.ravel().tolist())
+                pol.q_columns = q.shape[1]
+            if attention is not None:
+                a = np.asarray(attention, np.float32)
+                if a.shape != (n, m):
+                    raise LogError(f"episode {self._id}: attention shape {a.shape}, want {(n, m)}")
+                pol.attention.extend(a.ravel().tolist())
+                pol.attention_columns = m
+            if feature is not None:
+                pol.feature.extend(np.asarray(feature, np.float32).ravel().tolist())
+            log._write("/episode/policy", pol, clock)
+        self._last_step = step
+        self.frames += 1
+
+    def end(self, summary: EpisodeSummary) -> None:
+        """Write the summary; the episode is durable on disk when this returns."""
+        if self._done:
+            raise LogError(f"episode {self._id} has already ended")
+        last = self._clock0 + max(self._last_step, 0)
+        msg = MESSAGES["EpisodeSummary"](
+            episode_id=self._id,
+            steps=int(summary.steps),
+            success=bool(summary.success),
+            captures=_capture_msgs(summary.captures),
+            reward_per_agent=np.asarray(summary.reward_per_agent, np.float32).ravel().tolist(),
+            teleports=int(summary.teleports),
+            agent_teleports=int(summary.agent_teleports),
+            wall_time_s=float(summary.wall_time_s) if self._log.wall_times else 0.0,
+        )
+        self._log._write("/episode/summary", msg, last)
+        self._done = True
+        self._log._episode_done(self, last)
+        self._log.flush()
+
+    def abort(self, reason: str = "aborted") -> None:
+        """Mark the episode as partial (it is then skipped by readers and named as dropped)."""
+        if self._done:
+            return
+        last = self._clock0 + max(self._last_step, 0)
+        msg = MESSAGES["EpisodeAborted"](
+            episode_id=self._id, frames_written=self.frames, reason=reason
+        )
+        self._log._write("/episode/aborted", msg, last)
+        self._done = True
+        self._log._episode_done(self, last)
+        self._log.flush()
+
+
+def map_sha256(net_xml: bytes) -> str:
+    return hashlib.sha256(net_xml).hexdigest()
+
+
+class RunWriter:
+    """A run folder: ``manifest.json`` plus rotated ``part-NNNNN.mcap`` files.
+
+    ``manifest`` is stored as given, with ``schema_version`` and ``format`` added. The
+    folder must not already hold a run (nothing recorded is ever overwritten).
+    See the module docstring for the rotation rule and crash safety.
+    """
+
+    def __init__(
+        self,
+        run_dir: str | Path,
+        *,
+        manifest: Mapping[str, Any],
+        net_xml: bytes | str | Path | None = None,
+        rotate_bytes: int = DEFAULT_ROTATE_BYTES,
+        rotate_on_epoch: bool = False,
+        chunk_size: int = DEFAULT_CHUNK_BYTES,
+        fsync: bool = True,
+        wall_times: bool = True,
+    ) -> None:
+        self.run_dir = Path(run_dir)
+        if self.run_dir.exists():
+            if not self.run_dir.is_dir():
+                raise LogError(f"{self.run_dir}: exists and is not a folder")
+            if (self.run_dir / "manifest.json").exists() or any(self.run_dir.glob("*.mcap")):
+                raise LogError(f"{self.run_dir}: already holds a recorded run; pick a new folder")
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._net = _net_bytes(net_xml)
+        self.manifest = dict(manifest)
+        self.manifest.setdefault("format", "pepcrl-log")
+        self.manifest["schema_version"] = SCHEMA_VERSION
+        if self._net is not None:
+            self.manifest.setdefault("map_sha256", map_sha256(self._net))
+        self.run_id = str(self.manifest.get("run_id") or self.run_dir.name)
+        self.manifest.setdefault("run_id", self.run_id)
+        tmp = self.run_dir / "manifest.json.tmp"
+        tmp.write_text(json.dumps(self.manifest, indent=2, sort_keys=True, default=_json_default))
+        os.replace(tmp, self.run_dir / "manifest.json")
+        self.rotate_bytes = rotate_bytes
+        self.rotate_on_epoch = rotate_on_epoch
+        self._chunk_size = chunk_size
+        self._fsync = fsync
+        self._wall_times = wall_times
+        self._part = -1
+        self._file: IO[bytes] | None = None
+        self._log: LogWriter | None = None
+        self._clock = 0
+        self.files: list[Path] = []
+        self._closed = False
+
+    # -- files -------------------------------------------------------------------------
+    def _open_next(self) -> LogWriter:
+        self._close_file("rotated")
+        self._part += 1
+        path = self.run_dir / f"part-{self._part:05d}.mcap"
+        self._file = open(path, "xb")  # noqa: SIM115 - closed in _close_file
+        self.files.append(path)
+        self._log = LogWriter(
+            self._file,
+            net_xml=self._net,
+            run_id=self.run_id,
+            part=self._part,
+            clock=self._clock,
+            chunk_size=self._chunk_size,
+            fsync=self._fsync,
+            wall_times=self._wall_times,
+        )
+        log.debug("recording to %s", path)
+        return self._log
+
+    def _close_file(self, reason: str) -> None:
+        if self._log is not None:
+            self._log.close(reason)
+            self._clock = self._log.clock
+            self._log = None
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def _current(self) -> LogWriter:
+        if self._closed:
+            raise LogError(f"{self.run_dir}: run writer is closed")
+        return self._log if self._log is not None else self._open_next()
+
+    # -- API ---------------------------------------------------------------------------
+    def begin_episode(self, meta: EpisodeMeta | Mapping[str, Any] | Any) -> EpisodeWriter:
+        m = coerce_meta(meta)
+        cur = self._current()
+        if cur.episodes_ended > 0 and (
+            cur.tell() >= self.rotate_bytes
+            or (self.rotate_on_epoch and cur.epochs and m.epoch not in cur.epochs)
+        ):
+            cur = self._open_next()
+        return cur.begin_episode(m)
+
+    def write_update(self, **kwargs: Any) -> None:
+        """See :meth:`LogWriter.write_update`."""
+        self._current().write_update(**kwargs)
+
+    def write_pn_update(self, **kwargs: Any) -> None:
+        """See :meth:`LogWriter.write_pn_update`."""
+        self._current().write_pn_update(**kwargs)
+
+    def write_checkpoint(self, **kwargs: Any) -> None:
+        """See :meth:`LogWriter.write_checkpoint`."""
+        self._current().write_checkpoint(**kwargs)
+
+    def flush(self) -> None:
+        """Make everything written so far durable (closes the current chunk)."""
+        if self._log is not None:
+            self._log.flush()
+
+    def close(self, reason: str = "closed") -> None:
+        """Abort an open episode with ``reason`` and finish the current file."""
+        if self._closed:
+            return
+        self._close_file(reason)
+        self._closed = True
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close("closed" if exc_type is None else f"interrupted: {exc_type.__name__}")
+
+
+__all__ = [
+    "Capture",
+    "EpisodeKind",
+    "EpisodeMeta",
+    "EpisodeWriter",
+    "LogWriter",
+    "RunWriter",
+    "coerce_meta",
+    "map_sha256",
+]
