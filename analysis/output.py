@@ -26,7 +26,7 @@ HEADERS = {
     "value": "ours",
     "ci_low": "95% CI low",
     "ci_high": "95% CI high",
-    "n": "episodes",
+    "n": "n",
     "paper": "paper",
 }
 
@@ -46,12 +46,16 @@ def _rows(table: pl.DataFrame) -> tuple[list[str], list[list[str]]]:
 
 
 def to_rich(table: pl.DataFrame, title: str = "Table III metrics") -> Table:
+    """The terminal table: the 95 % CI bounds share one column; cells fold, never elide."""
     headers, rows = _rows(table)
+    lo, hi = headers.index(HEADERS["ci_low"]), headers.index(HEADERS["ci_high"])
     out = Table(title=title)
-    for h in headers:
-        out.add_column(h, justify="left" if h in ("algo", "map", "scenario", "metric") else "right")
+    shown = headers[:lo] + ["95% CI"] + headers[hi + 1 :]
+    for h in shown:
+        left = h in ("algo", "map", "scenario", "metric")
+        out.add_column(h, justify="left" if left else "right", overflow="fold")
     for row in rows:
-        out.add_row(*row)
+        out.add_row(*row[:lo], f"[{row[lo]}, {row[hi]}]", *row[hi + 1 :])
     return out
 
 

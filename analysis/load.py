@@ -1,0 +1,161 @@
+"""Episode tables from recorded runs, through ``recorders``' reader, with a Parquet cache.
+
+:func:`load_episodes` turns run folders and ``.mcap`` files into one lazy episode
+table: the reader's ``episodes_frame`` columns plus ``step_limit`` (the episode's own
+``SimConfig.max_steps`` from its recorded sim config, else the run manifest's
+``max_steps``, else 800).
+
+Cache
+-----
+One Parquet file per log file, under ``cache_dir`` (default ``$PEPCRL_CACHE`` or
+``~/.cache/pepcrl-tools/episodes``), named by the file's *cache key*: the sha256 of
+the file size, its first MiB and its last MiB (the whole file when it is under 2 MiB),
+and the reader's schema version and this cache's format version. Logs are append-only,
+so a file that grows or is rewritten gets a new key; a change in the middle of a
+file over 2 MiB that keeps its size would not, which no recorder does. Files the reader
+reports problems for (partial episodes, a cut end) are never cached, so their warning
+comes back every time; a damaged file is skipped and named. On a hit the log is not
+opened at all: the table is ``scan_parquet`` over the cached files, so filters and
+column selections reach the Parquet reader and nothing is loaded until collected.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from recorders import LogError, episodes_frame, open_run
+from recorders.schema import SCHEMA_VERSION
+
+log = logging.getLogger(__name__)
+
+CACHE_FORMAT = "1"
+"""Bumped whenever the cached table's columns or their meaning change."""
+_EDGE = 1 << 20
+DEFAULT_STEP_LIMIT = 800
+
+
+def default_cache_dir() -> Path:
+    env = os.environ.get("PEPCRL_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "pepcrl-tools" / "episodes"
+
+
+def cache_key(path: Path) -> str:
+    """sha256 over size, first and last MiB, schema and cache format (see module doc)."""
+    h = hashlib.sha256()
+    size = path.stat().st_size
+    h.update(f"pepcrl-episodes {CACHE_FORMAT} {SCHEMA_VERSION} {size}\n".encode())
+    with path.open("rb") as f:
+        if size <= 2 * _EDGE:
+            h.update(f.read())
+        else:
+            h.update(f.read(_EDGE))
+            f.seek(size - _EDGE)
+            h.update(f.read(_EDGE))
+    return h.hexdigest()
+
+
+@dataclass
+class Loaded:
+    """The episode table of a set of runs, and what the reader could not use."""
+
+    episodes: pl.LazyFrame
+    problems: list[str] = field(default_factory=list)
+    files: list[Path] = field(default_factory=list)
+    cache_hits: int = 0
+
+
+def log_files(paths: Iterable[str | Path]) -> Iterator[Path]:
+    """The ``.mcap`` files of runs: a file as is, a run folder's files, or the runs one
+    level below a folder that holds run folders."""
+    for p in map(Path, paths):
+        if p.is_file():
+            yield p
+            continue
+        if not p.is_dir():
+            raise LogError(f"{p}: no such file or folder")
+        own = sorted(p.glob("*.mcap"))
+        if own or (p / "manifest.json").exists():
+            yield from own
+            continue
+        subs = sorted(d for d in p.iterdir() if d.is_dir() and any(d.glob("*.mcap")))
+        if not subs:
+            raise LogError(f"{p}: not a run folder (no manifest.json and no .mcap files)")
+        for d in subs:
+            yield from sorted(d.glob("*.mcap"))
+
+
+def _find_max_steps(obj: Any) -> int | None:
+    if isinstance(obj, dict):
+        if isinstance(obj.get("max_steps"), int):
+            return int(obj["max_steps"])
+        for v in obj.values():
+            found = _find_max_steps(v)
+            if found is not None:
+                return found
+    return None
+
+
+def _file_table(path: Path) -> tuple[pl.DataFrame | None, list[str]]:
+    """The episode rows of one log file with ``step_limit``, and the reader's problems."""
+    try:
+        run = open_run(path)
+    except LogError as exc:
+        return None, [str(exc)]
+    manifest_limit = _find_max_steps(run.manifest)
+    limits = {
+        e.episode_id: _find_max_steps(e.sim_config) or manifest_limit or DEFAULT_STEP_LIMIT
+        for e in run.episodes
+    }
+    rows = episodes_frame([path]).collect()
+    rows = rows.with_columns(
+        step_limit=pl.col("episode_id").replace_strict(limits, default=DEFAULT_STEP_LIMIT,
+                                                       return_dtype=pl.Int64),
+        file=pl.lit(str(path)),
+    )
+    return rows, list(run.problems)
+
+
+def load_episodes(
+    paths: Iterable[str | Path], *, cache_dir: Path | None = None, use_cache: bool = True
+) -> Loaded:
+    """One lazy episode table over every complete episode of ``paths``."""
+    cache = cache_dir or default_cache_dir()
+    files = list(dict.fromkeys(f.resolve() for f in log_files(paths)))
+    problems: list[str] = []
+    cached: list[pl.LazyFrame] = []
+    fresh: list[pl.DataFrame] = []
+    hits = 0
+    for f in files:
+        key = cache_key(f) if use_cache else ""
+        entry = cache / f"{key}.parquet"
+        if use_cache and entry.is_file():
+            hits += 1
+            cached.append(pl.scan_parquet(entry).with_columns(file=pl.lit(str(f))))
+            continue
+        table, probs = _file_table(f)
+        problems += probs
+        if table is None:
+            continue
+        if use_cache and not probs:
+            cache.mkdir(parents=True, exist_ok=True)
+            tmp = entry.with_suffix(f".{os.getpid()}.tmp")
+            table.write_parquet(tmp)
+            os.replace(tmp, entry)
+            cached.append(pl.scan_parquet(entry).with_columns(file=pl.lit(str(f))))
+        else:
+            fresh.append(table)
+    parts = cached + [t.lazy() for t in fresh]
+    if parts:
+        frame = pl.concat(parts, how="vertical_relaxed")
+    else:
+        frame = episodes_frame([]).with_columns(step_limit=pl.lit(None, dtype=pl.Int64))
+    log.debug("%d log files, %d from cache", len(files), hits)
+    return Loaded(episodes=frame, problems=problems, files=files, cache_hits=hits)

@@ -1,0 +1,100 @@
+"""``pepcrl-tools report``: the paper's Table III metrics (and plots) from recorded runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+import typer
+
+from pepcrl_tools.cli.common import UserError, cli_errors, console, err_console
+
+FormatName = Literal["table", "md", "csv", "parquet"]
+KindName = Literal["eval", "test", "train"]
+
+
+@cli_errors
+def report(
+    runs: Annotated[
+        list[Path],
+        typer.Argument(help="Run folders, .mcap files, or folders of run folders.", exists=True),
+    ],
+    format: Annotated[
+        str, typer.Option("--format", "-f", help="table (terminal), md, csv or parquet.")
+    ] = "table",
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Write report.{md,csv,parquet} here (parquet needs it)."),
+    ] = None,
+    plots: Annotated[
+        Path | None,
+        typer.Option(help="Write PNG plots here: training curves, PN loss, case study, congestion."),
+    ] = None,
+    paper: Annotated[
+        bool, typer.Option("--paper", help="Put the paper's Table III figures beside ours.")
+    ] = False,
+    kind: Annotated[
+        str,
+        typer.Option(help="Episodes to report: eval (default), test or train."),
+    ] = "eval",
+    episode: Annotated[
+        str | None,
+        typer.Option(help="Case-study episode for --plots, as RUN_ID:EPISODE_ID or EPISODE_ID."),
+    ] = None,
+    congestion_episodes: Annotated[
+        int, typer.Option(help="Episodes per algorithm for the congestion statistic.", min=1)
+    ] = 20,
+    cache: Annotated[
+        Path | None,
+        typer.Option(help="Parquet cache folder (default $PEPCRL_CACHE or ~/.cache/pepcrl-tools)."),
+    ] = None,
+    no_cache: Annotated[bool, typer.Option("--no-cache", help="Read every log afresh.")] = False,
+) -> None:
+    """Table III metrics (AR, SDR, ATS, SDTS, SR with 95 % CIs and episode counts) by
+    algorithm x map x scenario, from the runs' evaluation episodes."""
+    from analysis import output
+    from analysis import report as rep
+
+    if format not in ("table", "md", "csv", "parquet"):
+        raise UserError(f"--format {format!r}: expected table, md, csv or parquet")
+    if kind not in ("eval", "test", "train"):
+        raise UserError(f"--kind {kind!r}: expected eval, test or train")
+    if format == "parquet" and out is None:
+        raise UserError("--format parquet writes a file: give --out DIR")
+    try:
+        result = rep.build(runs, kind=kind, paper=paper, cache_dir=cache,  # type: ignore[arg-type]
+                           use_cache=not no_cache)
+    except rep.NoEpisodes as exc:
+        raise UserError(str(exc)) from None
+    for problem in result.loaded.problems:
+        err_console.print(f"[yellow]warning:[/] {problem}", highlight=False, markup=True,
+                          soft_wrap=True)
+    table = result.table
+    if format == "table":
+        console.print(output.to_rich(table, title=f"Table III metrics ({kind} episodes)"))
+        if out is not None:
+            for fmt in ("md", "csv", "parquet"):
+                output.write(table, fmt, out)  # type: ignore[arg-type]
+            console.print(f"wrote report.md, report.csv, report.parquet to {out}")
+    elif out is not None:
+        path = output.write(table, format, out)  # type: ignore[arg-type]
+        console.print(f"wrote {path}")
+    elif format == "md":
+        console.print(output.to_markdown(table), markup=False, highlight=False, soft_wrap=True,
+                      end="")
+    else:
+        console.print(output.to_csv(table), markup=False, highlight=False, soft_wrap=True, end="")
+    if plots is not None:
+        try:
+            written = rep.write_plots(result, plots, episode=episode,
+                                      congestion_episodes=congestion_episodes)
+        except rep.NoEpisodes as exc:
+            raise UserError(str(exc)) from None
+        for note in result.notes:
+            err_console.print(f"note: {note}", highlight=False, soft_wrap=True)
+        for path in written:
+            console.print(f"wrote {path}", highlight=False)
+
+
+__all__ = ["report"]
+_ = typer
