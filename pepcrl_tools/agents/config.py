@@ -1,0 +1,185 @@
+"""Frozen, keyword-only configuration of PEPCRL-MVP's learning parts (paper §III-IV, Table II).
+
+One dataclass per concern: the progression-cognition network (:class:`CognitionConfig`),
+the DQN path planners (:class:`DQNConfig`), the prioritization network and the
+prioritized sampling (:class:`PNConfig`), and the training loop of Algorithm 2
+(:class:`TrainConfig`). Table II's values are the defaults; settings the paper leaves
+open are fields with a documented default. ``to_dict``/``from_dict`` round-trip through
+plain JSON types so every log and checkpoint can store them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal, TypeVar
+
+from pepcrl_tools.sim.config import ConfigError
+
+Algo = Literal["pepcrl", "a-mvp", "b-mvp"]
+ALGOS: tuple[Algo, ...] = ("pepcrl", "a-mvp", "b-mvp")
+
+_C = TypeVar("_C")
+
+
+class _Serializable:
+    """``to_dict``/``from_dict`` for flat frozen dataclasses (tuples become lists in JSON)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    @classmethod
+    def from_dict(cls: type[_C], data: dict[str, Any]) -> _C:
+        kwargs: dict[str, Any] = {}
+        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+            if f.name not in data:
+                continue
+            v = data[f.name]
+            kwargs[f.name] = tuple(v) if isinstance(v, list) else v
+        return cls(**kwargs)
+
+
+@dataclass(frozen=True, kw_only=True)
+class CognitionConfig(_Serializable):
+    """The attention-based progression cognition module (§IV-A)."""
+
+    conv_channels: tuple[int, ...] = (8, 16)
+    """Output channels of the convolutional layers over RT (kernel 3, stride 2 each)."""
+    conv_pool: int = 4
+    """Side of the adaptive average pool after the convolutions (pool x pool cells)."""
+    feature_hidden: int = 64
+    """Hidden width of the fully connected layers that combine the RT code with BV_t."""
+    feature_dim: int = 32
+    """Size of the urban traffic feature F."""
+    bv_scale: float = 10.0
+    """BV_t is divided by this before the FC layers (background vehicles per lane)."""
+    n_heads: int = 4
+    """h: attention heads."""
+    key_dim: int = 16
+    """d_K: per-head size of the query and key projections."""
+    train_cognition: bool = True
+    """Train F and W_g end to end through the agents' TD losses (the paper does not say
+    how the module is trained); False keeps it at its seeded initialisation."""
+    lr: float = 1e-4
+    """Adam learning rate of the cognition module (α of Table II by default)."""
+
+    def __post_init__(self) -> None:
+        if self.n_heads < 1 or self.key_dim < 1 or self.feature_dim < 1:
+            raise ConfigError("cognition: n_heads, key_dim and feature_dim must be >= 1")
+        if not self.conv_channels:
+            raise ConfigError("cognition: conv_channels needs at least one layer")
+
+
+@dataclass(frozen=True, kw_only=True)
+class DQNConfig(_Serializable):
+    """Each pursuer's DQN path planner (§IV-B, eq. 16-19, Table II)."""
+
+    lr: float = 1e-4
+    """α: Adam learning rate (Table II)."""
+    gamma: float = 0.9
+    """γ: discount factor (Table II)."""
+    tau: float = 0.001
+    """τ: soft target update rate, θ' <- τθ + (1-τ)θ' after every gradient step (eq. 19)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the Q-network (ReLU between layers, plain linear Q head)."""
+    batch_size: int = 64
+    """Transitions per gradient step and agent."""
+    eps_start: float = 1.0
+    """ε of ε-greedy exploration at epoch 0."""
+    eps_end: float = 0.05
+    """ε after the decay."""
+    eps_decay_epochs: int = 100
+    """Epochs over which ε falls linearly from eps_start to eps_end."""
+    grad_clip: float | None = 10.0
+    """Max global gradient norm per agent (None: no clipping); the paper is silent."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.gamma < 1.0:
+            raise ConfigError("dqn: gamma must lie in [0, 1)")
+        if not 0.0 < self.tau <= 1.0:
+            raise ConfigError("dqn: tau must lie in (0, 1]")
+        if self.batch_size < 1:
+            raise ConfigError("dqn: batch_size must be >= 1")
+
+    def epsilon(self, epoch: int) -> float:
+        """ε at an epoch: linear from eps_start to eps_end over eps_decay_epochs."""
+        if self.eps_decay_epochs <= 0:
+            return self.eps_end
+        frac = min(1.0, max(0.0, epoch / self.eps_decay_epochs))
+        return self.eps_start + frac * (self.eps_end - self.eps_start)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PNConfig(_Serializable):
+    """The prioritization network and prioritized sampling (§III-B/C, eq. 6-10, Table II)."""
+
+    beta0: float = 0.01
+    """β0: the priority exponent at the first epoch, annealed linearly to 1 (eq. 9)."""
+    lam: float = 0.5
+    """λ: exponent of the importance-sampling weights (eq. 10)."""
+    zeta: float = 1e-3
+    """ζ: added to the min-max normalised priorities so none is zero (eq. 8)."""
+    k: int = 5
+    """k: epochs whose mean test reward is the base of the reward change Δr."""
+    lr: float = 1e-3
+    """Adam learning rate of the PN."""
+    personal_set_size: int = 8
+    """Entries of G drawn (with replacement, by P_n) into agent n's personalized set."""
+    hidden: int = 64
+    """Width of the PN's transition encoder and head."""
+    embed_dim: int = 32
+    """Size of the experience code and of the parameter code."""
+    theta_proj_dim: int = 64
+    """Rows of the fixed random projection applied to the flattened θ_n."""
+    reward_scale: float = 0.01
+    """Rewards are multiplied by this in the PN's transition features."""
+    target_scale: float = 1.0
+    """Δr is multiplied by this before the regression of eq. 7 (and scores divided back)."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.beta0 <= 1.0:
+            raise ConfigError("pn: beta0 must lie in (0, 1]")
+        if self.zeta <= 0.0:
+            raise ConfigError("pn: zeta must be > 0")
+        if self.k < 1 or self.personal_set_size < 1:
+            raise ConfigError("pn: k and personal_set_size must be >= 1")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig(_Serializable):
+    """Algorithm 2: the online training loop."""
+
+    algo: Algo = "pepcrl"
+    """'pepcrl' (the method), 'a-mvp' (no PN: uniform sampling, IS weights 1) or
+    'b-mvp' (no attention: nearest-evader targets, W_g a one-hot of that target)."""
+    epochs: int = 200
+    """max_epoch of Algorithm 2."""
+    episodes_per_epoch: int = 1
+    """Test episodes run per epoch (ε-greedy); Algorithm 2 runs one. Their experience
+    enters G and their per-step reward is r_n of Δr."""
+    max_cap: int = 60
+    """max_cap: capacity of the global buffer G in experiences (one agent, one episode)."""
+    updates_per_epoch: int = 50
+    """Gradient steps per agent in each call of Algorithm 1."""
+    eval_every: int = 0
+    """Run greedy evaluation episodes every this many epochs (0: never); they never enter G."""
+    eval_episodes: int = 0
+    """Greedy evaluation episodes per evaluation."""
+    checkpoint_every: int = 0
+    """Save a checkpoint set every this many epochs (0: only after the last epoch)."""
+    seed: int = 0
+    """Master seed: networks, ε-greedy RNGs, sampling and episode seeds derive from it."""
+    deterministic: bool = True
+    """Call torch.use_deterministic_algorithms(True) for the run."""
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ConfigError(f"unknown algorithm {self.algo!r}: expected one of {', '.join(ALGOS)}")
+        if self.epochs < 1 or self.episodes_per_epoch < 1:
+            raise ConfigError("train: epochs and episodes_per_epoch must be >= 1")
+        if self.max_cap < 1:
+            raise ConfigError("train: max_cap must be >= 1")

@@ -1,0 +1,228 @@
+"""Torch networks of PEPCRL-MVP: progression cognition (§IV-A), stacked per-agent DQNs
+(§IV-B), and the state assembly s_t^n = [loc_n, loc_target, F, W_g^n].
+
+Every parameter is initialised from an explicit ``torch.Generator`` so the same seed
+gives the same bytes. Tensor names carry their shape: ``B`` batch, ``N`` pursuers,
+``M`` evaders, ``L`` lanes, ``A`` actions, ``D`` feature, ``S`` state, ``P`` parameters.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from pepcrl_tools.agents.config import CognitionConfig
+
+N_ACTIONS = 3
+
+
+def seeded_init_(module: nn.Module, generator: torch.Generator) -> None:
+    """Re-draw every parameter as U(-1/sqrt(fan_in), 1/sqrt(fan_in)) from ``generator``.
+
+    Weights of ``Linear``/``Conv2d`` use their fan-in; a bias uses its layer's fan-in.
+    """
+    with torch.no_grad():
+        for sub in module.modules():
+            if isinstance(sub, (nn.Linear, nn.Conv2d)):
+                fan_in = sub.weight[0].numel()
+                bound = 1.0 / math.sqrt(max(1, fan_in))
+                sub.weight.uniform_(-bound, bound, generator=generator)
+                if sub.bias is not None:
+                    sub.bias.uniform_(-bound, bound, generator=generator)
+
+
+class CognitionNet(nn.Module):
+    """Attention-based progression cognition: F from RT and BV_t, W_g from loc and F.
+
+    * a CNN over RT (1 x L x L) -> adaptive pool -> code of RT;
+    * FC over [code of RT, BV_t / bv_scale] -> F (D,);
+    * per head i: W_i = Softmax(Q_i K_i^T / sqrt(d_K)) with Q = [loc_n, F] (N rows) and
+      K = [loc_m, F] (M rows); W_g = ψ(Concat(W_1..W_h)), ψ linear from h·M to M.
+    Captured evaders get no attention: their logits are masked before each softmax.
+    """
+
+    def __init__(
+        self,
+        *,
+        n_lanes: int,
+        loc_dim: int,
+        n_evaders: int,
+        cfg: CognitionConfig,
+        generator: torch.Generator,
+    ) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.n_lanes = n_lanes
+        self.loc_dim = loc_dim
+        self.n_evaders = n_evaders
+        layers: list[nn.Module] = []
+        c_in = 1
+        for c_out in cfg.conv_channels:
+            layers += [nn.Conv2d(c_in, c_out, kernel_size=3, stride=2, padding=1), nn.ReLU()]
+            c_in = c_out
+        layers.append(nn.AdaptiveAvgPool2d(cfg.conv_pool))
+        self.conv = nn.Sequential(*layers)
+        rt_code = c_in * cfg.conv_pool * cfg.conv_pool
+        self.fc = nn.Sequential(
+            nn.Linear(rt_code + n_lanes, cfg.feature_hidden),
+            nn.ReLU(),
+            nn.Linear(cfg.feature_hidden, cfg.feature_dim),
+        )
+        h, dk = cfg.n_heads, cfg.key_dim
+        self.w_q = nn.Linear(loc_dim + cfg.feature_dim, h * dk)
+        self.w_k = nn.Linear(loc_dim + cfg.feature_dim, h * dk)
+        self.psi = nn.Linear(h * n_evaders, n_evaders)
+        seeded_init_(self, generator)
+
+    def rt_code(self, rt_LL: torch.Tensor) -> torch.Tensor:
+        """(C,): the CNN's code of RT (constant per map; callers may cache it)."""
+        return self.conv(rt_LL[None, None]).flatten()
+
+    def feature(self, rt_code_C: torch.Tensor, bv_BL: torch.Tensor) -> torch.Tensor:
+        """(B, D): the urban traffic feature F."""
+        x = torch.cat([rt_code_C.expand(bv_BL.shape[0], -1), bv_BL / self.cfg.bv_scale], dim=1)
+        return self.fc(x)
+
+    def attention(
+        self,
+        loc_p_BNd: torch.Tensor,
+        loc_e_BMd: torch.Tensor,
+        feature_BD: torch.Tensor,
+        captured_BM: torch.Tensor,
+    ) -> torch.Tensor:
+        """(B, N, M): group attention W_g (ψ's raw output; captured columns are 0)."""
+        b, n, _ = loc_p_BNd.shape
+        m = loc_e_BMd.shape[1]
+        h, dk = self.cfg.n_heads, self.cfg.key_dim
+        f_BND = feature_BD[:, None, :].expand(b, n, -1)
+        f_BMD = feature_BD[:, None, :].expand(b, m, -1)
+        q_BHNK = self.w_q(torch.cat([loc_p_BNd, f_BND], 2)).view(b, n, h, dk).transpose(1, 2)
+        k_BHMK = self.w_k(torch.cat([loc_e_BMd, f_BMD], 2)).view(b, m, h, dk).transpose(1, 2)
+        logits_BHNM = q_BHNK @ k_BHMK.transpose(2, 3) / math.sqrt(dk)
+        free_B11M = ~captured_BM[:, None, None, :]
+        logits_BHNM = logits_BHNM.masked_fill(~free_B11M, float("-inf"))
+        # with every evader captured a row is all -inf: give it zeros instead of NaN
+        any_free_B111 = free_B11M.any(dim=3, keepdim=True)
+        logits_BHNM = torch.where(any_free_B111, logits_BHNM, torch.zeros_like(logits_BHNM))
+        w_BHNM = torch.softmax(logits_BHNM, dim=3)
+        concat_BNX = w_BHNM.permute(0, 2, 1, 3).reshape(b, n, h * m)
+        w_g_BNM = self.psi(concat_BNX)
+        return w_g_BNM.masked_fill(captured_BM[:, None, :], 0.0)
+
+
+def select_targets(w_g_BNM: torch.Tensor, captured_BM: torch.Tensor) -> torch.Tensor:
+    """(B, N) int64: each pursuer's argmax of its W_g row over uncaptured evaders; -1 if none."""
+    masked = w_g_BNM.masked_fill(captured_BM[:, None, :], float("-inf"))
+    tgt = masked.argmax(dim=2)
+    none_left = captured_BM.all(dim=1, keepdim=True).expand_as(tgt)
+    return torch.where(none_left, torch.full_like(tgt, -1), tgt)
+
+
+def one_hot_attention(targets_BN: torch.Tensor, n_evaders: int) -> torch.Tensor:
+    """(B, N, M) float: the b-mvp stand-in for W_g, a one-hot of each pursuer's target."""
+    safe = targets_BN.clamp(min=0)
+    out = torch.nn.functional.one_hot(safe, n_evaders).to(torch.float32)
+    return out * (targets_BN >= 0)[..., None].to(torch.float32)
+
+
+def assemble_states(
+    loc_p_BNd: torch.Tensor,
+    loc_e_BMd: torch.Tensor,
+    feature_BD: torch.Tensor,
+    w_g_BNM: torch.Tensor,
+    targets_BN: torch.Tensor,
+) -> torch.Tensor:
+    """(B, N, S): s^n = [loc_n, loc_target(n), F, W_g^n]; loc_target is 0 with no target."""
+    b, n, d = loc_p_BNd.shape
+    safe_BN = targets_BN.clamp(min=0)
+    loc_t_BNd = torch.gather(loc_e_BMd, 1, safe_BN[..., None].expand(b, n, d))
+    loc_t_BNd = loc_t_BNd * (targets_BN >= 0)[..., None].to(loc_t_BNd.dtype)
+    f_BND = feature_BD[:, None, :].expand(b, n, -1)
+    return torch.cat([loc_p_BNd, loc_t_BNd, f_BND, w_g_BNM], dim=2)
+
+
+def state_dim(loc_dim: int, feature_dim: int, n_evaders: int) -> int:
+    return 2 * loc_dim + feature_dim + n_evaders
+
+
+class StackedQNet(nn.Module):
+    """N independent Q-networks (no parameter sharing) stored stacked, run in one call.
+
+    Layer l of agent n is ``weight_l[n]`` (in, out) and ``bias_l[n]`` (out,). One
+    ``baddbmm`` per layer evaluates all agents at once; :meth:`agent_module` gives
+    agent n's network as a plain ``nn.Sequential`` with the same numbers.
+    The Q head is linear (no softmax).
+    """
+
+    def __init__(
+        self,
+        *,
+        n_agents: int,
+        in_dim: int,
+        hidden: tuple[int, ...],
+        n_actions: int = N_ACTIONS,
+        generator: torch.Generator,
+    ) -> None:
+        super().__init__()
+        self.n_agents = n_agents
+        self.sizes = (in_dim, *hidden, n_actions)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(self.sizes[:-1], self.sizes[1:], strict=True):
+            bound = 1.0 / math.sqrt(fan_in)
+            w = torch.empty(n_agents, fan_in, fan_out).uniform_(-bound, bound, generator=generator)
+            bb = torch.empty(n_agents, 1, fan_out).uniform_(-bound, bound, generator=generator)
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(bb))
+
+    def forward(self, x_NBS: torch.Tensor) -> torch.Tensor:
+        """(N, B, S) -> (N, B, A) Q-values, agent n's rows through agent n's network."""
+        h = x_NBS
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = torch.baddbmm(b, h, w)
+            if i < last:
+                h = torch.relu(h)
+        return h
+
+    @property
+    def params_per_agent(self) -> int:
+        return sum(p[0].numel() for p in self.parameters())
+
+    def flat_params(self) -> torch.Tensor:
+        """(N, P): each agent's parameters θ_n flattened (a detached copy)."""
+        with torch.no_grad():
+            return torch.cat([p.reshape(self.n_agents, -1) for p in self.parameters()], dim=1)
+
+    def agent_module(self, n: int) -> nn.Sequential:
+        """Agent n's network as a standalone ``nn.Sequential`` (copied weights)."""
+        layers: list[nn.Module] = []
+        last = len(self.weights) - 1
+        with torch.no_grad():
+            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+                lin = nn.Linear(w.shape[1], w.shape[2])
+                lin.weight.copy_(w[n].T)
+                lin.bias.copy_(b[n, 0])
+                layers.append(lin)
+                if i < last:
+                    layers.append(nn.ReLU())
+        return nn.Sequential(*layers)
+
+    def agent_state(self, n: int) -> dict[str, torch.Tensor]:
+        """Agent n's slice of every parameter, keyed like ``state_dict``."""
+        return {k: v[n].detach().clone() for k, v in self.state_dict().items()}
+
+    def load_agent_state(self, n: int, state: dict[str, torch.Tensor]) -> None:
+        with torch.no_grad():
+            own = self.state_dict()
+            for k, v in state.items():
+                own[k][n].copy_(v)
+
+
+@torch.no_grad()
+def soft_update_(target: nn.Module, online: nn.Module, tau: float) -> None:
+    """Eq. 19: θ' <- τθ + (1 - τ)θ' for every parameter."""
+    for p_t, p_o in zip(target.parameters(), online.parameters(), strict=True):
+        p_t.mul_(1.0 - tau).add_(p_o, alpha=tau)

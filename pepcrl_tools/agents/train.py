@@ -1,0 +1,301 @@
+"""Algorithm 2: PEPCRL-MVP's online training loop, with recording hooks.
+
+:func:`train` builds a :class:`~pepcrl_tools.agents.pepcrl.PEPCRLLearner` for the
+world an ``env_factory`` returns and, per epoch:
+
+1. if len(G) == max_cap, runs Algorithm 1 (:meth:`PEPCRLLearner.update`);
+2. runs the epoch's test episodes ε-greedily, storing each pursuer's experience in G;
+3. takes the per-step average reward r_n of those episodes;
+4. if len(G) == max_cap and step 1 ran, Δr_n = r_n - r̄_n and the PN is updated (eq. 7);
+5. appends r_n to the k-epoch history that gives r̄_n.
+
+Greedy evaluation episodes (``eval_every``/``eval_episodes``) never enter G.
+A recorder receives every episode, step, update and checkpoint; :class:`NullRecorder`
+is the do-nothing default and documents the hook signatures.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+import numpy as np
+import torch
+
+from pepcrl_tools.agents.buffer import EpisodeArrays
+from pepcrl_tools.agents.checkpoint import CheckpointEntry
+from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
+from pepcrl_tools.agents.encoding import MapEncoding, NetworkLike
+from pepcrl_tools.agents.pepcrl import (
+    Decision,
+    LearnerSpec,
+    PEPCRLLearner,
+    PEPCRLPolicy,
+    PNRecord,
+    UpdateRecord,
+    _seed_for,
+)
+from pepcrl_tools.sim.config import Scenario
+from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
+
+log = logging.getLogger(__name__)
+
+EpisodeKind = Literal["train", "eval"]
+
+
+class PursuitEnv(Protocol):
+    """What the training loop needs of a world (the SUMO world and the fake one)."""
+
+    network: NetworkLike
+    scenario: Scenario
+
+    def reset(self, seed: int) -> StepFrame: ...
+
+    def step(self, actions: np.ndarray, targets: np.ndarray) -> StepFrame: ...
+
+    def summary(self) -> EpisodeSummary: ...
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodeMeta:
+    """Handed to ``on_episode_start``."""
+
+    episode: int
+    """Running episode index of this training run (train and eval together)."""
+    epoch: int
+    kind: EpisodeKind
+    """'train' episodes enter G; 'eval' episodes are greedy and never do."""
+    seed: int
+    """The seed passed to ``env.reset``."""
+    algo: str
+    epsilon: float
+
+
+class Recorder(Protocol):
+    def on_episode_start(self, meta: EpisodeMeta) -> None: ...
+
+    def on_step(self, frame: StepFrame, decision: Decision) -> None: ...
+
+    def on_episode_end(self, summary: EpisodeSummary) -> None: ...
+
+    def on_update(self, record: UpdateRecord) -> None: ...
+
+    def on_pn_update(self, record: PNRecord) -> None: ...
+
+    def on_checkpoint(self, epoch: int, agent: str, sha256: str, path: Path) -> None: ...
+
+
+class NullRecorder:
+    """Records nothing. ``on_step`` gets every frame 0..T with the decision made on it
+    (the decision on the final frame is computed, for its W_g and F, but not applied)."""
+
+    def on_episode_start(self, meta: EpisodeMeta) -> None:
+        pass
+
+    def on_step(self, frame: StepFrame, decision: Decision) -> None:
+        pass
+
+    def on_episode_end(self, summary: EpisodeSummary) -> None:
+        pass
+
+    def on_update(self, record: UpdateRecord) -> None:
+        pass
+
+    def on_pn_update(self, record: PNRecord) -> None:
+        pass
+
+    def on_checkpoint(self, epoch: int, agent: str, sha256: str, path: Path) -> None:
+        pass
+
+
+@dataclass(kw_only=True)
+class EpisodeResult:
+    arrays: EpisodeArrays
+    summary: EpisodeSummary
+    reward_sum: np.ndarray
+    """float64 (N,): each pursuer's summed reward."""
+    steps: int
+
+
+def run_episode(
+    env: PursuitEnv,
+    policy: PEPCRLPolicy,
+    *,
+    seed: int,
+    epsilon: float = 0.0,
+    rngs: Sequence[np.random.Generator] | None = None,
+    recorder: Recorder | None = None,
+) -> EpisodeResult:
+    """One episode; returns its compact arrays (for G) and summary."""
+    rec = recorder or NullRecorder()
+    frame = env.reset(seed)
+    loc_p, loc_e, bv, cap, tgts, acts, rews, terms = [], [], [], [], [], [], [], []
+    while True:
+        decision = policy.act(frame, epsilon=epsilon, rngs=rngs)
+        rec.on_step(frame, decision)
+        lp, le = policy.observe(frame)
+        loc_p.append(lp)
+        loc_e.append(le)
+        bv.append(np.asarray(frame.bv, np.int16))
+        cap.append(np.asarray(frame.evader_captured, bool))
+        tgts.append(decision.targets.astype(np.int16))
+        if frame.terminated or frame.truncated:
+            break
+        frame = env.step(decision.actions, decision.targets)
+        acts.append(decision.actions.astype(np.int8))
+        rews.append(np.asarray(frame.pursuer_reward, np.float32))
+        terms.append(bool(frame.terminated))
+    n = policy.n_pursuers
+    arrays = EpisodeArrays(
+        loc_p=np.stack(loc_p), loc_e=np.stack(loc_e), bv=np.stack(bv), captured=np.stack(cap),
+        targets=np.stack(tgts),
+        actions=np.stack(acts) if acts else np.zeros((0, n), np.int8),
+        rewards=np.stack(rews) if rews else np.zeros((0, n), np.float32),
+        terminated=np.array(terms, dtype=bool),
+    )
+    summary = env.summary()
+    rec.on_episode_end(summary)
+    reward_sum = arrays.rewards.sum(axis=0, dtype=np.float64)
+    return EpisodeResult(arrays=arrays, summary=summary, reward_sum=reward_sum, steps=arrays.n_steps)
+
+
+@dataclass(kw_only=True)
+class TrainResult:
+    learner: PEPCRLLearner
+    epoch_rewards: np.ndarray
+    """float64 (epochs, N): per-step average test reward r_n of each epoch."""
+    updates: list[UpdateRecord] = field(default_factory=list)
+    pn_updates: list[PNRecord] = field(default_factory=list)
+    checkpoints: list[tuple[int, list[CheckpointEntry]]] = field(default_factory=list)
+    eval_summaries: list[tuple[int, list[EpisodeSummary]]] = field(default_factory=list)
+    train_summaries: list[EpisodeSummary] = field(default_factory=list)
+
+
+@contextlib.contextmanager
+def deterministic_torch(enabled: bool) -> Iterator[None]:
+    """``torch.use_deterministic_algorithms(True)`` inside the block, restored after."""
+    before = torch.are_deterministic_algorithms_enabled()
+    if enabled:
+        torch.use_deterministic_algorithms(True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(before)
+
+
+def episode_seed(seed: int, kind: EpisodeKind, epoch: int, index: int) -> int:
+    """The reset seed of an episode, derived from the master seed."""
+    return _seed_for(seed, 7 if kind == "train" else 8, epoch, index)
+
+
+def train(
+    env_factory: Callable[[], PursuitEnv],
+    *,
+    train_cfg: TrainConfig | None = None,
+    dqn_cfg: DQNConfig | None = None,
+    pn_cfg: PNConfig | None = None,
+    cognition_cfg: CognitionConfig | None = None,
+    recorder: Recorder | None = None,
+    checkpoint_dir: Path | None = None,
+    on_epoch: Callable[[int], None] | None = None,
+) -> TrainResult:
+    """Run Algorithm 2 for ``train_cfg.epochs`` epochs (see the module docstring)."""
+    tc = train_cfg or TrainConfig()
+    rec = recorder or NullRecorder()
+    env = env_factory()
+    spec = LearnerSpec(
+        n_pursuers=env.scenario.n_pursuers,
+        n_evaders=env.scenario.n_evaders,
+        cognition=cognition_cfg or CognitionConfig(),
+        dqn=dqn_cfg or DQNConfig(),
+        pn=pn_cfg or PNConfig(),
+        train=tc,
+    )
+    map_enc = MapEncoding.from_network(env.network)
+    with deterministic_torch(tc.deterministic):
+        learner = PEPCRLLearner(spec, map_enc)
+        rngs = learner.explore_rngs()
+        history: list[np.ndarray] = []
+        result = TrainResult(learner=learner, epoch_rewards=np.zeros((tc.epochs, spec.n_pursuers)))
+        episode_counter = 0
+        for epoch in range(tc.epochs):
+            eps = spec.dqn.epsilon(epoch)
+            updated = False
+            if learner.buffer.full:
+                record = learner.update(epoch, epsilon=eps)
+                rec.on_update(record)
+                result.updates.append(record)
+                updated = True
+            reward_sum = np.zeros(spec.n_pursuers)
+            steps = 0
+            for i in range(tc.episodes_per_epoch):
+                seed = episode_seed(tc.seed, "train", epoch, i)
+                rec.on_episode_start(EpisodeMeta(
+                    episode=episode_counter, epoch=epoch, kind="train", seed=seed,
+                    algo=tc.algo, epsilon=eps))
+                episode_counter += 1
+                res = run_episode(env, learner.policy, seed=seed, epsilon=eps, rngs=rngs, recorder=rec)
+                learner.buffer.add_episode(res.arrays)
+                reward_sum += res.reward_sum
+                steps += res.steps
+                result.train_summaries.append(res.summary)
+            r_n = reward_sum / max(1, steps)
+            result.epoch_rewards[epoch] = r_n
+            if learner.buffer.full and updated and learner.uses_pn:
+                recent = history[-spec.pn.k :]
+                base = np.mean(recent, axis=0) if recent else np.zeros(spec.n_pursuers)
+                pn_record = learner.update_pn(r_n, base)
+                if pn_record is not None:
+                    rec.on_pn_update(pn_record)
+                    result.pn_updates.append(pn_record)
+            history.append(r_n)
+            if tc.eval_every > 0 and tc.eval_episodes > 0 and (epoch + 1) % tc.eval_every == 0:
+                sums = []
+                for i in range(tc.eval_episodes):
+                    seed = episode_seed(tc.seed, "eval", epoch, i)
+                    rec.on_episode_start(EpisodeMeta(
+                        episode=episode_counter, epoch=epoch, kind="eval", seed=seed,
+                        algo=tc.algo, epsilon=0.0))
+                    episode_counter += 1
+                    sums.append(run_episode(env, learner.policy, seed=seed, recorder=rec).summary)
+                result.eval_summaries.append((epoch, sums))
+            last = epoch == tc.epochs - 1
+            every = tc.checkpoint_every > 0 and (epoch + 1) % tc.checkpoint_every == 0
+            if checkpoint_dir is not None and (last or every):
+                entries = learner.save_checkpoint(Path(checkpoint_dir), epoch)
+                for agent, sha, path in entries:
+                    rec.on_checkpoint(epoch, agent, sha, path)
+                result.checkpoints.append((epoch, entries))
+            if on_epoch is not None:
+                on_epoch(epoch)
+            log.debug("epoch %d: r=%s |G|=%d", epoch, np.round(r_n, 3), len(learner.buffer))
+    return result
+
+
+def evaluate(
+    env: PursuitEnv,
+    policy: PEPCRLPolicy,
+    *,
+    episodes: int,
+    seed: int,
+    recorder: Recorder | None = None,
+    algo: str = "pepcrl",
+) -> list[EpisodeSummary]:
+    """Greedy episodes (ε = 0) for metric tables; nothing is stored anywhere."""
+    rec = recorder or NullRecorder()
+    out = []
+    for i in range(episodes):
+        s = episode_seed(seed, "eval", -1 % (2**31), i)
+        rec.on_episode_start(EpisodeMeta(episode=i, epoch=-1, kind="eval", seed=s, algo=algo, epsilon=0.0))
+        out.append(run_episode(env, policy, seed=s, recorder=rec).summary)
+    return out
+
+
+__all__: list[Any] = [
+    "EpisodeMeta", "EpisodeResult", "NullRecorder", "PursuitEnv", "Recorder", "TrainResult",
+    "deterministic_torch", "episode_seed", "evaluate", "run_episode", "train",
+]
