@@ -1,0 +1,174 @@
+"""Running episodes: one world, one policy, an optional recorder sink.
+
+Seeds: episode ``k`` of a run with seed ``S`` resets the world and the policy with
+:func:`episode_seed(S, k) <episode_seed>`, so an episode's trajectory depends only on
+``(S, k)`` and not on which worker process ran it or in what order. ``--workers K``
+therefore records the same episodes as one worker.
+
+Workers: each worker process builds its own world (one libsumo per process) and
+returns whole episodes (frames + summary) to the parent, which writes them in
+episode order. A worker's episodes in flight are lost if the parent is killed;
+finished ones are already on disk.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from pepcrl_tools.policy import Decision, Policy
+from pepcrl_tools.sim.config import Scenario, SimConfig
+from pepcrl_tools.sim.network import RoadNetwork
+from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
+
+
+def episode_seed(run_seed: int, episode_id: int) -> int:
+    """The world/policy seed of episode ``episode_id`` in a run seeded ``run_seed``."""
+    return int(np.random.SeedSequence([int(run_seed), int(episode_id)]).generate_state(1)[0])
+
+
+class StepSink(Protocol):
+    def write_step(
+        self,
+        frame: StepFrame,
+        q_values: np.ndarray | None = None,
+        attention: np.ndarray | None = None,
+        feature: np.ndarray | None = None,
+    ) -> None: ...
+
+
+class World(Protocol):
+    def reset(self, seed: int) -> StepFrame: ...
+    def step(self, actions: np.ndarray, targets: np.ndarray) -> StepFrame: ...
+    def summary(self) -> EpisodeSummary: ...
+
+
+def run_episode(
+    world: World,
+    policy: Policy,
+    seed: int,
+    sink: StepSink | None = None,
+    on_step: Callable[[StepFrame, Decision | None], None] | None = None,
+) -> EpisodeSummary:
+    """Play one episode to its end. Frame t is written with the policy outputs that
+    produced it (none for the reset frame)."""
+    t0 = time.perf_counter()
+    frame = world.reset(seed=seed)
+    policy.reset(seed)
+    if sink is not None:
+        sink.write_step(frame)
+    if on_step is not None:
+        on_step(frame, None)
+    while not (frame.terminated or frame.truncated):
+        decision = policy.act(frame)
+        frame = world.step(decision.actions, decision.targets)
+        if sink is not None:
+            sink.write_step(
+                frame,
+                q_values=decision.q_values,
+                attention=decision.attention,
+                feature=decision.feature,
+            )
+        if on_step is not None:
+            on_step(frame, decision)
+    summary = world.summary()
+    summary.wall_time_s = time.perf_counter() - t0
+    return summary
+
+
+@dataclass(frozen=True, kw_only=True)
+class WorldSpec:
+    """Everything a worker process needs to build its own world and policy."""
+
+    net_path: str
+    scenario: Scenario
+    sim: SimConfig
+    n_background: int
+    policy_factory: Callable[[RoadNetwork, Scenario], Policy]
+
+
+@dataclass
+class EpisodeResult:
+    episode_id: int
+    seed: int
+    frames: list[tuple[StepFrame, Decision | None]]
+    summary: EpisodeSummary
+
+
+_worker_state: dict[str, Any] = {}
+
+
+def _worker_init(spec: WorldSpec) -> None:
+    from pepcrl_tools.sim.world import PursuitWorld
+
+    net = RoadNetwork.from_file(spec.net_path)
+    _worker_state["world"] = PursuitWorld(net, spec.scenario, spec.sim, n_background=spec.n_background)
+    _worker_state["policy"] = spec.policy_factory(net, spec.scenario)
+
+
+def _worker_run(job: tuple[int, int]) -> EpisodeResult:
+    episode_id, seed = job
+    frames: list[tuple[StepFrame, Decision | None]] = []
+
+    def keep(frame: StepFrame, decision: Decision | None) -> None:
+        frames.append((frame, decision))
+
+    summary = run_episode(_worker_state["world"], _worker_state["policy"], seed, on_step=keep)
+    return EpisodeResult(episode_id=episode_id, seed=seed, frames=frames, summary=summary)
+
+
+def run_parallel(
+    spec: WorldSpec, jobs: Iterable[tuple[int, int]], workers: int
+) -> Iterator[EpisodeResult]:
+    """Run (episode_id, seed) jobs in ``workers`` processes; yield results in job order."""
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers, initializer=_worker_init, initargs=(spec,)) as pool:
+        yield from pool.imap(_worker_run, list(jobs))
+
+
+def write_result(sink: StepSink, result: EpisodeResult) -> None:
+    for frame, decision in result.frames:
+        if decision is None:
+            sink.write_step(frame)
+        else:
+            sink.write_step(
+                frame,
+                q_values=decision.q_values,
+                attention=decision.attention,
+                feature=decision.feature,
+            )
+
+
+def git_revision(path: Path) -> str | None:
+    """The git commit of the checkout holding ``path``, if any (no subprocess on failure)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(path), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def package_versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out: dict[str, str] = {}
+    for name in ("pepcrl-tools", "eclipse-sumo", "libsumo", "mcap", "numpy", "torch", "polars"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return out
