@@ -41,7 +41,7 @@ from __future__ import annotations
 import logging
 import time
 import uuid
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -777,3 +777,121 @@ def episode_to_rerun(
         rec.disconnect()
     stats.seconds = time.perf_counter() - start
     return stats, rec, url
+
+
+# ------------------------------------------------------------------- from a log
+@dataclass(kw_only=True)
+class RunView:
+    """The outcome of :func:`view_run`: what was shown and how long each part took."""
+
+    info: EpisodeInfo
+    stats: ViewStats
+    load_seconds: float
+    log_seconds: float
+    problems: list[str]
+    available: list[int]
+    url: str | None = None
+    updates: int = 0
+    out: Path | None = None
+    stream: Any = None
+    """The recording stream; keep it alive while serving."""
+
+
+def select_episode(run: Any, episode: int | None) -> Any:
+    """The ref of episode id ``episode`` (default: the first complete one) or a LogError."""
+    from recorders import LogError
+
+    refs = list(run.episodes)
+    if not refs:
+        dropped = f" ({len(run.problems)} problem(s): {run.problems[0]})" if run.problems else ""
+        raise LogError(f"{run.path}: no complete episode to show{dropped}")
+    if episode is None:
+        return refs[0]
+    for ref in refs:
+        if int(ref.episode_id) == int(episode):
+            return ref
+    ids = sorted(int(r.episode_id) for r in refs)
+    shown = _ranges(ids)
+    raise LogError(f"{run.path}: no complete episode {episode} (complete episodes: {shown})")
+
+
+def _ranges(ids: Sequence[int]) -> str:
+    parts: list[str] = []
+    start = prev = None
+    for i in ids:
+        if start is None:
+            start = prev = i
+        elif i == prev + 1:  # type: ignore[operator]
+            prev = i
+        else:
+            parts.append(f"{start}" if start == prev else f"{start}-{prev}")
+            start = prev = i
+    if start is not None:
+        parts.append(f"{start}" if start == prev else f"{start}-{prev}")
+    return ", ".join(parts)
+
+
+def training_updates(run: Any, ref: Any) -> list[Any]:
+    """Learner updates recorded beside a training episode: same file, same epoch."""
+    if str(getattr(ref, "kind", "")) != "train":
+        return []
+    try:
+        records = run.updates()
+    except AttributeError:
+        return []
+    epoch = int(getattr(ref, "epoch", -1))
+    file = getattr(ref, "file", None)
+    out = []
+    for u in records:
+        if file is not None and getattr(u, "file", file) != file:
+            continue
+        if epoch >= 0 and int(getattr(u, "epoch", epoch)) not in (epoch, -1):
+            continue
+        out.append(u)
+    return out
+
+
+def view_run(
+    path: str | Path,
+    *,
+    episode: int | None = None,
+    sink: Sink = "save",
+    out: str | Path | Callable[[EpisodeInfo], Path] | None = None,
+    detail: Detail = "full",
+) -> RunView:
+    """Open a run folder or .mcap file through the reader and show one episode in Rerun.
+
+    ``out`` (for ``sink="save"``) may be a function of the chosen episode's info.
+    """
+    from recorders import LogError, open_run
+
+    t0 = time.perf_counter()
+    run = open_run(path)
+    ref = select_episode(run, episode)
+    net = RoadNetwork.from_bytes(run.network_xml(), name=f"{path}:net.xml")
+    ep = run.load_episode(ref)
+    updates = training_updates(run, ref)
+    load_seconds = time.perf_counter() - t0
+    bv = np.asarray(ep.bv)
+    if bv.ndim != 2 or bv.shape[1] != net.n_lanes:
+        raise LogError(
+            f"{path}: episode {ref.episode_id} has BV for {bv.shape[-1]} lanes "
+            f"but the attached map has {net.n_lanes}"
+        )
+    info = EpisodeInfo.from_ref(ref)
+    target = Path(out(info)) if callable(out) else (Path(out) if out is not None else None)
+    stats, rec, url = episode_to_rerun(
+        net, ep, info, sink=sink, path=target, updates=updates, detail=detail
+    )
+    return RunView(
+        info=info,
+        stats=stats,
+        load_seconds=load_seconds,
+        log_seconds=stats.seconds,
+        problems=list(run.problems),
+        available=[int(r.episode_id) for r in run.episodes],
+        url=url,
+        updates=len(updates),
+        out=target,
+        stream=rec,
+    )

@@ -1,0 +1,201 @@
+"""``bench view``: how long turning one episode into a Rerun recording takes, against
+how long the episode took to simulate.
+
+Without ``--log`` it simulates one greedy episode itself (libsumo, in process),
+records it to a temporary MCAP file, and times the view of that file. With ``--log``
+it views an episode already recorded and takes the simulation time from the
+episode's summary (``wall_time_s``). The target: the view costs under 10 % of the
+simulation.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pepcrl_tools.cli.common import UserError, cli_errors, console
+
+TARGET_RATIO = 0.10
+
+
+@dataclass(kw_only=True)
+class ViewBench:
+    map_name: str
+    scenario: str
+    steps: int
+    n_background_seen: int
+    sim_seconds: float
+    """World stepping plus the policy, as measured here (or the summary's wall time)."""
+    record_seconds: float
+    """Writing the MCAP log (0 when the log was given)."""
+    load_seconds: float
+    """Reading the episode back through the reader."""
+    log_seconds: float
+    """Building and saving the Rerun recording."""
+    rrd_bytes: int
+    sim_source: str
+
+    @property
+    def view_seconds(self) -> float:
+        return self.load_seconds + self.log_seconds
+
+    @property
+    def ratio(self) -> float:
+        return self.view_seconds / self.sim_seconds if self.sim_seconds > 0 else float("inf")
+
+
+def record_episode(
+    out_file: Path,
+    *,
+    map_name: str = "grid3x3",
+    scenario: str = "P8-E5",
+    algo: str = "greedy",
+    seed: int = 0,
+    max_steps: int = 800,
+    n_background: int | None = None,
+    kind: str = "eval",
+) -> tuple[float, float, int]:
+    """Simulate one heuristic episode and write it to ``out_file``.
+
+    Returns (seconds in world + policy, seconds in the writer, steps).
+    """
+    import maps
+    from pepcrl_tools.agents.heuristics import make_heuristic
+    from pepcrl_tools.sim.config import Scenario, SimConfig
+    from pepcrl_tools.sim.network import RoadNetwork
+    from pepcrl_tools.sim.world import PursuitWorld
+    from recorders import LogWriter, map_sha256
+
+    net_file, default_bg, name = maps.resolve(map_name)
+    net_xml = Path(net_file).read_bytes()
+    net = RoadNetwork.from_bytes(net_xml, name=net_file)
+    sc = Scenario.parse(scenario)
+    config = SimConfig(max_steps=max_steps, detail="full")
+    bg = n_background if n_background is not None else default_bg
+    sim = rec = 0.0
+    with PursuitWorld(net, sc, config, n_background=bg) as world, out_file.open("wb") as fh:
+        policy = make_heuristic(algo, net, sc, seed)
+        writer = LogWriter(fh, net_xml=net_xml, run_id=f"bench-{name}")
+        t = time.perf_counter()
+        frame = world.reset(seed)
+        policy.reset(seed)
+        sim += time.perf_counter() - t
+        t = time.perf_counter()
+        ep = writer.begin_episode(
+            {
+                "run_id": f"bench-{name}",
+                "episode_id": 0,
+                "seed": seed,
+                "map_name": name,
+                "map_sha256": map_sha256(net_xml),
+                "scenario": sc,
+                "algo": algo,
+                "kind": kind,
+                "sim_config": config,
+            }
+        )
+        ep.write_step(frame)
+        rec += time.perf_counter() - t
+        while not (frame.terminated or frame.truncated):
+            t = time.perf_counter()
+            decision = policy.act(frame)
+            frame = world.step(decision.actions, decision.targets)
+            sim += time.perf_counter() - t
+            t = time.perf_counter()
+            ep.write_step(
+                frame, q_values=decision.q_values, attention=decision.attention,
+                feature=decision.feature,
+            )
+            rec += time.perf_counter() - t
+        t = time.perf_counter()
+        ep.end(world.summary())
+        writer.close()
+        rec += time.perf_counter() - t
+    return sim, rec, int(frame.step)
+
+
+def run(
+    *,
+    map_name: str = "grid3x3",
+    scenario: str = "P8-E5",
+    seed: int = 0,
+    max_steps: int = 800,
+    log: Path | None = None,
+    episode: int | None = None,
+    keep: Path | None = None,
+) -> ViewBench:
+    """Time ``view`` on one episode (recorded here unless ``log`` is given)."""
+    from analysis.rerun_view import view_run
+    from recorders import open_run
+
+    with tempfile.TemporaryDirectory(prefix="pepcrl-bench-view-") as tmp:
+        record_seconds = 0.0
+        if log is None:
+            log = Path(tmp) / "episode.mcap"
+            sim_seconds, record_seconds, _ = record_episode(
+                log, map_name=map_name, scenario=scenario, seed=seed, max_steps=max_steps
+            )
+            sim_source = "measured here (world + policy)"
+        else:
+            ref = _ref_of(open_run(log), episode)
+            sim_seconds = float(ref.wall_time_s or 0.0)
+            sim_source = "episode summary wall_time_s"
+            if sim_seconds <= 0:
+                raise UserError(f"{log}: episode {ref.episode_id} carries no wall time")
+        out = keep if keep is not None else Path(tmp) / "episode.rrd"
+        result = view_run(log, episode=episode, sink="save", out=out)
+        return ViewBench(
+            map_name=result.info.map_name,
+            scenario=result.info.scenario,
+            steps=result.info.steps,
+            n_background_seen=result.stats.rows.get("vehicles/background", 0),
+            sim_seconds=sim_seconds,
+            record_seconds=record_seconds,
+            load_seconds=result.load_seconds,
+            log_seconds=result.log_seconds,
+            rrd_bytes=out.stat().st_size,
+            sim_source=sim_source,
+        )
+
+
+def _ref_of(run_obj: object, episode: int | None) -> object:
+    from analysis.rerun_view import select_episode
+
+    return select_episode(run_obj, episode)
+
+
+@cli_errors
+def bench_view(
+    map_name: Annotated[str, typer.Option("--map", help="Map name or .net.xml file.")] = "grid3x3",
+    scenario: Annotated[str, typer.Option(help="P<N>-E<M>.")] = "P8-E5",
+    seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
+    max_steps: Annotated[int, typer.Option(help="Truncation step count.")] = 800,
+    log: Annotated[
+        Path | None,
+        typer.Option(exists=True, help="View this recorded run/file instead of simulating."),
+    ] = None,
+    episode: Annotated[int | None, typer.Option(help="Episode id within --log.")] = None,
+    keep: Annotated[Path | None, typer.Option(help="Keep the .rrd here.")] = None,
+) -> None:
+    """Time the Rerun view of one episode against the time it took to simulate."""
+    with console.status("simulating and viewing one episode…" if log is None else "viewing…"):
+        b = run(map_name=map_name, scenario=scenario, seed=seed, max_steps=max_steps, log=log,
+                episode=episode, keep=keep)
+    verdict = "[green]ok[/]" if b.ratio < TARGET_RATIO else "[red]over target[/]"
+    console.print(
+        f"{b.map_name} {b.scenario}, {b.steps} steps, background rows {b.n_background_seen}"
+    )
+    console.print(f"simulation : {b.sim_seconds:8.3f} s  ({b.sim_source})")
+    if b.record_seconds:
+        console.print(f"recording  : {b.record_seconds:8.3f} s  (MCAP writer)")
+    console.print(f"view load  : {b.load_seconds:8.3f} s  (reader)")
+    console.print(f"view build : {b.log_seconds:8.3f} s  (Rerun recording, {b.rrd_bytes / 1e6:.1f} MB)")
+    console.print(
+        f"view total : {b.view_seconds:8.3f} s  = {100 * b.ratio:.1f} % of the simulation "
+        f"(target < {100 * TARGET_RATIO:.0f} %) {verdict}"
+    )

@@ -1,0 +1,104 @@
+"""``pepcrl-tools view``: one recorded episode in Rerun, from the log alone."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from collections.abc import Callable
+from typing import Annotated, Any, Literal, cast
+
+import typer
+
+from pepcrl_tools.cli.common import UserError, cli_errors, console
+
+
+@cli_errors
+def view(
+    path: Annotated[
+        Path,
+        typer.Argument(exists=True, help="A run folder or a single .mcap log file."),
+    ],
+    episode: Annotated[
+        int | None,
+        typer.Option("--episode", "-e", help="Episode id (default: the first complete one)."),
+    ] = None,
+    save: Annotated[
+        Path | None,
+        typer.Option("--save", help="Write the recording, blueprint included, to this .rrd file."),
+    ] = None,
+    spawn: Annotated[bool, typer.Option("--spawn", help="Open it in a new Rerun viewer.")] = False,
+    serve: Annotated[
+        bool, typer.Option("--serve", help="Serve it to a web viewer until Ctrl-C.")
+    ] = False,
+    detail: Annotated[
+        str,
+        typer.Option(help="full: background vehicles too (when recorded); agents: only agents."),
+    ] = "full",
+) -> None:
+    """Turn a recorded episode into a Rerun recording: map, congestion, vehicles, trails,
+    targets, captures, attention W_g, rewards and Q-values, training views.
+
+    Without --save/--spawn/--serve the recording is saved as RUN-epK.rrd in the current
+    folder (open it with `rerun FILE.rrd`).
+    """
+    from analysis.rerun_view import view_run
+
+    chosen = [name for name, on in (("--save", save is not None), ("--spawn", spawn),
+                                    ("--serve", serve)) if on]
+    if len(chosen) > 1:
+        raise UserError(f"choose one of --save, --spawn, --serve (got {' and '.join(chosen)})")
+    if detail not in ("full", "agents"):
+        raise UserError(f"--detail {detail!r}: expected 'full' or 'agents'")
+    sink: Literal["save", "spawn", "serve"] = "spawn" if spawn else "serve" if serve else "save"
+    out: Path | Callable[[Any], Path] | None = None
+    if sink == "save" and save is None:
+        out = lambda info: Path.cwd() / _default_name(path, info.episode_id)  # noqa: E731
+    elif sink == "save" and save is not None:
+        out = save
+        if out.suffix != ".rrd":
+            raise UserError(f"--save {out}: the file name must end in .rrd")
+        if out.exists() and out.is_dir():
+            raise UserError(f"--save {out}: is a folder")
+        if not out.parent.is_dir():
+            raise UserError(f"--save {out}: folder {out.parent} does not exist")
+        if out.resolve() == path.resolve():
+            raise UserError(f"--save {out}: would overwrite the log itself")
+
+    with console.status(f"reading {path} and building the recording…"):
+        result = view_run(
+            path, episode=episode, sink=sink, out=out, detail=cast(Literal["full", "agents"], detail)
+        )
+    info, stats = result.info, result.stats
+    for problem in result.problems:
+        console.print(f"[yellow]note:[/] {problem}", highlight=False)
+    outcome = "success" if info.success else "truncated"
+    console.print(
+        f"episode {info.episode_id}: {info.map_name} {info.scenario} {info.algo}, "
+        f"{stats.rows.get('vehicles/pursuers', 0) - 1} steps, {outcome}"
+        + (f", {result.updates} learner updates" if result.updates else ""),
+        highlight=False,
+    )
+    console.print(
+        f"{len(stats.rows)} entities in {result.load_seconds + result.log_seconds:.2f} s "
+        f"(read {result.load_seconds:.2f} s, build {result.log_seconds:.2f} s)",
+        highlight=False,
+    )
+    if sink == "save":
+        console.print(f"saved {result.out}  (open with: rerun {result.out})", highlight=False)
+    elif sink == "spawn":
+        console.print("sent to a spawned Rerun viewer", highlight=False)
+    else:
+        console.print(f"serving on {result.url}; press Ctrl-C to stop", highlight=False)
+        import rerun as rr
+
+        rr.serve_web_viewer(connect_to=result.url, open_browser=False)
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            console.print("stopped")
+
+
+def _default_name(path: Path, episode: int) -> str:
+    stem = path.name[: -len(".mcap")] if path.name.endswith(".mcap") else path.name
+    return f"{stem or 'run'}-ep{episode}.rrd"
