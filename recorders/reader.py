@@ -19,7 +19,6 @@ import struct
 import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
-from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -269,6 +268,8 @@ class _Walk:
     net_xml: bytes | None = None
     complete: bool = False
     cut_at: int | None = None
+    only: frozenset[str] | None = None
+    """Topics whose messages are delivered (None: all)."""
 
 
 def _walk(
@@ -278,14 +279,16 @@ def _walk(
     *,
     clock_range: tuple[int, int] | None = None,
     stop_after_header: bool = False,
+    only: Iterable[str] | None = None,
 ) -> _Walk:
     """Walk the top-level records of an MCAP file held in ``data``.
 
     Messages go to ``on_message``; chunks outside ``clock_range`` (inclusive, in run
     clock units) are skipped undecompressed. A record that runs past the end of the data
-    sets ``cut_at``; anything malformed raises :class:`_Corrupt`.
+    sets ``cut_at``; anything malformed raises :class:`_Corrupt`. ``only`` limits the
+    messages delivered to those topics.
     """
-    w = _Walk()
+    w = _Walk(only=None if only is None else frozenset(only))
     if data[:8] != MAGIC:
         raise LogError(f"{path}: not an MCAP file (bad magic)")
     buf = memoryview(data)
@@ -368,13 +371,20 @@ def _chunk(
         raise _Corrupt(f"chunk at byte {at} fails its CRC check")
     buf = memoryview(data)
     off, size = 0, len(data)
+    topics, only = w.topics, w.only
+    rec, msg, msg_size = _REC.unpack_from, _MSG.unpack_from, _MSG.size
     while off < size:
-        op, length = _REC.unpack_from(buf, off)
+        op, length = rec(buf, off)
         s, e = off + 9, off + 9 + length
         if e > size:
             raise _Corrupt(f"record overruns the chunk at byte {at}")
         if op == _OP_MESSAGE:
-            _message(w, buf[s:e], on_message)
+            cid, seq, log_time, _pub = msg(buf, s)
+            topic = topics.get(cid)
+            if topic is None:
+                raise _Corrupt(f"message on unknown channel {cid}")
+            if only is None or topic in only:
+                on_message(topic, log_time, seq, buf[s + msg_size : e])
         elif op == _OP_CHANNEL:
             _channel(w, buf[s:e])
         off = e
@@ -391,7 +401,8 @@ def _message(w: _Walk, body: memoryview, on_message: Visitor) -> None:
     topic = w.topics.get(cid)
     if topic is None:
         raise _Corrupt(f"message on unknown channel {cid}")
-    on_message(topic, log_time, seq, body[_MSG.size :])
+    if w.only is None or topic in w.only:
+        on_message(topic, log_time, seq, body[_MSG.size :])
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -542,25 +553,49 @@ def _ref(path: Path, ep: dict[str, Any], summ: Any, clock_end: int) -> EpisodeRe
 # ---------------------------------------------------------------------------------------
 # decoding frames
 # ---------------------------------------------------------------------------------------
-def _cat(rows: list[Any], dtype: Any, width: int) -> np.ndarray:
-    """Stack packed repeated fields of equal length ``width`` into (T, width)."""
-    t = len(rows)
-    out = np.fromiter(chain.from_iterable(rows), dtype=dtype, count=t * width)
-    return out.reshape(t, width)
+def _merged(cls: Any, bodies: list[bytes]) -> Any:
+    """Parse the concatenation of serialized messages: protobuf merges them, appending
+    every repeated field, so one packed array holds a field over all frames."""
+    return cls.FromString(b"".join(bodies))
+
+
+def _rows(ref: EpisodeRef, values: Any, dtype: Any, t1: int, width: int, name: str) -> np.ndarray:
+    """A merged repeated field as (t1, width); a frame of another length is corrupt."""
+    out = np.array(values, dtype=dtype)
+    if out.shape[0] != t1 * width:
+        raise LogError(
+            f"{ref.file}: episode {ref.episode_id}: field {name} has {out.shape[0]} values "
+            f"over {t1} frames, expected {width} per frame"
+        )
+    return out.reshape(t1, width)
 
 
 class _EpisodeCollector:
     """Gathers the step, background and policy messages of the wanted episodes."""
 
-    def __init__(self, wanted: dict[int, EpisodeRef]) -> None:
+    def __init__(
+        self, wanted: dict[int, EpisodeRef], *, background: bool = True, policy: bool = True
+    ) -> None:
         self.wanted = wanted
+        self.want_background = background
+        self.want_policy = policy
         self.steps: dict[int, list[Any]] = {k: [] for k in wanted}
+        self.bodies: dict[int, list[bytes]] = {k: [] for k in wanted}
         self.background: dict[int, dict[int, Any]] = {k: {} for k in wanted}
         self.policy: dict[int, dict[int, Any]] = {k: {} for k in wanted}
         self._windows = sorted((r.clock_start, r.clock_end, k) for k, r in wanted.items())
         self._step_cls = MESSAGES["Step"]
         self._bg_cls = MESSAGES["Background"]
         self._pol_cls = MESSAGES["PolicyOutput"]
+
+    @property
+    def topics(self) -> set[str]:
+        out = {"/episode/step"}
+        if self.want_background:
+            out.add("/episode/background")
+        if self.want_policy:
+            out.add("/episode/policy")
+        return out
 
     def _episode_at(self, clock: int) -> int | None:
         for c0, c1, k in self._windows:
@@ -572,16 +607,18 @@ class _EpisodeCollector:
         if topic == "/episode/step":
             k = self._episode_at(log_time // _NS)
             if k is not None:
-                msg = self._step_cls.FromString(bytes(body))
+                raw = bytes(body)
+                msg = self._step_cls.FromString(raw)
                 if msg.episode_id == k:
                     self.steps[k].append(msg)
-        elif topic == "/episode/background":
+                    self.bodies[k].append(raw)
+        elif topic == "/episode/background" and self.want_background:
             k = self._episode_at(log_time // _NS)
             if k is not None:
                 msg = self._bg_cls.FromString(bytes(body))
                 if msg.episode_id == k:
                     self.background[k][msg.step] = msg
-        elif topic == "/episode/policy":
+        elif topic == "/episode/policy" and self.want_policy:
             k = self._episode_at(log_time // _NS)
             if k is not None:
                 msg = self._pol_cls.FromString(bytes(body))
@@ -589,44 +626,52 @@ class _EpisodeCollector:
                     self.policy[k][msg.step] = msg
 
     def build(self, k: int) -> EpisodeData:
-        return _build(self.wanted[k], self.steps[k], self.background[k], self.policy[k])
+        return _build(
+            self.wanted[k], self.steps[k], self.bodies[k], self.background[k], self.policy[k]
+        )
 
 
 def _build(
-    ref: EpisodeRef, steps: list[Any], background: dict[int, Any], policy: dict[int, Any]
+    ref: EpisodeRef,
+    steps: list[Any],
+    bodies: list[bytes],
+    background: dict[int, Any],
+    policy: dict[int, Any],
 ) -> EpisodeData:
     n, m = ref.n_pursuers, ref.n_evaders
-    ps = [s.pursuers for s in steps]
-    es = [s.evaders for s in steps]
     t1 = len(steps)
     n_lanes = len(steps[0].bv) if steps else 0
+    merged = _merged(MESSAGES["Step"], bodies)
+    p, e = merged.pursuers, merged.evaders
 
-    def pxy(group: list[Any], width: int) -> np.ndarray:
-        x = _cat([g.x for g in group], np.float32, width)
-        y = _cat([g.y for g in group], np.float32, width)
-        return np.stack([x, y], axis=-1)
+    def rows(values: Any, dtype: Any, width: int, name: str) -> np.ndarray:
+        return _rows(ref, values, dtype, t1, width, name)
 
     data = EpisodeData(
         ref=ref,
         step=np.fromiter((s.step for s in steps), np.int32, count=t1),
         sim_time=np.fromiter((s.sim_time for s in steps), np.float64, count=t1),
-        pursuer_lane=_cat([g.lane for g in ps], np.int32, n),
-        pursuer_pos=_cat([g.pos for g in ps], np.float32, n),
-        pursuer_xy=pxy(ps, n),
-        pursuer_speed=_cat([g.speed for g in ps], np.float32, n),
-        pursuer_angle=_cat([g.angle for g in ps], np.float32, n),
-        pursuer_action=_cat([g.action for g in ps], np.int8, n),
-        pursuer_reward=_cat([g.reward for g in ps], np.float32, n),
-        pursuer_target=_cat([g.target for g in ps], np.int8, n),
-        pursuer_distance=_cat([g.distance for g in ps], np.float32, n),
-        evader_lane=_cat([g.lane for g in es], np.int32, m),
-        evader_pos=_cat([g.pos for g in es], np.float32, m),
-        evader_xy=pxy(es, m),
-        evader_speed=_cat([g.speed for g in es], np.float32, m),
-        evader_angle=_cat([g.angle for g in es], np.float32, m),
-        evader_captured=_cat([g.captured for g in es], np.bool_, m),
-        bv=_cat([s.bv for s in steps], np.int16, n_lanes),
-        captures=[_captures(s.captures) for s in steps],
+        pursuer_lane=rows(p.lane, np.int32, n, "pursuers.lane"),
+        pursuer_pos=rows(p.pos, np.float32, n, "pursuers.pos"),
+        pursuer_xy=np.stack(
+            [rows(p.x, np.float32, n, "pursuers.x"), rows(p.y, np.float32, n, "pursuers.y")], -1
+        ),
+        pursuer_speed=rows(p.speed, np.float32, n, "pursuers.speed"),
+        pursuer_angle=rows(p.angle, np.float32, n, "pursuers.angle"),
+        pursuer_action=rows(p.action, np.int8, n, "pursuers.action"),
+        pursuer_reward=rows(p.reward, np.float32, n, "pursuers.reward"),
+        pursuer_target=rows(p.target, np.int8, n, "pursuers.target"),
+        pursuer_distance=rows(p.distance, np.float32, n, "pursuers.distance"),
+        evader_lane=rows(e.lane, np.int32, m, "evaders.lane"),
+        evader_pos=rows(e.pos, np.float32, m, "evaders.pos"),
+        evader_xy=np.stack(
+            [rows(e.x, np.float32, m, "evaders.x"), rows(e.y, np.float32, m, "evaders.y")], -1
+        ),
+        evader_speed=rows(e.speed, np.float32, m, "evaders.speed"),
+        evader_angle=rows(e.angle, np.float32, m, "evaders.angle"),
+        evader_captured=rows(e.captured, np.bool_, m, "evaders.captured"),
+        bv=rows(merged.bv, np.int16, n_lanes, "bv"),
+        captures=[_captures(s.captures) if len(s.captures) else () for s in steps],
         teleports=np.fromiter((s.teleports for s in steps), np.int32, count=t1),
         agent_teleports=np.fromiter((s.agent_teleports for s in steps), np.int32, count=t1),
         terminated=np.fromiter((s.terminated for s in steps), np.bool_, count=t1),
@@ -702,23 +747,36 @@ class Run:
                     return w.net_xml
         raise LogError(f"{self.path}: no log file carries the road network (net.xml)")
 
-    def iter_episode_data(self, refs: Iterable[EpisodeRef] | None = None) -> Iterator[EpisodeData]:
-        """Frames of ``refs`` (default: every complete episode), one pass per file."""
+    def _collect(
+        self, refs: Iterable[EpisodeRef] | None, *, background: bool, policy: bool
+    ) -> Iterator[tuple[_EpisodeCollector, EpisodeRef]]:
         chosen = self.episodes if refs is None else list(refs)
         by_file: dict[Path, list[EpisodeRef]] = {}
         for r in chosen:
             by_file.setdefault(r.file, []).append(r)
         for path, rs in by_file.items():
             wanted = {r.episode_id: r for r in rs}
-            col = _EpisodeCollector(wanted)
+            col = _EpisodeCollector(wanted, background=background, policy=policy)
             lo = min(r.clock_start for r in rs)
             hi = max(r.clock_end for r in rs)
             try:
-                _walk(path, _read_bytes(path), col, clock_range=(lo, hi))
+                _walk(path, _read_bytes(path), col, clock_range=(lo, hi), only=col.topics)
             except _Corrupt as exc:
                 raise LogError(f"{path}: corrupt MCAP file: {exc}") from None
             for r in rs:
-                yield col.build(r.episode_id)
+                yield col, r
+
+    def iter_episode_data(
+        self,
+        refs: Iterable[EpisodeRef] | None = None,
+        *,
+        background: bool = True,
+        policy: bool = True,
+    ) -> Iterator[EpisodeData]:
+        """Frames of ``refs`` (default: every complete episode), one pass per file.
+        ``background=False`` / ``policy=False`` skip decoding those channels."""
+        for col, r in self._collect(refs, background=background, policy=policy):
+            yield col.build(r.episode_id)
 
     def load_episode(self, ref: EpisodeRef | int) -> EpisodeData:
         """All frames of one complete episode (a ref, or an episode id of this run)."""
@@ -921,27 +979,34 @@ STEP_SCHEMA = {
 }
 
 
-def episode_steps_frame(ep: EpisodeData) -> pl.DataFrame:
-    """The long (step x pursuer) table of one loaded episode."""
-    t1, n = ep.pursuer_lane.shape
-    r = ep.ref
+def _steps_table(ref: EpisodeRef, steps: list[Any], bodies: list[bytes]) -> pl.DataFrame:
+    n, t1 = ref.n_pursuers, len(steps)
+    rows = t1 * n
+    p = _merged(MESSAGES["Step"], bodies).pursuers
+
+    def col(name: str, dtype: Any) -> np.ndarray:
+        return _rows(ref, getattr(p, name), dtype, t1, n, f"pursuers.{name}").ravel()
+
+    def const(value: str) -> pl.Series:
+        return pl.Series([value], dtype=pl.String).new_from_index(0, rows)
+
     return pl.DataFrame(
         {
-            "run_id": pl.Series([r.run_id], dtype=pl.String).new_from_index(0, t1 * n),
-            "episode_id": np.full(t1 * n, r.episode_id, np.int64),
-            "kind": pl.Series([r.kind], dtype=pl.String).new_from_index(0, t1 * n),
-            "algo": pl.Series([r.algo], dtype=pl.String).new_from_index(0, t1 * n),
-            "step": np.repeat(ep.step, n),
+            "run_id": const(ref.run_id),
+            "episode_id": np.full(rows, ref.episode_id, np.int64),
+            "kind": const(ref.kind),
+            "algo": const(ref.algo),
+            "step": np.repeat(np.fromiter((s.step for s in steps), np.int32, count=t1), n),
             "agent": np.tile(np.arange(n, dtype=np.int32), t1),
-            "lane": ep.pursuer_lane.ravel(),
-            "pos": ep.pursuer_pos.ravel(),
-            "x": ep.pursuer_xy[..., 0].ravel(),
-            "y": ep.pursuer_xy[..., 1].ravel(),
-            "speed": ep.pursuer_speed.ravel(),
-            "action": ep.pursuer_action.ravel(),
-            "reward": ep.pursuer_reward.ravel(),
-            "target": ep.pursuer_target.ravel(),
-            "distance": ep.pursuer_distance.ravel(),
+            "lane": col("lane", np.int32),
+            "pos": col("pos", np.float32),
+            "x": col("x", np.float32),
+            "y": col("y", np.float32),
+            "speed": col("speed", np.float32),
+            "action": col("action", np.int8),
+            "reward": col("reward", np.float32),
+            "target": col("target", np.int8),
+            "distance": col("distance", np.float32),
         },
         schema=STEP_SCHEMA,
     )
@@ -950,9 +1015,9 @@ def episode_steps_frame(ep: EpisodeData) -> pl.DataFrame:
 def steps_frame(paths: str | Path | Iterable[str | Path]) -> pl.LazyFrame:
     """Long table, one row per (complete episode, frame, pursuer) over runs/files."""
     parts = [
-        episode_steps_frame(ep)
+        _steps_table(r, col.steps[r.episode_id], col.bodies[r.episode_id])
         for p in _expand(paths)
-        for ep in open_run(p).iter_episode_data()
+        for col, r in open_run(p)._collect(None, background=False, policy=False)
     ]
     if not parts:
         return pl.DataFrame(schema=STEP_SCHEMA).lazy()
@@ -968,7 +1033,6 @@ __all__ = [
     "PNUpdateRecord",
     "Run",
     "UpdateRecord",
-    "episode_steps_frame",
     "episodes_frame",
     "open_run",
     "scan_file",
