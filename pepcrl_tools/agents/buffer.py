@@ -46,8 +46,16 @@ class EpisodeArrays:
     def nbytes(self) -> int:
         return sum(
             a.nbytes
-            for a in (self.loc_p, self.loc_e, self.bv, self.captured, self.targets,
-                      self.actions, self.rewards, self.terminated)
+            for a in (
+                self.loc_p,
+                self.loc_e,
+                self.bv,
+                self.captured,
+                self.targets,
+                self.actions,
+                self.rewards,
+                self.terminated,
+            )
         )
 
 
@@ -192,12 +200,18 @@ class GlobalBuffer:
             if np.any(t < 0) or np.any(t >= ep.n_steps):
                 raise IndexError("gather: step outside the experience")
             parts = {
-                "loc_p": ep.loc_p[t], "loc_e": ep.loc_e[t], "bv": ep.bv[t],
-                "captured": ep.captured[t], "targets": ep.targets[t],
-                "next_loc_p": ep.loc_p[t + 1], "next_loc_e": ep.loc_e[t + 1],
-                "next_bv": ep.bv[t + 1], "next_captured": ep.captured[t + 1],
+                "loc_p": ep.loc_p[t],
+                "loc_e": ep.loc_e[t],
+                "bv": ep.bv[t],
+                "captured": ep.captured[t],
+                "targets": ep.targets[t],
+                "next_loc_p": ep.loc_p[t + 1],
+                "next_loc_e": ep.loc_e[t + 1],
+                "next_bv": ep.bv[t + 1],
+                "next_captured": ep.captured[t + 1],
                 "next_targets": ep.targets[t + 1],
-                "action": ep.actions[t, agent[rows]], "reward": ep.rewards[t, agent[rows]],
+                "action": ep.actions[t, agent[rows]],
+                "reward": ep.rewards[t, agent[rows]],
                 "terminated": ep.terminated[t],
             }
             for k, v in parts.items():
@@ -206,10 +220,17 @@ class GlobalBuffer:
                 out[k][rows] = v
         return TransitionBatch(
             agent=agent,
-            loc_p=out["loc_p"], loc_e=out["loc_e"], bv=out["bv"],
-            captured=out["captured"], targets=out["targets"],
-            next_loc_p=out["next_loc_p"], next_loc_e=out["next_loc_e"], next_bv=out["next_bv"],
-            next_captured=out["next_captured"], next_targets=out["next_targets"],
-            action=out["action"].astype(np.int64), reward=out["reward"].astype(np.float32),
+            loc_p=out["loc_p"],
+            loc_e=out["loc_e"],
+            bv=out["bv"],
+            captured=out["captured"],
+            targets=out["targets"],
+            next_loc_p=out["next_loc_p"],
+            next_loc_e=out["next_loc_e"],
+            next_bv=out["next_bv"],
+            next_captured=out["next_captured"],
+            next_targets=out["next_targets"],
+            action=out["action"].astype(np.int64),
+            reward=out["reward"].astype(np.float32),
             terminated=out["terminated"].astype(bool),
         )

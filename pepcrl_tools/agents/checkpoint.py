@@ -41,15 +41,25 @@ def serialize_state(tensors: dict[str, torch.Tensor | np.ndarray], meta: dict[st
     offset = 0
     for name in sorted(tensors):
         t = tensors[name]
-        arr = t.detach().cpu().contiguous().numpy() if isinstance(t, torch.Tensor) else np.asarray(t)
+        arr = (
+            t.detach().cpu().contiguous().numpy() if isinstance(t, torch.Tensor) else np.asarray(t)
+        )
         arr = np.ascontiguousarray(arr)
         raw = arr.tobytes()
-        table.append({"name": name, "dtype": arr.dtype.str, "shape": list(arr.shape),
-                      "offset": offset, "nbytes": len(raw)})
+        table.append(
+            {
+                "name": name,
+                "dtype": arr.dtype.str,
+                "shape": list(arr.shape),
+                "offset": offset,
+                "nbytes": len(raw),
+            }
+        )
         blobs.append(raw)
         offset += len(raw)
-    header = json.dumps({"meta": meta, "tensors": table}, sort_keys=True,
-                        separators=(",", ":")).encode()
+    header = json.dumps(
+        {"meta": meta, "tensors": table}, sort_keys=True, separators=(",", ":")
+    ).encode()
     return MAGIC + len(header).to_bytes(8, "little") + header + b"".join(blobs)
 
 

@@ -175,10 +175,15 @@ class TrainConfig(_Serializable):
     """Master seed: networks, ε-greedy RNGs, sampling and episode seeds derive from it."""
     deterministic: bool = True
     """Call torch.use_deterministic_algorithms(True) for the run."""
+    torch_threads: int | None = 1
+    """torch intra-op threads during the run (restored after); the networks are small,
+    and extra threads on a loaded CPU cost far more than they give. None: leave as is."""
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
-            raise ConfigError(f"unknown algorithm {self.algo!r}: expected one of {', '.join(ALGOS)}")
+            raise ConfigError(
+                f"unknown algorithm {self.algo!r}: expected one of {', '.join(ALGOS)}"
+            )
         if self.epochs < 1 or self.episodes_per_epoch < 1:
             raise ConfigError("train: epochs and episodes_per_epoch must be >= 1")
         if self.max_cap < 1:

@@ -93,8 +93,22 @@ class CountingFakeWorld:
         pos = np.where(over, pos - self.length, pos)
         return lane.astype(np.int32), pos.astype(np.float32)
 
-    def _make(self, *, step, p_lane, p_pos, e_lane, e_pos, captured, action, reward,
-              target, captures=(), terminated=False, truncated=False) -> StepFrame:
+    def _make(
+        self,
+        *,
+        step,
+        p_lane,
+        p_pos,
+        e_lane,
+        e_pos,
+        captured,
+        action,
+        reward,
+        target,
+        captures=(),
+        terminated=False,
+        truncated=False,
+    ) -> StepFrame:
         n, m = len(p_lane), len(e_lane)
         dist = np.full(n, np.nan, np.float32)
         ok = target >= 0
@@ -102,16 +116,27 @@ class CountingFakeWorld:
             t = target[ok]
             dist[ok] = self._dist(p_lane[ok], p_pos[ok], e_lane[t], e_pos[t])
         return StepFrame(
-            step=step, sim_time=float(step),
-            pursuer_lane=p_lane, pursuer_pos=p_pos, pursuer_xy=self._xy(p_lane, p_pos),
-            pursuer_speed=np.full(n, 40.0, np.float32), pursuer_angle=np.zeros(n, np.float32),
-            pursuer_action=action.astype(np.int8), pursuer_reward=reward.astype(np.float32),
-            pursuer_target=target.astype(np.int8), pursuer_distance=dist,
-            evader_lane=e_lane, evader_pos=e_pos, evader_xy=self._xy(e_lane, e_pos),
-            evader_speed=np.full(m, 30.0, np.float32), evader_angle=np.zeros(m, np.float32),
+            step=step,
+            sim_time=float(step),
+            pursuer_lane=p_lane,
+            pursuer_pos=p_pos,
+            pursuer_xy=self._xy(p_lane, p_pos),
+            pursuer_speed=np.full(n, 40.0, np.float32),
+            pursuer_angle=np.zeros(n, np.float32),
+            pursuer_action=action.astype(np.int8),
+            pursuer_reward=reward.astype(np.float32),
+            pursuer_target=target.astype(np.int8),
+            pursuer_distance=dist,
+            evader_lane=e_lane,
+            evader_pos=e_pos,
+            evader_xy=self._xy(e_lane, e_pos),
+            evader_speed=np.full(m, 30.0, np.float32),
+            evader_angle=np.zeros(m, np.float32),
             evader_captured=captured.copy(),
             bv=self._rng.poisson(3.0, self.network.n_lanes).astype(np.int16),
-            captures=tuple(captures), terminated=terminated, truncated=truncated,
+            captures=tuple(captures),
+            terminated=terminated,
+            truncated=truncated,
         )
 
     # ------------------------------------------------------------------ protocol
@@ -124,10 +149,14 @@ class CountingFakeWorld:
         self._reward_sum = np.zeros(n, np.float32)
         self._frame = self._make(
             step=0,
-            p_lane=np.zeros(n, np.int32), p_pos=np.linspace(0, 10, n).astype(np.float32),
+            p_lane=np.zeros(n, np.int32),
+            p_pos=np.linspace(0, 10, n).astype(np.float32),
             e_lane=(half + np.arange(m)).astype(np.int32) % self.network.n_lanes,
-            e_pos=np.zeros(m, np.float32), captured=np.zeros(m, bool),
-            action=np.full(n, -1), reward=np.zeros(n), target=np.full(n, -1),
+            e_pos=np.zeros(m, np.float32),
+            captured=np.zeros(m, bool),
+            action=np.full(n, -1),
+            reward=np.zeros(n),
+            target=np.full(n, -1),
         )
         return self._frame
 
@@ -147,7 +176,9 @@ class CountingFakeWorld:
         e_pos = np.where(captured, f.evader_pos, e_pos).astype(np.float32)
         caps = []
         for m in np.flatnonzero(~captured):
-            near = np.flatnonzero((p_lane == e_lane[m]) & (np.abs(p_pos - e_pos[m]) <= self.capture_gap))
+            near = np.flatnonzero(
+                (p_lane == e_lane[m]) & (np.abs(p_pos - e_pos[m]) <= self.capture_gap)
+            )
             if len(near):
                 captured[m] = True
                 caps.append(Capture(step=t, evader=int(m), capturers=tuple(int(x) for x in near)))
@@ -158,10 +189,15 @@ class CountingFakeWorld:
             if tg in captured_now:
                 reward[n] = self.v_reward
             elif tg >= 0:
-                d0 = self._dist(f.pursuer_lane[n : n + 1], f.pursuer_pos[n : n + 1],
-                                f.evader_lane[tg : tg + 1], f.evader_pos[tg : tg + 1])[0]
-                d1 = self._dist(p_lane[n : n + 1], p_pos[n : n + 1],
-                                e_lane[tg : tg + 1], e_pos[tg : tg + 1])[0]
+                d0 = self._dist(
+                    f.pursuer_lane[n : n + 1],
+                    f.pursuer_pos[n : n + 1],
+                    f.evader_lane[tg : tg + 1],
+                    f.evader_pos[tg : tg + 1],
+                )[0]
+                d1 = self._dist(
+                    p_lane[n : n + 1], p_pos[n : n + 1], e_lane[tg : tg + 1], e_pos[tg : tg + 1]
+                )[0]
                 reward[n] = -self.c * t / 100.0 + self.sigma * (d0 - d1) / 100.0
             else:
                 reward[n] = -self.c * t / 100.0
@@ -169,9 +205,18 @@ class CountingFakeWorld:
         self._captures.extend(caps)
         self._reward_sum += reward.astype(np.float32)
         self._frame = self._make(
-            step=t, p_lane=p_lane, p_pos=p_pos, e_lane=e_lane, e_pos=e_pos, captured=captured,
-            action=actions, reward=reward, target=targets, captures=caps,
-            terminated=terminated, truncated=(not terminated) and t >= self.max_steps,
+            step=t,
+            p_lane=p_lane,
+            p_pos=p_pos,
+            e_lane=e_lane,
+            e_pos=e_pos,
+            captured=captured,
+            action=actions,
+            reward=reward,
+            target=targets,
+            captures=caps,
+            terminated=terminated,
+            truncated=(not terminated) and t >= self.max_steps,
         )
         return self._frame
 
@@ -180,6 +225,8 @@ class CountingFakeWorld:
         if f is None:
             raise RuntimeError("summary() before reset()")
         return EpisodeSummary(
-            steps=f.step, success=bool(f.evader_captured.all()),
-            captures=list(self._captures), reward_per_agent=self._reward_sum.copy(),
+            steps=f.step,
+            success=bool(f.evader_captured.all()),
+            captures=list(self._captures),
+            reward_per_agent=self._reward_sum.copy(),
         )

@@ -221,10 +221,14 @@ class PEPCRLPolicy:
         )
 
     @torch.no_grad()
-    def states(self, frame: StepFrame) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    def states(
+        self, frame: StepFrame
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(states (N, S), targets (N,), W_g (N, M), F (D,)) for one frame."""
         loc_p, loc_e = self.observe(frame)
-        lp, le, bv, cap = _torch_obs(loc_p[None], loc_e[None], frame.bv[None], frame.evader_captured[None])
+        lp, le, bv, cap = _torch_obs(
+            loc_p[None], loc_e[None], frame.bv[None], frame.evader_captured[None]
+        )
         f_BD = self.cognition.feature(self._rt_code_cached(), bv)
         if self.algo == "b-mvp":
             tgt_BN = torch.from_numpy(_nearest_targets(frame))[None]
@@ -403,9 +407,7 @@ class PEPCRLLearner:
         ]
 
     # ------------------------------------------------------------------- states
-    def _batch_states(
-        self, b: TransitionBatch, *, next_state: bool, grad: bool
-    ) -> torch.Tensor:
+    def _batch_states(self, b: TransitionBatch, *, next_state: bool, grad: bool) -> torch.Tensor:
         """(R, S): s (or s') of each row's own agent, assembled with the current cognition."""
         if next_state:
             arrays = (b.next_loc_p, b.next_loc_e, b.next_bv, b.next_captured)
@@ -459,12 +461,14 @@ class PEPCRLLearner:
             return
         n = self.spec.n_pursuers
         grads = [p.grad for p in self.q_net.parameters() if p.grad is not None]
-        sq_N = sum(g.reshape(n, -1).pow(2).sum(1) for g in grads)
+        sq_N = torch.stack([g.reshape(n, -1).pow(2).sum(1) for g in grads]).sum(0)
         coef_N = (clip / (torch.sqrt(sq_N) + 1e-6)).clamp(max=1.0)
         for g in grads:
             g.mul_(coef_N.view(n, *([1] * (g.dim() - 1))))
 
-    def gradient_step(self, batch: TransitionBatch, weights_NB: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    def gradient_step(
+        self, batch: TransitionBatch, weights_NB: torch.Tensor
+    ) -> tuple[np.ndarray, np.ndarray]:
         """One step of every agent on its own rows; soft target update after (eq. 19)."""
         loss_N, delta_NB = self.td_loss(batch, weights_NB, grad=True)
         self.q_opt.zero_grad(set_to_none=True)
@@ -486,7 +490,9 @@ class PEPCRLLearner:
         feats, seg = self.buffer.pn_features()
         with torch.no_grad():
             scores = self.pn.score(
-                torch.from_numpy(feats), torch.from_numpy(seg), len(self.buffer),
+                torch.from_numpy(feats),
+                torch.from_numpy(seg),
+                len(self.buffer),
                 self.q_net.flat_params(),
             )
         return scores.numpy().astype(np.float32)
@@ -506,15 +512,19 @@ class PEPCRLLearner:
             weights = np.empty((n_agents, g))
             for n in range(n_agents):
                 probs[n], weights[n] = prioritized_sampling(
-                    scores[n], beta=beta, zeta=spec.pn.zeta, lam=spec.pn.lam,
+                    scores[n],
+                    beta=beta,
+                    zeta=spec.pn.zeta,
+                    lam=spec.pn.lam,
                     capacity=spec.train.max_cap,
                 )
         else:
             scores = np.full((n_agents, g), np.nan, dtype=np.float32)
             probs = np.full((n_agents, g), 1.0 / g)
             weights = np.ones((n_agents, g))
-        chosen_pos = np.stack([self.rng.choice(g, size=k, replace=True, p=probs[n])
-                               for n in range(n_agents)])
+        chosen_pos = np.stack(
+            [self.rng.choice(g, size=k, replace=True, p=probs[n]) for n in range(n_agents)]
+        )
         ids = self.buffer.entry_ids()
         lengths = self.buffer.entry_lengths()
         steps = spec.train.updates_per_epoch
@@ -522,7 +532,9 @@ class PEPCRLLearner:
         losses = np.zeros((max(1, steps), n_agents), dtype=np.float32)
         tds = np.zeros((max(1, steps), n_agents), dtype=np.float32)
         for it in range(steps):
-            pick = chosen_pos[np.arange(n_agents)[:, None], self.rng.integers(k, size=(n_agents, bsz))]
+            pick = chosen_pos[
+                np.arange(n_agents)[:, None], self.rng.integers(k, size=(n_agents, bsz))
+            ]
             t = np.floor(self.rng.random((n_agents, bsz)) * lengths[pick]).astype(np.int64)
             batch = self.buffer.gather(pick.reshape(-1), t.reshape(-1))
             w_NB = torch.from_numpy(weights[np.arange(n_agents)[:, None], pick].astype(np.float32))
@@ -531,18 +543,31 @@ class PEPCRLLearner:
             uniq, inv = np.unique(chosen_pos, return_inverse=True)
             feats, seg = self.buffer.pn_features_of(uniq)
             self._pending = _PendingPN(
-                epoch=epoch, theta_NP=theta_NP, chosen_pos_NK=chosen_pos,
-                chosen_ids_NK=ids[chosen_pos], feats_RF=feats, seg_R=seg,
-                n_unique=len(uniq), pair_index_NK=inv.reshape(chosen_pos.shape),
+                epoch=epoch,
+                theta_NP=theta_NP,
+                chosen_pos_NK=chosen_pos,
+                chosen_ids_NK=ids[chosen_pos],
+                feats_RF=feats,
+                seg_R=seg,
+                n_unique=len(uniq),
+                pair_index_NK=inv.reshape(chosen_pos.shape),
             )
         return UpdateRecord(
-            epoch=epoch, algo=self.algo, beta=beta, epsilon=float(epsilon),
-            entry_ids=ids, entry_agents=self.buffer.entry_agents(),
-            pn_scores=scores, probabilities=probs, is_weights=weights,
+            epoch=epoch,
+            algo=self.algo,
+            beta=beta,
+            epsilon=float(epsilon),
+            entry_ids=ids,
+            entry_agents=self.buffer.entry_agents(),
+            pn_scores=scores,
+            probabilities=probs,
+            is_weights=weights,
             chosen_ids=ids[chosen_pos],
             dqn_loss=losses.mean(0) if steps else losses[0],
-            dqn_loss_first=losses[0], dqn_loss_last=losses[-1],
-            td_abs_mean=tds.mean(0), gradient_steps=steps,
+            dqn_loss_first=losses[0],
+            dqn_loss_last=losses[-1],
+            td_abs_mean=tds.mean(0),
+            gradient_steps=steps,
         )
 
     def _pn_loss(self, p: _PendingPN, delta_N: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -581,9 +606,14 @@ class PEPCRLLearner:
         with torch.no_grad():
             after, _ = self._pn_loss(p, delta_N)
         return PNRecord(
-            epoch=p.epoch, test_reward=np.asarray(test_reward, np.float64),
-            base_reward=np.asarray(base_reward, np.float64), delta_r=delta,
-            chosen_ids=p.chosen_ids_NK, predictions=pred_np, loss=first, loss_after=float(after),
+            epoch=p.epoch,
+            test_reward=np.asarray(test_reward, np.float64),
+            base_reward=np.asarray(base_reward, np.float64),
+            delta_r=delta,
+            chosen_ids=p.chosen_ids_NK,
+            predictions=pred_np,
+            loss=first,
+            loss_after=float(after),
         )
 
     # ----------------------------------------------------------------- checkpoints
@@ -607,19 +637,33 @@ class PEPCRLLearner:
         entries: list[CheckpointEntry] = []
         for n in range(self.spec.n_pursuers):
             name = f"pursuer_{n}"
-            tensors: dict[str, Any] = {f"online.{k}": v for k, v in self.q_net.agent_state(n).items()}
+            tensors: dict[str, Any] = {
+                f"online.{k}": v for k, v in self.q_net.agent_state(n).items()
+            }
             tensors.update({f"target.{k}": v for k, v in self.q_target.agent_state(n).items()})
             path = out_dir / f"{name}.ckpt"
-            entries.append(CheckpointEntry(name, write_state_file(path, tensors, self._meta(epoch, name)), path))
+            entries.append(
+                CheckpointEntry(
+                    name, write_state_file(path, tensors, self._meta(epoch, name)), path
+                )
+            )
         cog: dict[str, Any] = {f"net.{k}": v for k, v in self.cognition.state_dict().items()}
         cog["map.rt"] = self.map.rt.astype(np.uint8)
         cog["map.lane_length"] = self.map.lane_length
         path = out_dir / "cognition.ckpt"
-        entries.append(CheckpointEntry("cognition", write_state_file(path, cog, self._meta(epoch, "cognition")), path))
+        entries.append(
+            CheckpointEntry(
+                "cognition", write_state_file(path, cog, self._meta(epoch, "cognition")), path
+            )
+        )
         if self.uses_pn:
             path = out_dir / "pn.ckpt"
             pn_state = {f"net.{k}": v for k, v in self.pn.state_dict().items()}
-            entries.append(CheckpointEntry("pn", write_state_file(path, pn_state, self._meta(epoch, "pn")), path))
+            entries.append(
+                CheckpointEntry(
+                    "pn", write_state_file(path, pn_state, self._meta(epoch, "pn")), path
+                )
+            )
         return entries
 
 
@@ -640,10 +684,16 @@ def load_policy(checkpoint_dir: Path) -> PEPCRLPolicy:
             raise CheckpointError(f"{d}: missing {path.name}")
         t, m = read_state_file(path)
         if m.get("epoch") != meta.get("epoch"):
-            raise CheckpointError(f"{path.name} is from epoch {m.get('epoch')}, not {meta.get('epoch')}")
+            raise CheckpointError(
+                f"{path.name} is from epoch {m.get('epoch')}, not {meta.get('epoch')}"
+            )
         q.load_agent_state(n, {k[7:]: v for k, v in t.items() if k.startswith("online.")})
     cog.eval()
     return PEPCRLPolicy(
-        map_enc=map_enc, n_pursuers=spec.n_pursuers, n_evaders=spec.n_evaders,
-        algo=spec.train.algo, cognition=cog, q_net=q,
+        map_enc=map_enc,
+        n_pursuers=spec.n_pursuers,
+        n_evaders=spec.n_evaders,
+        algo=spec.train.algo,
+        cognition=cog,
+        q_net=q,
     )

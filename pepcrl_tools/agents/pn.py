@@ -48,9 +48,12 @@ class PrioritizationNet(nn.Module):
         seeded_init_(self, generator)
         g = torch.Generator().manual_seed(proj_seed)
         proj = torch.randn(n_params, cfg.theta_proj_dim, generator=g) / math.sqrt(n_params)
+        self.theta_proj: torch.Tensor
         self.register_buffer("theta_proj", proj, persistent=False)
 
-    def encode_experiences(self, feats_RF: torch.Tensor, seg_R: torch.Tensor, n_entries: int) -> torch.Tensor:
+    def encode_experiences(
+        self, feats_RF: torch.Tensor, seg_R: torch.Tensor, n_entries: int
+    ) -> torch.Tensor:
         """(G, E): mean of the encoded transitions of each entry."""
         z_RE = self.exp_encoder(feats_RF)
         sums_GE = torch.zeros(n_entries, z_RE.shape[1], dtype=z_RE.dtype)

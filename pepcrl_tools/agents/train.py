@@ -151,7 +151,10 @@ def run_episode(
         terms.append(bool(frame.terminated))
     n = policy.n_pursuers
     arrays = EpisodeArrays(
-        loc_p=np.stack(loc_p), loc_e=np.stack(loc_e), bv=np.stack(bv), captured=np.stack(cap),
+        loc_p=np.stack(loc_p),
+        loc_e=np.stack(loc_e),
+        bv=np.stack(bv),
+        captured=np.stack(cap),
         targets=np.stack(tgts),
         actions=np.stack(acts) if acts else np.zeros((0, n), np.int8),
         rewards=np.stack(rews) if rews else np.zeros((0, n), np.float32),
@@ -160,7 +163,9 @@ def run_episode(
     summary = env.summary()
     rec.on_episode_end(summary)
     reward_sum = arrays.rewards.sum(axis=0, dtype=np.float64)
-    return EpisodeResult(arrays=arrays, summary=summary, reward_sum=reward_sum, steps=arrays.n_steps)
+    return EpisodeResult(
+        arrays=arrays, summary=summary, reward_sum=reward_sum, steps=arrays.n_steps
+    )
 
 
 @dataclass(kw_only=True)
@@ -176,15 +181,21 @@ class TrainResult:
 
 
 @contextlib.contextmanager
-def deterministic_torch(enabled: bool) -> Iterator[None]:
-    """``torch.use_deterministic_algorithms(True)`` inside the block, restored after."""
+def deterministic_torch(enabled: bool, threads: int | None = None) -> Iterator[None]:
+    """``torch.use_deterministic_algorithms(True)`` and ``threads`` intra-op threads
+    inside the block; both restored after."""
     before = torch.are_deterministic_algorithms_enabled()
+    threads_before = torch.get_num_threads()
     if enabled:
         torch.use_deterministic_algorithms(True)
+    if threads is not None:
+        torch.set_num_threads(threads)
     try:
         yield
     finally:
         torch.use_deterministic_algorithms(before)
+        if threads is not None:
+            torch.set_num_threads(threads_before)
 
 
 def episode_seed(seed: int, kind: EpisodeKind, epoch: int, index: int) -> int:
@@ -216,7 +227,7 @@ def train(
         train=tc,
     )
     map_enc = MapEncoding.from_network(env.network)
-    with deterministic_torch(tc.deterministic):
+    with deterministic_torch(tc.deterministic, tc.torch_threads):
         learner = PEPCRLLearner(spec, map_enc)
         rngs = learner.explore_rngs()
         history: list[np.ndarray] = []
@@ -234,11 +245,20 @@ def train(
             steps = 0
             for i in range(tc.episodes_per_epoch):
                 seed = episode_seed(tc.seed, "train", epoch, i)
-                rec.on_episode_start(EpisodeMeta(
-                    episode=episode_counter, epoch=epoch, kind="train", seed=seed,
-                    algo=tc.algo, epsilon=eps))
+                rec.on_episode_start(
+                    EpisodeMeta(
+                        episode=episode_counter,
+                        epoch=epoch,
+                        kind="train",
+                        seed=seed,
+                        algo=tc.algo,
+                        epsilon=eps,
+                    )
+                )
                 episode_counter += 1
-                res = run_episode(env, learner.policy, seed=seed, epsilon=eps, rngs=rngs, recorder=rec)
+                res = run_episode(
+                    env, learner.policy, seed=seed, epsilon=eps, rngs=rngs, recorder=rec
+                )
                 learner.buffer.add_episode(res.arrays)
                 reward_sum += res.reward_sum
                 steps += res.steps
@@ -257,9 +277,16 @@ def train(
                 sums = []
                 for i in range(tc.eval_episodes):
                     seed = episode_seed(tc.seed, "eval", epoch, i)
-                    rec.on_episode_start(EpisodeMeta(
-                        episode=episode_counter, epoch=epoch, kind="eval", seed=seed,
-                        algo=tc.algo, epsilon=0.0))
+                    rec.on_episode_start(
+                        EpisodeMeta(
+                            episode=episode_counter,
+                            epoch=epoch,
+                            kind="eval",
+                            seed=seed,
+                            algo=tc.algo,
+                            epsilon=0.0,
+                        )
+                    )
                     episode_counter += 1
                     sums.append(run_episode(env, learner.policy, seed=seed, recorder=rec).summary)
                 result.eval_summaries.append((epoch, sums))
@@ -290,12 +317,23 @@ def evaluate(
     out = []
     for i in range(episodes):
         s = episode_seed(seed, "eval", -1 % (2**31), i)
-        rec.on_episode_start(EpisodeMeta(episode=i, epoch=-1, kind="eval", seed=s, algo=algo, epsilon=0.0))
+        rec.on_episode_start(
+            EpisodeMeta(episode=i, epoch=-1, kind="eval", seed=s, algo=algo, epsilon=0.0)
+        )
         out.append(run_episode(env, policy, seed=s, recorder=rec).summary)
     return out
 
 
 __all__: list[Any] = [
-    "EpisodeMeta", "EpisodeResult", "NullRecorder", "PursuitEnv", "Recorder", "TrainResult",
-    "deterministic_torch", "episode_seed", "evaluate", "run_episode", "train",
+    "EpisodeMeta",
+    "EpisodeResult",
+    "NullRecorder",
+    "PursuitEnv",
+    "Recorder",
+    "TrainResult",
+    "deterministic_torch",
+    "episode_seed",
+    "evaluate",
+    "run_episode",
+    "train",
 ]

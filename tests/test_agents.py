@@ -1,0 +1,407 @@
+"""PEPCRL-MVP's learning parts on hand-computed cases and a counting fake world (no SUMO)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pepcrl_tools.agents.buffer import GlobalBuffer
+from pepcrl_tools.agents.checkpoint import deserialize_state, file_sha256, serialize_state
+from pepcrl_tools.agents.config import (
+    CognitionConfig,
+    DQNConfig,
+    PNConfig,
+    TrainConfig,
+)
+from pepcrl_tools.agents.encoding import MapEncoding
+from pepcrl_tools.agents.fake import CountingFakeWorld
+from pepcrl_tools.agents.networks import (
+    CognitionNet,
+    StackedQNet,
+    select_targets,
+    soft_update_,
+    state_dim,
+)
+from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner, load_policy
+from pepcrl_tools.agents.priorities import (
+    anneal_beta,
+    annealed_probabilities,
+    importance_weights,
+    minmax_priorities,
+    prioritized_sampling,
+    reward_change,
+)
+from pepcrl_tools.agents.train import NullRecorder, run_episode, train
+from pepcrl_tools.sim.config import Scenario
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+SMALL_COG = CognitionConfig(
+    conv_channels=(4,), feature_hidden=16, feature_dim=8, n_heads=2, key_dim=4
+)
+SMALL_DQN = DQNConfig(hidden=(16, 16), batch_size=8, eps_decay_epochs=4)
+SMALL_PN = PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=3, k=2)
+
+
+def small_train(algo: str = "pepcrl", **kw) -> TrainConfig:
+    args = dict(algo=algo, epochs=5, max_cap=6, updates_per_epoch=3, seed=3)
+    args.update(kw)
+    return TrainConfig(**args)
+
+
+def make_learner(algo: str = "pepcrl", **kw) -> tuple[PEPCRLLearner, CountingFakeWorld]:
+    env = CountingFakeWorld(max_steps=12)
+    spec = LearnerSpec(
+        n_pursuers=env.scenario.n_pursuers,
+        n_evaders=env.scenario.n_evaders,
+        cognition=SMALL_COG,
+        dqn=kw.pop("dqn", SMALL_DQN),
+        pn=SMALL_PN,
+        train=small_train(algo, **kw),
+    )
+    return PEPCRLLearner(spec, MapEncoding.from_network(env.network)), env
+
+
+# ------------------------------------------------------------------ eq. 8-10, Δr
+def test_eq8_minmax_priorities_hand_case():
+    q = minmax_priorities(np.array([1.0, 3.0, 2.0]), zeta=0.1)
+    np.testing.assert_allclose(q, [0.1, 1.1, 0.6])
+
+
+def test_eq8_max_equals_min_is_uniform_not_nan():
+    q = minmax_priorities(np.array([2.0, 2.0, 2.0]), zeta=0.1)
+    np.testing.assert_allclose(q, [0.1, 0.1, 0.1])
+    p, w = prioritized_sampling(np.array([2.0, 2.0, 2.0]), beta=0.7, zeta=0.1, lam=0.5, capacity=3)
+    np.testing.assert_allclose(p, [1 / 3] * 3)
+    np.testing.assert_allclose(w, [1.0] * 3)
+    with pytest.raises(ValueError):
+        minmax_priorities(np.array([1.0, np.nan]), zeta=0.1)
+
+
+def test_eq9_annealed_probabilities_hand_case():
+    q = np.array([0.1, 1.1, 0.6])
+    np.testing.assert_allclose(annealed_probabilities(q, 1.0), q / 1.8)
+    np.testing.assert_allclose(annealed_probabilities(q, 0.0), [1 / 3] * 3)
+    r = np.sqrt(q)
+    np.testing.assert_allclose(annealed_probabilities(q, 0.5), r / r.sum())
+    # rows are agents: normalised along the last axis
+    both = annealed_probabilities(np.stack([q, q[::-1]]), 1.0)
+    np.testing.assert_allclose(both.sum(1), [1.0, 1.0])
+
+
+def test_beta_annealing_linear_from_beta0_to_one():
+    assert anneal_beta(0, 5, 0.01) == pytest.approx(0.01)
+    assert anneal_beta(2, 5, 0.01) == pytest.approx(0.505)
+    assert anneal_beta(4, 5, 0.01) == pytest.approx(1.0)
+    assert anneal_beta(9, 5, 0.01) == pytest.approx(1.0)
+
+
+def test_eq10_importance_weights_hand_case():
+    p = np.array([0.1, 1.1, 0.6]) / 1.8
+    w = importance_weights(p, capacity=3, lam=0.5)
+    # (3 P_i)^-0.5 / max_j: the rarest entry gets 1
+    np.testing.assert_allclose(w, [1.0, 11**-0.5, 6**-0.5])
+    raw = (3 * p) ** -0.5
+    np.testing.assert_allclose(w, raw / raw.max())
+    np.testing.assert_allclose(importance_weights(np.full(4, 0.25), capacity=4, lam=0.5), 1.0)
+
+
+def test_reward_change_against_k_epoch_mean():
+    hist = [np.array([0.0, 0.0]), np.array([1.0, 1.0]), np.array([2.0, 4.0])]
+    np.testing.assert_allclose(reward_change(np.array([1.0, 2.0]), hist, k=2), [-0.5, -0.5])
+    np.testing.assert_allclose(reward_change(np.array([1.0, 2.0]), hist, k=5), [0.0, 1 / 3])
+    np.testing.assert_allclose(reward_change(np.array([1.0, 2.0]), [], k=2), [1.0, 2.0])
+
+
+# ------------------------------------------------------------------ networks
+def test_soft_update_eq19():
+    g = torch.Generator().manual_seed(0)
+    online = StackedQNet(n_agents=2, in_dim=3, hidden=(4,), generator=g)
+    target = StackedQNet(n_agents=2, in_dim=3, hidden=(4,), generator=g)
+    before = [p.detach().clone() for p in target.parameters()]
+    soft_update_(target, online, 0.1)
+    for p_t, p_o, p_b in zip(target.parameters(), online.parameters(), before, strict=True):
+        torch.testing.assert_close(p_t, 0.1 * p_o + 0.9 * p_b)
+    with torch.no_grad():
+        for p in target.parameters():
+            p.fill_(1.0)
+        for p in online.parameters():
+            p.fill_(2.0)
+    soft_update_(target, online, 0.25)
+    for p in target.parameters():
+        torch.testing.assert_close(p, torch.full_like(p, 1.25))
+
+
+def test_shapes_of_feature_attention_and_q_values():
+    n, m, lanes, b = 3, 2, 12, 5
+    enc = MapEncoding.from_network(CountingFakeWorld().network)
+    cog = CognitionNet(
+        n_lanes=lanes,
+        loc_dim=enc.loc_dim,
+        n_evaders=m,
+        cfg=SMALL_COG,
+        generator=torch.Generator().manual_seed(1),
+    )
+    code = cog.rt_code(torch.from_numpy(enc.rt))
+    feature_BD = cog.feature(code, torch.rand(b, lanes))
+    assert feature_BD.shape == (b, SMALL_COG.feature_dim)
+    captured_BM = torch.zeros(b, m, dtype=torch.bool)
+    captured_BM[0, 1] = True
+    captured_BM[1, :] = True
+    attn_BNM = cog.attention(
+        torch.rand(b, n, enc.loc_dim), torch.rand(b, m, enc.loc_dim), feature_BD, captured_BM
+    )
+    assert attn_BNM.shape == (b, n, m)
+    assert torch.isfinite(attn_BNM).all()
+    assert (attn_BNM[0, :, 1] == 0).all() and (attn_BNM[1] == 0).all()
+    tgt_BN = select_targets(attn_BNM, captured_BM)
+    assert (tgt_BN[0] == 0).all() and (tgt_BN[1] == -1).all()
+    q = StackedQNet(
+        n_agents=n,
+        in_dim=state_dim(enc.loc_dim, 8, m),
+        hidden=(16,),
+        generator=torch.Generator().manual_seed(2),
+    )
+    q_values_NBA = q(torch.rand(n, b, state_dim(enc.loc_dim, 8, m)))
+    assert q_values_NBA.shape == (n, b, 3)
+    # the Q head is linear: no softmax, rows need not sum to 1
+    assert not torch.allclose(q_values_NBA.sum(-1), torch.ones(n, b))
+
+
+def test_policy_decision_shapes_and_batched_equals_per_agent():
+    learner, env = make_learner()
+    frame = env.reset(seed=5)
+    for _ in range(3):
+        frame = env.step(np.ones(3, np.int64), np.zeros(3, np.int64))
+    pol = learner.policy
+    d = pol.act(frame)
+    assert d.actions.shape == (3,) and d.targets.shape == (3,)
+    assert d.q_values.shape == (3, 3) and d.attention.shape == (3, 2)
+    assert d.feature.shape == (SMALL_COG.feature_dim,)
+    ref = pol.act_per_agent(frame)
+    np.testing.assert_allclose(d.q_values, ref.q_values, rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(d.actions, ref.actions)
+    # each agent's own network differs (no parameter sharing)
+    assert not np.allclose(d.q_values[0], d.q_values[1])
+
+
+def test_act_never_changes_training_state():
+    learner, env = make_learner()
+    frame = env.reset(seed=1)
+    before = [p.detach().clone() for p in learner.q_net.parameters()]
+    a1 = learner.policy.act(frame)
+    a2 = learner.policy.act(frame)
+    np.testing.assert_array_equal(a1.q_values, a2.q_values)
+    for p, b in zip(learner.q_net.parameters(), before, strict=True):
+        assert torch.equal(p, b)
+    assert len(learner.buffer) == 0
+
+
+def test_b_mvp_targets_nearest_with_one_hot_attention():
+    learner, env = make_learner("b-mvp")
+    frame = env.reset(seed=2)
+    d = learner.policy.act(frame)
+    dist = np.linalg.norm(frame.pursuer_xy[:, None] - frame.evader_xy[None], axis=2)
+    np.testing.assert_array_equal(d.targets, dist.argmin(1))
+    np.testing.assert_array_equal(d.attention, np.eye(2, dtype=np.float32)[d.targets])
+
+
+def test_dqn_update_lowers_td_loss_on_fixed_batch():
+    learner, env = make_learner(dqn=DQNConfig(hidden=(16, 16), batch_size=8, lr=3e-3, tau=0.001))
+    res = run_episode(env, learner.policy, seed=4, epsilon=1.0, rngs=learner.explore_rngs())
+    learner.buffer.add_episode(res.arrays)
+    n, bsz = 3, 8
+    rng = np.random.default_rng(0)
+    pos = np.repeat(np.arange(n), bsz)  # agent n trains on entry n
+    t = rng.integers(res.steps, size=n * bsz)
+    batch = learner.buffer.gather(pos, t)
+    w = torch.ones(n, bsz)
+    loss0, _ = learner.td_loss(batch, w, grad=False)
+    for _ in range(40):
+        learner.gradient_step(batch, w)
+    loss1, _ = learner.td_loss(batch, w, grad=False)
+    assert (loss1.numpy() < loss0.numpy()).all(), (loss0, loss1)
+
+
+def test_terminated_masks_bootstrap_truncated_does_not():
+    learner, env = make_learner(dqn=DQNConfig(hidden=(8,), batch_size=1, gamma=0.9))
+    res = run_episode(env, learner.policy, seed=4, epsilon=0.0)
+    learner.buffer.add_episode(res.arrays)
+    batch = learner.buffer.gather(np.arange(3), np.zeros(3, np.int64))
+    import dataclasses
+
+    term = dataclasses.replace(batch, terminated=np.ones(3, bool))
+    live = dataclasses.replace(batch, terminated=np.zeros(3, bool))
+    w = torch.ones(3, 1)
+    l_term, d_term = learner.td_loss(term, w, grad=False)
+    l_live, d_live = learner.td_loss(live, w, grad=False)
+    s = learner._batch_states(batch, next_state=False, grad=False)
+    q_sa = learner.q_net(s.view(3, 1, -1)).gather(2, torch.from_numpy(batch.action).view(3, 1, 1))
+    torch.testing.assert_close(d_term.view(-1), torch.from_numpy(batch.reward) - q_sa.view(-1))
+    assert not torch.allclose(d_term, d_live)
+
+
+# ------------------------------------------------------------------ G and the PN
+def test_buffer_holds_entries_compactly_and_evicts_oldest():
+    learner, env = make_learner()
+    buf = GlobalBuffer(4)
+    ids = []
+    for s in range(3):
+        res = run_episode(env, learner.policy, seed=s)
+        ids += buf.add_episode(res.arrays)
+        for arr in vars(res.arrays).values():
+            assert arr.shape[-2:] != (12, 12), "RT must never be stored per step"
+    assert len(buf) == 4 and buf.full
+    np.testing.assert_array_equal(buf.entry_ids(), ids[-4:])
+    assert len(buf._episodes) == 2  # the first episode's arrays left with its last entry
+
+
+def test_pn_scores_all_of_g_for_all_agents_in_one_call():
+    learner, env = make_learner()
+    for s in range(2):
+        learner.buffer.add_episode(run_episode(env, learner.policy, seed=s).arrays)
+    scores = learner.score_buffer()
+    assert scores.shape == (3, 6) and np.isfinite(scores).all()
+    # the PN depends on θ_n: different agents score the same entry differently
+    assert not np.allclose(scores[0], scores[1])
+    n_pn = learner.pn.n_trainable
+    assert n_pn < 50_000
+
+
+# ------------------------------------------------------------------ Algorithm 2
+@pytest.mark.parametrize("algo", ["pepcrl", "a-mvp", "b-mvp"])
+def test_train_runs_algorithm_2_end_to_end(algo, tmp_path: Path):
+    calls: dict[str, int] = {}
+
+    class Counting(NullRecorder):
+        def __getattribute__(self, name):
+            if name.startswith("on_"):
+                calls[name] = calls.get(name, 0) + 1
+            return object.__getattribute__(self, name)
+
+    worlds: list[CountingFakeWorld] = []
+
+    def factory():
+        worlds.append(CountingFakeWorld(max_steps=12))
+        return worlds[-1]
+
+    tc = small_train(algo, eval_every=2, eval_episodes=1)
+    res = train(
+        factory,
+        train_cfg=tc,
+        dqn_cfg=SMALL_DQN,
+        pn_cfg=SMALL_PN,
+        cognition_cfg=SMALL_COG,
+        recorder=Counting(),
+        checkpoint_dir=tmp_path,
+    )
+    learner = res.learner
+    n, g = 3, tc.max_cap
+    # G fills after two epochs (3 entries each): Algorithm 1 runs from epoch 2 on
+    assert [u.epoch for u in res.updates] == [2, 3, 4]
+    for u in res.updates:
+        assert u.pn_scores.shape == (n, g) and u.probabilities.shape == (n, g)
+        assert u.is_weights.shape == (n, g) and u.chosen_ids.shape == (
+            n,
+            SMALL_PN.personal_set_size,
+        )
+        np.testing.assert_allclose(u.probabilities.sum(1), 1.0)
+        assert np.isin(u.chosen_ids, u.entry_ids).all()
+        assert u.dqn_loss.shape == (n,) and np.isfinite(u.dqn_loss).all()
+        assert u.beta == pytest.approx(anneal_beta(u.epoch, tc.epochs, SMALL_PN.beta0))
+        assert u.epsilon == pytest.approx(SMALL_DQN.epsilon(u.epoch))
+        if algo == "a-mvp":
+            assert np.isnan(u.pn_scores).all()
+            np.testing.assert_allclose(u.probabilities, 1.0 / g)
+            np.testing.assert_allclose(u.is_weights, 1.0)
+        else:
+            assert np.isfinite(u.pn_scores).all()
+            assert np.isclose(u.is_weights.max(1), 1.0).all()
+    if algo == "a-mvp":
+        assert res.pn_updates == []
+    else:
+        assert [p.epoch for p in res.pn_updates] == [2, 3, 4]
+        for p in res.pn_updates:
+            e = p.epoch
+            base = res.epoch_rewards[max(0, e - SMALL_PN.k) : e].mean(0)
+            np.testing.assert_allclose(p.delta_r, res.epoch_rewards[e] - base)
+            assert np.isfinite(p.loss) and p.predictions.shape == (n, SMALL_PN.personal_set_size)
+    # evaluation episodes never enter G: entries were made by the 5 train episodes only
+    assert learner.buffer._next_entry == tc.epochs * n
+    assert worlds[0].resets == tc.epochs + 2
+    assert calls["on_update"] == 3 and calls["on_episode_start"] == tc.epochs + 2
+    assert calls["on_checkpoint"] == len(res.checkpoints[-1][1])
+
+
+def test_same_seed_same_checkpoint_hashes(tmp_path: Path):
+    def run(seed: int, out: Path):
+        tc = small_train("pepcrl", seed=seed, epochs=4)
+        res = train(
+            lambda: CountingFakeWorld(max_steps=10),
+            train_cfg=tc,
+            dqn_cfg=SMALL_DQN,
+            pn_cfg=SMALL_PN,
+            cognition_cfg=SMALL_COG,
+            checkpoint_dir=out,
+        )
+        return [(a, h) for a, h, _ in res.checkpoints[-1][1]], res.checkpoints[-1][1]
+
+    a, entries = run(11, tmp_path / "a")
+    b, _ = run(11, tmp_path / "b")
+    c, _ = run(12, tmp_path / "c")
+    assert a == b
+    assert [h for _, h in a] != [h for _, h in c]
+    assert [x for x, _ in a] == ["pursuer_0", "pursuer_1", "pursuer_2", "cognition", "pn"]
+    for _, sha, path in entries:
+        assert file_sha256(path) == sha
+
+
+def test_load_policy_reproduces_the_trained_policy(tmp_path: Path):
+    tc = small_train("pepcrl", epochs=4)
+    res = train(
+        lambda: CountingFakeWorld(max_steps=10),
+        train_cfg=tc,
+        dqn_cfg=SMALL_DQN,
+        pn_cfg=SMALL_PN,
+        cognition_cfg=SMALL_COG,
+        checkpoint_dir=tmp_path,
+    )
+    folder = res.checkpoints[-1][1][0].path.parent
+    pol = load_policy(folder)
+    frame = CountingFakeWorld().reset(seed=9)
+    want = res.learner.policy.act(frame)
+    got = pol.act(frame)
+    np.testing.assert_array_equal(got.q_values, want.q_values)
+    np.testing.assert_array_equal(got.attention, want.attention)
+
+
+def test_checkpoint_bytes_round_trip():
+    t = {"b": torch.arange(6, dtype=torch.float32).view(2, 3), "a": np.array([1, 2], np.int16)}
+    data = serialize_state(t, {"x": 1})
+    assert data == serialize_state(dict(reversed(list(t.items()))), {"x": 1})
+    back, meta = deserialize_state(data)
+    assert meta == {"x": 1}
+    torch.testing.assert_close(back["b"], t["b"])
+    assert back["a"].tolist() == [1, 2]
+
+
+def test_configs_round_trip_and_reject_unknown_algo():
+    for cfg in (CognitionConfig(), DQNConfig(), PNConfig(), TrainConfig(algo="b-mvp")):
+        assert type(cfg).from_dict(cfg.to_dict()) == cfg
+    spec = LearnerSpec(n_pursuers=3, n_evaders=2)
+    assert LearnerSpec.from_dict(spec.to_dict()) == spec
+    from pepcrl_tools.sim.config import ConfigError
+
+    with pytest.raises(ConfigError):
+        TrainConfig(algo="maddpg")  # type: ignore[arg-type]
+    assert Scenario(n_pursuers=3, n_evaders=2).name == "P3-E2"
