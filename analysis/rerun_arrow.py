@@ -70,3 +70,40 @@ def tensors_array(values: np.ndarray, dim_names: Sequence[str] | None = None) ->
     value_offsets = pa.py_buffer(np.arange(n, dtype=np.int32).tobytes())
     buffer_arr = pa.Array.from_buffers(union, n, [None, type_ids, value_offsets], children=children)
     return pa.StructArray.from_arrays([shape_arr, names_arr, buffer_arr], fields=list(dtype))
+
+
+def vectors_array(rows: Sequence[np.ndarray]) -> pa.Array:
+    """A TensorData batch of 1-d float32 tensors of varying length (bar charts over a growing G)."""
+    dtype = TensorDataBatch._ARROW_DATATYPE
+    n = len(rows)
+    lengths = np.array([len(r) for r in rows], dtype=np.int64)
+    offsets = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    flat = (
+        np.concatenate([np.asarray(r, dtype=np.float32).ravel() for r in rows])
+        if n
+        else np.zeros(0, np.float32)
+    )
+    shape_arr = pa.ListArray.from_arrays(
+        pa.array(np.arange(n + 1, dtype=np.int32), pa.int32()),
+        pa.array(lengths.astype(np.uint64), pa.uint64()),
+        type=dtype.field("shape").type,
+    )
+    names_arr = pa.nulls(n, dtype.field("names").type)
+    union = dtype.field("buffer").type
+    children = []
+    f32_code = None
+    for i in range(union.num_fields):
+        field = union.field(i)
+        if field.name == "F32":
+            f32_code = union.type_codes[i]
+            children.append(
+                pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), pa.array(flat), type=field.type)
+            )
+        else:
+            children.append(pa.array([], type=field.type))
+    assert f32_code is not None
+    type_ids = pa.py_buffer(np.full(n, f32_code, dtype=np.int8).tobytes())
+    value_offsets = pa.py_buffer(np.arange(n, dtype=np.int32).tobytes())
+    buffer_arr = pa.Array.from_buffers(union, n, [None, type_ids, value_offsets], children=children)
+    return pa.StructArray.from_arrays([shape_arr, names_arr, buffer_arr], fields=list(dtype))

@@ -50,7 +50,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from analysis.rerun_arrow import strips_array, tensors_array
+from analysis.rerun_arrow import strips_array, tensors_array, vectors_array
 from pepcrl_tools.sim.network import RoadNetwork
 
 log = logging.getLogger(__name__)
@@ -575,32 +575,29 @@ class EpisodeLogger:
                 rows = [np.asarray(getattr(u, name, ()), dtype=np.float32) for u in records]
                 if not any(len(r) for r in rows):
                     continue
-                g = max(len(r) for r in rows)
-                padded = np.zeros((len(rows), g), dtype=np.float32)
-                for i, r in enumerate(rows):
-                    padded[i, : len(r)] = r
                 path = f"{base}/{name}"
                 self.rec.send_columns(
                     path,
                     indexes=index,
                     columns=rr.BarChart.columns(
-                        values=tensors_array(padded), color=np.tile(color, (len(rows), 1))
+                        values=vectors_array(rows), color=np.tile(color, (len(rows), 1))
                     ),
                 )
                 self.stats.rows[path] = len(rows)
             chosen = [np.asarray(getattr(u, "chosen_ids", ()), dtype=np.int64) for u in records]
             if any(len(c) for c in chosen):
-                g = max(int(c.max()) + 1 for c in chosen if len(c))
-                counts = np.zeros((len(chosen), g), dtype=np.float32)
-                for i, c in enumerate(chosen):
-                    if len(c):
-                        counts[i] = np.bincount(c[c >= 0], minlength=g)[:g]
+                # times each experience of G was drawn in that update, over that update's G
+                counts = []
+                for u, c in zip(records, chosen, strict=True):
+                    c = c[c >= 0]
+                    g = max(len(getattr(u, "pn_scores", ())), int(c.max()) + 1 if len(c) else 0)
+                    counts.append(np.bincount(c, minlength=g).astype(np.float32))
                 path = f"{base}/chosen"
                 self.rec.send_columns(
                     path,
                     indexes=index,
                     columns=rr.BarChart.columns(
-                        values=tensors_array(counts),
+                        values=vectors_array(counts),
                         color=np.tile(_CAPTURE_MARK, (len(chosen), 1)),
                     ),
                 )

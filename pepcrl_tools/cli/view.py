@@ -74,7 +74,7 @@ def view(
     outcome = "success" if info.success else "truncated"
     console.print(
         f"episode {info.episode_id}: {info.map_name} {info.scenario} {info.algo}, "
-        f"{stats.rows.get('vehicles/pursuers', 0) - 1} steps, {outcome}"
+        f"{info.steps} steps, {outcome}"
         + (f", {result.updates} learner updates" if result.updates else ""),
         highlight=False,
     )
