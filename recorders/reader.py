@@ -294,6 +294,9 @@ def _walk(
     buf = memoryview(data)
     size = len(data)
     off = 8
+    # A file that ends with the closing magic was finished: a record running past its
+    # end is damage, not a crash.
+    closed = size >= 16 and data[-8:] == MAGIC
     lo = hi = 0
     if clock_range is not None:
         lo, hi = clock_range[0] * _NS, clock_range[1] * _NS
@@ -306,8 +309,12 @@ def _walk(
             body_start = off + 9
             end = body_start + length
             if end > size:
+                if closed:
+                    raise _Corrupt(f"record at byte {off} runs past the end of a closed file")
                 w.cut_at = off
                 break
+            if not 0x01 <= op <= 0x0F:
+                raise _Corrupt(f"unknown record opcode {op:#x} at byte {off}")
             if op == _OP_CHUNK:
                 if stop_after_header:
                     break

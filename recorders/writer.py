@@ -20,7 +20,8 @@ summaries (``wall_time_s``, which ``wall_times=False`` zeroes) and in the manife
 
 Crash safety
 ------------
-:meth:`EpisodeWriter.end` closes the current chunk, flushes and ``fsync``s the file, so a
+:meth:`LogWriter.begin_episode` closes the chunk holding the episode's meta (so a
+killed process leaves enough to name the partial episode), and :meth:`EpisodeWriter.end` closes the current chunk, flushes and ``fsync``s the file, so a
 process killed at any later moment leaves a file whose prefix holds every finished
 episode; the reader recovers them from a file without footer and names the partial one.
 Learner records written outside an episode become durable at the next episode end,
@@ -285,12 +286,16 @@ class LogWriter:
             extra_json=_json(dict(m.extra)),
         )
         self._write("/episode/meta", msg, self.clock)
+        # Close the chunk now (no fsync): a process killed mid-episode still leaves the
+        # meta on disk, so the reader can name the partial episode it drops.
+        self._mcap.flush()
         self._episode = EpisodeWriter(self, m, self.clock)
         return self._episode
 
     def _episode_done(self, ep: EpisodeWriter, last_clock: int) -> None:
         self._episode = None
         self.clock = last_clock + 1
+        self.episodes_ended += 1
         self.epochs.add(ep.meta.epoch)
 
     # -- learner -----------------------------------------------------------------------

@@ -1,0 +1,141 @@
+"""``pepcrl-tools inspect PATH [--json]``: what a log file or run folder holds.
+
+Lists the complete episodes (id, kind, algo, steps, success, mean reward), the channels
+with message counts and bytes per step, the schema version, and everything the reader
+dropped (partial episodes, truncated or corrupt files). A lone file that cannot be read
+is a one-line error with exit code 2.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from pepcrl_tools.cli.common import cli_errors, console
+
+
+def describe(path: Path) -> dict[str, Any]:
+    """The inspection of ``path`` as plain data (what ``--json`` prints)."""
+    from recorders import open_run
+
+    run = open_run(path)
+    frames = sum(f.step_frames for f in run.files)
+    size = sum(f.size for f in run.files)
+    channels: dict[str, dict[str, Any]] = {}
+    for f in run.files:
+        for topic, st in f.channels.items():
+            c = channels.setdefault(topic, {"messages": 0, "bytes": 0})
+            c["messages"] += st.messages
+            c["bytes"] += st.bytes
+    for c in channels.values():
+        c["bytes_per_step"] = c["bytes"] / frames if frames else None
+    episodes = []
+    for e in run.episodes:
+        denom = e.steps * e.n_pursuers
+        episodes.append(
+            {
+                "file": e.file.name,
+                "run_id": e.run_id,
+                "episode_id": e.episode_id,
+                "kind": e.kind,
+                "epoch": e.epoch,
+                "algo": e.algo,
+                "map_name": e.map_name,
+                "scenario": e.scenario,
+                "seed": e.seed,
+                "steps": e.steps,
+                "frames": e.frames,
+                "success": e.success,
+                "reward_mean": float(np.sum(e.reward_per_agent, dtype=np.float64)) / denom
+                if denom
+                else None,
+                "captures": len(e.captures),
+                "teleports": e.teleports,
+            }
+        )
+    return {
+        "path": str(path),
+        "schema_version": run.schema_version,
+        "run_id": run.manifest.get("run_id", run.files[0].run_id if run.files else ""),
+        "files": [
+            {
+                "file": f.path.name,
+                "bytes": f.size,
+                "complete": f.complete,
+                "truncated_at": f.cut_at if not f.complete else None,
+                "episodes": len(f.episodes),
+                "step_frames": f.step_frames,
+                "has_network": f.has_net,
+            }
+            for f in run.files
+        ],
+        "episodes": episodes,
+        "channels": channels,
+        "step_frames": frames,
+        "file_bytes": size,
+        "file_bytes_per_step": size / frames if frames else None,
+        "problems": list(run.problems),
+    }
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+@cli_errors
+def inspect(
+    path: Annotated[
+        Path, typer.Argument(exists=True, help="A run folder or one .mcap log file.")
+    ],
+    as_json: Annotated[bool, typer.Option("--json", help="Print machine-readable JSON.")] = False,
+) -> None:
+    """Show a log's episodes, channels, schema version and anything truncated or dropped."""
+    info = describe(path)
+    if as_json:
+        console.out(json.dumps(info, indent=2), highlight=False)
+        return
+    console.print(
+        f"[bold]{info['path']}[/]  schema {info['schema_version'] or '?'}  "
+        f"run {info['run_id'] or '?'}  {len(info['files'])} file(s), "
+        f"{info['file_bytes']:,} bytes, {info['step_frames']:,} step frames, "
+        f"{_fmt(info['file_bytes_per_step'], ',.0f')} bytes/step on disk",
+        highlight=False,
+    )
+    files = Table(title="files")
+    for col in ("file", "bytes", "closed", "episodes", "frames", "net.xml"):
+        files.add_column(col, justify="right" if col in ("bytes", "episodes", "frames") else "left")
+    for f in info["files"]:
+        closed = "yes" if f["complete"] else f"[red]truncated at {f['truncated_at']:,}[/]"
+        files.add_row(
+            f["file"], f"{f['bytes']:,}", closed, str(f["episodes"]), str(f["step_frames"]),
+            "yes" if f["has_network"] else "no",
+        )  # fmt: skip
+    console.print(files)
+    eps = Table(title=f"complete episodes ({len(info['episodes'])})")
+    for col in ("file", "id", "kind", "epoch", "algo", "scenario", "steps", "success", "mean reward"):
+        eps.add_column(col, justify="right" if col in ("id", "epoch", "steps", "mean reward") else "left")
+    for e in info["episodes"]:
+        eps.add_row(
+            e["file"], str(e["episode_id"]), e["kind"], str(e["epoch"]), e["algo"], e["scenario"],
+            str(e["steps"]), "yes" if e["success"] else "no", _fmt(e["reward_mean"], ".3f"),
+        )  # fmt: skip
+    console.print(eps)
+    chans = Table(title="channels")
+    for col in ("topic", "messages", "bytes", "bytes/step"):
+        chans.add_column(col, justify="left" if col == "topic" else "right")
+    for topic, c in info["channels"].items():
+        chans.add_row(
+            topic, f"{c['messages']:,}", f"{c['bytes']:,}", _fmt(c["bytes_per_step"], ",.1f")
+        )
+    console.print(chans)
+    if info["problems"]:
+        console.print(f"[yellow]dropped or damaged ({len(info['problems'])}):[/]")
+        for p in info["problems"]:
+            console.print(f"  - {p}", highlight=False, soft_wrap=True)
+    else:
+        console.print("nothing dropped", highlight=False)
