@@ -18,7 +18,7 @@ from rerun.encodings import TensorDataBatch
 
 
 def strips_array(points_P2: np.ndarray, strip_lengths: np.ndarray) -> pa.Array:
-    """A LineStrip2D batch: consecutive strips of ``strip_lengths`` points taken from ``points_P2``."""
+    """A LineStrip2D batch: consecutive strips of ``strip_lengths`` points of ``points_P2``."""
     dtype = LineStrip2DBatch._ARROW_DATATYPE
     lengths = np.asarray(strip_lengths, dtype=np.int64)
     offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
@@ -98,7 +98,9 @@ def vectors_array(rows: Sequence[np.ndarray]) -> pa.Array:
         if field.name == "F32":
             f32_code = union.type_codes[i]
             children.append(
-                pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), pa.array(flat), type=field.type)
+                pa.ListArray.from_arrays(
+                    pa.array(offsets, pa.int32()), pa.array(flat), type=field.type
+                )
             )
         else:
             children.append(pa.array([], type=field.type))

@@ -58,7 +58,9 @@ class SyntheticRef:
 class _Walkers:
     """Vehicles that drive along lanes at constant speed, turning at random."""
 
-    def __init__(self, net: RoadNetwork, lanes: np.ndarray, speed: np.ndarray, rng: np.random.Generator):
+    def __init__(
+        self, net: RoadNetwork, lanes: np.ndarray, speed: np.ndarray, rng: np.random.Generator
+    ):
         self.net = net
         self.rng = rng
         self.lane = lanes.astype(np.int64)
@@ -141,9 +143,13 @@ def synthetic_episode(
     p_xy, e_xy = xy_all[:, :n], xy_all[:, n : n + m]
     dist_all = np.linalg.norm(p_xy[:, :, None, :] - e_xy[:, None, :, :], axis=-1)
     dist_all = np.where(captured[:, None, :], np.inf, dist_all)
-    target = np.where(np.isfinite(dist_all.min(axis=2)), dist_all.argmin(axis=2), -1).astype(np.int8)
+    target = np.where(np.isfinite(dist_all.min(axis=2)), dist_all.argmin(axis=2), -1).astype(
+        np.int8
+    )
     target[0] = -1
-    distance = np.take_along_axis(dist_all, np.maximum(target, 0)[..., None].astype(np.int64), 2)[..., 0]
+    distance = np.take_along_axis(dist_all, np.maximum(target, 0)[..., None].astype(np.int64), 2)[
+        ..., 0
+    ]
     distance = np.where(target >= 0, distance, np.nan).astype(np.float32)
     prev = np.vstack([distance[:1], distance[:-1]])
     reward = (-0.02 + 5.0 * np.nan_to_num(prev - distance)).astype(np.float32)

@@ -231,7 +231,7 @@ class EpisodeLogger:
         ]
         self._log_info(info, ep)
         self._log_map(net, np.asarray(ep.bv))
-        self._log_vehicles(ep)
+        self._log_vehicles(ep, net)
         self._log_targets(ep)
         self._log_captures(ep, info)
         self._log_attention(ep, info)
@@ -248,7 +248,8 @@ class EpisodeLogger:
             "",
             f"* run: `{info.run_id or '?'}`  kind: {info.kind}"
             + (f"  epoch: {info.epoch}" if info.epoch >= 0 else ""),
-            f"* map: **{info.map_name}**  scenario: **{info.scenario}** ({n} pursuers, {m} evaders)",
+            f"* map: **{info.map_name}**  scenario: **{info.scenario}** "
+            f"({n} pursuers, {m} evaders)",
             f"* policy: **{info.algo}**  seed: {info.seed}",
             f"* outcome: {outcome} after {len(self._step) - 1} steps",
         ]
@@ -306,7 +307,7 @@ class EpisodeLogger:
             ).partition(lanes),
         )
 
-    def _log_vehicles(self, ep: Any) -> None:
+    def _log_vehicles(self, ep: Any, net: RoadNetwork | None = None) -> None:
         p_xy = np.asarray(ep.pursuer_xy, dtype=np.float32)
         e_xy = np.asarray(ep.evader_xy, dtype=np.float32)
         t1, n = p_xy.shape[:2]
@@ -360,51 +361,47 @@ class EpisodeLogger:
                     rr.Points2D.columns(positions=flat).partition(counts),
                 )
                 self.stats.has_background = True
-        self._log_trails(ep, p_xy, p_colors)
+        self._log_trails(ep, p_xy, p_colors, net)
 
-    def _log_trails(self, ep: Any, p_xy: np.ndarray, colors: np.ndarray) -> None:
+    def _log_trails(
+        self, ep: Any, p_xy: np.ndarray, colors: np.ndarray, net: RoadNetwork | None = None
+    ) -> None:
         """Each pursuer's route so far, one strip per pursuer per step.
 
-        A strip keeps every frame where the pursuer changed lane (both sides of the
-        junction) and every ``trail_stride``-th frame, plus the current position, so it
-        follows the roads while the data stays far below T^2 points.
+        A strip keeps the frames where the pursuer changed lane (both sides of the
+        junction), every ``trail_stride``-th frame while it drives a curved lane, and
+        the current position: on straight lanes that is the exact route, and the data
+        stays far below T^2 points.
         """
         t1, n = p_xy.shape[:2]
-        lane = np.asarray(ep.pursuer_lane)
+        lane = np.asarray(ep.pursuer_lane, dtype=np.int64)
         frames = np.arange(t1)
-        per_step_points: list[np.ndarray] = []
-        per_step_lengths = np.zeros((t1, n), dtype=np.int64)
+        keep = np.zeros((t1, n), dtype=bool)
+        keep[0] = True
+        change = lane[1:] != lane[:-1]
+        keep[1:] |= change
+        keep[:-1] |= change
+        if net is not None:
+            curved = np.array([len(ln.shape) > 2 for ln in net.lanes] + [True], dtype=bool)
+            on_curve = curved[np.where((lane >= 0) & (lane < net.n_lanes), lane, net.n_lanes)]
+        else:
+            on_curve = np.ones((t1, n), dtype=bool)
+        keep |= on_curve & (frames % self.trail_stride == 0)[:, None]
+        n_keys = np.cumsum(keep, axis=0)  # keys at or before t, per pursuer
+        lengths = (n_keys + ~keep).reshape(-1)  # (t, k) row-major: step-major, pursuer-minor
+        # key frames of pursuer k, padded: table[k, i] is its i-th key frame
+        table = np.zeros((n, int(n_keys[-1].max())), dtype=np.int64)
         for k in range(n):
-            keep = frames % self.trail_stride == 0
-            change = np.flatnonzero(lane[1:, k] != lane[:-1, k])
-            keep[change] = True
-            keep[change + 1] = True
-            keys = np.flatnonzero(keep)
-            # at step t: keys <= t, then t itself unless it is already a key
-            n_keys = np.searchsorted(keys, frames, side="right")
-            is_key = keep
-            lengths = n_keys + (~is_key)
-            total = int(lengths.sum())
-            offsets = np.cumsum(lengths) - lengths
-            owner = np.repeat(frames, lengths)
-            within = np.arange(total) - np.repeat(offsets, lengths)
-            last = within == lengths[owner] - 1
-            idx = np.where(last, owner, keys[np.minimum(within, len(keys) - 1)])
-            per_step_points.append(p_xy[idx, k])
-            per_step_lengths[:, k] = lengths
-        # Interleave: rows are steps, each row holds the N strips in pursuer order.
-        starts = [np.cumsum(per_step_lengths[:, k]) - per_step_lengths[:, k] for k in range(n)]
-        flat_lengths = per_step_lengths.reshape(-1)
-        src = np.repeat(np.arange(t1 * n) % n, flat_lengths)
-        row = np.repeat(np.arange(t1 * n) // n, flat_lengths)
-        base = np.repeat(np.cumsum(flat_lengths) - flat_lengths, flat_lengths)
-        within = np.arange(int(flat_lengths.sum())) - base
-        start_tn = np.stack(starts, axis=1)  # (T1, N)
-        pos_in_pursuer = start_tn[row, src] + within
-        stacked = np.concatenate(per_step_points)
-        pursuer_base = np.concatenate([[0], np.cumsum([len(p) for p in per_step_points])[:-1]])
-        order = pursuer_base[src] + pos_in_pursuer
-        strips = strips_array(stacked[order], flat_lengths)
+            ks = np.flatnonzero(keep[:, k])
+            table[k, : len(ks)] = ks
+        total = int(lengths.sum())
+        row = np.repeat(np.arange(t1 * n), lengths)
+        start = np.cumsum(lengths) - lengths
+        within = np.arange(total) - start[row]
+        t_of, k_of = row // n, row % n
+        is_key = within < n_keys.reshape(-1)[row]
+        frame = np.where(is_key, table[k_of, np.minimum(within, table.shape[1] - 1)], t_of)
+        strips = strips_array(p_xy[frame, k_of], lengths)
         self._static(
             "vehicles/trails",
             rr.LineStrips2D.from_fields(
@@ -458,7 +455,9 @@ class EpisodeLogger:
         self._static(
             "events/captures",
             rr.Points2D.from_fields(
-                colors=_CAPTURE_MARK, radii=_R_CAPTURE, show_labels=True,
+                colors=_CAPTURE_MARK,
+                radii=_R_CAPTURE,
+                show_labels=True,
                 draw_order=_DRAW["captures"],
             ),
         )
@@ -471,8 +470,12 @@ class EpisodeLogger:
         # the text log: start, captures (from the summary, else from the flags), end
         steps = self._step
         entries: list[tuple[int, str, str]] = [
-            (0, f"episode {info.episode_id} start: {info.map_name} {info.scenario} "
-                f"{info.algo} seed {info.seed}", "INFO"),
+            (
+                0,
+                f"episode {info.episode_id} start: {info.map_name} {info.scenario} "
+                f"{info.algo} seed {info.seed}",
+                "INFO",
+            ),
         ]
         caps = list(info.captures)
         if not caps:
@@ -484,8 +487,9 @@ class EpisodeLogger:
                 (step_to_row.get(step, len(steps) - 1), f"E{evader} captured by {who}", "WARN")
             )
         outcome = "success: all evaders captured" if info.success else "truncated"
-        entries.append((len(steps) - 1, f"episode end after {int(steps[-1])} steps ({outcome})",
-                        "INFO"))
+        entries.append(
+            (len(steps) - 1, f"episode end after {int(steps[-1])} steps ({outcome})", "INFO")
+        )
         entries.sort(key=lambda e: e[0])
         rows = np.array([e[0] for e in entries], dtype=np.int64)
         self._columns(
@@ -525,8 +529,13 @@ class EpisodeLogger:
                 ),
             )
 
-    def _scalars(self, path: str, values_TK: np.ndarray, names: Sequence[str],
-                 colors: np.ndarray | None = None) -> None:
+    def _scalars(
+        self,
+        path: str,
+        values_TK: np.ndarray,
+        names: Sequence[str],
+        colors: np.ndarray | None = None,
+    ) -> None:
         values = np.asarray(values_TK, dtype=np.float64)
         t1, k = values.shape
         self._static(
@@ -631,7 +640,10 @@ def make_blueprint(
         rrb.TimeSeriesView(name="return", origin="/series/return"),
         rrb.TimeSeriesView(name="distance to target", origin="/series/distance"),
         *(
-            [rrb.TimeSeriesView(name=f"Q P{k}", origin=f"/series/q/P{k}") for k in range(n_pursuers)]
+            [
+                rrb.TimeSeriesView(name=f"Q P{k}", origin=f"/series/q/P{k}")
+                for k in range(n_pursuers)
+            ]
             if stats.has_q_values
             else []
         ),
@@ -710,7 +722,9 @@ def plan_stats(ep: Any, updates: Sequence[Any] = (), *, detail: Detail = "full")
     )
 
 
-def episode_blueprint(ep: Any, updates: Sequence[Any] = (), *, detail: Detail = "full") -> rrb.Blueprint:
+def episode_blueprint(
+    ep: Any, updates: Sequence[Any] = (), *, detail: Detail = "full"
+) -> rrb.Blueprint:
     n = int(np.shape(ep.pursuer_xy)[1])
     return make_blueprint(
         n, plan_stats(ep, updates, detail=detail), training_agents=_agents_of(updates)

@@ -77,9 +77,7 @@ def invoke(*args: str):
 
 
 def run_cli(*args: str, timeout: int = 120) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(RERUN), *args], capture_output=True, text=True, timeout=timeout
-    )
+    return subprocess.run([str(RERUN), *args], capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -87,25 +85,47 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Two greedy episodes on the tiny map, recorded by `pepcrl-tools record`."""
     out = tmp_path_factory.mktemp("view") / "run"
     result = invoke(
-        "record", "--map", "tiny", "--scenario", "P3-E1", "--algo", "greedy",
-        "--episodes", "2", "--seed", "1", "--out", str(out),
+        "record",
+        "--map",
+        "tiny",
+        "--scenario",
+        "P3-E1",
+        "--algo",
+        "greedy",
+        "--episodes",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
     )
     assert result.exit_code == 0, result.output
     return out
 
 
 def _write_synthetic_log(
-    path: Path, *, net_xml: bytes | None, episodes: int = 2, steps: int = 30, kind: str = "eval",
-    n_lanes: int, updates: int = 0,
+    path: Path,
+    *,
+    net_xml: bytes | None,
+    episodes: int = 2,
+    steps: int = 30,
+    kind: str = "eval",
+    n_lanes: int,
+    updates: int = 0,
 ) -> None:
     with path.open("wb") as fh:
         w = LogWriter(fh, net_xml=net_xml, run_id="synthetic")
         for k in range(episodes):
             ep = w.begin_episode(
                 {
-                    "run_id": "synthetic", "episode_id": k, "seed": k, "map_name": "tiny",
-                    "map_sha256": map_sha256(net_xml or b""), "scenario": "P3-E1",
-                    "algo": "pepcrl" if updates else "greedy", "kind": kind,
+                    "run_id": "synthetic",
+                    "episode_id": k,
+                    "seed": k,
+                    "map_name": "tiny",
+                    "map_sha256": map_sha256(net_xml or b""),
+                    "scenario": "P3-E1",
+                    "algo": "pepcrl" if updates else "greedy",
+                    "kind": kind,
                     "epoch": 0 if kind == "train" else -1,
                 }
             )
@@ -121,10 +141,16 @@ def _write_synthetic_log(
                     rng = np.random.default_rng(u * 10 + agent)
                     scores = rng.random(g).astype(np.float32)
                     w.write_update(
-                        update=u, agent=agent, epoch=0, pn_scores=scores,
+                        update=u,
+                        agent=agent,
+                        epoch=0,
+                        pn_scores=scores,
                         sampling_probs=scores / scores.sum(),
-                        chosen_ids=rng.integers(0, g, 8), beta=0.01 + 0.1 * u,
-                        is_weights=np.ones(8, np.float32), dqn_loss=1.0 / (u + 1), epsilon=0.1,
+                        chosen_ids=rng.integers(0, g, 8),
+                        beta=0.01 + 0.1 * u,
+                        is_weights=np.ones(8, np.float32),
+                        dqn_loss=1.0 / (u + 1),
+                        epsilon=0.1,
                     )
         w.close()
 
@@ -231,8 +257,13 @@ def test_attention_q_values_and_detail_agents(tiny_net, tmp_path: Path):
     stats, _, _ = episode_to_rerun(net, ep, EpisodeInfo.from_ref(ref), path=out, detail="agents")
     ents = rrd_entities(out)
     assert "/attention/none" not in ents
-    for path in ["/attention/W_g", "/attention/P0", "/attention/P2", "/series/q/P0",
-                 "/series/q/P2"]:
+    for path in [
+        "/attention/W_g",
+        "/attention/P0",
+        "/attention/P2",
+        "/series/q/P0",
+        "/series/q/P2",
+    ]:
         assert ents[path]["rows"] == 41, path
     assert "/vehicles/background" not in ents  # detail=agents
     w = rrd_column(out, "/attention/W_g", "Tensor:data")
@@ -248,8 +279,9 @@ def test_attention_q_values_and_detail_agents(tiny_net, tmp_path: Path):
 def test_training_file_shows_pn_scores_sampling_and_chosen(tiny_net, tmp_path: Path):
     data, net = tiny_net
     log = tmp_path / "train.mcap"
-    _write_synthetic_log(log, net_xml=data, episodes=1, kind="train", n_lanes=net.n_lanes,
-                         updates=4)
+    _write_synthetic_log(
+        log, net_xml=data, episodes=1, kind="train", n_lanes=net.n_lanes, updates=4
+    )
     out = tmp_path / "train.rrd"
     result = invoke("view", str(log), "--save", str(out))
     assert result.exit_code == 0, result.output
@@ -353,7 +385,7 @@ def test_bench_view_small(tmp_path: Path):
 def test_bench_view_p8e5_under_ten_percent():
     from pepcrl_tools.bench.view import TARGET_RATIO, run
 
-    b = run(map_name="grid3x3", scenario="P8-E5", max_steps=800, seed=0)
+    b = run(map_name="grid3x3", scenario="P8-E5", max_steps=800, seed=1, algo="random")
     assert b.ratio < TARGET_RATIO, b
 
 

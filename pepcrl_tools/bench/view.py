@@ -27,6 +27,7 @@ TARGET_RATIO = 0.10
 class ViewBench:
     map_name: str
     scenario: str
+    algo: str
     steps: int
     n_background_seen: int
     sim_seconds: float
@@ -108,7 +109,9 @@ def record_episode(
             sim += time.perf_counter() - t
             t = time.perf_counter()
             ep.write_step(
-                frame, q_values=decision.q_values, attention=decision.attention,
+                frame,
+                q_values=decision.q_values,
+                attention=decision.attention,
                 feature=decision.feature,
             )
             rec += time.perf_counter() - t
@@ -123,14 +126,15 @@ def run(
     *,
     map_name: str = "grid3x3",
     scenario: str = "P8-E5",
-    seed: int = 0,
+    seed: int = 1,
     max_steps: int = 800,
+    algo: str = "random",
     log: Path | None = None,
     episode: int | None = None,
     keep: Path | None = None,
 ) -> ViewBench:
     """Time ``view`` on one episode (recorded here unless ``log`` is given)."""
-    from analysis.rerun_view import view_run
+    from analysis.rerun_view import select_episode, view_run
     from recorders import open_run
 
     with tempfile.TemporaryDirectory(prefix="pepcrl-bench-view-") as tmp:
@@ -138,11 +142,16 @@ def run(
         if log is None:
             log = Path(tmp) / "episode.mcap"
             sim_seconds, record_seconds, _ = record_episode(
-                log, map_name=map_name, scenario=scenario, seed=seed, max_steps=max_steps
+                log,
+                map_name=map_name,
+                scenario=scenario,
+                algo=algo,
+                seed=seed,
+                max_steps=max_steps,
             )
             sim_source = "measured here (world + policy)"
         else:
-            ref = _ref_of(open_run(log), episode)
+            ref = select_episode(open_run(log), episode)
             sim_seconds = float(ref.wall_time_s or 0.0)
             sim_source = "episode summary wall_time_s"
             if sim_seconds <= 0:
@@ -152,6 +161,7 @@ def run(
         return ViewBench(
             map_name=result.info.map_name,
             scenario=result.info.scenario,
+            algo=result.info.algo,
             steps=result.info.steps,
             n_background_seen=result.stats.rows.get("vehicles/background", 0),
             sim_seconds=sim_seconds,
@@ -163,18 +173,18 @@ def run(
         )
 
 
-def _ref_of(run_obj: object, episode: int | None) -> object:
-    from analysis.rerun_view import select_episode
-
-    return select_episode(run_obj, episode)
-
-
 @cli_errors
 def bench_view(
     map_name: Annotated[str, typer.Option("--map", help="Map name or .net.xml file.")] = "grid3x3",
     scenario: Annotated[str, typer.Option(help="P<N>-E<M>.")] = "P8-E5",
-    seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
+    seed: Annotated[
+        int, typer.Option(help="Episode seed (1: random runs to the 800-step truncation).")
+    ] = 1,
     max_steps: Annotated[int, typer.Option(help="Truncation step count.")] = 800,
+    algo: Annotated[
+        str,
+        typer.Option(help="Heuristic to simulate (random runs long; greedy ends early)."),
+    ] = "random",
     log: Annotated[
         Path | None,
         typer.Option(exists=True, help="View this recorded run/file instead of simulating."),
@@ -184,17 +194,28 @@ def bench_view(
 ) -> None:
     """Time the Rerun view of one episode against the time it took to simulate."""
     with console.status("simulating and viewing one episode…" if log is None else "viewing…"):
-        b = run(map_name=map_name, scenario=scenario, seed=seed, max_steps=max_steps, log=log,
-                episode=episode, keep=keep)
+        b = run(
+            map_name=map_name,
+            scenario=scenario,
+            seed=seed,
+            max_steps=max_steps,
+            algo=algo,
+            log=log,
+            episode=episode,
+            keep=keep,
+        )
     verdict = "[green]ok[/]" if b.ratio < TARGET_RATIO else "[red]over target[/]"
     console.print(
-        f"{b.map_name} {b.scenario}, {b.steps} steps, background rows {b.n_background_seen}"
+        f"{b.map_name} {b.scenario} {b.algo}, {b.steps} steps, "
+        f"background rows {b.n_background_seen}"
     )
     console.print(f"simulation : {b.sim_seconds:8.3f} s  ({b.sim_source})")
     if b.record_seconds:
         console.print(f"recording  : {b.record_seconds:8.3f} s  (MCAP writer)")
     console.print(f"view load  : {b.load_seconds:8.3f} s  (reader)")
-    console.print(f"view build : {b.log_seconds:8.3f} s  (Rerun recording, {b.rrd_bytes / 1e6:.1f} MB)")
+    console.print(
+        f"view build : {b.log_seconds:8.3f} s  (Rerun recording, {b.rrd_bytes / 1e6:.1f} MB)"
+    )
     console.print(
         f"view total : {b.view_seconds:8.3f} s  = {100 * b.ratio:.1f} % of the simulation "
         f"(target < {100 * TARGET_RATIO:.0f} %) {verdict}"

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Annotated, Any, Literal, cast
 
 import typer
@@ -43,8 +43,11 @@ def view(
     """
     from analysis.rerun_view import view_run
 
-    chosen = [name for name, on in (("--save", save is not None), ("--spawn", spawn),
-                                    ("--serve", serve)) if on]
+    chosen = [
+        name
+        for name, on in (("--save", save is not None), ("--spawn", spawn), ("--serve", serve))
+        if on
+    ]
     if len(chosen) > 1:
         raise UserError(f"choose one of --save, --spawn, --serve (got {' and '.join(chosen)})")
     if detail not in ("full", "agents"):
@@ -66,7 +69,11 @@ def view(
 
     with console.status(f"reading {path} and building the recording…"):
         result = view_run(
-            path, episode=episode, sink=sink, out=out, detail=cast(Literal["full", "agents"], detail)
+            path,
+            episode=episode,
+            sink=sink,
+            out=out,
+            detail=cast(Literal["full", "agents"], detail),
         )
     info, stats = result.info, result.stats
     for problem in result.problems:
