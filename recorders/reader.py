@@ -436,7 +436,9 @@ def _check_version(path: Path, version: str, what: str) -> None:
 # ---------------------------------------------------------------------------------------
 def _captures(msgs: Iterable[Any]) -> tuple[Capture, ...]:
     return tuple(
-        Capture(step=int(c.step), evader=int(c.evader), capturers=tuple(int(p) for p in c.capturers))
+        Capture(
+            step=int(c.step), evader=int(c.evader), capturers=tuple(int(p) for p in c.capturers)
+        )
         for c in msgs
     )
 
@@ -806,9 +808,16 @@ class Run:
                 continue
             out: list[Any] = []
 
-            def visit(t: str, log_time: int, _s: int, body: memoryview, _f: Path = f.path) -> None:
+            def visit(
+                t: str,
+                log_time: int,
+                _s: int,
+                body: memoryview,
+                _f: Path = f.path,
+                _out: list[Any] = out,
+            ) -> None:
                 if t == topic:
-                    out.append(make(_f, log_time // _NS, cls.FromString(bytes(body))))
+                    _out.append(make(_f, log_time // _NS, cls.FromString(bytes(body))))
 
             try:
                 _walk(f.path, _read_bytes(f.path), visit)
@@ -855,7 +864,11 @@ class Run:
         return self._learner(
             "/learner/checkpoint",
             lambda p, c, m: CheckpointRecord(
-                file=p, clock=c, epoch=int(m.epoch), agent=int(m.agent), sha256=m.sha256,
+                file=p,
+                clock=c,
+                epoch=int(m.epoch),
+                agent=int(m.agent),
+                sha256=m.sha256,
                 path=m.path,
             ),
         )

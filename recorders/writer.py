@@ -21,8 +21,9 @@ summaries (``wall_time_s``, which ``wall_times=False`` zeroes) and in the manife
 Crash safety
 ------------
 :meth:`LogWriter.begin_episode` closes the chunk holding the episode's meta (so a
-killed process leaves enough to name the partial episode), and :meth:`EpisodeWriter.end` closes the current chunk, flushes and ``fsync``s the file, so a
-process killed at any later moment leaves a file whose prefix holds every finished
+killed process leaves enough on disk to name the partial episode), and
+:meth:`EpisodeWriter.end` closes the current chunk, flushes and ``fsync``s the file, so
+a process killed at any later moment leaves a file whose prefix holds every finished
 episode; the reader recovers them from a file without footer and names the partial one.
 Learner records written outside an episode become durable at the next episode end,
 checkpoint, :meth:`RunWriter.flush` or close. An exception or KeyboardInterrupt inside
@@ -110,7 +111,6 @@ class EpisodeMeta:
     """SimConfig.to_dict() of the world."""
     extra: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     """Anything else worth keeping (JSON-serializable)."""
-
 
 
 def coerce_meta(meta: EpisodeMeta | Mapping[str, Any] | Any) -> EpisodeMeta:

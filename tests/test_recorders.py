@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +58,9 @@ def episode(seed: int, *, steps: int = 30, n: int = 6, m: int = 3, bg: int | Non
     return frames, extras, summarize(frames, wall_time_s=1.5)
 
 
-def write_episode(w, episode_id: int, seed: int | None = None, **kw) -> tuple[list, list, EpisodeSummary]:
+def write_episode(
+    w, episode_id: int, seed: int | None = None, **kw
+) -> tuple[list, list, EpisodeSummary]:
     frames, extras, summary = episode(episode_id if seed is None else seed, **kw)
     ep = w.begin_episode(meta(episode_id, n=kw.get("n", 6), m=kw.get("m", 3)))
     for f, x in zip(frames, extras, strict=True):
@@ -81,13 +82,23 @@ def assert_frames_equal(written: StepFrame, read: StepFrame) -> None:
 
 def record_run(run_dir: Path, episodes: int = 3, **kw) -> list:
     out = []
-    with RunWriter(run_dir, manifest={"seed": 7, "run_id": "run-a"}, net_xml=NET, fsync=False, wall_times=False,
-                   **kw) as w:  # fmt: skip
+    manifest = {"seed": 7, "run_id": "run-a"}
+    with RunWriter(
+        run_dir, manifest=manifest, net_xml=NET, fsync=False, wall_times=False, **kw
+    ) as w:
         for k in range(episodes):
             out.append(write_episode(w, k))
-            w.write_update(update=k, agent=k % 2, pn_scores=np.arange(5, dtype=np.float32),
-                           sampling_probs=np.full(5, 0.2, np.float32), chosen_ids=[4, 1],
-                           beta=0.1 * k, is_weights=[0.5, 1.0], dqn_loss=0.25, epsilon=0.05)  # fmt: skip
+            w.write_update(
+                update=k,
+                agent=k % 2,
+                pn_scores=np.arange(5, dtype=np.float32),
+                sampling_probs=np.full(5, 0.2, np.float32),
+                chosen_ids=[4, 1],
+                beta=0.1 * k,
+                is_weights=[0.5, 1.0],
+                dqn_loss=0.25,
+                epsilon=0.05,
+            )
     return out
 
 
@@ -434,11 +445,13 @@ def test_episodes_and_steps_frames(tmp_path: Path) -> None:
     steps = recorders.steps_frame(tmp_path / "a").collect()
     assert steps.height == 2 * 31 * 6
     ep1 = steps.filter(pl.col("episode_id") == 1).sort("step", "agent")
-    assert ep1["reward"].to_numpy().tolist() == np.concatenate(
-        [f.pursuer_reward for f in frames]
-    ).tolist()
-    assert ep1["x"].to_numpy().tolist() == np.concatenate(
-        [f.pursuer_xy[:, 0] for f in frames]
-    ).tolist()
+    assert (
+        ep1["reward"].to_numpy().tolist()
+        == np.concatenate([f.pursuer_reward for f in frames]).tolist()
+    )
+    assert (
+        ep1["x"].to_numpy().tolist()
+        == np.concatenate([f.pursuer_xy[:, 0] for f in frames]).tolist()
+    )
     assert ep1["action"].dtype == pl.Int8 and ep1["lane"].dtype == pl.Int32
     assert recorders.steps_frame([]).collect().height == 0

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from test_recorders import NET, record_run, write_episode
 from typer.testing import CliRunner
 
 from pepcrl_tools.cli.main import app
 from recorders import RunWriter
-from test_recorders import NET, record_run, write_episode
 
 RERUN = Path(sys.executable).with_name("rerun")
 

@@ -89,9 +89,7 @@ def _fmt(x: float | None, spec: str) -> str:
 
 @cli_errors
 def inspect(
-    path: Annotated[
-        Path, typer.Argument(exists=True, help="A run folder or one .mcap log file.")
-    ],
+    path: Annotated[Path, typer.Argument(exists=True, help="A run folder or one .mcap log file.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print machine-readable JSON.")] = False,
 ) -> None:
     """Show a log's episodes, channels, schema version and anything truncated or dropped."""
@@ -117,8 +115,20 @@ def inspect(
         )  # fmt: skip
     console.print(files)
     eps = Table(title=f"complete episodes ({len(info['episodes'])})")
-    for col in ("file", "id", "kind", "epoch", "algo", "scenario", "steps", "success", "mean reward"):
-        eps.add_column(col, justify="right" if col in ("id", "epoch", "steps", "mean reward") else "left")
+    for col in (
+        "file",
+        "id",
+        "kind",
+        "epoch",
+        "algo",
+        "scenario",
+        "steps",
+        "success",
+        "mean reward",
+    ):
+        eps.add_column(
+            col, justify="right" if col in ("id", "epoch", "steps", "mean reward") else "left"
+        )
     for e in info["episodes"]:
         eps.add_row(
             e["file"], str(e["episode_id"]), e["kind"], str(e["epoch"]), e["algo"], e["scenario"],
