@@ -42,6 +42,7 @@ Rules, documented where the paper is silent:
 from __future__ import annotations
 
 import logging
+import operator
 import time
 from typing import Any
 
@@ -67,6 +68,11 @@ _AGENT_VARS = (
     tc.VAR_ANGLE,
 )
 _LOOKAHEAD = 2
+_BG_VARS = (tc.VAR_POSITION,)
+_REROUTE_EVERY = 5
+_INT16_MAX = 32767
+_COUNT = operator.itemgetter(tc.LAST_STEP_VEHICLE_NUMBER)
+_POSITION = operator.itemgetter(tc.VAR_POSITION)
 
 _active_world: PursuitWorld | None = None
 
@@ -102,6 +108,8 @@ class PursuitWorld:
         self._lane_of: dict[str, int] = dict(net.lane_index)
         self._lane_of.update(net.internal_to_lane)
         self._lane_edge = np.array([ln.edge for ln in net.lanes], dtype=np.int32)
+        self._lane_edge_list = self._lane_edge.tolist()
+        self._turn = net.turn_edge.tolist()
         self._main_edges = np.flatnonzero(net.main_component)
         weights = np.array(
             [net.edges[e].length * len(net.edges[e].lanes) for e in self._main_edges], np.float64
@@ -216,20 +224,29 @@ class PursuitWorld:
             self._insert_background(vid, depart_pos="random_free")
         self._bg_set = set(self._bg_ids)
         self._agent_index: dict[str, int] = {}
-        for vid in self._bg_ids:
-            libsumo.vehicle.subscribe(vid, self._bg_vars())
+        if c.detail == "full":
+            for vid in self._bg_ids:
+                libsumo.vehicle.subscribe(vid, _BG_VARS)
+        self._subscribe_lanes()
+        self._veh_keys: tuple[str, ...] = ()
+        self._step = 0
         self._teleports = 0
         self._agent_teleports = 0
+        self._bv_raw = np.zeros(net.n_lanes, np.int64)
         for _ in range(c.warmup_steps):
             libsumo.simulationStep()
-            self._maintain_background(libsumo.vehicle.getAllSubscriptionResults())
+            self._step += 1
+            self._count_lanes()
+            self._maintain_background()
         # agents
         self._p_ids = [f"p{i}" for i in range(sc.n_pursuers)]
         self._e_ids = [f"e{i}" for i in range(sc.n_evaders)]
-        self._prev_edge = np.full(sc.n_pursuers + sc.n_evaders, -1, np.int32)
-        self._cur_edge = np.full(sc.n_pursuers + sc.n_evaders, -1, np.int32)
+        self._prev_edge = [-1] * (sc.n_pursuers + sc.n_evaders)
+        self._cur_edge = [-1] * (sc.n_pursuers + sc.n_evaders)
+        self._frame = None
         self._planned: list[list[int]] = [[] for _ in range(sc.n_pursuers + sc.n_evaders)]
         agent_ids = self._p_ids + self._e_ids
+        self._agent_ids = agent_ids
         self._agent_index = {v: i for i, v in enumerate(agent_ids)}
         self._agent_reinserted = 0
         self._captured = np.zeros(sc.n_evaders, dtype=bool)
@@ -246,12 +263,14 @@ class PursuitWorld:
                 departSpeed="0", departLane="first",
             )  # fmt: skip
             libsumo.vehicle.subscribe(vid, _AGENT_VARS)
-        self._on_internal = np.zeros(len(agent_ids), dtype=bool)
+        self._on_internal = [False] * len(agent_ids)
         for _ in range(30):
             libsumo.simulationStep()
+            self._step += 1
+            self._count_lanes()
+            self._maintain_background()
             res = libsumo.vehicle.getAllSubscriptionResults()
-            self._maintain_background(res)
-            if all(v in res for v in agent_ids):
+            if all(v in res and res[v][tc.VAR_LANE_ID] for v in agent_ids):
                 break
         else:
             missing = [v for v in agent_ids if v not in res]
@@ -259,6 +278,7 @@ class PursuitWorld:
                 f"{net.path.name}: could not insert {missing} at the start corners within 30 s"
             )
         self._step = 0
+        self._step_time = float(libsumo.simulation.getTime())
         self._captures: list[Capture] = []
         self._reward_sum = np.zeros(sc.n_pursuers, dtype=np.float64)
         self._t_start = t0
@@ -272,9 +292,26 @@ class PursuitWorld:
         self._frame = frame
         return frame
 
-    def _bg_vars(self) -> tuple[int, ...]:
-        v = (tc.VAR_LANE_ID, tc.VAR_ROUTE_INDEX)
-        return (*v, tc.VAR_POSITION) if self.config.detail == "full" else v
+    def _subscribe_lanes(self) -> None:
+        """Count vehicles per lane in SUMO (normal and internal lanes) by one subscription
+        each; internal lanes are folded into the lane they lead into."""
+        self._lane_keys: tuple[str, ...] = ()
+        for x in libsumo.lane.getIDList():
+            libsumo.lane.subscribe(x, (tc.LAST_STEP_VEHICLE_NUMBER,))
+
+    def _count_lanes(self) -> None:
+        """Vehicles of every kind per normal lane (``_bv_raw``), from the lane subscriptions."""
+        res = libsumo.lane.getAllSubscriptionResults()
+        keys = tuple(res)
+        if keys != self._lane_keys:
+            target = np.array([self._lane_of.get(x, -1) for x in keys], np.int64)
+            self._lane_keys = keys
+            self._lane_keep = target >= 0
+            self._lane_keep_target = target[self._lane_keep]
+        counts = np.fromiter(map(_COUNT, res.values()), np.float64, len(keys))
+        self._bv_raw = np.bincount(
+            self._lane_keep_target, weights=counts[self._lane_keep], minlength=self.network.n_lanes
+        ).astype(np.int64)
 
     def _random_edge(self) -> int:
         return int(self._rng.choice(self._main_edges, p=self._edge_weights))
@@ -308,26 +345,34 @@ class PursuitWorld:
                             departLane="best")  # fmt: skip
         self._bg_route_len[vid] = len(route)
 
-    def _maintain_background(self, res: dict[str, dict[int, Any]]) -> None:
-        """Re-route background vehicles on their last edge; re-insert any that left."""
-        load: np.ndarray | None = None
-        for vid in self._bg_ids:
-            r = res.get(vid)
-            if r is None:
-                continue
-            if r[tc.VAR_ROUTE_INDEX] >= self._bg_route_len[vid] - 1:
-                if load is None:
-                    load = self._edge_load(res)
-                dest = self._destination(load)
+    def _maintain_background(self) -> None:
+        """Re-route background vehicles near their route's end; re-insert any that left.
+
+        Route indices are polled every ``_REROUTE_EVERY`` steps, and a vehicle is given a
+        new destination once it is on its last two edges, so it rarely arrives between
+        polls; one that does is re-inserted at once."""
+        if self._step % _REROUTE_EVERY == 0:
+            load: np.ndarray | None = None
+            get_index = libsumo.vehicle.getRouteIndex
+            for vid in self._bg_ids:
                 try:
-                    libsumo.vehicle.changeTarget(vid, self.network.edges[dest].id)
+                    idx = get_index(vid)
+                except libsumo.TraCIException:
+                    continue
+                if idx < 0 or idx < self._bg_route_len[vid] - 2:
+                    continue
+                if load is None:
+                    load = self._edge_load()
+                try:
+                    libsumo.vehicle.changeTarget(vid, self.network.edges[self._destination(load)].id)
                     self._bg_route_len[vid] = len(libsumo.vehicle.getRoute(vid))
                 except libsumo.TraCIException:
                     continue
         for vid in libsumo.simulation.getArrivedIDList():
             if vid in self._bg_set:
                 self._insert_background(vid, depart_pos="random_free")
-                libsumo.vehicle.subscribe(vid, self._bg_vars())
+                if self.config.detail == "full":
+                    libsumo.vehicle.subscribe(vid, _BG_VARS)
             elif vid in self._agent_index:
                 self._reinsert_agent(vid)
 
@@ -356,16 +401,9 @@ class PursuitWorld:
         log.info("agent %s left the network after a teleport; re-inserted on %s", vid,
                  self.network.edges[e].id)
 
-    def _edge_load(self, res: dict[str, dict[int, Any]]) -> np.ndarray:
-        load = np.zeros(self.network.n_edges, np.int32)
-        lane_of = self._lane_of
-        for vid in self._bg_ids:
-            r = res.get(vid)
-            if r is not None:
-                li = lane_of.get(r[tc.VAR_LANE_ID])
-                if li is not None:
-                    load[self._lane_edge[li]] += 1
-        return load
+    def _edge_load(self) -> np.ndarray:
+        """Vehicles per edge now (all kinds; the attraction rule looks at lane fill)."""
+        return np.bincount(self._lane_edge, weights=self._bv_raw, minlength=self.network.n_edges)
 
     # -------------------------------------------------------------- helpers
     def _lookahead(self, cur: int, nxt: int) -> list[int]:
@@ -408,9 +446,10 @@ class PursuitWorld:
         targets = np.where(targets >= 0, np.where(self._captured[np.clip(targets, 0, None)],
                                                   NO_TARGET, targets), NO_TARGET)
         # pursuers: route [current, chosen next, look-ahead]
-        for n, vid in enumerate(self._p_ids):
-            cur = int(self._cur_edge[n])
-            nxt = int(net.turn_edge[cur, actions[n]])
+        turn = self._turn
+        for n, (vid, a) in enumerate(zip(self._p_ids, actions.tolist(), strict=True)):
+            cur = self._cur_edge[n]
+            nxt = turn[cur][a]
             if nxt < 0:
                 continue
             plan = self._planned[n]
@@ -421,7 +460,7 @@ class PursuitWorld:
             if self._captured[m]:
                 continue
             i = sc.n_pursuers + m
-            cur = int(self._cur_edge[i])
+            cur = self._cur_edge[i]
             plan = self._planned[i]
             if not plan or plan[0] != cur:
                 if cur in plan:
@@ -432,13 +471,15 @@ class PursuitWorld:
                 self._set_route(i, vid, plan)
         prev = self._frame
         libsumo.simulationStep()
+        self._step += 1
+        self._step_time += c.step_length
+        self._count_lanes()
+        self._maintain_background()
         res = libsumo.vehicle.getAllSubscriptionResults()
         teleporting = libsumo.simulation.getStartingTeleportIDList()
         self._teleports += len(teleporting)
-        agent_tp = sum(1 for v in teleporting if v[0] in "pe" and v[1:].isdigit())
+        agent_tp = sum(1 for v in teleporting if v in self._agent_index)
         self._agent_teleports += agent_tp
-        self._maintain_background(res)
-        self._step += 1
 
         frame = self._observe(res, actions=actions.astype(np.int8), targets=targets.astype(np.int8),
                               rewards=np.zeros(sc.n_pursuers, np.float32), captures=())
@@ -497,69 +538,75 @@ class PursuitWorld:
         captures: tuple[Capture, ...],
     ) -> StepFrame:
         sc = self.scenario
-        n_agents = sc.n_pursuers + sc.n_evaders
-        lane = np.zeros(n_agents, np.int32)
-        pos = np.zeros(n_agents, np.float32)
-        xy = np.zeros((n_agents, 2), np.float32)
-        speed = np.zeros(n_agents, np.float32)
-        angle = np.zeros(n_agents, np.float32)
-        prev = self._frame
-        for i, vid in enumerate(self._p_ids + self._e_ids):
-            r = res.get(vid)
-            if r is None:
-                # captured evaders (or a vehicle SUMO is teleporting) keep their last state
-                if prev is not None:
-                    src = (prev.pursuer_lane, prev.pursuer_pos, prev.pursuer_xy, prev.pursuer_speed,
-                           prev.pursuer_angle) if i < sc.n_pursuers else (
-                           prev.evader_lane, prev.evader_pos, prev.evader_xy, prev.evader_speed,
-                           prev.evader_angle)  # fmt: skip
-                    j = i if i < sc.n_pursuers else i - sc.n_pursuers
-                    lane[i], pos[i], xy[i], angle[i] = src[0][j], src[1][j], src[2][j], src[4][j]
-                continue
-            lane_id = r[tc.VAR_LANE_ID]
-            li = self._lane_of.get(lane_id, -1)
-            internal = lane_id.startswith(":")
-            lane[i] = li
-            pos[i] = 0.0 if internal else r[tc.VAR_LANEPOSITION]
-            xy[i] = r[tc.VAR_POSITION]
-            speed[i] = r[tc.VAR_SPEED]
-            angle[i] = r[tc.VAR_ANGLE]
-            if li >= 0:
-                edge = int(self._lane_edge[li])
-                if edge != self._cur_edge[i]:
-                    self._prev_edge[i] = self._cur_edge[i]
-                    self._cur_edge[i] = edge
-            self._on_internal[i] = internal
-        bv = np.zeros(self.network.n_lanes, np.int16)
-        bg_xy = None
-        lane_of = self._lane_of
-        idx = [lane_of.get(r[tc.VAR_LANE_ID], -1) for v in self._bg_ids if (r := res.get(v)) is not None]
-        if idx:
-            arr = np.asarray(idx, np.int64)
-            arr = arr[arr >= 0]
-            bv = np.bincount(arr, minlength=self.network.n_lanes).astype(np.int16)
-        if self.config.detail == "full":
-            pts = [r[tc.VAR_POSITION] for v in self._bg_ids if (r := res.get(v)) is not None]
-            bg_xy = np.asarray(pts, np.float32).reshape(-1, 2)
         n = sc.n_pursuers
+        prev = self._frame
+        lanes: list[int] = []
+        rows: list[tuple[float, float, float, float, float]] = []  # pos, x, y, speed, angle
+        in_sim: list[bool] = []
+        lane_of, lane_edge, cur_edge = self._lane_of, self._lane_edge_list, self._cur_edge
+        for i, vid in enumerate(self._agent_ids):
+            r = res.get(vid)
+            lane_id = r[tc.VAR_LANE_ID] if r is not None else ""
+            if not lane_id:
+                # captured, not yet departed, or teleporting: keep the last state, speed 0
+                if prev is None:
+                    lanes.append(-1)
+                    rows.append((0.0, 0.0, 0.0, 0.0, 0.0))
+                else:
+                    lanes.append(int(self._last_lane[i]))
+                    rows.append((*self._last_row[i][:3], 0.0, self._last_row[i][4]))
+                in_sim.append(False)
+                continue
+            li = lane_of.get(lane_id, -1)
+            internal = lane_id[0] == ":"
+            x, y = r[tc.VAR_POSITION]
+            lanes.append(li)
+            rows.append(
+                (0.0 if internal else r[tc.VAR_LANEPOSITION], x, y, r[tc.VAR_SPEED], r[tc.VAR_ANGLE])
+            )
+            in_sim.append(True)
+            if li >= 0:
+                edge = lane_edge[li]
+                if edge != cur_edge[i]:
+                    self._prev_edge[i] = cur_edge[i]
+                    cur_edge[i] = edge
+            self._on_internal[i] = internal
+        self._last_lane = lanes
+        self._last_row = rows
+        lane = np.array(lanes, np.int32)
+        arr = np.array(rows, np.float32)
+        # BV_t: every vehicle on each lane, less the pursuers and evaders on it
+        agent_lanes = [li for li, ok in zip(lanes, in_sim, strict=True) if ok and li >= 0]
+        bv_all = self._bv_raw - np.bincount(agent_lanes, minlength=self.network.n_lanes)
+        bv = np.clip(bv_all, 0, _INT16_MAX).astype(np.int16)
+        bg_xy = None
+        if self.config.detail == "full":
+            keys = tuple(res)
+            if keys != self._veh_keys:
+                self._veh_keys = keys
+                self._veh_bg = np.array([k in self._bg_set for k in keys], dtype=bool)
+            pts = np.array(list(map(_POSITION, res.values())), np.float32).reshape(-1, 2)
+            pts = pts[self._veh_bg]
+            bg_xy = pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion
+        xy = arr[:, 1:3]
         return StepFrame(
             step=self._step,
-            sim_time=float(libsumo.simulation.getTime()),
+            sim_time=float(self._step_time),
             pursuer_lane=lane[:n],
-            pursuer_pos=pos[:n],
-            pursuer_xy=xy[:n],
-            pursuer_speed=speed[:n],
-            pursuer_angle=angle[:n],
+            pursuer_pos=arr[:n, 0].copy(),
+            pursuer_xy=xy[:n].copy(),
+            pursuer_speed=arr[:n, 3].copy(),
+            pursuer_angle=arr[:n, 4].copy(),
             pursuer_action=actions,
             pursuer_reward=rewards,
             pursuer_target=targets,
             pursuer_distance=np.full(n, np.nan, np.float32),
             evader_lane=lane[n:],
-            evader_pos=pos[n:],
-            evader_xy=xy[n:],
-            evader_speed=speed[n:],
-            evader_angle=angle[n:],
-            evader_captured=self._captured.copy() if hasattr(self, "_captured") else np.zeros(sc.n_evaders, bool),
+            evader_pos=arr[n:, 0].copy(),
+            evader_xy=xy[n:].copy(),
+            evader_speed=arr[n:, 3].copy(),
+            evader_angle=arr[n:, 4].copy(),
+            evader_captured=self._captured.copy(),
             bv=bv,
             background_xy=bg_xy,
             captures=captures,
@@ -575,11 +622,11 @@ class PursuitWorld:
     @property
     def pursuer_edges(self) -> np.ndarray:
         """int32 (N,): each pursuer's current edge (the one an internal lane leads into)."""
-        return self._cur_edge[: self.scenario.n_pursuers].copy()
+        return np.array(self._cur_edge[: self.scenario.n_pursuers], np.int32)
 
     @property
     def evader_edges(self) -> np.ndarray:
-        return self._cur_edge[self.scenario.n_pursuers :].copy()
+        return np.array(self._cur_edge[self.scenario.n_pursuers :], np.int32)
 
     def summary(self) -> EpisodeSummary:
         f = self.frame

@@ -1,0 +1,62 @@
+"""``pepcrl-tools bench``: benchmarks that print figures (never timed tests)."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from pepcrl_tools.cli.common import cli_errors, console
+
+app = typer.Typer(help="Benchmarks: each prints its figures.", no_args_is_help=True)
+
+
+@app.command("env")
+@cli_errors
+def bench_env(
+    maps_: Annotated[list[str] | None, typer.Argument(metavar="[MAP]...")] = None,
+    steps: Annotated[int, typer.Option(help="Steps timed per round.")] = 300,
+    rounds: Annotated[int, typer.Option(help="Alternating rounds per map.")] = 3,
+    detail: Annotated[
+        list[str] | None, typer.Option(help="Detail levels to time (default: full and agents).")
+    ] = None,
+) -> None:
+    """World steps/s against bare simulationStep() steps/s, same map and vehicles."""
+    from pepcrl_tools.bench.env import bench_map
+
+    names = maps_ or ["grid3x3", "grid4x5", "city"]
+    table = Table(title="bench env: world vs bare libsumo")
+    for col in ("map", "detail", "background", "world steps/s", "bare steps/s", "ratio", "vehicles (world/bare)"):
+        table.add_column(col, justify="right")
+    for name, level in [(n, d) for n in names for d in (detail or ["full", "agents"])]:
+        try:
+            r = bench_map(name, steps=steps, rounds=rounds, detail=level)
+        except Exception as exc:  # a map that is not built yet is reported, not fatal
+            if type(exc).__name__ not in ("NetworkError", "MapBuildError"):
+                raise
+            console.print(f"[yellow]skipped {name}: {exc}")
+            continue
+        table.add_row(
+            r.map_name, r.detail, str(r.n_background), f"{r.world_sps:.0f}", f"{r.bare_sps:.0f}",
+            f"{r.ratio:.2f}", f"{r.world_vehicles:.0f}/{r.bare_vehicles:.0f}",
+        )  # fmt: skip
+    console.print(table)
+
+
+# Benchmarks owned by other modules register themselves here when present.
+for _module, _func, _name in (
+    ("pepcrl_tools.bench.record", "bench_record", "record"),
+    ("pepcrl_tools.bench.decide", "bench_decide", "decide"),
+    ("pepcrl_tools.bench.view", "bench_view", "view"),
+    ("pepcrl_tools.bench.report", "bench_report", "report"),
+    ("pepcrl_tools.bench.retrain", "bench_retrain", "retrain"),
+):
+    try:
+        _mod = importlib.import_module(_module)
+    except ModuleNotFoundError as _exc:
+        if _exc.name != _module:
+            raise
+        continue
+    app.command(_name)(getattr(_mod, _func))
