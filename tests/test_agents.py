@@ -405,3 +405,11 @@ def test_configs_round_trip_and_reject_unknown_algo():
     with pytest.raises(ConfigError):
         TrainConfig(algo="maddpg")  # type: ignore[arg-type]
     assert Scenario(n_pursuers=3, n_evaders=2).name == "P3-E2"
+
+
+def test_bench_decide_runs_and_checks_equivalence():
+    from pepcrl_tools.bench.decide import run
+
+    (fig,) = run(pursuers=(4,), n_lanes=20, repeats=10)
+    assert fig.n_pursuers == 4 and fig.n_evaders == 1
+    assert fig.batched_us > 0 and fig.per_agent_us > 0 and fig.q_batched_us > 0

@@ -101,19 +101,25 @@ class CognitionNet(nn.Module):
         q_BHNK = self.w_q(torch.cat([loc_p_BNd, f_BND], 2)).view(b, n, h, dk).transpose(1, 2)
         k_BHMK = self.w_k(torch.cat([loc_e_BMd, f_BMD], 2)).view(b, m, h, dk).transpose(1, 2)
         logits_BHNM = q_BHNK @ k_BHMK.transpose(2, 3) / math.sqrt(dk)
-        free_B11M = ~captured_BM[:, None, None, :]
-        logits_BHNM = logits_BHNM.masked_fill(~free_B11M, float("-inf"))
-        # with every evader captured a row is all -inf: give it zeros instead of NaN
-        any_free_B111 = free_B11M.any(dim=3, keepdim=True)
-        logits_BHNM = torch.where(any_free_B111, logits_BHNM, torch.zeros_like(logits_BHNM))
+        any_captured = bool(captured_BM.any())
+        if any_captured:
+            free_B11M = ~captured_BM[:, None, None, :]
+            logits_BHNM = logits_BHNM.masked_fill(~free_B11M, float("-inf"))
+            # with every evader captured a row is all -inf: give it zeros instead of NaN
+            any_free_B111 = free_B11M.any(dim=3, keepdim=True)
+            logits_BHNM = torch.where(any_free_B111, logits_BHNM, torch.zeros_like(logits_BHNM))
         w_BHNM = torch.softmax(logits_BHNM, dim=3)
         concat_BNX = w_BHNM.permute(0, 2, 1, 3).reshape(b, n, h * m)
         w_g_BNM = self.psi(concat_BNX)
-        return w_g_BNM.masked_fill(captured_BM[:, None, :], 0.0)
+        if any_captured:
+            w_g_BNM = w_g_BNM.masked_fill(captured_BM[:, None, :], 0.0)
+        return w_g_BNM
 
 
 def select_targets(w_g_BNM: torch.Tensor, captured_BM: torch.Tensor) -> torch.Tensor:
     """(B, N) int64: each pursuer's argmax of its W_g row over uncaptured evaders; -1 if none."""
+    if not bool(captured_BM.any()):
+        return w_g_BNM.argmax(dim=2)
     masked = w_g_BNM.masked_fill(captured_BM[:, None, :], float("-inf"))
     tgt = masked.argmax(dim=2)
     none_left = captured_BM.all(dim=1, keepdim=True).expand_as(tgt)
@@ -176,12 +182,15 @@ class StackedQNet(nn.Module):
             bb = torch.empty(n_agents, 1, fan_out).uniform_(-bound, bound, generator=generator)
             self.weights.append(nn.Parameter(w))
             self.biases.append(nn.Parameter(bb))
+        # plain references for the hot path (ParameterList indexing costs µs per layer);
+        # load_state_dict copies in place, so these stay the registered parameters
+        self._layers = tuple(zip(self.weights, self.biases, strict=True))
 
     def forward(self, x_NBS: torch.Tensor) -> torch.Tensor:
         """(N, B, S) -> (N, B, A) Q-values, agent n's rows through agent n's network."""
         h = x_NBS
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+        last = len(self._layers) - 1
+        for i, (w, b) in enumerate(self._layers):
             h = torch.baddbmm(b, h, w)
             if i < last:
                 h = torch.relu(h)

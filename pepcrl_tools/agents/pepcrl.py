@@ -209,7 +209,7 @@ class PEPCRLPolicy:
 
     def _rt_code_cached(self) -> torch.Tensor:
         if self._rt_code is None:
-            with torch.no_grad():
+            with torch.inference_mode():
                 self._rt_code = self.cognition.rt_code(self._rt_LL)
         return self._rt_code
 
@@ -220,7 +220,7 @@ class PEPCRLPolicy:
             self.map.loc(frame.evader_lane, frame.evader_pos),
         )
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def states(
         self, frame: StepFrame
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -239,7 +239,7 @@ class PEPCRLPolicy:
         s_BNS = assemble_states(lp, le, f_BD, w_BNM, tgt_BN)
         return s_BNS[0], tgt_BN[0], w_BNM[0], f_BD[0]
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(
         self,
         frame: StepFrame,
@@ -252,7 +252,7 @@ class PEPCRLPolicy:
         q_NA = self.q_net(s_NS[:, None, :])[:, 0, :]
         return self._decide(q_NA, tgt_N, w_NM, f_D, epsilon, rngs)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act_per_agent(self, frame: StepFrame) -> Decision:
         """The same decision, one agent's network at a time (reference and benchmark)."""
         if self._singles is None:

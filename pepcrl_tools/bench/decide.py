@@ -1,0 +1,158 @@
+"""`pepcrl-tools bench decide`: the per-step decision cost of PEPCRL-MVP's N agents.
+
+Compares the batched path (all N DQNs in one stacked call, :meth:`PEPCRLPolicy.act`)
+with one network at a time (:meth:`PEPCRLPolicy.act_per_agent`), on a fake world with
+a city-sized lane graph, for each N asked. Two figures per path: the whole decision
+(encoding, cognition, Q-values, action choice) and the Q stage alone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Annotated
+
+import numpy as np
+import torch
+import typer
+
+from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, TrainConfig
+from pepcrl_tools.agents.encoding import MapEncoding
+from pepcrl_tools.agents.fake import CountingFakeWorld
+from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner
+from pepcrl_tools.sim.config import Scenario
+
+
+@dataclass(frozen=True, kw_only=True)
+class DecideFigures:
+    n_pursuers: int
+    n_evaders: int
+    n_lanes: int
+    params_per_agent: int
+    batched_us: float
+    """Median microseconds per whole decision step, batched."""
+    per_agent_us: float
+    """Median microseconds per whole decision step, one network at a time."""
+    q_batched_us: float
+    """Median microseconds of the Q stage alone, batched."""
+    q_per_agent_us: float
+    """Median microseconds of the Q stage alone, one network at a time."""
+
+    @property
+    def speedup(self) -> float:
+        return self.per_agent_us / self.batched_us
+
+    @property
+    def q_speedup(self) -> float:
+        return self.q_per_agent_us / self.q_batched_us
+
+
+def _median_us(fn, repeats: int) -> float:
+    for _ in range(max(3, repeats // 10)):
+        fn()
+    times = np.empty(repeats)
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times[i] = time.perf_counter() - t0
+    return float(np.median(times) * 1e6)
+
+
+def run(
+    *,
+    pursuers: tuple[int, ...] = (6, 8),
+    n_lanes: int = 106,
+    repeats: int = 500,
+    threads: int | None = 1,
+    seed: int = 0,
+) -> list[DecideFigures]:
+    """Time both paths for each N (M = N - 3, as in the paper's P6-E3 .. P8-E5)."""
+    before = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    out = []
+    try:
+        for n in pursuers:
+            m = max(1, n - 3)
+            env = CountingFakeWorld(scenario=Scenario(n_pursuers=n, n_evaders=m), n_lanes=n_lanes)
+            spec = LearnerSpec(
+                n_pursuers=n,
+                n_evaders=m,
+                cognition=CognitionConfig(),
+                dqn=DQNConfig(),
+                train=TrainConfig(seed=seed),
+            )
+            learner = PEPCRLLearner(spec, MapEncoding.from_network(env.network))
+            pol = learner.policy
+            frame = env.reset(seed)
+            for _ in range(5):
+                frame = env.step(np.ones(n, np.int64), np.zeros(n, np.int64))
+            ref = pol.act(frame)
+            per = pol.act_per_agent(frame)
+            if not np.allclose(ref.q_values, per.q_values, atol=1e-5):
+                raise RuntimeError("batched and per-agent Q-values differ")
+            s_NS = pol.states(frame)[0]
+            singles = [pol.q_net.agent_module(i) for i in range(n)]
+
+            def q_batched(s_NS=s_NS, pol=pol) -> None:
+                with torch.no_grad():
+                    pol.q_net(s_NS[:, None, :])
+
+            def q_loop(s_NS=s_NS, singles=singles) -> None:
+                with torch.no_grad():
+                    torch.stack([net(s_NS[i : i + 1])[0] for i, net in enumerate(singles)])
+
+            out.append(
+                DecideFigures(
+                    n_pursuers=n,
+                    n_evaders=m,
+                    n_lanes=n_lanes,
+                    params_per_agent=pol.q_net.params_per_agent,
+                    batched_us=_median_us(lambda pol=pol, f=frame: pol.act(f), repeats),
+                    per_agent_us=_median_us(lambda pol=pol, f=frame: pol.act_per_agent(f), repeats),
+                    q_batched_us=_median_us(q_batched, repeats),
+                    q_per_agent_us=_median_us(q_loop, repeats),
+                )
+            )
+    finally:
+        torch.set_num_threads(before)
+    return out
+
+
+def bench_decide(
+    pursuers: Annotated[
+        list[int] | None, typer.Option("--pursuers", "-n", help="N values to time (6 and 8).")
+    ] = None,
+    lanes: Annotated[int, typer.Option(help="Lanes of the fake city-sized map.")] = 106,
+    repeats: Annotated[int, typer.Option(help="Timed decisions per path.")] = 500,
+    threads: Annotated[int, typer.Option(help="torch intra-op threads.")] = 1,
+) -> None:
+    """Per-step decision cost of N PEPCRL agents: batched vs one network at a time."""
+    from rich.console import Console
+    from rich.table import Table
+
+    figs = run(pursuers=tuple(pursuers or (6, 8)), n_lanes=lanes, repeats=repeats, threads=threads)
+    table = Table(title=f"decision cost per step (L={lanes}, {threads} thread(s), median µs)")
+    for col in (
+        "scenario",
+        "params/agent",
+        "batched",
+        "one at a time",
+        "speedup",
+        "Q batched",
+        "Q one at a time",
+        "Q speedup",
+    ):
+        table.add_column(col, justify="right")
+    for f in figs:
+        table.add_row(
+            f"P{f.n_pursuers}-E{f.n_evaders}",
+            str(f.params_per_agent),
+            f"{f.batched_us:.0f}",
+            f"{f.per_agent_us:.0f}",
+            f"{f.speedup:.2f}x",
+            f"{f.q_batched_us:.0f}",
+            f"{f.q_per_agent_us:.0f}",
+            f"{f.q_speedup:.2f}x",
+        )
+    Console(width=max(100, Console().width)).print(table)
