@@ -11,6 +11,7 @@ Entity layout (``P{n}`` pursuer n, ``E{m}`` evader m)::
     map/roads                    LineStrips2D, static: every lane's shape
     map/junctions                Points2D, static
     map/congestion               LineStrips2D: static shapes, per-step colour and width by BV
+    map/congested                LineStrips2D per step: only lanes with BV > 10, labelled
     vehicles/pursuers            Points2D per step, static labels and colours
     vehicles/evaders             Points2D per step, grey once captured
     vehicles/background          Points2D per step (logs recorded at full detail only)
@@ -92,6 +93,7 @@ _R_TRAIL, _R_TARGET = -1.5, -1.0
 _DRAW = {
     "roads": 0.0,
     "congestion": 1.0,
+    "jams": 1.5,
     "trails": 2.0,
     "targets": 3.0,
     "background": 4.0,
@@ -305,6 +307,28 @@ class EpisodeLogger:
             rr.LineStrips2D.columns(
                 colors=colors.reshape(-1, 3), radii=radii.reshape(-1)
             ).partition(lanes),
+        )
+        # Congested lanes alone, labelled with their lane id and count, so they stand out.
+        tt, ll = np.nonzero(bv_TL > self.congested)
+        self._static(
+            "map/congested",
+            rr.LineStrips2D.from_fields(
+                colors=[235, 30, 30], radii=_R_JAM, show_labels=True, draw_order=_DRAW["jams"]
+            ),
+        )
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+        pts = np.concatenate(shapes)
+        n_pts = lengths[ll]
+        owner = np.repeat(np.arange(len(ll)), n_pts)
+        within = np.arange(int(n_pts.sum())) - np.repeat(np.cumsum(n_pts) - n_pts, n_pts)
+        jam_pts = pts[starts[ll][owner] + within].reshape(-1, 2)
+        ids = [ln.id for ln in net.lanes]
+        labels = [f"{ids[lane]}: {int(bv_TL[t, lane])}" for t, lane in zip(tt, ll, strict=True)]
+        self._columns(
+            "map/congested",
+            rr.LineStrips2D.columns(strips=strips_array(jam_pts, n_pts), labels=labels).partition(
+                np.bincount(tt, minlength=t1)
+            ),
         )
 
     def _log_vehicles(self, ep: Any, net: RoadNetwork | None = None) -> None:
@@ -743,6 +767,21 @@ def log_episode_recording(
     """Log the episode (and its learner updates, if any) into ``rec``."""
     logger = EpisodeLogger(rec, detail=detail)
     rec.send_recording_name(f"{info.map_name} {info.scenario} {info.algo} ep{info.episode_id}")
+    rec.send_property(
+        "episode",
+        rr.AnyValues(
+            run_id=info.run_id,
+            episode_id=info.episode_id,
+            kind=info.kind,
+            epoch=info.epoch,
+            seed=info.seed,
+            map_name=info.map_name,
+            scenario=info.scenario,
+            algo=info.algo,
+            steps=info.steps,
+            success=info.success,
+        ),
+    )
     logger.log_episode(net, ep, info)
     if updates:
         logger.log_updates(updates)

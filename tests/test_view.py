@@ -165,6 +165,7 @@ def tiny_net() -> tuple[bytes, RoadNetwork]:
 # ------------------------------------------------------------------ 1. entities & rows
 EXPECTED_TEMPORAL = [
     "/map/congestion",
+    "/map/congested",
     "/vehicles/pursuers",
     "/vehicles/evaders",
     "/vehicles/background",
@@ -274,6 +275,27 @@ def test_attention_q_values_and_detail_agents(tiny_net, tmp_path: Path):
     q = rrd_column(out, "/series/q/P1", "Scalars:scalars")
     np.testing.assert_allclose(q[3], ep.q_values[3, 1], rtol=1e-6)
     assert stats.has_attention and stats.has_q_values
+
+
+def test_congested_lanes_stand_out(tiny_net, tmp_path: Path):
+    _, net = tiny_net
+    ep, ref = synthetic_episode(net, steps=30, seed=3)
+    out = tmp_path / "jam.rrd"
+    episode_to_rerun(net, ep, EpisodeInfo.from_ref(ref), path=out)
+    jams = ep.bv > 10
+    assert jams.any()
+    strips = rrd_column(out, "/map/congested", "LineStrips2D:strips")
+    labels = rrd_column(out, "/map/congested", "LineStrips2D:labels")
+    assert [len(r) for r in strips] == jams.sum(axis=1).tolist()
+    t = int(np.flatnonzero(jams.any(axis=1))[0])
+    lane = int(np.flatnonzero(jams[t])[0])
+    np.testing.assert_allclose(np.array(strips[t][0]), net.lanes[lane].shape, atol=1e-4)
+    assert labels[t][0] == f"{net.lanes[lane].id}: {ep.bv[t, lane]}"
+    colors = rrd_column(out, "/map/congestion", "LineStrips2D:colors")
+    radii = rrd_column(out, "/map/congestion", "LineStrips2D:radii")
+    calm = int(np.flatnonzero(~jams[t])[0])
+    assert radii[t][lane] < radii[t][calm] < 0  # wider (screen points are negative)
+    assert colors[t][lane] != colors[t][calm]
 
 
 def test_training_file_shows_pn_scores_sampling_and_chosen(tiny_net, tmp_path: Path):
