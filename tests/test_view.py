@@ -112,6 +112,7 @@ def _write_synthetic_log(
     kind: str = "eval",
     n_lanes: int,
     updates: int = 0,
+    policy: bool = False,
 ) -> None:
     with path.open("wb") as fh:
         w = LogWriter(fh, net_xml=net_xml, run_id="synthetic")
@@ -132,8 +133,14 @@ def _write_synthetic_log(
             frames = list(
                 synthetic_frames(n_pursuers=3, n_evaders=1, n_lanes=n_lanes, steps=steps, seed=k)
             )
+            rng = np.random.default_rng(k)
             for f in frames:
-                ep.write_step(f)
+                if policy:
+                    att = rng.random((3, 1)).astype(np.float32)
+                    q = rng.normal(size=(3, 3)).astype(np.float32)
+                    ep.write_step(f, q_values=q, attention=att / att.sum(axis=1, keepdims=True))
+                else:
+                    ep.write_step(f)
             ep.end(summarize(frames))
             for u in range(updates):
                 for agent in range(3):
@@ -296,6 +303,22 @@ def test_congested_lanes_stand_out(tiny_net, tmp_path: Path):
     calm = int(np.flatnonzero(~jams[t])[0])
     assert radii[t][lane] < radii[t][calm] < 0  # wider (screen points are negative)
     assert colors[t][lane] != colors[t][calm]
+
+
+def test_logged_attention_and_q_values_through_the_reader(tiny_net, tmp_path: Path):
+    data, net = tiny_net
+    log = tmp_path / "policy.mcap"
+    _write_synthetic_log(log, net_xml=data, episodes=1, n_lanes=net.n_lanes, policy=True)
+    out = tmp_path / "policy.rrd"
+    result = invoke("view", str(log), "--save", str(out))
+    assert result.exit_code == 0, result.output
+    ep = open_run(log).load_episode(0)
+    ents = rrd_entities(out)
+    assert "/attention/none" not in ents
+    for path in ("/attention/W_g", "/attention/P0", "/series/q/P0", "/series/q/P2"):
+        assert ents[path]["rows"] == ep.n_frames, path
+    q = rrd_column(out, "/series/q/P2", "Scalars:scalars")
+    np.testing.assert_allclose(q[4], ep.q_values[4, 2], rtol=1e-6)
 
 
 def test_training_file_shows_pn_scores_sampling_and_chosen(tiny_net, tmp_path: Path):
