@@ -1,0 +1,353 @@
+"""``bench record``: what recording costs, what it stores, how fast it reads back.
+
+Plays the same episodes (same seeds, same world) with and without a
+:class:`recorders.RunWriter` attached, alternating which goes first, and reports:
+
+* episode wall time without and with recording, and the overhead in % of the first;
+  also the time spent inside the writer itself (the part of the overhead that is
+  recording, free of the run-to-run noise of SUMO);
+* bytes per step on disk (all files of the run over all frames);
+* reader throughput: ``recorders.steps_frame`` over the recorded run, in pursuer-steps
+  (rows) per second into Polars;
+* the same frames encoded as protobuf (ours), raw bytes and JSON
+  (:mod:`recorders.encodings`).
+
+Targets (printed, never asserted): overhead <= 5 % at default detail on grid3x3
+P6-E3 greedy; reader >= 100 000 pursuer-steps/s. Without libsumo (or with
+``--synthetic``) it records made-up frames instead and the overhead is not meaningful.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from pepcrl_tools.cli.common import cli_errors, console
+
+OVERHEAD_TARGET_PCT = 5.0
+READER_TARGET = 100_000.0
+
+
+@dataclass(kw_only=True)
+class RecordBench:
+    source: str
+    """'world' (libsumo) or 'synthetic'."""
+    map_name: str
+    scenario: str
+    algo: str
+    detail: str
+    episodes: int
+    frames: int
+    """Frames recorded (steps + 1 per episode)."""
+    plain_seconds: float
+    recorded_seconds: float
+    writer_seconds: float
+    file_bytes: int
+    read_seconds: float
+    rows: int
+    """Pursuer-steps read into Polars."""
+    encodings: list[Any] = field(default_factory=list)
+    steps_match: bool = True
+    """Both passes of every episode took the same number of steps."""
+
+    @property
+    def overhead_pct(self) -> float:
+        return (self.recorded_seconds - self.plain_seconds) / self.plain_seconds * 100
+
+    @property
+    def writer_pct(self) -> float:
+        return self.writer_seconds / self.plain_seconds * 100
+
+    @property
+    def bytes_per_step(self) -> float:
+        return self.file_bytes / self.frames
+
+    @property
+    def reader_rows_per_s(self) -> float:
+        return self.rows / self.read_seconds
+
+
+class _TimedSink:
+    """Forwards frames to an episode writer and adds up the time spent in it."""
+
+    def __init__(self, ep: Any) -> None:
+        self.ep = ep
+        self.seconds = 0.0
+
+    def write_step(
+        self,
+        frame: Any,
+        q_values: np.ndarray | None = None,
+        attention: np.ndarray | None = None,
+        feature: np.ndarray | None = None,
+    ) -> None:
+        t = time.perf_counter()
+        self.ep.write_step(frame, q_values, attention, feature)
+        self.seconds += time.perf_counter() - t
+
+
+class _SyntheticWorld:
+    """Replays made-up frames; stands in for the world when libsumo is absent."""
+
+    def __init__(self, n: int, m: int, n_lanes: int, n_background: int | None, steps: int) -> None:
+        self._args = (n, m, n_lanes, n_background, steps)
+        self._frames: list[Any] = []
+        self._i = 0
+
+    def reset(self, seed: int) -> Any:
+        from recorders.synthetic import synthetic_frames
+
+        n, m, lanes, bg, steps = self._args
+        self._frames = list(
+            synthetic_frames(
+                n_pursuers=n, n_evaders=m, n_lanes=lanes, steps=steps, n_background=bg, seed=seed
+            )
+        )
+        self._i = 0
+        return self._frames[0]
+
+    def step(self, actions: np.ndarray, targets: np.ndarray) -> Any:
+        self._i += 1
+        return self._frames[self._i]
+
+    def summary(self) -> Any:
+        from recorders.synthetic import summarize
+
+        return summarize(self._frames[: self._i + 1])
+
+    def close(self) -> None:
+        pass
+
+
+class _NullPolicy:
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def act(self, frame: Any) -> Any:
+        from pepcrl_tools.policy import Decision
+
+        return Decision(actions=np.ones(self.n, np.int64), targets=np.zeros(self.n, np.int64))
+
+
+def run(
+    *,
+    map_name: str = "grid3x3",
+    scenario: str = "P6-E3",
+    algo: str = "greedy",
+    seed: int = 0,
+    episodes: int = 3,
+    max_steps: int = 800,
+    detail: str = "full",
+    synthetic: bool = False,
+    out: Path | None = None,
+    encodings: bool = True,
+) -> RecordBench:
+    """Measure recording; ``out`` keeps the recorded run (default: a temporary folder)."""
+    from pepcrl_tools.runner import run_episode
+    from pepcrl_tools.sim.config import Scenario, SimConfig
+    from recorders import RunWriter, map_sha256, open_run, steps_frame
+    from recorders.encodings import compare_encodings
+
+    sc = Scenario.parse(scenario)
+    config = SimConfig(max_steps=max_steps, detail=detail)  # type: ignore[arg-type]
+    world: Any
+    policy: Any
+    if not synthetic:
+        try:
+            import maps
+            from pepcrl_tools.agents.heuristics import make_heuristic
+            from pepcrl_tools.sim.network import RoadNetwork
+            from pepcrl_tools.sim.world import PursuitWorld
+
+            net_file, n_bg, name = maps.resolve(map_name)
+            net_xml = Path(net_file).read_bytes()
+            net = RoadNetwork.from_bytes(net_xml, name=net_file)
+            world = PursuitWorld(net, sc, config, n_background=n_bg)
+            policy = make_heuristic(algo, net, sc, seed)
+        except ImportError:
+            synthetic = True
+    if synthetic:
+        name, net_xml, n_bg = "synthetic", b"<net/>", 240
+        world = _SyntheticWorld(
+            sc.n_pursuers, sc.n_evaders, 48, n_bg if detail == "full" else None, 400
+        )
+        policy = _NullPolicy(sc.n_pursuers)
+        algo = "none"
+    seeds = [seed + k for k in range(episodes)]
+    plain = recorded = writer = 0.0
+    steps_match = True
+    with tempfile.TemporaryDirectory(prefix="pepcrl-bench-record-") as tmp:
+        run_dir = out if out is not None else Path(tmp) / "run"
+        manifest = {"seed": seed, "map_name": name, "scenario": sc.name, "algo": algo,
+                    "sim_config": config.to_dict(), "bench": "record"}  # fmt: skip
+        try:
+            with RunWriter(run_dir, manifest=manifest, net_xml=net_xml) as w:
+                # one untimed episode warms the world, the policy and the writer's imports
+                run_episode(world, policy, seeds[0])
+                for k, s in enumerate(seeds):
+                    order = (False, True) if k % 2 == 0 else (True, False)
+                    steps = []
+                    for record in order:
+                        if not record:
+                            t = time.perf_counter()
+                            summary = run_episode(world, policy, s)
+                            plain += time.perf_counter() - t
+                        else:
+                            t = time.perf_counter()
+                            ep = w.begin_episode(
+                                {
+                                    "run_id": run_dir.name,
+                                    "episode_id": k,
+                                    "seed": s,
+                                    "map_name": name,
+                                    "map_sha256": map_sha256(net_xml),
+                                    "scenario": sc,
+                                    "algo": algo,
+                                    "kind": "eval",
+                                    "sim_config": config,
+                                }  # fmt: skip
+                            )
+                            sink = _TimedSink(ep)
+                            begin = time.perf_counter() - t
+                            summary = run_episode(world, policy, s, sink=sink)
+                            t_end = time.perf_counter()
+                            ep.end(summary)
+                            end = time.perf_counter() - t_end
+                            recorded += time.perf_counter() - t
+                            writer += sink.seconds + begin + end
+                        steps.append(summary.steps)
+                    steps_match &= steps[0] == steps[1]
+        finally:
+            world.close()
+        files = sorted(run_dir.glob("*.mcap"))
+        file_bytes = sum(f.stat().st_size for f in files)
+        t = time.perf_counter()
+        table = steps_frame(run_dir).collect()
+        read_seconds = time.perf_counter() - t
+        r = open_run(run_dir)
+        frames = sum(e.frames for e in r.episodes)
+        figures = []
+        if encodings and r.episodes:
+            ref = r.episodes[0]
+            data = r.load_episode(ref)
+            figures = compare_encodings(
+                [data.frame(i) for i in range(data.n_frames)],
+                {
+                    "run_id": "enc",
+                    "episode_id": 0,
+                    "seed": ref.seed,
+                    "map_name": name,
+                    "map_sha256": ref.map_sha256,
+                    "scenario": ref.scenario,
+                    "algo": algo,
+                    "kind": "eval",
+                },  # fmt: skip
+                _summary_of(ref),
+            )
+    return RecordBench(
+        source="synthetic" if synthetic else "world",
+        map_name=name,
+        scenario=sc.name,
+        algo=algo,
+        detail=detail,
+        episodes=episodes,
+        frames=frames,
+        plain_seconds=plain,
+        recorded_seconds=recorded,
+        writer_seconds=writer,
+        file_bytes=file_bytes,
+        read_seconds=read_seconds,
+        rows=table.height,
+        encodings=figures,
+        steps_match=steps_match,
+    )
+
+
+def _summary_of(ref: Any) -> Any:
+    from pepcrl_tools.sim.types import EpisodeSummary
+
+    return EpisodeSummary(
+        steps=ref.steps, success=ref.success, captures=list(ref.captures),
+        reward_per_agent=ref.reward_per_agent,
+    )  # fmt: skip
+
+
+def report(b: RecordBench) -> None:
+    """Print a bench result with rich."""
+    ok = "[green]ok[/]"
+    bad = "[red]over target[/]"
+    t = Table(title=f"bench record: {b.source}, {b.map_name} {b.scenario} {b.algo}, "
+                    f"detail {b.detail}, {b.episodes} episode(s), {b.frames} frames")  # fmt: skip
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    t.add_column("target", justify="right")
+    per = b.episodes or 1
+    t.add_row("episode wall time, no recording", f"{b.plain_seconds / per:.3f} s", "")
+    t.add_row("episode wall time, recording", f"{b.recorded_seconds / per:.3f} s", "")
+    t.add_row(
+        "overhead (wall-time difference)",
+        f"{b.overhead_pct:+.2f} %",
+        f"<= {OVERHEAD_TARGET_PCT:.0f} % " + (ok if b.overhead_pct <= OVERHEAD_TARGET_PCT else bad),
+    )
+    t.add_row(
+        "time inside the writer",
+        f"{b.writer_pct:.2f} % ({b.writer_seconds / max(b.frames, 1) * 1e6:.0f} us/step)",
+        f"<= {OVERHEAD_TARGET_PCT:.0f} % " + (ok if b.writer_pct <= OVERHEAD_TARGET_PCT else bad),
+    )
+    t.add_row("bytes per step on disk", f"{b.bytes_per_step:,.0f}", "")
+    t.add_row(
+        "reader into Polars",
+        f"{b.reader_rows_per_s:,.0f} pursuer-steps/s",
+        f">= {READER_TARGET:,.0f} " + (ok if b.reader_rows_per_s >= READER_TARGET else bad),
+    )
+    console.print(t)
+    if not b.steps_match:
+        console.print("[yellow]note:[/] the two passes of an episode differed in length")
+    if b.source == "synthetic":
+        console.print("[yellow]note:[/] synthetic frames: the overhead % is not meaningful")
+    if b.encodings:
+        e = Table(title="the same frames, three encodings (MCAP, zstd chunks)")
+        for col in ("encoding", "bytes/step", "write us/step", "read us/step"):
+            e.add_column(col, justify="left" if col == "encoding" else "right")
+        for f in b.encodings:
+            e.add_row(f.name, f"{f.bytes_per_step:,.0f}", f"{f.write_us_per_step:,.1f}",
+                      f"{f.read_us_per_step:,.1f}")  # fmt: skip
+        console.print(e)
+
+
+@cli_errors
+def bench_record(
+    map_name: Annotated[str, typer.Option("--map", help="Map name or .net.xml path.")] = "grid3x3",
+    scenario: Annotated[str, typer.Option(help="P<N>-E<M>.")] = "P6-E3",
+    algo: Annotated[str, typer.Option(help="Heuristic policy driving the pursuers.")] = "greedy",
+    seed: Annotated[int, typer.Option(help="Seed of the first episode.")] = 0,
+    episodes: Annotated[int, typer.Option(help="Episodes timed (each played twice).")] = 3,
+    max_steps: Annotated[int, typer.Option(help="Step limit per episode.")] = 800,
+    detail: Annotated[str, typer.Option(help="'full' (background xy) or 'agents'.")] = "full",
+    synthetic: Annotated[bool, typer.Option(help="Record made-up frames, no SUMO.")] = False,
+    keep: Annotated[Path | None, typer.Option(help="Keep the recorded run in this folder.")] = None,
+) -> None:
+    """Recording overhead, bytes per step, reader throughput, and encodings compared."""
+    report(
+        run(
+            map_name=map_name,
+            scenario=scenario,
+            algo=algo,
+            seed=seed,
+            episodes=episodes,
+            max_steps=max_steps,
+            detail=detail,
+            synthetic=synthetic,
+            out=keep,
+        )  # fmt: skip
+    )
