@@ -47,7 +47,7 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def _panel_grid(n: int) -> tuple[Any, np.ndarray]:
+def _panel_grid(n: int) -> tuple[Any, Any]:
     cols = min(3, n)
     rows = (n + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.8 * rows), squeeze=False)
@@ -145,33 +145,43 @@ def congestion_shares(
     return int(congested[lanes].sum()), int(lanes.size), int(congested.sum()), congested.size
 
 
-def congestion_table(rows: Iterable[tuple[str, tuple[int, int, int, int]]]) -> pl.DataFrame:
-    """Per algorithm: episodes, the pooled share of pursuer lane-steps on congested
-    lanes, and the pooled share of lanes that are congested (over the same episodes)."""
-    data = [(algo, *counts) for algo, counts in rows]
+def congestion_table(
+    rows: Iterable[tuple[str, str, str, tuple[int, int, int, int]]],
+) -> pl.DataFrame:
+    """Per algorithm, map and scenario (rows of ``(algo, map_name, scenario, counts)``
+    with :func:`congestion_shares` counts): episodes, the pooled share of pursuer
+    lane-steps on congested lanes, and the pooled share of lanes that are congested over
+    the same episodes. A pursuer that ignores congestion has the two shares about equal
+    (a little above, as congested lanes are where traffic gathers); one that avoids it
+    sits below the network's share."""
+    data = [(algo, map_name, scenario, *counts) for algo, map_name, scenario, counts in rows]
     frame = pl.DataFrame(
         data,
-        schema={"algo": pl.String, "on_congested": pl.Int64, "lane_steps": pl.Int64,
+        schema={"algo": pl.String, "map_name": pl.String, "scenario": pl.String,
+                "on_congested": pl.Int64, "lane_steps": pl.Int64,
                 "congested_lanes": pl.Int64, "lanes": pl.Int64},
         orient="row",
     )
     return (
-        frame.group_by("algo")
+        frame.group_by("algo", "map_name", "scenario")
         .agg(
             pl.len().alias("episodes"),
             (pl.col("on_congested").sum() / pl.col("lane_steps").sum()).alias("pursuer_share"),
             (pl.col("congested_lanes").sum() / pl.col("lanes").sum()).alias("network_share"),
         )
-        .sort("algo")
+        .sort("map_name", "scenario", "algo")
     )
 
 
 def congestion_plot(table: pl.DataFrame, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(table) + 2.5), 4.2))
     x = np.arange(len(table))
-    ax.bar(x - 0.2, table["pursuer_share"].to_numpy(), 0.4, label="pursuer lane-steps on congested lanes")
+    ax.bar(x - 0.2, table["pursuer_share"].to_numpy(), 0.4,
+           label="pursuer lane-steps on congested lanes")
     ax.bar(x + 0.2, table["network_share"].to_numpy(), 0.4, label="congested share of lanes")
-    ax.set_xticks(x, [f"{a}\n({n} ep.)" for a, n in zip(table["algo"], table["episodes"], strict=True)])
+    labels = [f"{a}\n{m} {s}\n({n} ep.)" for a, m, s, n in
+              table.select("algo", "map_name", "scenario", "episodes").rows()]
+    ax.set_xticks(x, labels, fontsize=8)
     ax.set_ylabel("share")
     top = float(max(table["pursuer_share"].max() or 0, table["network_share"].max() or 0))  # type: ignore[arg-type]
     ax.set_ylim(0, max(0.05, top * 1.3))
@@ -214,13 +224,22 @@ def case_study(
         ax_map.plot(shape[:, 0], shape[:, 1], color="tab:red", linewidth=4.5, alpha=0.6, zorder=2)
         mid = shape[len(shape) // 2] if len(shape) > 2 else shape.mean(axis=0)
         ax_map.annotate(f"{load[i]:.1f}", mid, fontsize=7, color="darkred", zorder=5,
-                        bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8})
-    colors = plt.get_cmap("tab10")
+                        bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
+                              "alpha": 0.8})
+    # tab10 without its red (kept for congested lanes) and grey (the roads)
+    palette = [plt.get_cmap("tab10")(i) for i in (0, 1, 2, 4, 5, 6, 8, 9)]
+
+    def colors(i: int) -> object:
+        return palette[i % len(palette)]
+
     n = pursuer_xy.shape[1]
+    span = float(np.ptp(np.concatenate([ln.shape for ln in net.lanes]), axis=0).max() or 1.0)
+    step = span / 250.0
     for k in range(n):
-        xy = pursuer_xy[:, k]
-        ax_map.plot(xy[:, 0], xy[:, 1], color=colors(k % 10), linewidth=1.6, label=f"p{k + 1}", zorder=3)
-        ax_map.plot(*xy[0], "o", color=colors(k % 10), markersize=5, zorder=4)
+        # pursuers often share roads: shift each route a little so all stay visible
+        xy = pursuer_xy[:, k] + (k - (n - 1) / 2) * step
+        ax_map.plot(xy[:, 0], xy[:, 1], color=colors(k), linewidth=1.6, label=f"p{k + 1}", zorder=3)
+        ax_map.plot(*xy[0], "o", color=colors(k), markersize=5, zorder=4)
     for m in range(evader_xy.shape[1]):
         xy = evader_xy[:, m]
         ax_map.plot(xy[:, 0], xy[:, 1], "--", color="black", linewidth=1.0, alpha=0.7,
@@ -236,7 +255,7 @@ def case_study(
     ax_map.autoscale()
     ax_map.set_xlabel("x (m)")
     ax_map.set_ylabel("y (m)")
-    ax_map.set_title("(a) background load and routes (dot: start)")
+    ax_map.set_title("(a) background load and pursuer routes (dot: start; routes offset slightly)")
     ax_map.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=5)
 
     # (b) per-lane load

@@ -151,16 +151,17 @@ def write_plots(
     # congestion avoidance per algorithm
     sample = (
         chosen.sort("run_id", "episode_id")
-        .group_by("algo", maintain_order=True)
+        .group_by("algo", "map_name", "scenario", maintain_order=True)
         .head(congestion_episodes)
     )
-    rows: list[tuple[str, tuple[int, int, int, int]]] = []
+    rows: list[tuple[str, str, str, tuple[int, int, int, int]]] = []
     for f, group in sample.group_by("file", maintain_order=True):
         run = open_run(str(f[0]))
         ids = set(group["episode_id"].to_list())
         refs = [e for e in run.episodes if e.episode_id in ids]
         for ep in run.iter_episode_data(refs):
-            rows.append((ep.ref.algo, plots.congestion_shares(ep.pursuer_lane, ep.bv)))
+            rows.append((ep.ref.algo, ep.ref.map_name, ep.ref.scenario,
+                         plots.congestion_shares(ep.pursuer_lane, ep.bv)))
     table = plots.congestion_table(rows)
     written.append(plots.congestion_plot(table, out_dir / "congestion.png"))
     table.write_csv(out_dir / "congestion.csv")

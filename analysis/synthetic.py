@@ -17,7 +17,7 @@ import numpy as np
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.types import Capture, EpisodeSummary, StepFrame
-from recorders.writer import EpisodeMeta, RunWriter
+from recorders.writer import EpisodeKind, EpisodeMeta, RunWriter
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -30,7 +30,7 @@ class SyntheticRun:
     """Name stored as the episode's map."""
     scenario: str = "P3-E1"
     """'P{N}-E{M}'."""
-    kind: str = "eval"
+    kind: EpisodeKind = "eval"
     """Episode kind: 'train', 'test' or 'eval'."""
     episodes: int = 5
     """Episodes per epoch (or in all, with epochs = 0)."""
@@ -94,7 +94,8 @@ def _episode(run: RunWriter, meta: EpisodeMeta, net: RoadNetwork, cfg: SimConfig
              rng: np.random.Generator, spec: SyntheticRun, congested: np.ndarray) -> None:
     n, m, lanes = meta.n_pursuers, meta.n_evaders, net.n_lanes
     success = bool(rng.random() < spec.success_rate)
-    steps = int(rng.integers(max(2, cfg.max_steps // 4), cfg.max_steps)) if success else cfg.max_steps
+    limit = cfg.max_steps
+    steps = int(rng.integers(max(2, limit // 4), limit)) if success else limit
     capture_steps = np.sort(rng.integers(1, steps + 1, size=m))
     capture_steps[-1] = steps
     walkers = [_Walker(net, rng) for _ in range(n + m)]

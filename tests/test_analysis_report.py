@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import math
 import re
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 from analysis.load import cache_key, load_episodes
 from analysis.synthetic import SyntheticRun, write_run
 from pepcrl_tools.cli.main import app
-from recorders import open_run
+from recorders import LogError, open_run, scan_file
 
 GRID = Path(__file__).resolve().parents[1] / "maps" / "grid3x3.net.xml"
 runner = CliRunner()
@@ -38,7 +39,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return out
 
 
-def cli(*args: str | Path) -> object:
+def cli(*args: str | Path) -> Result:
     return runner.invoke(app, ["report", *map(str, args)])
 
 
@@ -128,7 +129,25 @@ def test_plots_are_written(runs, tmp_path) -> None:  # type: ignore[no-untyped-d
     assert shares["network_share"].is_between(0, 1).all()
 
 
-def test_corrupt_file_is_named_and_good_episodes_still_reported(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def _damaged(data: bytes, how: str) -> bytes:
+    """Damage that the reader calls corrupt: bad magic, or zeroed bytes inside a chunk
+    (the first offset, in 1 KiB steps from the middle, at which ``scan_file`` objects)."""
+    if how == "magic":
+        return b"\0" * 8 + data[8:]
+    probe = Path(tempfile.mkdtemp()) / "probe.mcap"
+    for mid in range(len(data) // 2, len(data) - 64, 1024):
+        bad = bytearray(data)
+        bad[mid : mid + 64] = bytes(64)
+        probe.write_bytes(bytes(bad))
+        try:
+            scan_file(probe)
+        except LogError:
+            return bytes(bad)
+    raise AssertionError("no damage found that the reader rejects")
+
+
+@pytest.mark.parametrize("how", ["magic", "chunk"])
+def test_corrupt_file_is_named_and_good_episodes_still_reported(tmp_path, how) -> None:  # type: ignore[no-untyped-def]
     # a run folder of three files (each written as its own run, then gathered)
     run = write_run(tmp_path / "run", GRID, SyntheticRun(
         algo="greedy", map_name="grid3x3", scenario="P6-E3", episodes=3, seed=4))
@@ -139,14 +158,13 @@ def test_corrupt_file_is_named_and_good_episodes_still_reported(tmp_path) -> Non
     files = sorted(run.glob("*.mcap"))
     assert len(files) == 3
     bad = files[1]
-    data = bytearray(bad.read_bytes())
-    mid = len(data) * 3 // 4  # inside the episodes' zstd chunks (the net.xml comes first)
-    data[mid : mid + 64] = bytes(64)
-    bad.write_bytes(bytes(data))
+    bad.write_bytes(_damaged(bad.read_bytes(), how))
     good = sum(len(open_run(f).episodes) for f in files if f != bad)
+    assert good == 6
     res = cli(run, "--format", "csv", "--cache", tmp_path / "cache")
     assert res.exit_code == 0, res.output
-    assert "warning:" in res.output and bad.name in res.output
+    warning = next(line for line in res.output.splitlines() if line.startswith("warning:"))
+    assert bad.name in warning
     table = pl.read_csv(res.output[res.output.index("algo,"):].encode())
     assert table["n"][0] == good
 

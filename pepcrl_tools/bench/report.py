@@ -60,9 +60,9 @@ def run(
     work_dir: Path | None = None,
 ) -> ReportBench:
     """Write (or take) runs, then time a report without and with the cache."""
+    import maps
     from analysis.load import log_files
     from analysis.synthetic import SyntheticRun, write_run
-    import maps
 
     with tempfile.TemporaryDirectory(prefix="bench-report-", dir=work_dir) as tmp:
         root = Path(tmp)
@@ -94,9 +94,15 @@ def run(
 
 @cli_errors
 def bench_report(
-    episodes: Annotated[int, typer.Option(help="Synthetic evaluation episodes in all.", min=1)] = 1000,
-    runs_per_algo: Annotated[int, typer.Option(help="Synthetic runs (files) per algorithm.", min=1)] = 5,
-    max_steps: Annotated[int, typer.Option(help="Step limit of the synthetic episodes.", min=2)] = 200,
+    episodes: Annotated[
+        int, typer.Option(help="Synthetic evaluation episodes in all.", min=1)
+    ] = 1000,
+    runs_per_algo: Annotated[
+        int, typer.Option(help="Synthetic runs (files) per algorithm.", min=1)
+    ] = 5,
+    max_steps: Annotated[
+        int, typer.Option(help="Step limit of the synthetic episodes.", min=2)
+    ] = 200,
     runs: Annotated[
         list[Path] | None,
         typer.Option("--runs", help="Time these recorded runs instead.", exists=True),

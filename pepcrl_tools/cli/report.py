@@ -28,7 +28,7 @@ def report(
     ] = None,
     plots: Annotated[
         Path | None,
-        typer.Option(help="Write PNG plots here: training curves, PN loss, case study, congestion."),
+        typer.Option(help="Write PNG plots here: training curves, PN loss, case study, congestion"),
     ] = None,
     paper: Annotated[
         bool, typer.Option("--paper", help="Put the paper's Table III figures beside ours.")
