@@ -413,3 +413,57 @@ def test_bench_decide_runs_and_checks_equivalence():
     (fig,) = run(pursuers=(4,), n_lanes=20, repeats=10)
     assert fig.n_pursuers == 4 and fig.n_evaders == 1
     assert fig.batched_us > 0 and fig.per_agent_us > 0 and fig.q_batched_us > 0
+
+
+def test_replay_from_logged_episodes_reproduces_checkpoints(tmp_path: Path):
+    from pepcrl_tools.agents.buffer import EpisodeBuilder
+    from pepcrl_tools.agents.offline import EpochLog, first_divergence, replay
+
+    class Logger(NullRecorder):
+        def __init__(self):
+            self.episodes: list[tuple[object, list]] = []
+
+        def on_episode_start(self, meta):
+            self.episodes.append((meta, []))
+
+        def on_step(self, frame, decision):
+            self.episodes[-1][1].append((frame, decision.actions.copy(), decision.targets.copy()))
+
+    log = Logger()
+    tc = small_train("pepcrl", epochs=5, eval_every=2, eval_episodes=1)
+    online = train(
+        lambda: CountingFakeWorld(max_steps=10),
+        train_cfg=tc,
+        dqn_cfg=SMALL_DQN,
+        pn_cfg=SMALL_PN,
+        cognition_cfg=SMALL_COG,
+        recorder=log,
+        checkpoint_dir=tmp_path / "online",
+    )
+    spec = online.learner.spec
+    enc = MapEncoding.from_network(CountingFakeWorld().network)
+    by_epoch: dict[int, list] = {}
+    for meta, steps in log.episodes:
+        if meta.kind != "train":
+            continue
+        b = EpisodeBuilder(enc)
+        for frame, actions, targets in steps:
+            b.add(frame, actions, targets)
+        by_epoch.setdefault(meta.epoch, []).append(b.finish())
+    logs = [EpochLog(epoch=e, episodes=eps) for e, eps in sorted(by_epoch.items())]
+    again = replay(spec, enc, logs, checkpoint_dir=tmp_path / "replay", checkpoint_epochs=[4])
+    assert first_divergence(online.updates, again.updates) is None
+    want = [(a, h) for a, h, _ in online.checkpoints[-1][1]]
+    got = [(a, h) for a, h, _ in again.checkpoints[-1][1]]
+    assert want == got
+    # a different episode order diverges at the first update that sees it
+    swapped = (
+        logs[:1]
+        + [
+            EpochLog(epoch=1, episodes=logs[2].episodes),
+            EpochLog(epoch=2, episodes=logs[1].episodes),
+        ]
+        + logs[3:]
+    )
+    other = replay(spec, enc, swapped)
+    assert first_divergence(online.updates, other.updates) == 0

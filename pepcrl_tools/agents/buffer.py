@@ -13,8 +13,15 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
+
+from pepcrl_tools.sim.types import StepFrame
+
+
+class MapEncodingLike(Protocol):
+    def loc(self, lane: np.ndarray, pos: np.ndarray) -> np.ndarray: ...
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -233,4 +240,52 @@ class GlobalBuffer:
             action=out["action"].astype(np.int64),
             reward=out["reward"].astype(np.float32),
             terminated=out["terminated"].astype(bool),
+        )
+
+
+class EpisodeBuilder:
+    """Collects one episode's :class:`EpisodeArrays` frame by frame.
+
+    Call :meth:`add` with every frame 0..T and the actions and targets decided on it
+    (the last frame's actions are ignored), then :meth:`finish`. Online training and
+    the offline rebuild from logs use this one path, so both give identical arrays.
+    """
+
+    def __init__(self, map_enc: MapEncodingLike) -> None:
+        self.map = map_enc
+        self._loc_p: list[np.ndarray] = []
+        self._loc_e: list[np.ndarray] = []
+        self._bv: list[np.ndarray] = []
+        self._cap: list[np.ndarray] = []
+        self._tgt: list[np.ndarray] = []
+        self._act: list[np.ndarray] = []
+        self._rew: list[np.ndarray] = []
+        self._term: list[bool] = []
+        self._pending_action: np.ndarray | None = None
+
+    def add(self, frame: StepFrame, actions: np.ndarray, targets: np.ndarray) -> None:
+        if self._pending_action is not None:
+            self._act.append(self._pending_action)
+            self._rew.append(np.asarray(frame.pursuer_reward, np.float32))
+            self._term.append(bool(frame.terminated))
+        self._loc_p.append(self.map.loc(frame.pursuer_lane, frame.pursuer_pos))
+        self._loc_e.append(self.map.loc(frame.evader_lane, frame.evader_pos))
+        self._bv.append(np.asarray(frame.bv, np.int16))
+        self._cap.append(np.asarray(frame.evader_captured, bool))
+        self._tgt.append(np.asarray(targets).astype(np.int16))
+        self._pending_action = np.asarray(actions).astype(np.int8)
+
+    def finish(self) -> EpisodeArrays:
+        if not self._loc_p:
+            raise ValueError("EpisodeBuilder.finish: no frames added")
+        n = self._loc_p[0].shape[0]
+        return EpisodeArrays(
+            loc_p=np.stack(self._loc_p),
+            loc_e=np.stack(self._loc_e),
+            bv=np.stack(self._bv),
+            captured=np.stack(self._cap),
+            targets=np.stack(self._tgt),
+            actions=np.stack(self._act) if self._act else np.zeros((0, n), np.int8),
+            rewards=np.stack(self._rew) if self._rew else np.zeros((0, n), np.float32),
+            terminated=np.array(self._term, dtype=bool),
         )

@@ -26,7 +26,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 import torch
 
-from pepcrl_tools.agents.buffer import EpisodeArrays
+from pepcrl_tools.agents.buffer import EpisodeArrays, EpisodeBuilder
 from pepcrl_tools.agents.checkpoint import CheckpointEntry
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding, NetworkLike
@@ -133,39 +133,66 @@ def run_episode(
     """One episode; returns its compact arrays (for G) and summary."""
     rec = recorder or NullRecorder()
     frame = env.reset(seed)
-    loc_p, loc_e, bv, cap, tgts, acts, rews, terms = [], [], [], [], [], [], [], []
+    builder = EpisodeBuilder(policy.map)
     while True:
         decision = policy.act(frame, epsilon=epsilon, rngs=rngs)
         rec.on_step(frame, decision)
-        lp, le = policy.observe(frame)
-        loc_p.append(lp)
-        loc_e.append(le)
-        bv.append(np.asarray(frame.bv, np.int16))
-        cap.append(np.asarray(frame.evader_captured, bool))
-        tgts.append(decision.targets.astype(np.int16))
+        builder.add(frame, decision.actions, decision.targets)
         if frame.terminated or frame.truncated:
             break
         frame = env.step(decision.actions, decision.targets)
-        acts.append(decision.actions.astype(np.int8))
-        rews.append(np.asarray(frame.pursuer_reward, np.float32))
-        terms.append(bool(frame.terminated))
-    n = policy.n_pursuers
-    arrays = EpisodeArrays(
-        loc_p=np.stack(loc_p),
-        loc_e=np.stack(loc_e),
-        bv=np.stack(bv),
-        captured=np.stack(cap),
-        targets=np.stack(tgts),
-        actions=np.stack(acts) if acts else np.zeros((0, n), np.int8),
-        rewards=np.stack(rews) if rews else np.zeros((0, n), np.float32),
-        terminated=np.array(terms, dtype=bool),
-    )
+    arrays = builder.finish()
     summary = env.summary()
     rec.on_episode_end(summary)
     reward_sum = arrays.rewards.sum(axis=0, dtype=np.float64)
     return EpisodeResult(
         arrays=arrays, summary=summary, reward_sum=reward_sum, steps=arrays.n_steps
     )
+
+
+class Algorithm2:
+    """The learning side of Algorithm 2, apart from running episodes.
+
+    ``begin_epoch`` is lines 4-6 (Algorithm 1 when G is full); ``end_epoch`` takes the
+    epoch's test episodes and does lines 21-26 (store into G, per-step average reward,
+    Δr and the PN update, the k-epoch history). :func:`train` drives it with live
+    episodes; :func:`pepcrl_tools.agents.offline.replay` with logged ones.
+    """
+
+    def __init__(self, learner: PEPCRLLearner) -> None:
+        self.learner = learner
+        self.history: list[np.ndarray] = []
+        self._updated = False
+
+    def begin_epoch(self, epoch: int) -> UpdateRecord | None:
+        self._updated = False
+        if not self.learner.buffer.full:
+            return None
+        self._updated = True
+        eps = self.learner.spec.dqn.epsilon(epoch)
+        return self.learner.update(epoch, epsilon=eps)
+
+    def end_epoch(
+        self, epoch: int, episodes: Sequence[EpisodeArrays]
+    ) -> tuple[np.ndarray, PNRecord | None]:
+        """Store the episodes in G; returns (r_n per-step average reward, PN record)."""
+        learner = self.learner
+        n = learner.spec.n_pursuers
+        reward_sum = np.zeros(n)
+        steps = 0
+        for ep in episodes:
+            learner.buffer.add_episode(ep)
+            reward_sum += ep.rewards.sum(axis=0, dtype=np.float64)
+            steps += ep.n_steps
+        r_n = reward_sum / max(1, steps)
+        pn_record = None
+        if learner.buffer.full and self._updated and learner.uses_pn:
+            recent = self.history[-learner.spec.pn.k :]
+            base = np.mean(recent, axis=0) if recent else np.zeros(n)
+            pn_record = learner.update_pn(r_n, base)
+        self.history.append(r_n)
+        self._updated = False
+        return r_n, pn_record
 
 
 @dataclass(kw_only=True)
@@ -230,19 +257,16 @@ def train(
     with deterministic_torch(tc.deterministic, tc.torch_threads):
         learner = PEPCRLLearner(spec, map_enc)
         rngs = learner.explore_rngs()
-        history: list[np.ndarray] = []
+        alg2 = Algorithm2(learner)
         result = TrainResult(learner=learner, epoch_rewards=np.zeros((tc.epochs, spec.n_pursuers)))
         episode_counter = 0
         for epoch in range(tc.epochs):
             eps = spec.dqn.epsilon(epoch)
-            updated = False
-            if learner.buffer.full:
-                record = learner.update(epoch, epsilon=eps)
+            record = alg2.begin_epoch(epoch)
+            if record is not None:
                 rec.on_update(record)
                 result.updates.append(record)
-                updated = True
-            reward_sum = np.zeros(spec.n_pursuers)
-            steps = 0
+            arrays = []
             for i in range(tc.episodes_per_epoch):
                 seed = episode_seed(tc.seed, "train", epoch, i)
                 rec.on_episode_start(
@@ -259,20 +283,13 @@ def train(
                 res = run_episode(
                     env, learner.policy, seed=seed, epsilon=eps, rngs=rngs, recorder=rec
                 )
-                learner.buffer.add_episode(res.arrays)
-                reward_sum += res.reward_sum
-                steps += res.steps
+                arrays.append(res.arrays)
                 result.train_summaries.append(res.summary)
-            r_n = reward_sum / max(1, steps)
+            r_n, pn_record = alg2.end_epoch(epoch, arrays)
             result.epoch_rewards[epoch] = r_n
-            if learner.buffer.full and updated and learner.uses_pn:
-                recent = history[-spec.pn.k :]
-                base = np.mean(recent, axis=0) if recent else np.zeros(spec.n_pursuers)
-                pn_record = learner.update_pn(r_n, base)
-                if pn_record is not None:
-                    rec.on_pn_update(pn_record)
-                    result.pn_updates.append(pn_record)
-            history.append(r_n)
+            if pn_record is not None:
+                rec.on_pn_update(pn_record)
+                result.pn_updates.append(pn_record)
             if tc.eval_every > 0 and tc.eval_episodes > 0 and (epoch + 1) % tc.eval_every == 0:
                 sums = []
                 for i in range(tc.eval_episodes):
@@ -316,7 +333,7 @@ def evaluate(
     rec = recorder or NullRecorder()
     out = []
     for i in range(episodes):
-        s = episode_seed(seed, "eval", -1 % (2**31), i)
+        s = _seed_for(seed, 9, i)
         rec.on_episode_start(
             EpisodeMeta(episode=i, epoch=-1, kind="eval", seed=s, algo=algo, epsilon=0.0)
         )
@@ -325,6 +342,7 @@ def evaluate(
 
 
 __all__: list[Any] = [
+    "Algorithm2",
     "EpisodeMeta",
     "EpisodeResult",
     "NullRecorder",
