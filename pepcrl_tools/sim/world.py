@@ -437,6 +437,11 @@ class PursuitWorld:
             raise RuntimeError("reset() must be called before step()")
         if self._frame.terminated or self._frame.truncated:
             raise RuntimeError("the episode is over; call reset()")
+        if _active_world is not self:
+            raise RuntimeError(
+                "another PursuitWorld has reset the simulation in this process "
+                "(libsumo runs one simulation per process; use worker processes)"
+            )
         sc, net, c = self.scenario, self.network, self.config
         actions = np.asarray(actions, dtype=np.int64).reshape(sc.n_pursuers)
         targets = np.asarray(targets, dtype=np.int64).reshape(sc.n_pursuers)

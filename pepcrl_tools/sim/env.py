@@ -1,0 +1,144 @@
+"""A PettingZoo ``ParallelEnv`` face over :class:`~pepcrl_tools.sim.world.PursuitWorld`.
+
+Agents are ``pursuer_0 .. pursuer_{N-1}``; each acts with ``Discrete(3)`` (0 left,
+1 straight, 2 right). Eq. 14 needs each pursuer's target: by default every pursuer
+targets its nearest uncaptured evader (pass ``target_fn`` to assign targets another
+way, e.g. from a learned attention). Observations are flat float32 vectors:
+
+    [C_l of own lane (bits), own pos / lane length,
+     C_l of target lane (bits), target pos / lane length,
+     BV_t (L background counts), captured flags (M)]
+
+RT (L x L) is static and given once in the reset infos (``infos[agent]["rt"]``) and as
+``env.rt``, never per step. The env imports no torch. One libsumo simulation runs per
+process, so only one env can be live in a process at a time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from pepcrl_tools.sim.config import Scenario, SimConfig
+from pepcrl_tools.sim.network import RoadNetwork
+from pepcrl_tools.sim.types import StepFrame
+
+
+def nearest_evader(frame: StepFrame) -> np.ndarray:
+    alive = ~np.asarray(frame.evader_captured, bool)
+    if not alive.any():
+        return np.full(len(frame.pursuer_xy), -1, np.int64)
+    d = np.linalg.norm(frame.pursuer_xy[:, None, :] - frame.evader_xy[None, :, :], axis=-1)
+    d[:, ~alive] = np.inf
+    return d.argmin(axis=1)
+
+
+class PursuitParallelEnv(ParallelEnv):
+    metadata = {"name": "pepcrl_pursuit_v0", "render_modes": []}
+
+    def __init__(
+        self,
+        network: RoadNetwork,
+        scenario: Scenario,
+        config: SimConfig | None = None,
+        *,
+        n_background: int | None = None,
+        target_fn: Callable[[StepFrame], np.ndarray] = nearest_evader,
+        seed: int | None = None,
+    ) -> None:
+        from pepcrl_tools.sim.world import PursuitWorld
+
+        self.world = PursuitWorld(network, scenario, config, n_background=n_background)
+        self.network = network
+        self.scenario = scenario
+        self.target_fn = target_fn
+        self.possible_agents = [f"pursuer_{i}" for i in range(scenario.n_pursuers)]
+        self.agents: list[str] = []
+        self.rt = network.rt
+        self._codes = network.lane_codes()
+        self._lane_len = np.array([ln.length for ln in network.lanes], np.float32)
+        bits, n_lanes, m = network.code_bits, network.n_lanes, scenario.n_evaders
+        size = 2 * (bits + 1) + n_lanes + m
+        low = np.zeros(size, np.float32)
+        high = np.ones(size, np.float32)
+        high[2 * (bits + 1) : 2 * (bits + 1) + n_lanes] = np.inf
+        self._obs_space = spaces.Box(low=low, high=high, dtype=np.float32)
+        self._act_space = spaces.Discrete(3)
+        self._np_random = np.random.default_rng(seed)
+        self._frame: StepFrame | None = None
+
+    @property
+    def frame(self) -> StepFrame:
+        """The world's latest frame (for policies that work on frames, like greedy)."""
+        if self._frame is None:
+            raise RuntimeError("reset() has not been called")
+        return self._frame
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_space
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self._act_space
+
+    def _loc(self, lane: int, pos: float) -> np.ndarray:
+        if lane < 0:
+            return np.zeros(self._codes.shape[1] + 1, np.float32)
+        frac = np.clip(pos / max(self._lane_len[lane], 1e-6), 0.0, 1.0)
+        return np.concatenate([self._codes[lane], [frac]]).astype(np.float32)
+
+    def _observe(self, frame: StepFrame, targets: np.ndarray) -> dict[str, np.ndarray]:
+        shared = np.concatenate(
+            [frame.bv.astype(np.float32), frame.evader_captured.astype(np.float32)]
+        )
+        obs = {}
+        for i, agent in enumerate(self.possible_agents):
+            t = int(targets[i])
+            own = self._loc(int(frame.pursuer_lane[i]), float(frame.pursuer_pos[i]))
+            tgt = (
+                self._loc(int(frame.evader_lane[t]), float(frame.evader_pos[t]))
+                if t >= 0
+                else np.zeros_like(own)
+            )
+            obs[agent] = np.concatenate([own, tgt, shared]).astype(np.float32)
+        return obs
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        if seed is not None:
+            self._np_random = np.random.default_rng(seed)
+        episode_seed = int(self._np_random.integers(0, 2**31 - 1))
+        frame = self.world.reset(seed=episode_seed)
+        self._frame = frame
+        self.agents = list(self.possible_agents)
+        targets = self.target_fn(frame)
+        infos = {a: {"rt": self.rt, "target": int(targets[i]), "seed": episode_seed}
+                 for i, a in enumerate(self.agents)}  # fmt: skip
+        return self._observe(frame, targets), infos
+
+    def step(self, actions: dict[str, int]) -> tuple[dict, dict, dict, dict, dict]:
+        if self._frame is None or not self.agents:
+            raise RuntimeError("reset() must be called before step()")
+        acts = np.array([int(actions.get(a, 1)) for a in self.possible_agents], np.int64)
+        targets = self.target_fn(self._frame)
+        frame = self.world.step(acts, targets)
+        self._frame = frame
+        next_targets = self.target_fn(frame)
+        obs = self._observe(frame, next_targets)
+        rewards = {a: float(frame.pursuer_reward[i]) for i, a in enumerate(self.possible_agents)}
+        terms = {a: bool(frame.terminated) for a in self.possible_agents}
+        truncs = {a: bool(frame.truncated) for a in self.possible_agents}
+        infos = {
+            a: {"target": int(next_targets[i]), "captures": [c.evader for c in frame.captures]}
+            for i, a in enumerate(self.possible_agents)
+        }
+        if frame.terminated or frame.truncated:
+            self.agents = []
+        return obs, rewards, terms, truncs, infos
+
+    def close(self) -> None:
+        self.world.close()

@@ -1,0 +1,79 @@
+"""`pepcrl-tools record`: a greedy episode end to end, and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import pytest
+from netxml import star_net, write
+from typer.testing import CliRunner
+
+from pepcrl_tools.cli.main import app
+
+runner = CliRunner()
+
+
+def _record(*args: str):
+    return runner.invoke(app, ["record", *args])
+
+
+def test_record_greedy_grid3x3_episode(tmp_path):
+    out = tmp_path / "run"
+    res = _record("--map", "grid3x3", "--scenario", "P6-E3", "--algo", "greedy",
+                  "--episodes", "1", "--seed", "3", "--out", str(out))  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert (out / "manifest.json").is_file()
+    assert list(out.glob("*.mcap"))
+    assert "recorded 1 episodes" in res.output
+
+
+def _assert_one_line_error(res, *needles: str) -> None:
+    assert res.exit_code == 2, res.output
+    text = res.output.strip()
+    assert "Traceback" not in text
+    assert len(text.splitlines()) == 1, text
+    for n in needles:
+        assert n in text, text
+
+
+@pytest.mark.parametrize(
+    "scenario, needle", [("P3-E3", "N > M"), ("P2-E5", "N > M"), ("X", "P<N>-E<M>")]
+)
+def test_bad_scenarios(tmp_path, scenario, needle):
+    res = _record("--map", "tiny", "--scenario", scenario, "--out", str(tmp_path / "r"))
+    _assert_one_line_error(res, needle)
+    assert not (tmp_path / "r").exists()
+
+
+def test_unknown_map_and_algorithm(tmp_path):
+    _assert_one_line_error(_record("--map", "atlantis", "--out", str(tmp_path / "r")), "atlantis")
+    res = _record("--map", "tiny", "--scenario", "P3-E1", "--algo", "magic", "--out", str(tmp_path / "r"))
+    _assert_one_line_error(res, "unknown algorithm", "magic")
+
+
+def test_missing_and_malformed_net(tmp_path):
+    res = _record("--net", str(tmp_path / "none.net.xml"), "--out", str(tmp_path / "r"))
+    _assert_one_line_error(res, "none.net.xml")
+    bad = write(tmp_path, "bad.net.xml", "<net><edge id=")
+    _assert_one_line_error(_record("--net", str(bad), "--out", str(tmp_path / "r")), "malformed")
+
+
+def test_no_route_between_corners(tmp_path):
+    junctions = {"A": (0, 0), "B": (100, 0), "C": (900, 900), "D": (1000, 900)}
+    conns = [("AB", "BA", "t"), ("BA", "AB", "t"), ("CD", "DC", "t"), ("DC", "CD", "t")]
+    net = write(tmp_path, "split.net.xml", star_net(conns, ["AB", "BA", "CD", "DC"], junctions))
+    res = _record("--net", str(net), "--scenario", "P2-E1", "--out", str(tmp_path / "r"))
+    _assert_one_line_error(res, "no route between the start corners")
+
+
+def test_too_many_background_vehicles(tmp_path):
+    res = _record("--map", "tiny", "--scenario", "P3-E1", "--background", "100000",
+                  "--out", str(tmp_path / "r"))  # fmt: skip
+    _assert_one_line_error(res, "100000 background vehicles exceed")
+
+
+def test_existing_run_is_not_overwritten(tmp_path):
+    out = tmp_path / "run"
+    args = ("--map", "tiny", "--scenario", "P3-E1", "--episodes", "1", "--out", str(out))
+    assert _record(*args).exit_code == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    _assert_one_line_error(_record(*args), "already holds a recorded run")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
