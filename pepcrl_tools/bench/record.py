@@ -179,7 +179,7 @@ def run(
     if synthetic:
         name, net_xml, n_bg = "synthetic", b"<net/>", 240
         world = _SyntheticWorld(
-            sc.n_pursuers, sc.n_evaders, 48, n_bg if detail == "full" else None, 400
+            sc.n_pursuers, sc.n_evaders, 48, n_bg if detail == "full" else None, max_steps
         )
         policy = _NullPolicy(sc.n_pursuers)
         algo = "none"

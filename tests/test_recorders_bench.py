@@ -1,0 +1,27 @@
+"""``bench record`` runs and reports sensible figures (synthetic frames: no SUMO, fast)."""
+
+from __future__ import annotations
+
+from typer.testing import CliRunner
+
+from pepcrl_tools.bench.record import run
+from pepcrl_tools.cli.main import app
+
+
+def test_bench_record_figures_on_synthetic_frames() -> None:
+    b = run(synthetic=True, episodes=2, max_steps=20)
+    assert b.source == "synthetic" and b.frames == 2 * 21 and b.rows == 2 * 21 * 6
+    assert b.plain_seconds > 0 and b.writer_seconds > 0 and b.bytes_per_step > 100
+    assert b.reader_rows_per_s > 0
+    assert [e.name for e in b.encodings] == ["protobuf", "raw", "json"]
+    proto, raw, js = b.encodings
+    assert js.bytes_per_step > proto.bytes_per_step  # JSON text is bigger than packed floats
+
+
+def test_bench_record_command_prints_its_figures() -> None:
+    result = CliRunner().invoke(
+        app, ["bench", "record", "--synthetic", "--episodes", "1", "--max-steps", "10"]
+    )
+    assert result.exit_code == 0, result.output
+    for words in ("overhead", "bytes per step", "pursuer-steps/s", "protobuf", "json"):
+        assert words in result.output
