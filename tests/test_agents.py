@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -53,8 +54,8 @@ SMALL_DQN = DQNConfig(hidden=(16, 16), batch_size=8, eps_decay_epochs=4)
 SMALL_PN = PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=3, k=2)
 
 
-def small_train(algo: str = "pepcrl", **kw) -> TrainConfig:
-    args = dict(algo=algo, epochs=5, max_cap=6, updates_per_epoch=3, seed=3)
+def small_train(algo: str = "pepcrl", **kw: Any) -> TrainConfig:
+    args: dict[str, Any] = dict(algo=algo, epochs=5, max_cap=6, updates_per_epoch=3, seed=3)
     args.update(kw)
     return TrainConfig(**args)
 
@@ -421,7 +422,7 @@ def test_replay_from_logged_episodes_reproduces_checkpoints(tmp_path: Path):
 
     class Logger(NullRecorder):
         def __init__(self):
-            self.episodes: list[tuple[object, list]] = []
+            self.episodes: list[tuple[Any, list]] = []
 
         def on_episode_start(self, meta):
             self.episodes.append((meta, []))

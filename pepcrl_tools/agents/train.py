@@ -50,8 +50,11 @@ EpisodeKind = Literal["train", "eval"]
 class PursuitEnv(Protocol):
     """What the training loop needs of a world (the SUMO world and the fake one)."""
 
-    network: NetworkLike
-    scenario: Scenario
+    @property
+    def network(self) -> NetworkLike: ...
+
+    @property
+    def scenario(self) -> Scenario: ...
 
     def reset(self, seed: int) -> StepFrame: ...
 
