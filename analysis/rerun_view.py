@@ -30,11 +30,16 @@ Entity layout (``P{n}`` pursuer n, ``E{m}`` evader m)::
     training/P{n}/pn_scores      BarChart over G per learner update (timeline ``update``)
     training/P{n}/sampling_probs BarChart over G per learner update
     training/P{n}/chosen         BarChart: how often each experience of G was chosen
-    training/P{n}/beta|loss|...  Scalars per update
+    training/P{n}/beta|dqn_loss|epsilon  Scalars per update
+
+Training views live on their own ``update`` timeline (learner updates happen between
+episodes, not at a step); pick it in the time panel to scrub through them. The
+blueprint (map left; series, attention, training and the event log right) is sent as
+the recording's default, so it is embedded in a saved .rrd.
 
 The reader's objects are used duck-typed: an episode is anything with the array
 attributes of ``recorders``' ``EpisodeData``, its metadata anything with the fields of
-``EpisodeRef``. Only :func:`convert_run` touches the reader itself.
+``EpisodeRef``. Only :func:`view_run` touches the reader itself.
 """
 
 from __future__ import annotations
@@ -932,6 +937,14 @@ def view_run(
     target = Path(out(info)) if callable(out) else (Path(out) if out is not None else None)
     stats, rec, url = episode_to_rerun(
         net, ep, info, sink=sink, path=target, updates=updates, detail=detail
+    )
+    log.debug(
+        "%s episode %d: read %.3f s, %d entities built in %.3f s",
+        path,
+        info.episode_id,
+        load_seconds,
+        len(stats.rows),
+        stats.seconds,
     )
     return RunView(
         info=info,
