@@ -397,6 +397,16 @@ def test_truncated_file_uses_complete_episodes(tiny_net, tmp_path: Path):
     _one_line_error(missing, "no complete episode 1")
 
 
+def test_file_cut_inside_its_first_episode_is_one_line_exit_2(tiny_net, tmp_path: Path):
+    data, net = tiny_net
+    log = tmp_path / "full.mcap"
+    _write_synthetic_log(log, net_xml=data, episodes=1, n_lanes=net.n_lanes)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log.read_bytes()[: len(data) + 2000])
+    result = invoke("view", str(cut), "--save", str(tmp_path / "x.rrd"))
+    _one_line_error(result, "no complete episode")
+
+
 def test_file_without_map_is_one_line_exit_2(tmp_path: Path):
     log = tmp_path / "nomap.mcap"
     _write_synthetic_log(log, net_xml=None, episodes=1, n_lanes=24)
