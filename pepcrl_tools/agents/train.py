@@ -256,6 +256,22 @@ def train(
         pn=pn_cfg or PNConfig(),
         train=tc,
     )
+    try:
+        return _train(env, spec, rec, checkpoint_dir, on_epoch)
+    finally:
+        close = getattr(env, "close", None)
+        if callable(close):
+            close()  # the env came from our factory: it is ours to close
+
+
+def _train(
+    env: PursuitEnv,
+    spec: LearnerSpec,
+    rec: Recorder,
+    checkpoint_dir: Path | None,
+    on_epoch: Callable[[int], None] | None,
+) -> TrainResult:
+    tc = spec.train
     map_enc = MapEncoding.from_network(env.network)
     with deterministic_torch(tc.deterministic, tc.torch_threads):
         learner = PEPCRLLearner(spec, map_enc)
