@@ -24,7 +24,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -124,16 +124,24 @@ def _file_table(path: Path) -> tuple[pl.DataFrame | None, list[str]]:
 
 
 def load_episodes(
-    paths: Iterable[str | Path], *, cache_dir: Path | None = None, use_cache: bool = True
+    paths: Iterable[str | Path],
+    *,
+    cache_dir: Path | None = None,
+    use_cache: bool = True,
+    on_file: Callable[[int, int], None] | None = None,
 ) -> Loaded:
-    """One lazy episode table over every complete episode of ``paths``."""
+    """One lazy episode table over every complete episode of ``paths``.
+
+    ``on_file(done, total)`` is called after each log file (for a progress bar)."""
     cache = cache_dir or default_cache_dir()
     files = list(dict.fromkeys(f.resolve() for f in log_files(paths)))
     problems: list[str] = []
     cached: list[pl.LazyFrame] = []
     fresh: list[pl.DataFrame] = []
     hits = 0
-    for f in files:
+    for done, f in enumerate(files, 1):
+        if on_file is not None and done > 1:
+            on_file(done - 1, len(files))
         key = cache_key(f) if use_cache else ""
         entry = cache / f"{key}.parquet"
         if use_cache and entry.is_file():
@@ -152,6 +160,8 @@ def load_episodes(
             cached.append(pl.scan_parquet(entry).with_columns(file=pl.lit(str(f))))
         else:
             fresh.append(table)
+    if on_file is not None and files:
+        on_file(len(files), len(files))
     parts = cached + [t.lazy() for t in fresh]
     if parts:
         frame = pl.concat(parts, how="vertical_relaxed")

@@ -12,7 +12,7 @@ ones where a run has no tests.
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -52,8 +52,10 @@ def build(
     paper: bool = False,
     cache_dir: Path | None = None,
     use_cache: bool = True,
+    on_file: Callable[[int, int], None] | None = None,
 ) -> Report:
-    loaded = load_episodes(paths, cache_dir=cache_dir, use_cache=use_cache)
+    """Load the runs' episodes and compute the metric table (see module doc for ``kind``)."""
+    loaded = load_episodes(paths, cache_dir=cache_dir, use_cache=use_cache, on_file=on_file)
     chosen = loaded.episodes.filter(pl.col("kind") == kind)
     table = metric_table(chosen)
     if paper:

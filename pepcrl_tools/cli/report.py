@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from pepcrl_tools.cli.common import UserError, cli_errors, console, err_console
 
@@ -61,11 +62,19 @@ def report(
         raise UserError(f"--kind {kind!r}: expected eval, test or train")
     if format == "parquet" and out is None:
         raise UserError("--format parquet writes a file: give --out DIR")
-    try:
-        result = rep.build(runs, kind=kind, paper=paper, cache_dir=cache,  # type: ignore[arg-type]
-                           use_cache=not no_cache)
-    except rep.NoEpisodes as exc:
-        raise UserError(str(exc)) from None
+    with Progress(
+        TextColumn("reading logs"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        console=err_console, transient=True,
+    ) as bar:
+        task = bar.add_task("read", total=None)
+        try:
+            result = rep.build(
+                runs, kind=kind, paper=paper, cache_dir=cache,  # type: ignore[arg-type]
+                use_cache=not no_cache,
+                on_file=lambda done, total: bar.update(task, completed=done, total=total),
+            )
+        except rep.NoEpisodes as exc:
+            raise UserError(str(exc)) from None
     for problem in result.loaded.problems:
         err_console.print(f"[yellow]warning:[/] {problem}", highlight=False, markup=True,
                           soft_wrap=True)
