@@ -397,6 +397,25 @@ def test_truncated_file_uses_complete_episodes(tiny_net, tmp_path: Path):
     _one_line_error(missing, "no complete episode 1")
 
 
+def test_recorded_file_cut_inside_episode_1(recorded: Path, tmp_path: Path):
+    raw = sorted(recorded.glob("*.mcap"))[0].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    for size in range(len(raw) // 2, len(raw), 1000):  # first cut that loses episode 1 only
+        cut.write_bytes(raw[:size])
+        run = open_run(cut)
+        if [e.episode_id for e in run.episodes] == [0] and any(
+            "partial episode 1" in p for p in run.problems
+        ):
+            break
+    else:
+        pytest.skip("no cut point inside episode 1")
+    ok = invoke("view", str(cut), "--save", str(tmp_path / "ok.rrd"))
+    assert ok.exit_code == 0, ok.output
+    assert "partial episode 1" in ok.output  # the dropped episode is named
+    missing = invoke("view", str(cut), "--episode", "1", "--save", str(tmp_path / "no.rrd"))
+    _one_line_error(missing, "no complete episode 1")
+
+
 def test_file_cut_inside_its_first_episode_is_one_line_exit_2(tiny_net, tmp_path: Path):
     data, net = tiny_net
     log = tmp_path / "full.mcap"
