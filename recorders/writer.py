@@ -33,11 +33,14 @@ and finishes the file with its index and footer.
 Rotation rule
 -------------
 A run folder holds ``manifest.json`` and ``part-00000.mcap``, ``part-00001.mcap``, ...
-Files rotate only at episode boundaries: :meth:`RunWriter.begin_episode` starts a new
-file when the current one already holds at least ``rotate_bytes`` (default 64 MiB), or,
-with ``rotate_on_epoch=True``, when the episode's epoch differs from the epoch of the
-episodes already in the file. An episode is never split across files; learner records go
-to the file that is open when they are written.
+Files rotate only between records, never inside an episode: before an episode begins or
+a learner record is written while no episode is open, a new file is started when the
+current one (holding at least one finished episode or learner record) already has
+``rotate_bytes`` on disk (default 64 MiB), or, with ``rotate_on_epoch=True``, when the
+new record's epoch (>= 0) is not among the epochs already in the file. So a long run
+makes files of about ``rotate_bytes`` each (one per training epoch with
+``rotate_on_epoch``), an episode is never split, and each learner record lands in the
+file open when it is written.
 """
 
 from __future__ import annotations
@@ -212,6 +215,11 @@ class LogWriter:
         self.run_id = run_id
         self.episodes_ended = 0
         self.epochs: set[int] = set()
+        """Epochs of the episodes and learner records in this file (-1 for none)."""
+        self.learner_records = 0
+        self.next_update = 0
+        """The number ``write_update`` gives an update passed without one."""
+        self.next_pn_update = 0
         self._episode: EpisodeWriter | None = None
         self._closed = False
         self._seq: dict[int, int] = {}
@@ -299,10 +307,20 @@ class LogWriter:
         self.epochs.add(ep.meta.epoch)
 
     # -- learner -----------------------------------------------------------------------
+    @property
+    def has_records(self) -> bool:
+        """Any finished episode or learner record in this file."""
+        return self.episodes_ended > 0 or self.learner_records > 0
+
+    def _learner(self, topic: str, msg: Any, epoch: int) -> None:
+        self._write(topic, msg, self.clock)
+        self.learner_records += 1
+        if epoch >= 0:
+            self.epochs.add(epoch)
+
     def write_update(
         self,
         *,
-        update: int,
         agent: int,
         pn_scores: np.ndarray,
         sampling_probs: np.ndarray,
@@ -312,8 +330,15 @@ class LogWriter:
         dqn_loss: float,
         epsilon: float,
         epoch: int = -1,
+        update: int | None = None,
     ) -> None:
-        """One agent's prioritized-replay DQN update (Algorithm 2)."""
+        """One agent's prioritized-replay DQN update (Algorithm 2): the PN's scores over all
+        of G (|G|,), the sampling probabilities (|G|,), the chosen experience ids (K,), β,
+        the IS weights (K,), the DQN loss and ε. ``update`` defaults to one more than the
+        last update number written."""
+        if update is None:
+            update = self.next_update
+        self.next_update = max(self.next_update, int(update) + 1)
         msg = MESSAGES["LearnerUpdate"](
             update=int(update),
             epoch=int(epoch),
@@ -326,26 +351,34 @@ class LogWriter:
             dqn_loss=float(dqn_loss),
             epsilon=float(epsilon),
         )
-        self._write("/learner/update", msg, self.clock)
+        self._learner("/learner/update", msg, int(epoch))
 
     def write_pn_update(
-        self, *, update: int, delta_r: np.ndarray, pn_loss: float, epoch: int = -1
+        self,
+        *,
+        delta_r: np.ndarray,
+        pn_loss: float,
+        epoch: int = -1,
+        update: int | None = None,
     ) -> None:
         """One update of the prioritization network (Algorithm 1): Δr targets (N,) and loss."""
+        if update is None:
+            update = self.next_pn_update
+        self.next_pn_update = max(self.next_pn_update, int(update) + 1)
         msg = MESSAGES["PNUpdate"](
             update=int(update),
             epoch=int(epoch),
             delta_r=np.asarray(delta_r, np.float32).ravel().tolist(),
             pn_loss=float(pn_loss),
         )
-        self._write("/learner/pn", msg, self.clock)
+        self._learner("/learner/pn", msg, int(epoch))
 
     def write_checkpoint(self, *, epoch: int, agent: int, sha256: str, path: str | Path) -> None:
         """A saved checkpoint (agent -1 for the PN or a whole-learner file); made durable now."""
         msg = MESSAGES["Checkpoint"](
             epoch=int(epoch), agent=int(agent), sha256=str(sha256), path=str(path)
         )
-        self._write("/learner/checkpoint", msg, self.clock)
+        self._learner("/learner/checkpoint", msg, int(epoch))
         if self._episode is None:
             self.flush()
 
@@ -566,6 +599,9 @@ class RunWriter:
 
     # -- files -------------------------------------------------------------------------
     def _open_next(self) -> LogWriter:
+        counters = (0, 0)
+        if self._log is not None:
+            counters = (self._log.next_update, self._log.next_pn_update)
         self._close_file("rotated")
         self._part += 1
         path = self.run_dir / f"part-{self._part:05d}.mcap"
@@ -581,6 +617,7 @@ class RunWriter:
             fsync=self._fsync,
             wall_times=self._wall_times,
         )
+        self._log.next_update, self._log.next_pn_update = counters
         log.debug("recording to %s", path)
         return self._log
 
@@ -599,27 +636,32 @@ class RunWriter:
         return self._log if self._log is not None else self._open_next()
 
     # -- API ---------------------------------------------------------------------------
-    def begin_episode(self, meta: EpisodeMeta | Mapping[str, Any] | Any) -> EpisodeWriter:
-        m = coerce_meta(meta)
+    def _rotating(self, epoch: int) -> LogWriter:
+        """The file to write to, after rotating if the rule says so (module docstring)."""
         cur = self._current()
-        if cur.episodes_ended > 0 and (
-            cur.tell() >= self.rotate_bytes
-            or (self.rotate_on_epoch and cur.epochs and m.epoch not in cur.epochs)
-        ):
-            cur = self._open_next()
-        return cur.begin_episode(m)
+        if not cur.episode_open and cur.has_records:
+            if cur.tell() >= self.rotate_bytes or (
+                self.rotate_on_epoch and epoch >= 0 and cur.epochs and epoch not in cur.epochs
+            ):
+                cur = self._open_next()
+        return cur
+
+    def begin_episode(self, meta: EpisodeMeta | Mapping[str, Any] | Any) -> EpisodeWriter:
+        """Start an episode (in a new file if the rotation rule says so)."""
+        m = coerce_meta(meta)
+        return self._rotating(m.epoch).begin_episode(m)
 
     def write_update(self, **kwargs: Any) -> None:
         """See :meth:`LogWriter.write_update`."""
-        self._current().write_update(**kwargs)
+        self._rotating(int(kwargs.get("epoch", -1))).write_update(**kwargs)
 
     def write_pn_update(self, **kwargs: Any) -> None:
         """See :meth:`LogWriter.write_pn_update`."""
-        self._current().write_pn_update(**kwargs)
+        self._rotating(int(kwargs.get("epoch", -1))).write_pn_update(**kwargs)
 
     def write_checkpoint(self, **kwargs: Any) -> None:
         """See :meth:`LogWriter.write_checkpoint`."""
-        self._current().write_checkpoint(**kwargs)
+        self._rotating(int(kwargs.get("epoch", -1))).write_checkpoint(**kwargs)
 
     def flush(self) -> None:
         """Make everything written so far durable (closes the current chunk)."""

@@ -373,7 +373,9 @@ def test_newer_schema_major_is_refused(tmp_path: Path, monkeypatch: pytest.Monke
 
 
 def test_run_with_one_bad_file_still_yields_its_good_episodes(tmp_path: Path) -> None:
-    record_run(tmp_path / "r", episodes=6, rotate_bytes=1)  # one episode per file
+    with RunWriter(tmp_path / "r", manifest={}, net_xml=NET, fsync=False, rotate_bytes=1) as w:
+        for k in range(6):  # one episode per file
+            write_episode(w, k, steps=5)
     files = sorted((tmp_path / "r").glob("*.mcap"))
     assert len(files) == 6
     files[2].write_bytes(b"\x00" * 100)
@@ -414,6 +416,19 @@ def test_rotation_by_size_at_episode_boundaries(tmp_path: Path) -> None:
     assert len(list(run.updates())) == 5
     for ref, (frames, _x, _s) in zip(run.episodes, written, strict=True):
         assert_frames_equal(frames[-1], run.load_episode(ref).frame(len(frames) - 1))
+
+
+def test_learner_records_rotate_between_episodes_and_keep_counting(tmp_path: Path) -> None:
+    with RunWriter(tmp_path / "r", manifest={}, net_xml=NET, fsync=False, rotate_bytes=1) as w:
+        write_episode(w, 0, steps=2)
+        for _ in range(3):
+            w.write_pn_update(delta_r=np.ones(6), pn_loss=0.5)
+            w.write_update(agent=0, pn_scores=[1.0], sampling_probs=[1.0], chosen_ids=[0],
+                           beta=1.0, is_weights=[1.0], dqn_loss=0.0, epsilon=0.0)  # fmt: skip
+    run = open_run(tmp_path / "r")
+    assert len(run.files) == 7 and run.problems == []
+    assert [u.update for u in run.updates()] == [0, 1, 2]
+    assert [p.update for p in run.pn_updates()] == [0, 1, 2]
 
 
 def test_rotation_per_epoch(tmp_path: Path) -> None:

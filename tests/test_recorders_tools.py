@@ -47,12 +47,13 @@ def test_rerun_mcap_check_and_convert_accept_every_file(tmp_path: Path) -> None:
         w.write_checkpoint(epoch=0, agent=0, sha256="0" * 64, path="c.pt")
     files = sorted(run_dir.glob("*.mcap"))
     assert len(files) >= 2
+    seen: set[str] = set()
     for f in files:
         check = _rerun(["mcap", "check", str(f)], tmp_path)
         assert check.returncode == 0, check.stdout + check.stderr
         rows = [ln for ln in check.stdout.splitlines() if re.match(r"^\S+\s+\d+\s+\d+\s+/", ln)]
         assert rows and all(ln.split()[0] == "ok" for ln in rows), check.stdout
-        assert any("/episode/step" in ln for ln in rows)
+        seen.update(ln.split()[3] for ln in rows)
         out = tmp_path / f"{f.stem}.rrd"
         conv = _rerun(["mcap", "convert", str(f), "-o", str(out), "--application-id", "pepcrl"],
                       tmp_path)  # fmt: skip
@@ -60,6 +61,7 @@ def test_rerun_mcap_check_and_convert_accept_every_file(tmp_path: Path) -> None:
         assert out.stat().st_size > 0
         verify = _rerun(["rrd", "verify", str(out)], tmp_path)
         assert verify.returncode == 0, verify.stdout + verify.stderr
+    assert {"/episode/step", "/episode/policy", "/learner/update", "/learner/checkpoint"} <= seen
 
 
 def test_inspect_lists_episodes_channels_and_problems(tmp_path: Path) -> None:
