@@ -1,4 +1,17 @@
 """Polars metrics, reports and plots over recorded runs (paper Table III, Fig. 4-6).
 
-Logs are read only through ``recorders``' reader; see :mod:`analysis.load`.
+Logs are read only through ``recorders``' reader.
+
+* :mod:`analysis.metrics`: one function per Table III metric, each returning a
+  LazyFrame (``average_reward`` AR, ``reward_std`` SDR, ``average_steps`` ATS,
+  ``steps_std`` SDTS, ``success_rate`` SR) and ``metric_table`` for all five.
+* :mod:`analysis.stats`: the 95 % interval methods (t, chi-square, Wilson).
+* :mod:`analysis.load`: the lazy episode table with its Parquet cache.
+* :mod:`analysis.paper`: the paper's Table III (``data/table3.csv``) and name mapping.
+* :mod:`analysis.output`: rich table, Markdown, CSV, Parquet.
+* :mod:`analysis.plots`: Fig. 4 training curves, Fig. 5 PN loss, Fig. 6 case study,
+  congestion avoidance.
+* :mod:`analysis.report`: what ``pepcrl-tools report`` runs.
+* :mod:`analysis.synthetic`: made-up episodes in the real log format, for tests and
+  ``bench report``.
 """

@@ -136,7 +136,8 @@ def load_episodes(
     cache = cache_dir or default_cache_dir()
     files = list(dict.fromkeys(f.resolve() for f in log_files(paths)))
     problems: list[str] = []
-    cached: list[pl.LazyFrame] = []
+    cached: dict[str, str] = {}
+    """cache entry -> the log file it stands for"""
     fresh: list[pl.DataFrame] = []
     hits = 0
     for done, f in enumerate(files, 1):
@@ -146,7 +147,7 @@ def load_episodes(
         entry = cache / f"{key}.parquet"
         if use_cache and entry.is_file():
             hits += 1
-            cached.append(pl.scan_parquet(entry).with_columns(file=pl.lit(str(f))))
+            cached[str(entry)] = str(f)
             continue
         table, probs = _file_table(f)
         problems += probs
@@ -157,12 +158,18 @@ def load_episodes(
             tmp = entry.with_suffix(f".{os.getpid()}.tmp")
             table.write_parquet(tmp)
             os.replace(tmp, entry)
-            cached.append(pl.scan_parquet(entry).with_columns(file=pl.lit(str(f))))
+            cached[str(entry)] = str(f)
         else:
             fresh.append(table)
     if on_file is not None and files:
         on_file(len(files), len(files))
-    parts = cached + [t.lazy() for t in fresh]
+    parts = [t.lazy() for t in fresh]
+    if cached:
+        # one scan over every cache entry; ``file`` names the log as found now
+        scan = pl.scan_parquet(list(cached), include_file_paths="_entry")
+        parts.insert(0, scan.with_columns(
+            file=pl.col("_entry").replace_strict(cached, return_dtype=pl.String)
+        ).drop("_entry"))
     if parts:
         frame = pl.concat(parts, how="vertical_relaxed")
     else:

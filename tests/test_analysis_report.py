@@ -206,3 +206,11 @@ def test_cache_key_changes_with_content(tmp_path) -> None:  # type: ignore[no-un
     with big.open("ab") as fh:
         fh.write(b"more")
     assert cache_key(big) != k2
+
+
+def test_bench_report_times_first_and_cached(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from pepcrl_tools.bench.report import run as bench_run
+
+    r = bench_run(episodes=8, runs_per_algo=1, max_steps=10, work_dir=tmp_path)
+    assert r.episodes == 8 and r.files == 4 and r.cache_hits == 4
+    assert r.first_seconds > 0 and r.cached_seconds > 0
