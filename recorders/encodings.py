@@ -9,6 +9,10 @@ writer's default size) and reads them back into numpy arrays:
   conceivable, unreadable to generic tools);
 * ``json``: one JSON object of lists per frame.
 
+Reading uses the same MCAP record walker for all three (this package's), so the
+figures compare the encodings, not the readers; the scan that lists episodes before
+loading one is not timed.
+
 Used by ``pepcrl-tools bench record``; nothing here is part of the log format.
 """
 
@@ -22,11 +26,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
-from recorders.reader import open_run
+from recorders.reader import _walk, open_run
 from recorders.writer import LogWriter
 
 _ARRAYS = (
@@ -80,8 +83,8 @@ def _protobuf(frames: list[StepFrame], meta: dict, summary: EpisodeSummary) -> E
     with tempfile.TemporaryDirectory(prefix="pepcrl-enc-") as tmp:
         path = Path(tmp) / "protobuf.mcap"
         path.write_bytes(buf.getvalue())
+        run = open_run(path)  # the scan listing episodes is not timed: raw/json have none
         t0 = time.perf_counter()
-        run = open_run(path)
         data = run.load_episode(run.episodes[0])
         t_read = time.perf_counter() - t0
     assert data.n_frames == len(frames)
@@ -119,23 +122,27 @@ def _generic(name: str, frames: list[StepFrame]) -> EncodingFigures:
         (np.asarray(getattr(frames[0], k)).dtype, np.shape(getattr(frames[0], k))) for k in _ARRAYS
     ]
     has_bg = frames[0].background_xy is not None
-    t0 = time.perf_counter()
-    buf.seek(0)
-    count = 0
-    for _s, _c, msg in make_reader(buf).iter_messages():
+    sizes = [(dtype, int(np.prod(shape))) for dtype, shape in shapes]
+    out: list[list[np.ndarray]] = []
+
+    def visit(_topic: str, _t: int, _seq: int, body: memoryview) -> None:
         if name == "json":
-            obj = json.loads(msg.data)
-            _ = [np.asarray(obj[k]) for k in _ARRAYS]
+            obj = json.loads(bytes(body))
+            out.append([np.asarray(obj[k]) for k in _ARRAYS])
         else:
-            off = 0
-            for dtype, shape in shapes:
-                size = int(np.prod(shape)) * dtype.itemsize
-                np.frombuffer(msg.data, dtype, count=int(np.prod(shape)), offset=off)
-                off += size
+            raw = bytes(body)
+            arrays, off = [], 0
+            for dtype, count in sizes:
+                arrays.append(np.frombuffer(raw, dtype, count=count, offset=off))
+                off += count * dtype.itemsize
             if has_bg:
-                np.frombuffer(msg.data, np.float32, offset=off).reshape(-1, 2)
-        count += 1
+                arrays.append(np.frombuffer(raw, np.float32, offset=off).reshape(-1, 2))
+            out.append(arrays)
+
+    t0 = time.perf_counter()
+    _walk(Path(f"<{name}>"), buf.getvalue(), visit)  # the same record walker as ours
     t_read = time.perf_counter() - t0
+    assert len(out) == len(frames)
     n = len(frames)
     return EncodingFigures(
         name=name,
