@@ -176,9 +176,13 @@ def congestion_table(
 def congestion_plot(table: pl.DataFrame, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(table) + 2.5), 4.2))
     x = np.arange(len(table))
-    ax.bar(x - 0.2, table["pursuer_share"].to_numpy(), 0.4,
-           label="pursuer lane-steps on congested lanes")
-    ax.bar(x + 0.2, table["network_share"].to_numpy(), 0.4, label="congested share of lanes")
+    bars = [
+        ax.bar(x - 0.2, table["pursuer_share"].to_numpy(), 0.4,
+               label="pursuer lane-steps on congested lanes"),
+        ax.bar(x + 0.2, table["network_share"].to_numpy(), 0.4, label="congested share of lanes"),
+    ]
+    for group in bars:
+        ax.bar_label(group, fmt="%.2f", fontsize=7, padding=2)
     labels = [f"{a}\n{m} {s}\n({n} ep.)" for a, m, s, n in
               table.select("algo", "map_name", "scenario", "episodes").rows()]
     ax.set_xticks(x, labels, fontsize=8)
