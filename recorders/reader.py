@@ -14,6 +14,7 @@ run folder the file goes into ``problems`` and the other files' episodes are kep
 
 from __future__ import annotations
 
+import bisect
 import json
 import struct
 import zlib
@@ -579,20 +580,39 @@ def _rows(ref: EpisodeRef, values: Any, dtype: Any, t1: int, width: int, name: s
     return out.reshape(t1, width)
 
 
+@dataclass
+class _Parts:
+    """The messages of one episode, as the walk meets them."""
+
+    steps: list[Any] = field(default_factory=list)
+    bodies: list[bytes] = field(default_factory=list)
+    background: dict[int, Any] = field(default_factory=dict)
+    policy: dict[int, Any] = field(default_factory=dict)
+
+
 class _EpisodeCollector:
-    """Gathers the step, background and policy messages of the wanted episodes."""
+    """Gathers the step (and background, policy) messages of the wanted episodes and
+    builds each one as soon as the walk has passed it, so only one episode's messages
+    are held at a time. Episodes are found by their clock window (unique in a run),
+    not by id, so repeated episode ids in one file are told apart."""
 
     def __init__(
-        self, wanted: dict[int, EpisodeRef], *, background: bool = True, policy: bool = True
+        self,
+        refs: Iterable[EpisodeRef],
+        build: Callable[[EpisodeRef, _Parts], Any],
+        *,
+        background: bool = True,
+        policy: bool = True,
     ) -> None:
-        self.wanted = wanted
+        self.refs = sorted(refs, key=lambda r: r.clock_start)
+        self._starts = [r.clock_start for r in self.refs]
+        self._build = build
+        self.results: list[Any] = [None] * len(self.refs)
+        self._done = [False] * len(self.refs)
         self.want_background = background
         self.want_policy = policy
-        self.steps: dict[int, list[Any]] = {k: [] for k in wanted}
-        self.bodies: dict[int, list[bytes]] = {k: [] for k in wanted}
-        self.background: dict[int, dict[int, Any]] = {k: {} for k in wanted}
-        self.policy: dict[int, dict[int, Any]] = {k: {} for k in wanted}
-        self._windows = sorted((r.clock_start, r.clock_end, k) for k, r in wanted.items())
+        self._cur = -1
+        self._parts = _Parts()
         self._step_cls = MESSAGES["Step"]
         self._bg_cls = MESSAGES["Background"]
         self._pol_cls = MESSAGES["PolicyOutput"]
@@ -607,46 +627,53 @@ class _EpisodeCollector:
         return out
 
     def _episode_at(self, clock: int) -> int | None:
-        for c0, c1, k in self._windows:
-            if c0 <= clock <= c1:
-                return k
+        i = bisect.bisect_right(self._starts, clock) - 1
+        if i >= 0 and clock <= self.refs[i].clock_end:
+            return i
         return None
 
+    def _finish(self) -> None:
+        if self._cur >= 0 and not self._done[self._cur]:
+            self.results[self._cur] = self._build(self.refs[self._cur], self._parts)
+            self._done[self._cur] = True
+        self._parts = _Parts()
+
+    def finish(self) -> list[tuple[EpisodeRef, Any]]:
+        """Build what is left (episodes without frames included); results by clock order."""
+        self._finish()
+        for i, ref in enumerate(self.refs):
+            if not self._done[i]:
+                self.results[i] = self._build(ref, _Parts())
+                self._done[i] = True
+        return list(zip(self.refs, self.results, strict=True))
+
     def __call__(self, topic: str, log_time: int, _seq: int, body: memoryview) -> None:
+        i = self._episode_at(log_time // _NS)
+        if i is None or self._done[i]:
+            return
+        if i != self._cur:
+            self._finish()
+            self._cur = i
+        want = self.refs[i].episode_id
+        parts = self._parts
         if topic == "/episode/step":
-            k = self._episode_at(log_time // _NS)
-            if k is not None:
-                raw = bytes(body)
-                msg = self._step_cls.FromString(raw)
-                if msg.episode_id == k:
-                    self.steps[k].append(msg)
-                    self.bodies[k].append(raw)
+            raw = bytes(body)
+            msg = self._step_cls.FromString(raw)
+            if msg.episode_id == want:
+                parts.steps.append(msg)
+                parts.bodies.append(raw)
         elif topic == "/episode/background" and self.want_background:
-            k = self._episode_at(log_time // _NS)
-            if k is not None:
-                msg = self._bg_cls.FromString(bytes(body))
-                if msg.episode_id == k:
-                    self.background[k][msg.step] = msg
+            msg = self._bg_cls.FromString(bytes(body))
+            if msg.episode_id == want:
+                parts.background[msg.step] = msg
         elif topic == "/episode/policy" and self.want_policy:
-            k = self._episode_at(log_time // _NS)
-            if k is not None:
-                msg = self._pol_cls.FromString(bytes(body))
-                if msg.episode_id == k:
-                    self.policy[k][msg.step] = msg
-
-    def build(self, k: int) -> EpisodeData:
-        return _build(
-            self.wanted[k], self.steps[k], self.bodies[k], self.background[k], self.policy[k]
-        )
+            msg = self._pol_cls.FromString(bytes(body))
+            if msg.episode_id == want:
+                parts.policy[msg.step] = msg
 
 
-def _build(
-    ref: EpisodeRef,
-    steps: list[Any],
-    bodies: list[bytes],
-    background: dict[int, Any],
-    policy: dict[int, Any],
-) -> EpisodeData:
+def _build(ref: EpisodeRef, parts: _Parts) -> EpisodeData:
+    steps, bodies, background, policy = parts.steps, parts.bodies, parts.background, parts.policy
     n, m = ref.n_pursuers, ref.n_evaders
     t1 = len(steps)
     n_lanes = len(steps[0].bv) if steps else 0
@@ -757,23 +784,28 @@ class Run:
         raise LogError(f"{self.path}: no log file carries the road network (net.xml)")
 
     def _collect(
-        self, refs: Iterable[EpisodeRef] | None, *, background: bool, policy: bool
-    ) -> Iterator[tuple[_EpisodeCollector, EpisodeRef]]:
+        self,
+        refs: Iterable[EpisodeRef] | None,
+        build: Callable[[EpisodeRef, _Parts], Any],
+        *,
+        background: bool,
+        policy: bool,
+    ) -> Iterator[tuple[EpisodeRef, Any]]:
         chosen = self.episodes if refs is None else list(refs)
         by_file: dict[Path, list[EpisodeRef]] = {}
         for r in chosen:
             by_file.setdefault(r.file, []).append(r)
         for path, rs in by_file.items():
-            wanted = {r.episode_id: r for r in rs}
-            col = _EpisodeCollector(wanted, background=background, policy=policy)
+            col = _EpisodeCollector(rs, build, background=background, policy=policy)
             lo = min(r.clock_start for r in rs)
             hi = max(r.clock_end for r in rs)
             try:
                 _walk(path, _read_bytes(path), col, clock_range=(lo, hi), only=col.topics)
             except _Corrupt as exc:
                 raise LogError(f"{path}: corrupt MCAP file: {exc}") from None
+            built = {id(r): out for r, out in col.finish()}
             for r in rs:
-                yield col, r
+                yield r, built[id(r)]
 
     def iter_episode_data(
         self,
@@ -784,8 +816,8 @@ class Run:
     ) -> Iterator[EpisodeData]:
         """Frames of ``refs`` (default: every complete episode), one pass per file.
         ``background=False`` / ``policy=False`` skip decoding those channels."""
-        for col, r in self._collect(refs, background=background, policy=policy):
-            yield col.build(r.episode_id)
+        for _r, data in self._collect(refs, _build, background=background, policy=policy):
+            yield data
 
     def load_episode(self, ref: EpisodeRef | int) -> EpisodeData:
         """All frames of one complete episode (a ref, or an episode id of this run)."""
@@ -999,7 +1031,8 @@ STEP_SCHEMA = {
 }
 
 
-def _steps_table(ref: EpisodeRef, steps: list[Any], bodies: list[bytes]) -> pl.DataFrame:
+def _steps_table(ref: EpisodeRef, parts: _Parts) -> pl.DataFrame:
+    steps, bodies = parts.steps, parts.bodies
     n, t1 = ref.n_pursuers, len(steps)
     rows = t1 * n
     p = _merged(MESSAGES["Step"], bodies).pursuers
@@ -1035,9 +1068,9 @@ def _steps_table(ref: EpisodeRef, steps: list[Any], bodies: list[bytes]) -> pl.D
 def steps_frame(paths: str | Path | Iterable[str | Path]) -> pl.LazyFrame:
     """Long table, one row per (complete episode, frame, pursuer) over runs/files."""
     parts = [
-        _steps_table(r, col.steps[r.episode_id], col.bodies[r.episode_id])
+        table
         for p in _expand(paths)
-        for col, r in open_run(p)._collect(None, background=False, policy=False)
+        for _r, table in open_run(p)._collect(None, _steps_table, background=False, policy=False)
     ]
     if not parts:
         return pl.DataFrame(schema=STEP_SCHEMA).lazy()

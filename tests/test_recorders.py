@@ -470,3 +470,16 @@ def test_episodes_and_steps_frames(tmp_path: Path) -> None:
     )
     assert ep1["action"].dtype == pl.Int8 and ep1["lane"].dtype == pl.Int32
     assert recorders.steps_frame([]).collect().height == 0
+
+
+def test_repeated_episode_ids_in_one_file_are_told_apart(tmp_path: Path) -> None:
+    with RunWriter(tmp_path / "r", manifest={}, net_xml=NET, fsync=False) as w:
+        a = write_episode(w, 0, seed=1, steps=4)
+        b = write_episode(w, 0, seed=2, steps=6)  # e.g. eval episode 0 of the next epoch
+    run = open_run(tmp_path / "r")
+    assert [e.steps for e in run.episodes] == [4, 6]
+    for ref, (frames, _x, _s) in zip(run.episodes, [a, b], strict=True):
+        data = run.load_episode(ref)
+        assert data.n_frames == len(frames)
+        assert_frames_equal(frames[-1], data.frame(len(frames) - 1))
+    assert recorders.steps_frame(tmp_path / "r").collect().height == (5 + 7) * 6
