@@ -77,3 +77,39 @@ def test_existing_run_is_not_overwritten(tmp_path):
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     _assert_one_line_error(_record(*args), "already holds a recorded run")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def _episodes(run_dir):
+    import dataclasses
+
+    import numpy as np
+
+    from recorders import open_run
+
+    run = open_run(run_dir)
+    out = []
+    for ref in run.episodes:
+        data = run.load_episode(ref)
+        arrays = {
+            f.name: getattr(data, f.name)
+            for f in dataclasses.fields(data)
+            if isinstance(getattr(data, f.name), np.ndarray)
+        }
+        out.append((ref.episode_id, ref.seed, ref.steps, ref.success, arrays))
+    return out
+
+
+def test_workers_record_the_same_episodes(tmp_path):
+    import numpy as np
+
+    common = ("--map", "tiny", "--scenario", "P3-E1", "--algo", "random", "--episodes", "4",
+              "--seed", "5", "--max-steps", "120")  # fmt: skip
+    assert _record(*common, "--workers", "1", "--out", str(tmp_path / "w1")).exit_code == 0
+    assert _record(*common, "--workers", "2", "--out", str(tmp_path / "w2")).exit_code == 0
+    one, two = _episodes(tmp_path / "w1"), _episodes(tmp_path / "w2")
+    assert [e[:4] for e in one] == [e[:4] for e in two]
+    assert len({e[1] for e in one}) == 4  # every episode has its own seed
+    for (_, _, _, _, a), (_, _, _, _, b) in zip(one, two, strict=True):
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)

@@ -47,6 +47,7 @@ def bench_env(
 
 # Benchmarks owned by other modules register themselves here when present.
 for _module, _func, _name in (
+    ("pepcrl_tools.bench.heuristics", "bench_heuristics", "heuristics"),
     ("pepcrl_tools.bench.record", "bench_record", "record"),
     ("pepcrl_tools.bench.decide", "bench_decide", "decide"),
     ("pepcrl_tools.bench.view", "bench_view", "view"),
