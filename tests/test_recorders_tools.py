@@ -35,7 +35,7 @@ def _rerun(args: list[str], tmp: Path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.skipif(not RERUN.exists() and shutil.which("rerun") is None, reason="no rerun CLI")
-def test_rerun_mcap_check_and_convert_accept_every_file(tmp_path: Path) -> None:
+def test_rerun_mcap_info_check_and_convert_accept_every_file(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     with RunWriter(run_dir, manifest={}, net_xml=NET, fsync=False, rotate_bytes=30_000) as w:
         for k in range(4):
@@ -49,6 +49,8 @@ def test_rerun_mcap_check_and_convert_accept_every_file(tmp_path: Path) -> None:
     assert len(files) >= 2
     seen: set[str] = set()
     for f in files:
+        info = _rerun(["mcap", "info", str(f)], tmp_path)
+        assert info.returncode == 0 and "pepcrl" in info.stdout, info.stderr
         check = _rerun(["mcap", "check", str(f)], tmp_path)
         assert check.returncode == 0, check.stdout + check.stderr
         rows = [ln for ln in check.stdout.splitlines() if re.match(r"^\S+\s+\d+\s+\d+\s+/", ln)]
