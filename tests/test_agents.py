@@ -468,3 +468,28 @@ def test_replay_from_logged_episodes_reproduces_checkpoints(tmp_path: Path):
     )
     other = replay(spec, enc, swapped)
     assert first_divergence(online.updates, other.updates) == 0
+
+
+def test_single_frame_inference_path_matches_batched_cognition():
+    learner, env = make_learner()
+    cog = learner.cognition
+    code = cog.rt_code(learner.policy.rt_LL)
+    gen = torch.Generator().manual_seed(0)
+    lp, le = torch.rand(3, 5, generator=gen), torch.rand(2, 5, generator=gen)
+    bv = torch.rand(12, generator=gen) * 10
+    with torch.no_grad():
+        f1 = cog.feature_1(code, bv)
+        torch.testing.assert_close(f1, cog.feature(code, bv[None])[0])
+        for cap in ([False, False], [True, False], [True, True]):
+            c = torch.tensor(cap)
+            torch.testing.assert_close(
+                cog.attention_1(lp, le, f1, c),
+                cog.attention(lp[None], le[None], f1[None], c[None])[0],
+            )
+    # and the policy's states equal the learner's training-time states for the same step
+    res = run_episode(env, learner.policy, seed=6)
+    learner.buffer.add_episode(res.arrays)
+    frame = env.reset(seed=6)
+    s_NS = learner.policy.states(frame)[0]
+    batch = learner.buffer.gather(np.arange(3), np.zeros(3, np.int64))
+    torch.testing.assert_close(learner._batch_states(batch, next_state=False, grad=False), s_NS)

@@ -9,6 +9,7 @@ gives the same bytes. Tensor names carry their shape: ``B`` batch, ``N`` pursuer
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 from torch import nn
@@ -114,6 +115,44 @@ class CognitionNet(nn.Module):
         if any_captured:
             w_g_BNM = w_g_BNM.masked_fill(captured_BM[:, None, :], 0.0)
         return w_g_BNM
+
+    # ------------------------------------------------ single-frame inference path
+    # The same arithmetic as feature()/attention() for one frame (no batch axis), in
+    # functional form: per-step inference spends most of its time in op dispatch.
+    def feature_1(self, rt_code_C: torch.Tensor, bv_L: torch.Tensor) -> torch.Tensor:
+        """(D,): F for one frame."""
+        fc1, fc2 = cast(nn.Linear, self.fc[0]), cast(nn.Linear, self.fc[2])
+        x = torch.cat([rt_code_C, bv_L / self.cfg.bv_scale])
+        h = torch.relu(nn.functional.linear(x, fc1.weight, fc1.bias))
+        return nn.functional.linear(h, fc2.weight, fc2.bias)
+
+    def attention_1(
+        self,
+        loc_p_Nd: torch.Tensor,
+        loc_e_Md: torch.Tensor,
+        feature_D: torch.Tensor,
+        captured_M: torch.Tensor,
+    ) -> torch.Tensor:
+        """(N, M): W_g for one frame (see :meth:`attention`)."""
+        n, m = loc_p_Nd.shape[0], loc_e_Md.shape[0]
+        h, dk = self.cfg.n_heads, self.cfg.key_dim
+        lin = nn.functional.linear
+        x_q = torch.cat([loc_p_Nd, feature_D.expand(n, -1)], 1)
+        x_k = torch.cat([loc_e_Md, feature_D.expand(m, -1)], 1)
+        q_HNK = lin(x_q, self.w_q.weight, self.w_q.bias).view(n, h, dk).transpose(0, 1)
+        k_HMK = lin(x_k, self.w_k.weight, self.w_k.bias).view(m, h, dk).transpose(0, 1)
+        logits_HNM = torch.bmm(q_HNK, k_HMK.transpose(1, 2)) / math.sqrt(dk)
+        any_captured = bool(captured_M.any())
+        if any_captured:
+            if bool(captured_M.all()):
+                logits_HNM = torch.zeros_like(logits_HNM)
+            else:
+                logits_HNM = logits_HNM.masked_fill(captured_M, float("-inf"))
+        w_NX = torch.softmax(logits_HNM, 2).transpose(0, 1).reshape(n, h * m)
+        w_g_NM = lin(w_NX, self.psi.weight, self.psi.bias)
+        if any_captured:
+            w_g_NM = w_g_NM.masked_fill(captured_M, 0.0)
+        return w_g_NM
 
 
 def select_targets(w_g_BNM: torch.Tensor, captured_BM: torch.Tensor) -> torch.Tensor:

@@ -225,19 +225,30 @@ class PEPCRLPolicy:
         self, frame: StepFrame
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(states (N, S), targets (N,), W_g (N, M), F (D,)) for one frame."""
+        return self._states(frame)
+
+    def _states(
+        self, frame: StepFrame
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         loc_p, loc_e = self.observe(frame)
-        lp, le, bv, cap = _torch_obs(
-            loc_p[None], loc_e[None], frame.bv[None], frame.evader_captured[None]
-        )
-        f_BD = self.cognition.feature(self._rt_code_cached(), bv)
+        lp = torch.from_numpy(loc_p)
+        le = torch.from_numpy(loc_e)
+        bv = torch.from_numpy(np.asarray(frame.bv, dtype=np.float32))
+        cap = torch.from_numpy(np.asarray(frame.evader_captured, dtype=bool))
+        f_D = self.cognition.feature_1(self._rt_code_cached(), bv)
         if self.algo == "b-mvp":
-            tgt_BN = torch.from_numpy(_nearest_targets(frame))[None]
-            w_BNM = one_hot_attention(tgt_BN, self.n_evaders)
+            tgt_N = torch.from_numpy(_nearest_targets(frame))
+            w_NM = one_hot_attention(tgt_N, self.n_evaders)
         else:
-            w_BNM = self.cognition.attention(lp, le, f_BD, cap)
-            tgt_BN = select_targets(w_BNM, cap)
-        s_BNS = assemble_states(lp, le, f_BD, w_BNM, tgt_BN)
-        return s_BNS[0], tgt_BN[0], w_BNM[0], f_BD[0]
+            w_NM = self.cognition.attention_1(lp, le, f_D, cap)
+            tgt_N = select_targets(w_NM[None], cap[None])[0]
+        n = lp.shape[0]
+        if bool((tgt_N < 0).any()):
+            loc_t = le[tgt_N.clamp(min=0)] * (tgt_N >= 0)[:, None].to(le.dtype)
+        else:
+            loc_t = le[tgt_N]
+        s_NS = torch.cat([lp, loc_t, f_D.expand(n, -1), w_NM], 1)
+        return s_NS, tgt_N, w_NM, f_D
 
     @torch.inference_mode()
     def act(
@@ -248,7 +259,7 @@ class PEPCRLPolicy:
         rngs: Sequence[np.random.Generator] | None = None,
     ) -> Decision:
         """Decide for all pursuers: one batched Q call; ε-greedy per agent from ``rngs``."""
-        s_NS, tgt_N, w_NM, f_D = self.states(frame)
+        s_NS, tgt_N, w_NM, f_D = self._states(frame)
         q_NA = self.q_net(s_NS[:, None, :])[:, 0, :]
         return self._decide(q_NA, tgt_N, w_NM, f_D, epsilon, rngs)
 
@@ -257,7 +268,7 @@ class PEPCRLPolicy:
         """The same decision, one agent's network at a time (reference and benchmark)."""
         if self._singles is None:
             self._singles = [self.q_net.agent_module(n) for n in range(self.n_pursuers)]
-        s_NS, tgt_N, w_NM, f_D = self.states(frame)
+        s_NS, tgt_N, w_NM, f_D = self._states(frame)
         q_NA = torch.stack([net(s_NS[n : n + 1])[0] for n, net in enumerate(self._singles)])
         return self._decide(q_NA, tgt_N, w_NM, f_D, 0.0, None)
 
