@@ -127,6 +127,8 @@ class PNConfig(_Serializable):
     """k: epochs whose mean test reward is the base of the reward change Δr."""
     lr: float = 1e-3
     """Adam learning rate of the PN."""
+    steps_per_update: int = 1
+    """Gradient steps on eq. 7 per PN update (Algorithm 1, line 10: one)."""
     personal_set_size: int = 8
     """Entries of G drawn (with replacement, by P_n) into agent n's personalized set."""
     hidden: int = 64

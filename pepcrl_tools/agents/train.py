@@ -192,7 +192,7 @@ class Algorithm2:
         if learner.buffer.full and self._updated and learner.uses_pn:
             recent = self.history[-learner.spec.pn.k :]
             base = np.mean(recent, axis=0) if recent else np.zeros(n)
-            pn_record = learner.update_pn(r_n, base)
+            pn_record = learner.update_pn(r_n, base, steps=learner.spec.pn.steps_per_update)
         self.history.append(r_n)
         self._updated = False
         return r_n, pn_record
