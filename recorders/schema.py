@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 SCHEMA_VERSION = "1.0"
@@ -203,6 +204,38 @@ MESSAGES: dict[str, Any] = {
     for name in _MESSAGES
 }
 """Message classes by short name."""
+
+
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte = value & 0x7F
+        value >>= 7
+        if value:
+            out.append(byte | 0x80)
+        else:
+            out.append(byte)
+            return bytes(out)
+
+
+def _packed_float(field_number: int, values: np.ndarray) -> bytes:
+    if values.size == 0:
+        return b""
+    data = np.ascontiguousarray(values, dtype="<f4").tobytes()
+    return _varint(field_number << 3 | 2) + _varint(len(data)) + data
+
+
+def encode_background(episode_id: int, step: int, xy: np.ndarray) -> bytes:
+    """A serialized ``Background`` message, written directly: the bulk of a step's data
+    as two packed float fields, without building Python lists. Gives exactly the bytes
+    protobuf's own serializer gives (a test holds it to that)."""
+    xy = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
+    head = b""
+    if episode_id:
+        head += b"\x08" + _varint(int(episode_id))
+    if step:
+        head += b"\x10" + _varint(int(step))
+    return head + _packed_float(3, xy[:, 0]) + _packed_float(4, xy[:, 1])
 
 
 def full_name(short: str) -> str:

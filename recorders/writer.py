@@ -69,6 +69,7 @@ from recorders.schema import (
     SCHEMA_DATA,
     SCHEMA_VERSION,
     TOPICS,
+    encode_background,
     full_name,
 )
 
@@ -241,15 +242,16 @@ class LogWriter:
 
     # -- low level ---------------------------------------------------------------------
     def _write(self, topic: str, msg: Any, clock: int) -> None:
+        self._write_bytes(topic, msg.SerializeToString(), clock)
+
+    def _write_bytes(self, topic: str, data: bytes, clock: int) -> None:
         if self._closed:
             raise LogError("log writer is closed")
         channel = self._channels[topic]
         seq = self._seq.get(channel, 0)
         self._seq[channel] = seq + 1
         t = clock * _NS
-        self._mcap.add_message(
-            channel, log_time=t, data=msg.SerializeToString(), publish_time=t, sequence=seq
-        )
+        self._mcap.add_message(channel, log_time=t, data=data, publish_time=t, sequence=seq)
 
     def flush(self) -> None:
         """Close the current chunk and push everything to the stream (and disk, if fsync)."""
@@ -484,11 +486,8 @@ class EpisodeWriter:
         log = self._log
         log._write("/episode/step", msg, clock)
         if frame.background_xy is not None:
-            bxy = np.asarray(frame.background_xy, np.float32).reshape(-1, 2)
-            bg = MESSAGES["Background"](
-                episode_id=self._id, step=step, x=bxy[:, 0].tolist(), y=bxy[:, 1].tolist()
-            )
-            log._write("/episode/background", bg, clock)
+            bg = encode_background(self._id, step, frame.background_xy)
+            log._write_bytes("/episode/background", bg, clock)
         if q_values is not None or attention is not None or feature is not None:
             pol = MESSAGES["PolicyOutput"](episode_id=self._id, step=step)
             if q_values is not None:

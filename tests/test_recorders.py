@@ -483,3 +483,20 @@ def test_repeated_episode_ids_in_one_file_are_told_apart(tmp_path: Path) -> None
         assert data.n_frames == len(frames)
         assert_frames_equal(frames[-1], data.frame(len(frames) - 1))
     assert recorders.steps_frame(tmp_path / "r").collect().height == (5 + 7) * 6
+
+
+@pytest.mark.parametrize(
+    "episode_id,step,count", [(0, 0, 0), (3, 0, 1), (0, 7, 240), (2**20, 901, 5)]
+)
+def test_direct_background_encoding_matches_protobuf(
+    episode_id: int, step: int, count: int
+) -> None:
+    from recorders.schema import MESSAGES, encode_background
+
+    xy = np.random.default_rng(count).normal(0, 1e3, (count, 2)).astype(np.float32)
+    xy[:1] = np.nan if count else xy[:1]
+    ours = encode_background(episode_id, step, xy)
+    theirs = MESSAGES["Background"](
+        episode_id=episode_id, step=step, x=xy[:, 0].tolist(), y=xy[:, 1].tolist()
+    ).SerializeToString()
+    assert ours == theirs
