@@ -30,6 +30,14 @@ checkpoint, :meth:`RunWriter.flush` or close. An exception or KeyboardInterrupt 
 ``with RunWriter(...)`` writes an ``/episode/aborted`` marker for the episode in progress
 and finishes the file with its index and footer.
 
+Batching
+--------
+An episode holds up to ``batch_frames`` frames (default 64) and encodes them together,
+at the latest at :meth:`EpisodeWriter.end`: the same work in one warm loop costs about
+half of encoding each frame between two SUMO steps. Frames are owned by the writer from
+``write_step`` on (the world never mutates a frame it returned; don't either); policy
+outputs are copied. ``batch_frames=1`` encodes every frame at once.
+
 Rotation rule
 -------------
 A run folder holds ``manifest.json`` and ``part-00000.mcap``, ``part-00001.mcap``, ...
@@ -79,6 +87,8 @@ EpisodeKind = Literal["train", "test", "eval"]
 _NS = 1_000_000_000
 DEFAULT_ROTATE_BYTES = 64 * 1024 * 1024
 DEFAULT_CHUNK_BYTES = 1024 * 1024
+DEFAULT_BATCH_FRAMES = 64
+"""Frames an episode holds before encoding them together (see "Batching")."""
 PROFILE = "pepcrl"
 LIBRARY = "pepcrl-tools recorders"
 
@@ -208,11 +218,15 @@ class LogWriter:
         chunk_size: int = DEFAULT_CHUNK_BYTES,
         fsync: bool = False,
         wall_times: bool = True,
+        batch_frames: int = DEFAULT_BATCH_FRAMES,
     ) -> None:
         self._stream = stream
+        self.batch_frames = max(1, int(batch_frames))
         self._fsync = fsync
         self.wall_times = wall_times
         self.clock = clock
+        self._now = clock
+        """Clock of the latest frame (learner records written mid-episode carry it)."""
         self.run_id = run_id
         self.episodes_ended = 0
         self.epochs: set[int] = set()
@@ -304,7 +318,7 @@ class LogWriter:
 
     def _episode_done(self, ep: EpisodeWriter, last_clock: int) -> None:
         self._episode = None
-        self.clock = last_clock + 1
+        self.clock = self._now = last_clock + 1
         self.episodes_ended += 1
         self.epochs.add(ep.meta.epoch)
 
@@ -315,7 +329,11 @@ class LogWriter:
         return self.episodes_ended > 0 or self.learner_records > 0
 
     def _learner(self, topic: str, msg: Any, epoch: int) -> None:
-        self._write(topic, msg, self.clock)
+        if self._episode is not None:  # keep the file in log-time order
+            self._episode._drain()
+            self._write(topic, msg, self._now)
+        else:
+            self._write(topic, msg, self.clock)
         self.learner_records += 1
         if epoch >= 0:
             self.epochs.add(epoch)
@@ -425,6 +443,7 @@ class EpisodeWriter:
         self._n = int(meta.n_pursuers)
         self._m = int(meta.n_evaders)
         self._id = int(meta.episode_id)
+        self._pending: list[tuple[StepFrame, Any, Any, Any]] = []
 
     def write_step(
         self,
@@ -446,6 +465,38 @@ class EpisodeWriter:
                 f"episode {self._id}: frame has {frame.pursuer_lane.shape[0]} pursuers and "
                 f"{frame.evader_lane.shape[0]} evaders, meta says {n} and {m}"
             )
+        q = a = f = None
+        if q_values is not None:
+            q = np.array(q_values, np.float32)
+            if q.ndim != 2 or q.shape[0] != n:
+                raise LogError(f"episode {self._id}: q_values shape {q.shape}, want ({n}, A)")
+        if attention is not None:
+            a = np.array(attention, np.float32)
+            if a.shape != (n, m):
+                raise LogError(f"episode {self._id}: attention shape {a.shape}, want {(n, m)}")
+        if feature is not None:
+            f = np.array(feature, np.float32).ravel()
+        self._pending.append((frame, q, a, f))
+        self._last_step = step
+        self.frames += 1
+        self._log._now = self._clock0 + step
+        if len(self._pending) >= self._log.batch_frames:
+            self._drain()
+
+    def _drain(self) -> None:
+        """Encode the frames held since the last drain (in one warm loop)."""
+        pending, self._pending = self._pending, []
+        for frame, q, a, f in pending:
+            self._encode(frame, q, a, f)
+
+    def _encode(
+        self,
+        frame: StepFrame,
+        q: np.ndarray | None,
+        a: np.ndarray | None,
+        f: np.ndarray | None,
+    ) -> None:
+        step = int(frame.step)
         pxy = np.asarray(frame.pursuer_xy, np.float32)
         exy = np.asarray(frame.evader_xy, np.float32)
         p = MESSAGES["Pursuers"](
@@ -488,30 +539,23 @@ class EpisodeWriter:
         if frame.background_xy is not None:
             bg = encode_background(self._id, step, frame.background_xy)
             log._write_bytes("/episode/background", bg, clock)
-        if q_values is not None or attention is not None or feature is not None:
+        if q is not None or a is not None or f is not None:
             pol = MESSAGES["PolicyOutput"](episode_id=self._id, step=step)
-            if q_values is not None:
-                q = np.asarray(q_values, np.float32)
-                if q.ndim != 2 or q.shape[0] != n:
-                    raise LogError(f"episode {self._id}: q_values shape {q.shape}, want ({n}, A)")
+            if q is not None:
                 pol.q_values.extend(q.ravel().tolist())
                 pol.q_columns = q.shape[1]
-            if attention is not None:
-                a = np.asarray(attention, np.float32)
-                if a.shape != (n, m):
-                    raise LogError(f"episode {self._id}: attention shape {a.shape}, want {(n, m)}")
+            if a is not None:
                 pol.attention.extend(a.ravel().tolist())
-                pol.attention_columns = m
-            if feature is not None:
-                pol.feature.extend(np.asarray(feature, np.float32).ravel().tolist())
+                pol.attention_columns = a.shape[1]
+            if f is not None:
+                pol.feature.extend(f.tolist())
             log._write("/episode/policy", pol, clock)
-        self._last_step = step
-        self.frames += 1
 
     def end(self, summary: EpisodeSummary) -> None:
         """Write the summary; the episode is durable on disk when this returns."""
         if self._done:
             raise LogError(f"episode {self._id} has already ended")
+        self._drain()
         last = self._clock0 + max(self._last_step, 0)
         msg = MESSAGES["EpisodeSummary"](
             episode_id=self._id,
@@ -532,6 +576,7 @@ class EpisodeWriter:
         """Mark the episode as partial (it is then skipped by readers and named as dropped)."""
         if self._done:
             return
+        self._drain()
         last = self._clock0 + max(self._last_step, 0)
         msg = MESSAGES["EpisodeAborted"](
             episode_id=self._id, frames_written=self.frames, reason=reason
@@ -565,8 +610,10 @@ class RunWriter:
         chunk_size: int = DEFAULT_CHUNK_BYTES,
         fsync: bool = True,
         wall_times: bool = True,
+        batch_frames: int = DEFAULT_BATCH_FRAMES,
     ) -> None:
         self.run_dir = Path(run_dir)
+        self._batch_frames = batch_frames
         if self.run_dir.exists():
             if not self.run_dir.is_dir():
                 raise LogError(f"{self.run_dir}: exists and is not a folder")
@@ -615,6 +662,7 @@ class RunWriter:
             chunk_size=self._chunk_size,
             fsync=self._fsync,
             wall_times=self._wall_times,
+            batch_frames=self._batch_frames,
         )
         self._log.next_update, self._log.next_pn_update = counters
         log.debug("recording to %s", path)

@@ -500,3 +500,33 @@ def test_direct_background_encoding_matches_protobuf(
         episode_id=episode_id, step=step, x=xy[:, 0].tolist(), y=xy[:, 1].tolist()
     ).SerializeToString()
     assert ours == theirs
+
+
+def _with_mid_episode_updates(out: io.BytesIO, batch: int) -> None:
+    w = LogWriter(out, net_xml=NET, run_id="run-a", wall_times=False, batch_frames=batch)
+    frames, extras, summary = episode(4, steps=40)
+    ep = w.begin_episode(meta(0))
+    for f, x in zip(frames, extras, strict=True):
+        ep.write_step(f, **x)
+        if f.step % 9 == 0:
+            w.write_pn_update(delta_r=np.full(6, f.step, np.float32), pn_loss=float(f.step))
+    ep.end(summary)
+    w.close()
+
+
+def test_batching_changes_no_byte_and_keeps_log_time_order(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    outs = []
+    for batch in (1, 7, 64):
+        buf = io.BytesIO()
+        _with_mid_episode_updates(buf, batch)
+        outs.append(buf.getvalue())
+    assert outs[0] == outs[1] == outs[2]
+    times = [m.log_time for _s, _c, m in make_reader(io.BytesIO(outs[0])).iter_messages(
+        log_time_order=False)]  # fmt: skip
+    assert times == sorted(times)
+    path = tmp_path / "u.mcap"
+    path.write_bytes(outs[0])
+    pn = list(open_run(path).pn_updates())
+    assert [p.clock for p in pn] == [0, 9, 18, 27, 36] and pn[2].pn_loss == 18.0
