@@ -1,9 +1,28 @@
 """The MCAP log format of pepcrl-tools: schemas, writer and the one reader.
 
-Write with :class:`RunWriter` (a run folder) or :class:`LogWriter` (one stream); read
-with :func:`open_run`, :func:`episodes_frame` and :func:`steps_frame`. Only this package
-knows the schema (:mod:`recorders.schema`). It imports ``pepcrl_tools.sim`` types and
-never torch.
+Write::
+
+    with RunWriter(run_dir, manifest=manifest, net_xml=net_path_or_bytes) as w:
+        ep = w.begin_episode(meta)          # dict or EpisodeMeta
+        ep.write_step(frame, q_values=..., attention=..., feature=...)
+        ep.end(summary)                     # durable on disk from here
+        w.write_update(agent=..., pn_scores=..., ...)   # /learner/update
+        w.write_pn_update(delta_r=..., pn_loss=...)     # /learner/pn
+        w.write_checkpoint(epoch=..., agent=..., sha256=..., path=...)
+
+``LogWriter(stream)`` is the same for one file on a stream you own (tests use
+``BytesIO``). Read::
+
+    run = open_run(path)                    # run folder or one .mcap file
+    run.episodes, run.problems, run.manifest, run.network_xml()
+    data = run.load_episode(run.episodes[0])            # numpy arrays over frames
+    run.updates(), run.pn_updates(), run.checkpoints()
+    episodes_frame(paths), steps_frame(paths)            # Polars LazyFrames
+
+Format, time base, crash safety and the rotation rule: :mod:`recorders.writer`;
+damage and truncation handling: :mod:`recorders.reader`; the messages:
+:mod:`recorders.schema` (the only module that knows them). This package imports
+``pepcrl_tools.sim`` types and never torch.
 """
 
 from recorders.errors import LogError
