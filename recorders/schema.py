@@ -225,6 +225,15 @@ def _packed_float(field_number: int, values: np.ndarray) -> bytes:
     return _varint(field_number << 3 | 2) + _varint(len(data)) + data
 
 
+def packed_floats(message: str, field: str, values: Any) -> bytes:
+    """The wire bytes of repeated float ``field`` of ``message`` holding ``values``.
+
+    Appended to a serialized message they set that field (protobuf parsers accept fields
+    in any order), so big arrays skip Python lists entirely."""
+    number = MESSAGES[message].DESCRIPTOR.fields_by_name[field].number
+    return _packed_float(number, np.asarray(values, dtype=np.float32).ravel())
+
+
 def encode_background(episode_id: int, step: int, xy: np.ndarray) -> bytes:
     """A serialized ``Background`` message, written directly: the bulk of a step's data
     as two packed float fields, without building Python lists. Gives exactly the bytes

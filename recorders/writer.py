@@ -79,6 +79,7 @@ from recorders.schema import (
     TOPICS,
     encode_background,
     full_name,
+    packed_floats,
 )
 
 log = logging.getLogger(__name__)
@@ -329,11 +330,14 @@ class LogWriter:
         return self.episodes_ended > 0 or self.learner_records > 0
 
     def _learner(self, topic: str, msg: Any, epoch: int) -> None:
+        self._learner_bytes(topic, msg.SerializeToString(), epoch)
+
+    def _learner_bytes(self, topic: str, data: bytes, epoch: int) -> None:
         if self._episode is not None:  # keep the file in log-time order
             self._episode._drain()
-            self._write(topic, msg, self._now)
+            self._write_bytes(topic, data, self._now)
         else:
-            self._write(topic, msg, self.clock)
+            self._write_bytes(topic, data, self.clock)
         self.learner_records += 1
         if epoch >= 0:
             self.epochs.add(epoch)
@@ -359,19 +363,23 @@ class LogWriter:
         if update is None:
             update = self.next_update
         self.next_update = max(self.next_update, int(update) + 1)
-        msg = MESSAGES["LearnerUpdate"](
+        head = MESSAGES["LearnerUpdate"](
             update=int(update),
             epoch=int(epoch),
             agent=int(agent),
-            pn_scores=np.asarray(pn_scores, np.float32).ravel().tolist(),
-            sampling_probs=np.asarray(sampling_probs, np.float32).ravel().tolist(),
             chosen_ids=np.asarray(chosen_ids, np.int64).ravel().tolist(),
             beta=float(beta),
-            is_weights=np.asarray(is_weights, np.float32).ravel().tolist(),
             dqn_loss=float(dqn_loss),
             epsilon=float(epsilon),
+        ).SerializeToString()
+        # the |G|-long arrays go straight from numpy to wire bytes
+        data = (
+            head
+            + packed_floats("LearnerUpdate", "pn_scores", pn_scores)
+            + packed_floats("LearnerUpdate", "sampling_probs", sampling_probs)
+            + packed_floats("LearnerUpdate", "is_weights", is_weights)
         )
-        self._learner("/learner/update", msg, int(epoch))
+        self._learner_bytes("/learner/update", data, int(epoch))
 
     def write_pn_update(
         self,

@@ -530,3 +530,15 @@ def test_batching_changes_no_byte_and_keeps_log_time_order(tmp_path: Path) -> No
     path.write_bytes(outs[0])
     pn = list(open_run(path).pn_updates())
     assert [p.clock for p in pn] == [0, 9, 18, 27, 36] and pn[2].pn_loss == 18.0
+
+
+def test_learner_update_over_a_large_buffer(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    scores = rng.random(200_000, dtype=np.float32)
+    probs = scores / scores.sum()
+    with RunWriter(tmp_path / "r", manifest={}, net_xml=NET, fsync=False) as w:
+        w.write_update(agent=5, pn_scores=scores, sampling_probs=probs, chosen_ids=[7, 199_999],
+                       beta=0.01, is_weights=[], dqn_loss=2.0, epsilon=0.0)  # fmt: skip
+    (u,) = open_run(tmp_path / "r").updates()
+    assert np.array_equal(u.pn_scores, scores) and np.array_equal(u.sampling_probs, probs)
+    assert u.is_weights.size == 0 and u.chosen_ids.tolist() == [7, 199_999] and u.agent == 5
