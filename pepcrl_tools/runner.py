@@ -56,30 +56,36 @@ def run_episode(
     sink: StepSink | None = None,
     on_step: Callable[[StepFrame, Decision | None], None] | None = None,
 ) -> EpisodeSummary:
-    """Play one episode to its end. Frame t is written with the policy outputs that
-    produced it (none for the reset frame)."""
+    """Play one episode to its end.
+
+    Frame t is written together with the policy outputs computed *on* it (Q(s_t), W_g,
+    F); its own action and target fields are those that led to it. The last frame has
+    no decision."""
     t0 = time.perf_counter()
     frame = world.reset(seed=seed)
     policy.reset(seed)
-    if sink is not None:
-        sink.write_step(frame)
-    if on_step is not None:
-        on_step(frame, None)
-    while not (frame.terminated or frame.truncated):
-        decision = policy.act(frame)
-        frame = world.step(decision.actions, decision.targets)
+    while True:
+        over = frame.terminated or frame.truncated
+        decision = None if over else policy.act(frame)
         if sink is not None:
-            sink.write_step(
-                frame,
-                q_values=decision.q_values,
-                attention=decision.attention,
-                feature=decision.feature,
-            )
+            _write(sink, frame, decision)
         if on_step is not None:
             on_step(frame, decision)
+        if decision is None:
+            break
+        frame = world.step(decision.actions, decision.targets)
     summary = world.summary()
     summary.wall_time_s = time.perf_counter() - t0
     return summary
+
+
+def _write(sink: StepSink, frame: StepFrame, decision: Decision | None) -> None:
+    if decision is None:
+        sink.write_step(frame)
+    else:
+        sink.write_step(
+            frame, q_values=decision.q_values, attention=decision.attention, feature=decision.feature
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -134,15 +140,7 @@ def run_parallel(
 
 def write_result(sink: StepSink, result: EpisodeResult) -> None:
     for frame, decision in result.frames:
-        if decision is None:
-            sink.write_step(frame)
-        else:
-            sink.write_step(
-                frame,
-                q_values=decision.q_values,
-                attention=decision.attention,
-                feature=decision.feature,
-            )
+        _write(sink, frame, decision)
 
 
 def git_revision(path: Path) -> str | None:

@@ -219,7 +219,7 @@ def test_b_mvp_targets_nearest_with_one_hot_attention():
 
 def test_dqn_update_lowers_td_loss_on_fixed_batch():
     learner, env = make_learner(dqn=DQNConfig(hidden=(16, 16), batch_size=8, lr=3e-3, tau=0.001))
-    res = run_episode(env, learner.policy, seed=4, epsilon=1.0, rngs=learner.explore_rngs())
+    res = run_episode(env, learner.policy, seed=4, epsilon=1.0, rngs=learner.explore_rngs(0, 0))
     learner.buffer.add_episode(res.arrays)
     n, bsz = 3, 8
     rng = np.random.default_rng(0)

@@ -410,10 +410,12 @@ class PEPCRLLearner:
         return self.algo != "a-mvp"
 
     # -------------------------------------------------------------- exploration RNGs
-    def explore_rngs(self) -> list[np.random.Generator]:
-        """One ε-greedy RNG per agent, derived from the master seed."""
+    def explore_rngs(self, epoch: int = 0, episode: int = 0) -> list[np.random.Generator]:
+        """One ε-greedy RNG per agent for one episode, derived from the master seed, the
+        epoch and the episode's index in it (so a resumed run explores exactly as an
+        uninterrupted one)."""
         return [
-            np.random.default_rng(_seed_for(self.spec.train.seed, 6, n))
+            np.random.default_rng(_seed_for(self.spec.train.seed, 6, n, epoch, episode))
             for n in range(self.spec.n_pursuers)
         ]
 

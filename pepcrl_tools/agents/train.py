@@ -233,6 +233,20 @@ def episode_seed(seed: int, kind: EpisodeKind, epoch: int, index: int) -> int:
     return _seed_for(seed, 7 if kind == "train" else 8, epoch, index)
 
 
+@dataclass(kw_only=True)
+class TrainState:
+    """Everything a run needs to continue after ``epoch``: written once per epoch by the
+    ``on_epoch_end`` hook of :func:`train` and handed back as ``resume``."""
+
+    epoch: int
+    """The last completed epoch."""
+    learner: PEPCRLLearner
+    history: list[np.ndarray]
+    """Algorithm 2's per-epoch test rewards (the k-epoch base of Δr)."""
+    episode_counter: int
+    """Episodes run so far (train and eval together)."""
+
+
 def train(
     env_factory: Callable[[], PursuitEnv],
     *,
@@ -243,8 +257,13 @@ def train(
     recorder: Recorder | None = None,
     checkpoint_dir: Path | None = None,
     on_epoch: Callable[[int], None] | None = None,
+    on_epoch_end: Callable[[TrainState], None] | None = None,
+    resume: TrainState | None = None,
 ) -> TrainResult:
-    """Run Algorithm 2 for ``train_cfg.epochs`` epochs (see the module docstring)."""
+    """Run Algorithm 2 for ``train_cfg.epochs`` epochs (see the module docstring).
+
+    ``resume`` continues from a :class:`TrainState` saved by ``on_epoch_end`` at the end
+    of an epoch: the following epochs run exactly as they would have without the stop."""
     tc = train_cfg or TrainConfig()
     rec = recorder or NullRecorder()
     env = env_factory()
@@ -256,8 +275,10 @@ def train(
         pn=pn_cfg or PNConfig(),
         train=tc,
     )
+    if resume is not None and resume.learner.spec.to_dict() != spec.to_dict():
+        raise ValueError("resume state was made with another learner configuration")
     try:
-        return _train(env, spec, rec, checkpoint_dir, on_epoch)
+        return _train(env, spec, rec, checkpoint_dir, on_epoch, on_epoch_end, resume)
     finally:
         close = getattr(env, "close", None)
         if callable(close):
@@ -270,16 +291,20 @@ def _train(
     rec: Recorder,
     checkpoint_dir: Path | None,
     on_epoch: Callable[[int], None] | None,
+    on_epoch_end: Callable[[TrainState], None] | None = None,
+    resume: TrainState | None = None,
 ) -> TrainResult:
     tc = spec.train
     map_enc = MapEncoding.from_network(env.network)
     with deterministic_torch(tc.deterministic, tc.torch_threads):
-        learner = PEPCRLLearner(spec, map_enc)
-        rngs = learner.explore_rngs()
+        learner = resume.learner if resume is not None else PEPCRLLearner(spec, map_enc)
         alg2 = Algorithm2(learner)
+        if resume is not None:
+            alg2.history = list(resume.history)
         result = TrainResult(learner=learner, epoch_rewards=np.zeros((tc.epochs, spec.n_pursuers)))
-        episode_counter = 0
-        for epoch in range(tc.epochs):
+        episode_counter = resume.episode_counter if resume is not None else 0
+        first_epoch = resume.epoch + 1 if resume is not None else 0
+        for epoch in range(first_epoch, tc.epochs):
             eps = spec.dqn.epsilon(epoch)
             record = alg2.begin_epoch(epoch)
             if record is not None:
@@ -300,8 +325,9 @@ def _train(
                 )
                 episode_counter += 1
                 res = run_episode(
-                    env, learner.policy, seed=seed, epsilon=eps, rngs=rngs, recorder=rec
-                )
+                    env, learner.policy, seed=seed, epsilon=eps,
+                    rngs=learner.explore_rngs(epoch, i), recorder=rec,
+                )  # fmt: skip
                 arrays.append(res.arrays)
                 result.train_summaries.append(res.summary)
             r_n, pn_record = alg2.end_epoch(epoch, arrays)
@@ -333,6 +359,13 @@ def _train(
                 for agent, sha, path in entries:
                     rec.on_checkpoint(epoch, agent, sha, path)
                 result.checkpoints.append((epoch, entries))
+            if on_epoch_end is not None:
+                on_epoch_end(
+                    TrainState(
+                        epoch=epoch, learner=learner, history=alg2.history,
+                        episode_counter=episode_counter,
+                    )
+                )  # fmt: skip
             if on_epoch is not None:
                 on_epoch(epoch)
             log.debug("epoch %d: r=%s |G|=%d", epoch, np.round(r_n, 3), len(learner.buffer))
@@ -368,6 +401,7 @@ __all__: list[Any] = [
     "PursuitEnv",
     "Recorder",
     "TrainResult",
+    "TrainState",
     "deterministic_torch",
     "episode_seed",
     "evaluate",

@@ -97,6 +97,18 @@ def record(
     ] = None,
     max_steps: Annotated[int, typer.Option(help="Step limit st (Table I: 800).")] = 800,
     resume: Annotated[bool, typer.Option(help="Continue an interrupted training run.")] = False,
+    episodes_per_epoch: Annotated[
+        int, typer.Option(min=1, help="Training: Algorithm 2 episodes per epoch (they feed G).")
+    ] = 2,
+    max_cap: Annotated[
+        int | None, typer.Option(help="Training: capacity of G in entries (default N x episodes/epoch).")
+    ] = None,
+    updates_per_epoch: Annotated[
+        int, typer.Option(min=1, help="Training: gradient steps per agent per Algorithm 1 call.")
+    ] = 50,
+    test_episodes: Annotated[
+        int, typer.Option(min=0, help="Training: greedy test episodes after each epoch (not in G).")
+    ] = 1,
 ) -> None:
     """Run episodes and record them to a run folder of MCAP files."""
     from pepcrl_tools.sim.network import RoadNetwork
@@ -123,7 +135,8 @@ def record(
         record_training(
             out=out, algo=algo, network=network, map_name=name, net_path=net_path, scenario=sc,
             sim=sim, n_background=n_bg, seed=seed, epochs=epochs or 1, resume=resume,
-            progress=_progress(),
+            progress=_progress(), episodes_per_epoch=episodes_per_epoch, max_cap=max_cap,
+            updates_per_epoch=updates_per_epoch, test_episodes=test_episodes,
         )  # fmt: skip
         return
     if resume:

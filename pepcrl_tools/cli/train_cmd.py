@@ -1,0 +1,333 @@
+"""Online training for ``record --algo pepcrl|a-mvp|b-mvp --epochs E``, and evaluation of
+a trained checkpoint for ``record --checkpoint RUN[/epoch_K]``.
+
+A training run folder holds:
+
+* ``manifest.json`` with every config (sim, train, DQN, PN, cognition) and the seed;
+* ``part-*.mcap`` logs, rotated at every epoch boundary: Algorithm 2's epsilon-greedy
+  episodes (kind ``train``, they feed G), the greedy test episodes after each epoch
+  (kind ``test``, never in G: the training curves), every learner update, PN update and
+  checkpoint hash;
+* ``checkpoints/epoch_K/`` one set per epoch (pursuers, cognition, PN);
+* ``resume/epoch_K.pt``: the learner's whole state after epoch K (networks, optimizers,
+  G, the Algorithm 2 history), written atomically once per epoch, the latest two kept.
+
+``--resume`` finds the last epoch whose checkpoint hashes are in the log, loads its
+resume state, checks that the state reproduces those hashes, moves the log files of any
+later, unfinished epoch to ``superseded/`` (nothing recorded is deleted) and continues
+with the next epoch. Exploration seeds derive from (seed, epoch, episode), so the
+continued run is the run that would have happened without the stop.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.progress import Progress
+
+from pepcrl_tools.cli.common import UserError, console
+from pepcrl_tools.sim.config import Scenario, SimConfig
+from pepcrl_tools.sim.network import RoadNetwork
+
+CHECKPOINTS = "checkpoints"
+RESUME = "resume"
+SUPERSEDED = "superseded"
+_KIND = {"train": "train", "eval": "test"}
+_SPECIAL_AGENTS = {"pn": -1, "cognition": -2}
+
+
+def checkpoint_agent_id(name: str) -> int:
+    """The log's integer agent id of a checkpoint file: n for ``pursuer_n``, -1 for the
+    PN, -2 for the cognition module."""
+    if name.startswith("pursuer_"):
+        return int(name.split("_", 1)[1])
+    return _SPECIAL_AGENTS.get(name, -3)
+
+
+class McapTrainingRecorder:
+    """Binds the training loop's hooks to a :class:`recorders.RunWriter`."""
+
+    def __init__(
+        self, writer: Any, *, run_id: str, map_name: str, map_sha256: str, scenario: Scenario,
+        sim: SimConfig, progress: Progress | None = None, task: Any = None,
+    ) -> None:  # fmt: skip
+        self.writer = writer
+        self.base = {
+            "run_id": run_id, "map_name": map_name, "map_sha256": map_sha256,
+            "scenario": scenario, "sim_config": sim,
+        }  # fmt: skip
+        self._ep: Any = None
+        self._meta: Any = None
+        self.progress = progress
+        self.task = task
+        self.last_test_reward: float | None = None
+
+    def on_episode_start(self, meta: Any) -> None:
+        self._meta = meta
+        self._ep = self.writer.begin_episode(
+            {
+                **self.base,
+                "episode_id": meta.episode,
+                "seed": meta.seed,
+                "algo": meta.algo,
+                "kind": _KIND.get(meta.kind, meta.kind),
+                "epoch": meta.epoch,
+                "extra": {"epsilon": float(meta.epsilon)},
+            }
+        )
+
+    def on_step(self, frame: Any, decision: Any) -> None:
+        self._ep.write_step(
+            frame, q_values=decision.q_values, attention=decision.attention, feature=decision.feature
+        )
+
+    def on_episode_end(self, summary: Any) -> None:
+        self._ep.end(summary)
+        if self._meta is not None and self._meta.kind == "eval":
+            steps = max(1, summary.steps)
+            self.last_test_reward = float(np.mean(summary.reward_per_agent) / steps)
+        self._ep = None
+
+    def on_update(self, record: Any) -> None:
+        chosen_pos = _positions(record.entry_ids, record.chosen_ids)
+        for n in range(record.pn_scores.shape[0]):
+            self.writer.write_update(
+                agent=n, epoch=record.epoch, pn_scores=record.pn_scores[n],
+                sampling_probs=record.probabilities[n], chosen_ids=record.chosen_ids[n],
+                beta=record.beta, is_weights=record.is_weights[n][chosen_pos[n]],
+                dqn_loss=float(record.dqn_loss[n]), epsilon=record.epsilon,
+            )  # fmt: skip
+
+    def on_pn_update(self, record: Any) -> None:
+        self.writer.write_pn_update(delta_r=record.delta_r, pn_loss=float(record.loss), epoch=record.epoch)
+
+    def on_checkpoint(self, epoch: int, agent: str, sha256: str, path: Path) -> None:
+        self.writer.write_checkpoint(
+            epoch=epoch, agent=checkpoint_agent_id(agent), sha256=sha256, path=str(path)
+        )
+
+
+def _positions(entry_ids: np.ndarray, chosen_ids: np.ndarray) -> np.ndarray:
+    """Column of each chosen entry id in the (G,) arrays."""
+    index = {int(e): i for i, e in enumerate(np.asarray(entry_ids).tolist())}
+    return np.vectorize(lambda e: index[int(e)], otypes=[np.int64])(chosen_ids)
+
+
+def training_configs(
+    *, algo: str, epochs: int, seed: int, scenario: Scenario, episodes_per_epoch: int,
+    max_cap: int | None, updates_per_epoch: int, test_episodes: int,
+) -> dict[str, Any]:  # fmt: skip
+    from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
+
+    cap = max_cap if max_cap is not None else scenario.n_pursuers * episodes_per_epoch
+    train_cfg = TrainConfig(
+        algo=algo,  # type: ignore[arg-type]
+        epochs=epochs, seed=seed, episodes_per_epoch=episodes_per_epoch, max_cap=cap,
+        updates_per_epoch=updates_per_epoch, eval_every=1 if test_episodes > 0 else 0,
+        eval_episodes=test_episodes, checkpoint_every=1,
+    )  # fmt: skip
+    return {
+        "train": train_cfg,
+        "dqn": DQNConfig(),
+        "pn": PNConfig(),
+        "cognition": CognitionConfig(),
+    }
+
+
+def _save_state(run_dir: Path, state: Any) -> None:
+    import torch
+
+    folder = run_dir / RESUME
+    folder.mkdir(exist_ok=True)
+    target = folder / f"epoch_{state.epoch:05d}.pt"
+    tmp = target.with_suffix(".tmp")
+    torch.save(state, tmp)
+    with open(tmp, "rb") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, target)
+    for old in sorted(folder.glob("epoch_*.pt"))[:-2]:
+        old.unlink()
+
+
+def record_training(
+    *, out: Path, algo: str, network: RoadNetwork, map_name: str, net_path: Path,
+    scenario: Scenario, sim: SimConfig, n_background: int, seed: int, epochs: int,
+    resume: bool, progress: Progress, episodes_per_epoch: int = 2, max_cap: int | None = None,
+    updates_per_epoch: int = 50, test_episodes: int = 1,
+) -> None:  # fmt: skip
+    from pepcrl_tools.agents.train import train
+    from pepcrl_tools.cli.record import base_manifest
+    from pepcrl_tools.sim.world import PursuitWorld
+    from recorders import RunWriter
+
+    cfgs = training_configs(
+        algo=algo, epochs=epochs, seed=seed, scenario=scenario,
+        episodes_per_epoch=episodes_per_epoch, max_cap=max_cap,
+        updates_per_epoch=updates_per_epoch, test_episodes=test_episodes,
+    )  # fmt: skip
+    manifest = base_manifest(
+        algo=algo, map_name=map_name, net_path=net_path, scenario=scenario, sim=sim,
+        n_background=n_background, seed=seed,
+        extra={"kind": "training", "epochs": epochs,
+               **{f"{k}_config": v.to_dict() for k, v in cfgs.items()}},
+    )  # fmt: skip
+    state = None
+    if resume:
+        state, cfgs = _prepare_resume(out, manifest, cfgs)
+        writer = RunWriter.reopen(out, net_xml=net_path, rotate_on_epoch=True)
+    else:
+        writer = RunWriter(out, manifest=manifest, net_xml=net_path, rotate_on_epoch=True)
+    first = 0 if state is None else state.epoch + 1
+    ckpt_dir = out / CHECKPOINTS
+    with writer, progress:
+        task = progress.add_task(f"{algo} {map_name} {scenario.name}", total=epochs, completed=first,
+                                 status="")  # fmt: skip
+        rec = McapTrainingRecorder(
+            writer, run_id=str(manifest.get("run_id") or out.name), map_name=map_name,
+            map_sha256=network.sha256, scenario=scenario, sim=sim,
+        )  # fmt: skip
+
+        def on_epoch(epoch: int) -> None:
+            r = rec.last_test_reward
+            progress.update(task, completed=epoch + 1,
+                            status="" if r is None else f"test reward/step {r:.2f}")  # fmt: skip
+
+        train(
+            lambda: PursuitWorld(network, scenario, sim, n_background=n_background),
+            train_cfg=cfgs["train"], dqn_cfg=cfgs["dqn"], pn_cfg=cfgs["pn"],
+            cognition_cfg=cfgs["cognition"], recorder=rec, checkpoint_dir=ckpt_dir,
+            on_epoch=on_epoch, on_epoch_end=lambda s: _save_state(out, s), resume=state,
+        )  # fmt: skip
+    console.print(f"trained {algo} for {epochs} epochs; run in {out}, checkpoints in {ckpt_dir}")
+
+
+def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -> tuple[Any, dict]:
+    """Load the last complete epoch's state after checking it against the log."""
+    import torch
+
+    from recorders import open_run
+
+    if not (out / "manifest.json").is_file():
+        raise UserError(f"{out}: no training run to resume (no manifest.json)")
+    old = json.loads((out / "manifest.json").read_text())
+    for key in ("algo", "map_sha256", "scenario", "seed", "sim_config", "n_background"):
+        if key in old and json.dumps(old[key], sort_keys=True) != json.dumps(
+            manifest.get(key), sort_keys=True
+        ):
+            raise UserError(f"{out}: --resume with a different {key} than the run was started with")
+    from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
+
+    classes = {"train": TrainConfig, "dqn": DQNConfig, "pn": PNConfig, "cognition": CognitionConfig}
+    cfgs = {k: classes[k].from_dict(old[f"{k}_config"]) for k in classes if f"{k}_config" in old}
+    run = open_run(out)
+    logged: dict[int, dict[int, str]] = {}
+    for c in run.checkpoints():
+        logged.setdefault(c.epoch, {})[c.agent] = c.sha256
+    states = {int(p.stem.split("_")[1]): p for p in (out / RESUME).glob("epoch_*.pt")}
+    usable = sorted(e for e in states if e in logged)
+    if not usable:
+        raise UserError(f"{out}: no completed epoch to resume from (no checkpoint and state pair)")
+    epoch = usable[-1]
+    state = torch.load(states[epoch], weights_only=False)
+    check = out / RESUME / "verify"
+    shutil.rmtree(check, ignore_errors=True)
+    entries = state.learner.save_checkpoint(check, epoch)
+    got = {checkpoint_agent_id(a): sha for a, sha, _ in entries}
+    shutil.rmtree(check, ignore_errors=True)
+    if got != logged[epoch]:
+        raise UserError(f"{out}: resume state of epoch {epoch} does not match its logged checkpoints")
+    # episodes and records of later epochs are set aside, never deleted
+    moved = []
+    for ref_file in sorted({Path(f) for f in _files_after(run, epoch)}):
+        dest = out / SUPERSEDED
+        dest.mkdir(exist_ok=True)
+        shutil.move(str(ref_file), dest / ref_file.name)
+        moved.append(ref_file.name)
+    if moved:
+        console.print(f"resume: moved {', '.join(moved)} (epochs after {epoch}) to {SUPERSEDED}/")
+    console.print(f"resume: continuing after epoch {epoch}")
+    return state, cfgs
+
+
+def _files_after(run: Any, epoch: int) -> list[Path]:
+    """Log files holding anything of an epoch after ``epoch``."""
+    from recorders import scan_file
+
+    out = []
+    for path in sorted(Path(run.path).glob("*.mcap")):
+        info = scan_file(path)
+        epochs = {e.epoch for e in info.episodes} | set(getattr(info, "epochs", set()))
+        partial = getattr(info, "partial_epochs", set())
+        if any(e > epoch for e in epochs | set(partial)):
+            out.append(path)
+    return out
+
+
+def checkpoint_policy_factory(checkpoint: Path, scenario: Scenario) -> tuple[Any, str]:
+    """A picklable factory for ``record``'s workers, and the algorithm's label."""
+    import functools
+
+    path = _checkpoint_dir(checkpoint)
+    from pepcrl_tools.agents.pepcrl import load_policy
+
+    policy = load_policy(path)
+    if (policy.n_pursuers, policy.n_evaders) != (scenario.n_pursuers, scenario.n_evaders):
+        raise UserError(
+            f"{path}: trained for P{policy.n_pursuers}-E{policy.n_evaders}, not {scenario.name}"
+        )
+    algo = str(getattr(policy, "algo", None) or _algo_of(path))
+    return functools.partial(_load_checkpoint_policy, str(path)), algo
+
+
+def _algo_of(path: Path) -> str:
+    from pepcrl_tools.agents.checkpoint import read_state_file
+
+    _, meta = read_state_file(path / "cognition.ckpt")
+    return str(meta.get("spec", {}).get("train", {}).get("algo", "pepcrl"))
+
+
+def _checkpoint_dir(checkpoint: Path) -> Path:
+    """RUN, RUN/checkpoints, or RUN/checkpoints/epoch_K (or any epoch_* folder)."""
+    p = Path(checkpoint)
+    if not p.exists():
+        raise UserError(f"{p}: checkpoint not found")
+    if (p / "cognition.ckpt").is_file():
+        return p
+    for base in (p / CHECKPOINTS, p):
+        epochs = sorted(base.glob("epoch_*"))
+        if epochs:
+            return epochs[-1]
+    raise UserError(f"{p}: no checkpoint set (expected RUN, RUN/checkpoints or an epoch_* folder)")
+
+
+class _CheckpointPolicy:
+    """Adapts a loaded PEPCRL policy to the runner's Policy protocol (greedy, ε = 0)."""
+
+    def __init__(self, path: str) -> None:
+        import torch
+
+        from pepcrl_tools.agents.pepcrl import load_policy
+
+        torch.set_num_threads(1)
+        self._policy = load_policy(Path(path))
+        self.name = _algo_of(Path(path))
+
+    def reset(self, seed: int) -> None:
+        del seed
+
+    def act(self, frame: Any) -> Any:
+        from pepcrl_tools.policy import Decision
+
+        d = self._policy.act(frame, epsilon=0.0)
+        return Decision(actions=d.actions, targets=d.targets, q_values=d.q_values,
+                        attention=d.attention, feature=d.feature)  # fmt: skip
+
+
+def _load_checkpoint_policy(path: str, network: Any, scenario: Scenario) -> _CheckpointPolicy:
+    del network, scenario
+    return _CheckpointPolicy(path)
