@@ -12,6 +12,7 @@ import subprocess
 import sys
 from collections import defaultdict
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -339,6 +340,66 @@ def test_training_file_shows_pn_scores_sampling_and_chosen(tiny_net, tmp_path: P
             assert "update" in ents[path]["timelines"]
     scores = rrd_column_update(out, "/training/P1/pn_scores")
     assert scores[2][0]["shape"] == [22]
+
+
+def test_training_bars_are_binned_and_thinned(tmp_path: Path):
+    import rerun as rr
+
+    from analysis.rerun_view import EpisodeLogger, _bin
+
+    np.testing.assert_allclose(_bin(np.arange(7.0), 3, "mean"), [1.0, 4.0, 6.0])
+    np.testing.assert_allclose(_bin(np.arange(7.0), 3, "sum"), [3.0, 12.0, 6.0])
+    records = [
+        SimpleNamespace(
+            update=u,
+            agent=0,
+            pn_scores=np.arange(100, dtype=np.float32),
+            sampling_probs=np.full(100, 0.01, np.float32),
+            chosen_ids=np.array([0, 1, 2, 99]),
+            beta=0.1,
+            dqn_loss=1.0,
+            epsilon=0.1,
+        )
+        for u in range(9)
+    ]
+    out = tmp_path / "bins.rrd"
+    rec = rr.RecordingStream("pepcrl-tools-test")
+    rec.save(out)
+    logger = EpisodeLogger(rec)
+    assert logger.log_updates(records, max_bars=10, max_charts=3) == 9
+    rec.flush()
+    rec.disconnect()
+    ents = rrd_entities(out)
+    assert ents["/training/P0/pn_scores"]["rows"] == 3  # updates 0, 4, 8
+    assert ents["/training/P0/beta"]["rows"] == 9
+    scores = rrd_column_update(out, "/training/P0/pn_scores")
+    assert scores[0][0]["shape"] == [10]
+    np.testing.assert_allclose(scores[0][0]["buffer"], np.arange(10) * 10 + 4.5)
+    probs = rrd_column_update(out, "/training/P0/sampling_probs")
+    np.testing.assert_allclose(probs[0][0]["buffer"], np.full(10, 0.1), rtol=1e-5)
+    chosen = rrd_column_update(out, "/training/P0/chosen")
+    assert chosen[0][0]["buffer"] == [3.0] + [0.0] * 8 + [1.0]
+    assert ents["/training/about"]["static_rows"] == 1
+
+
+@pytest.mark.slow
+def test_recorded_pepcrl_training_run(tmp_path: Path):
+    run_dir = tmp_path / "train"
+    rec = invoke(
+        "record", "--map", "tiny", "--scenario", "P3-E1", "--algo", "pepcrl",
+        "--epochs", "2", "--seed", "1", "--out", str(run_dir),
+    )  # fmt: skip
+    assert rec.exit_code == 0, rec.output
+    run = open_run(run_dir)
+    with_updates = {u.file for u in run.updates()}
+    ref = next(e for e in run.episodes if e.file in with_updates)
+    out = tmp_path / "train.rrd"
+    result = invoke("view", str(run_dir), "--episode", str(ref.episode_id), "--save", str(out))
+    assert result.exit_code == 0, result.output
+    ents = rrd_entities(out)
+    assert ents["/attention/W_g"]["rows"] == run.load_episode(ref).n_frames
+    assert any(p.startswith("/training/P0/") for p in ents)
+    assert run_cli("rrd", "verify", str(out)).returncode == 0
 
 
 def rrd_column_update(path: Path, entity: str) -> list:
