@@ -53,6 +53,7 @@ from pepcrl_tools.agents.networks import (
 )
 from pepcrl_tools.agents.pn import PrioritizationNet
 from pepcrl_tools.agents.priorities import anneal_beta, prioritized_sampling
+from pepcrl_tools.policy import Decision as BaseDecision
 from pepcrl_tools.sim.types import StepFrame
 
 log = logging.getLogger(__name__)
@@ -62,19 +63,11 @@ CHECKPOINT_FORMAT = 1
 
 # ---------------------------------------------------------------------------- records
 @dataclass(kw_only=True)
-class Decision:
-    """What the policy decided on one frame, for all N pursuers."""
+class Decision(BaseDecision):
+    """What the PEPCRL policy decided on one frame: the common :class:`~pepcrl_tools.policy.
+    Decision` (actions, targets, Q-values (N, 3), W_g (N, M) — b-mvp: the one-hot of the
+    nearest target — and F (D,)), plus how it explored."""
 
-    actions: np.ndarray
-    """int64 (N,): 0 left, 1 straight, 2 right."""
-    targets: np.ndarray
-    """int64 (N,): the evader each pursuer pursues (-1 when none is left)."""
-    q_values: np.ndarray
-    """float32 (N, 3): Q_n(s_t^n, ·)."""
-    attention: np.ndarray
-    """float32 (N, M): W_g (b-mvp: the one-hot of the nearest target)."""
-    feature: np.ndarray
-    """float32 (D,): the urban traffic feature F."""
     explored: np.ndarray
     """bool (N,): the action was drawn at random by ε-greedy."""
     epsilon: float = 0.0

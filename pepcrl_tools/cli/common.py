@@ -37,6 +37,10 @@ def user_error_types() -> tuple[type[BaseException], ...]:
         from recorders.errors import LogError
 
         types.append(LogError)
+    with contextlib.suppress(ImportError):
+        from pepcrl_tools.agents.checkpoint import CheckpointError
+
+        types.append(CheckpointError)
     return tuple(types)
 
 

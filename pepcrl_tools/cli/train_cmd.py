@@ -321,11 +321,7 @@ class _CheckpointPolicy:
         del seed
 
     def act(self, frame: Any) -> Any:
-        from pepcrl_tools.policy import Decision
-
-        d = self._policy.act(frame, epsilon=0.0)
-        return Decision(actions=d.actions, targets=d.targets, q_values=d.q_values,
-                        attention=d.attention, feature=d.feature)  # fmt: skip
+        return self._policy.act(frame, epsilon=0.0)
 
 
 def _load_checkpoint_policy(path: str, network: Any, scenario: Scenario) -> _CheckpointPolicy:
