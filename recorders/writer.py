@@ -6,7 +6,8 @@ File layout
 Every file stands alone: MCAP header, a ``pepcrl.log`` metadata record (schema version,
 run id, part number), the map's ``net.xml`` as an attachment, then zstd chunks holding the
 channels of :data:`recorders.schema.TOPICS`. Each channel's schema is the full protobuf
-``FileDescriptorSet``.
+``FileDescriptorSet``. Files are written by :class:`recorders.mcap_writer.McapWriter`,
+which gives the bytes of the reference ``mcap`` writer with less Python per message.
 
 Time
 ----
@@ -64,11 +65,11 @@ from types import TracebackType
 from typing import IO, Any, Literal
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.types import Capture, EpisodeSummary, StepFrame
 from recorders.errors import LogError
+from recorders.mcap_writer import McapWriter
 from recorders.schema import (
     MESSAGES,
     METADATA_NAME,
@@ -239,7 +240,7 @@ class LogWriter:
         self._episode: EpisodeWriter | None = None
         self._closed = False
         self._seq: dict[int, int] = {}
-        self._mcap = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._mcap = McapWriter(stream, chunk_size=chunk_size)
         self._mcap.start(profile=PROFILE, library=LIBRARY)
         self._mcap.add_metadata(
             METADATA_NAME,
