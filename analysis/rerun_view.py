@@ -937,14 +937,20 @@ def _ranges(ids: Sequence[int]) -> str:
 def training_updates(run: Any, ref: Any) -> list[Any]:
     """Learner updates recorded beside an episode of a training file: same file, same epoch.
 
-    Evaluation files carry none, so this is empty for them.
+    Evaluation files carry none, so this is empty for them. Only the episode's own file
+    is read (a run folder may hold hundreds).
     """
+    from recorders import open_run
+
+    file = getattr(ref, "file", None)
+    source = run
+    if file is not None and len(getattr(run, "files", ())) > 1 and Path(file).is_file():
+        source = open_run(file)
     try:
-        records = run.updates()
+        records = source.updates()
     except AttributeError:
         return []
     epoch = int(getattr(ref, "epoch", -1))
-    file = getattr(ref, "file", None)
     out = []
     for u in records:
         if file is not None and getattr(u, "file", file) != file:
