@@ -1,0 +1,97 @@
+"""`record --algo pepcrl|a-mvp|b-mvp --epochs E`: what a training run holds."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pepcrl_tools.agents.checkpoint import file_sha256
+from pepcrl_tools.cli.main import app
+from recorders import open_run
+
+runner = CliRunner()
+
+
+def _train(out, algo="pepcrl", seed=1, epochs=3):
+    res = runner.invoke(app, ["record", "--map", "tiny", "--scenario", "P3-E1", "--algo", algo,
+                              "--epochs", str(epochs), "--seed", str(seed), "--max-steps", "60",
+                              "--updates-per-epoch", "5", "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    return open_run(out)
+
+
+@pytest.fixture(scope="module")
+def pepcrl_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("t") / "pepcrl"
+    return out, _train(out)
+
+
+def test_training_run_holds_episodes_attention_and_features(pepcrl_run):
+    out, run = pepcrl_run
+    kinds = [e.kind for e in run.episodes]
+    assert kinds.count("train") == 3 * 2 and kinds.count("test") == 3
+    for ref in run.episodes:
+        data = run.load_episode(ref)
+        assert data.attention is not None and data.feature is not None and data.q_values is not None
+        # every frame carries W_g (N x M) and F: nothing missing
+        assert not np.isnan(data.attention).any() and not np.isnan(data.feature).any()
+        assert data.attention.shape == (ref.steps + 1, 3, 1)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["train_config"]["algo"] == "pepcrl" and "pn_config" in manifest
+
+
+def test_updates_score_every_entry_of_g_for_every_agent(pepcrl_run):
+    _, run = pepcrl_run
+    updates = list(run.updates())
+    assert updates, "G fills after epoch 0, so epochs 1 and 2 update"
+    cap = 3 * 2  # default max_cap: N x episodes per epoch
+    by_epoch: dict[int, set[int]] = {}
+    for u in updates:
+        by_epoch.setdefault(u.epoch, set()).add(u.agent)
+        assert u.pn_scores.shape == (cap,) and np.isfinite(u.pn_scores).all()
+        assert u.sampling_probs.shape == (cap,) and u.sampling_probs.sum() == pytest.approx(1, abs=1e-5)
+        assert len(u.chosen_ids) == len(u.is_weights) > 0
+    assert by_epoch == {1: {0, 1, 2}, 2: {0, 1, 2}}
+    assert [p.epoch for p in run.pn_updates()] == [1, 2]
+
+
+def test_logged_checkpoint_hashes_match_the_files(pepcrl_run):
+    out, run = pepcrl_run
+    records = list(run.checkpoints())
+    assert {r.epoch for r in records} == {0, 1, 2}
+    for r in records:
+        assert file_sha256(out / r.path if not r.path.startswith("/") else r.path) == r.sha256
+
+
+def test_same_seed_same_run(pepcrl_run, tmp_path):
+    out, run = pepcrl_run
+    again = _train(tmp_path / "again")
+    a = {(r.epoch, r.agent): r.sha256 for r in run.checkpoints()}
+    b = {(r.epoch, r.agent): r.sha256 for r in again.checkpoints()}
+    assert a == b
+    for x, y in zip(run.episodes, again.episodes, strict=True):
+        dx, dy = run.load_episode(x), again.load_episode(y)
+        for name in ("pursuer_xy", "pursuer_action", "pursuer_reward", "attention", "q_values", "bv"):
+            np.testing.assert_array_equal(getattr(dx, name), getattr(dy, name), err_msg=name)
+    other = _train(tmp_path / "other", seed=2)
+    c = {(r.epoch, r.agent): r.sha256 for r in other.checkpoints()}
+    assert c != a
+
+
+@pytest.mark.parametrize("algo", ["a-mvp", "b-mvp"])
+def test_ablations(tmp_path, algo):
+    run = _train(tmp_path / algo, algo=algo)
+    updates = list(run.updates())
+    assert updates
+    agents = {r.agent for r in run.checkpoints()}
+    if algo == "a-mvp":  # no PN: uniform sampling, no PN scores, no PN checkpoint
+        assert all(np.isnan(u.pn_scores).all() for u in updates)
+        assert all(np.allclose(u.sampling_probs, u.sampling_probs[0]) for u in updates)
+        assert -1 not in agents and not list(run.pn_updates())
+    else:  # no attention: W_g is the one-hot of the nearest target
+        data = run.load_episode(run.episodes[0])
+        assert set(np.unique(data.attention)) <= {0.0, 1.0}
+        assert -1 in agents
