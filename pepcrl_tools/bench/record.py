@@ -56,6 +56,12 @@ class RecordBench:
     encodings: list[Any] = field(default_factory=list)
     steps_match: bool = True
     """Both passes of every episode took the same number of steps."""
+    episode_overheads_pct: list[float] = field(default_factory=list)
+    """Per episode: (recorded - plain) / plain, in %."""
+
+    @property
+    def median_overhead_pct(self) -> float:
+        return float(np.median(self.episode_overheads_pct)) if self.episode_overheads_pct else 0.0
 
     @property
     def overhead_pct(self) -> float:
@@ -145,7 +151,7 @@ def run(
     scenario: str = "P6-E3",
     algo: str = "greedy",
     seed: int = 0,
-    episodes: int = 3,
+    episodes: int = 5,
     max_steps: int = 800,
     detail: str = "full",
     synthetic: bool = False,
@@ -185,6 +191,7 @@ def run(
         algo = "none"
     seeds = [seed + k for k in range(episodes)]
     plain = recorded = writer = 0.0
+    per_episode: list[float] = []
     steps_match = True
     with tempfile.TemporaryDirectory(prefix="pepcrl-bench-record-") as tmp:
         run_dir = out if out is not None else Path(tmp) / "run"
@@ -197,11 +204,13 @@ def run(
                 for k, s in enumerate(seeds):
                     order = (False, True) if k % 2 == 0 else (True, False)
                     steps = []
+                    dt_plain = dt_rec = 0.0
                     for record in order:
                         if not record:
                             t = time.perf_counter()
                             summary = run_episode(world, policy, s)
-                            plain += time.perf_counter() - t
+                            dt_plain = time.perf_counter() - t
+                            plain += dt_plain
                         else:
                             t = time.perf_counter()
                             ep = w.begin_episode(
@@ -223,10 +232,12 @@ def run(
                             t_end = time.perf_counter()
                             ep.end(summary)
                             end = time.perf_counter() - t_end
-                            recorded += time.perf_counter() - t
+                            dt_rec = time.perf_counter() - t
+                            recorded += dt_rec
                             writer += sink.seconds + begin + end
                         steps.append(summary.steps)
                     steps_match &= steps[0] == steps[1]
+                    per_episode.append((dt_rec - dt_plain) / dt_plain * 100)
         finally:
             world.close()
         files = sorted(run_dir.glob("*.mcap"))
@@ -270,6 +281,7 @@ def run(
         rows=table.height,
         encodings=figures,
         steps_match=steps_match,
+        episode_overheads_pct=per_episode,
     )
 
 
@@ -298,6 +310,12 @@ def report(b: RecordBench) -> None:
         "overhead (wall-time difference)",
         f"{b.overhead_pct:+.2f} %",
         f"<= {OVERHEAD_TARGET_PCT:.0f} % " + (ok if b.overhead_pct <= OVERHEAD_TARGET_PCT else bad),
+    )
+    t.add_row(
+        "overhead, median over episodes",
+        f"{b.median_overhead_pct:+.2f} %",
+        f"<= {OVERHEAD_TARGET_PCT:.0f} % "
+        + (ok if b.median_overhead_pct <= OVERHEAD_TARGET_PCT else bad),
     )
     t.add_row(
         "time inside the writer",
@@ -331,7 +349,7 @@ def bench_record(
     scenario: Annotated[str, typer.Option(help="P<N>-E<M>.")] = "P6-E3",
     algo: Annotated[str, typer.Option(help="Heuristic policy driving the pursuers.")] = "greedy",
     seed: Annotated[int, typer.Option(help="Seed of the first episode.")] = 0,
-    episodes: Annotated[int, typer.Option(help="Episodes timed (each played twice).")] = 3,
+    episodes: Annotated[int, typer.Option(help="Episodes timed (each played twice).")] = 5,
     max_steps: Annotated[int, typer.Option(help="Step limit per episode.")] = 800,
     detail: Annotated[str, typer.Option(help="'full' (background xy) or 'agents'.")] = "full",
     synthetic: Annotated[bool, typer.Option(help="Record made-up frames, no SUMO.")] = False,
