@@ -229,6 +229,8 @@ class FileInfo:
     problems: list[str] = field(default_factory=list)
     channels: dict[str, ChannelStats] = field(default_factory=dict)
     step_frames: int = 0
+    collected: list[tuple[EpisodeRef, Any]] = field(default_factory=list)
+    """What ``scan_file(..., collect=)`` built for each complete episode."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -444,10 +446,16 @@ def _captures(msgs: Iterable[Any]) -> tuple[Capture, ...]:
     )
 
 
-def scan_file(path: str | Path) -> FileInfo:
+def scan_file(
+    path: str | Path, *, collect: Callable[[EpisodeRef, _Parts], Any] | None = None
+) -> FileInfo:
     """Scan one log file. Raises :class:`LogError` if it is not MCAP, not ours, damaged,
-    or from a newer schema major; a file that merely ends early is not an error."""
+    or from a newer schema major; a file that merely ends early is not an error.
+
+    With ``collect``, the step messages of each episode are gathered in the same pass and
+    ``collect(ref, parts)`` of every complete episode lands in ``FileInfo.collected``."""
     path = Path(path)
+    step_cls = MESSAGES["Step"]
     data = _read_bytes(path)
     info = FileInfo(path=path, size=len(data))
     open_ep: dict[str, Any] = {}
@@ -467,6 +475,12 @@ def scan_file(path: str | Path) -> FileInfo:
             info.step_frames += 1
             if open_ep:
                 open_ep["frames"] += 1
+                if collect is not None:
+                    raw = bytes(body)
+                    msg = step_cls.FromString(raw)
+                    if msg.episode_id == open_ep["meta"].episode_id:
+                        open_ep["parts"].steps.append(msg)
+                        open_ep["parts"].bodies.append(raw)
         elif topic == "/episode/meta":
             meta = meta_cls.FromString(bytes(body))
             _check_version(path, meta.schema_version, f"episode {meta.episode_id}")
@@ -476,13 +490,16 @@ def scan_file(path: str | Path) -> FileInfo:
                     f"no summary before episode {meta.episode_id} began"
                 )
             open_ep.clear()
-            open_ep.update(meta=meta, frames=0, clock0=log_time // _NS)
+            open_ep.update(meta=meta, frames=0, clock0=log_time // _NS, parts=_Parts())
         elif topic == "/episode/summary":
             summ = sum_cls.FromString(bytes(body))
             if not open_ep or open_ep["meta"].episode_id != summ.episode_id:
                 info.problems.append(f"{path}: summary of episode {summ.episode_id} without meta")
                 return
-            info.episodes.append(_ref(path, open_ep, summ, log_time // _NS))
+            ref = _ref(path, open_ep, summ, log_time // _NS)
+            info.episodes.append(ref)
+            if collect is not None:
+                info.collected.append((ref, collect(ref, open_ep["parts"])))
             open_ep.clear()
         elif topic == "/episode/aborted":
             ab = abort_cls.FromString(bytes(body))
@@ -906,13 +923,16 @@ class Run:
         )
 
 
-def open_run(path: str | Path) -> Run:
-    """Open a run folder or one ``.mcap`` file. See the module docstring for errors."""
+def open_run(
+    path: str | Path, *, collect: Callable[[EpisodeRef, _Parts], Any] | None = None
+) -> Run:
+    """Open a run folder or one ``.mcap`` file. See the module docstring for errors.
+    ``collect`` is passed to :func:`scan_file` for every file."""
     path = Path(path)
     if not path.exists():
         raise LogError(f"{path}: no such file or folder")
     if path.is_file():
-        info = scan_file(path)
+        info = scan_file(path, collect=collect)
         manifest: dict[str, Any] = {}
         side = path.parent / "manifest.json"
         if side.is_file():
@@ -939,7 +959,7 @@ def open_run(path: str | Path) -> Run:
     infos: list[FileInfo] = []
     for f in files:
         try:
-            info = scan_file(f)
+            info = scan_file(f, collect=collect)
         except LogError as exc:
             problems.append(str(exc))
             continue
@@ -1066,11 +1086,13 @@ def _steps_table(ref: EpisodeRef, parts: _Parts) -> pl.DataFrame:
 
 
 def steps_frame(paths: str | Path | Iterable[str | Path]) -> pl.LazyFrame:
-    """Long table, one row per (complete episode, frame, pursuer) over runs/files."""
+    """Long table, one row per (complete episode, frame, pursuer) over runs/files, read in
+    one pass per file."""
     parts = [
         table
         for p in _expand(paths)
-        for _r, table in open_run(p)._collect(None, _steps_table, background=False, policy=False)
+        for f in open_run(p, collect=_steps_table).files
+        for _r, table in f.collected
     ]
     if not parts:
         return pl.DataFrame(schema=STEP_SCHEMA).lazy()
