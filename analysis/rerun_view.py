@@ -53,6 +53,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -112,6 +113,17 @@ def role_colors(count: int, role: Literal["pursuer", "evader"]) -> np.ndarray:
     """uint8 (count, 3): one colour per agent, cool hues for pursuers, warm for evaders."""
     palette = _PURSUER_COLORS if role == "pursuer" else _EVADER_COLORS
     return palette[np.arange(count) % len(palette)]
+
+
+def packed(colors_K3: np.ndarray) -> np.ndarray:
+    """uint32 (K,) 0xRRGGBBAA from uint8 (K, 3): what Rerun stores, with no per-call conversion."""
+    c = np.asarray(colors_K3, dtype=np.uint32).reshape(-1, 3)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | np.uint32(0xFF)
+
+
+def texts(table: np.ndarray, index: np.ndarray) -> pa.Array:
+    """A Utf8 column: ``table[index]`` for an object array of strings, built in C."""
+    return pa.array(np.asarray(table, dtype=object)[index], type=pa.utf8())
 
 
 def load_colors(bv_TL: np.ndarray, threshold: int = CONGESTED) -> tuple[np.ndarray, np.ndarray]:
@@ -309,9 +321,9 @@ class EpisodeLogger:
         lanes = np.full(t1, n_lanes)
         self._columns(
             "map/congestion",
-            rr.LineStrips2D.columns(
-                colors=colors.reshape(-1, 3), radii=radii.reshape(-1)
-            ).partition(lanes),
+            rr.LineStrips2D.columns(colors=packed(colors), radii=radii.reshape(-1)).partition(
+                lanes
+            ),
         )
         # Congested lanes alone, labelled with their lane id and count, so they stand out.
         tt, ll = np.nonzero(bv_TL > self.congested)
@@ -327,8 +339,12 @@ class EpisodeLogger:
         owner = np.repeat(np.arange(len(ll)), n_pts)
         within = np.arange(int(n_pts.sum())) - np.repeat(np.cumsum(n_pts) - n_pts, n_pts)
         jam_pts = pts[starts[ll][owner] + within].reshape(-1, 2)
+        # "lane: count" labels, formatted once per distinct (lane, count) pair
         ids = [ln.id for ln in net.lanes]
-        labels = [f"{ids[lane]}: {int(bv_TL[t, lane])}" for t, lane in zip(tt, ll, strict=True)]
+        pair = ll.astype(np.int64) * 65536 + bv_TL[tt, ll].astype(np.int64)
+        uniq, inverse = np.unique(pair, return_inverse=True)
+        names = np.array([f"{ids[int(u) >> 16]}: {int(u) & 0xFFFF}" for u in uniq], dtype=object)
+        labels = texts(names, inverse.reshape(-1))
         self._columns(
             "map/congested",
             rr.LineStrips2D.columns(strips=strips_array(jam_pts, n_pts), labels=labels).partition(
@@ -369,9 +385,9 @@ class EpisodeLogger:
         e_colors = np.where(captured[..., None], _CAPTURED, role_colors(m, "evader")[None])
         self._columns(
             "vehicles/evaders",
-            rr.Points2D.columns(
-                positions=e_xy.reshape(-1, 2), colors=e_colors.reshape(-1, 3).astype(np.uint8)
-            ).partition(np.full(t1, m)),
+            rr.Points2D.columns(positions=e_xy.reshape(-1, 2), colors=packed(e_colors)).partition(
+                np.full(t1, m)
+            ),
         )
         background = getattr(ep, "background_xy", None)
         if self.detail == "full" and background is not None:
@@ -455,8 +471,9 @@ class EpisodeLogger:
         tt, nn = np.nonzero(valid)
         seg = np.stack([p_xy[tt, nn], e_xy[tt, target[tt, nn]]], axis=1)  # (K, 2, 2)
         counts = valid.sum(axis=1)
-        colors = role_colors(n, "pursuer")[nn]
-        labels = [f"P{a}->E{b}" for a, b in zip(nn.tolist(), target[tt, nn].tolist(), strict=True)]
+        colors = packed(role_colors(n, "pursuer"))[nn]
+        names = np.array([f"P{a}->E{b}" for a in range(n) for b in range(m)], dtype=object)
+        labels = texts(names, nn * m + target[tt, nn])
         self._static(
             "targets/lines",
             rr.LineStrips2D.from_fields(
@@ -480,7 +497,7 @@ class EpisodeLogger:
         tt, mm = np.nonzero(captured)
         # each marker stays where the evader was caught
         where = e_xy[np.maximum(first[mm], 0), mm]
-        labels = [f"E{e} caught @{first[e]}" for e in mm.tolist()]
+        labels = texts(np.array([f"E{e} caught @{first[e]}" for e in range(m)], object), mm)
         self._static(
             "events/captures",
             rr.Points2D.from_fields(
@@ -554,7 +571,7 @@ class EpisodeLogger:
             self._columns(
                 path,
                 rr.BarChart.columns(
-                    values=tensors_array(w[:, k]), color=np.tile(colors[k], (t1, 1))
+                    values=tensors_array(w[:, k]), color=np.full(t1, packed(colors[k])[0])
                 ),
             )
 
@@ -651,7 +668,7 @@ class EpisodeLogger:
                     path,
                     indexes=chart_index,
                     columns=rr.BarChart.columns(
-                        values=vectors_array(rows), color=np.tile(tint, (len(rows), 1))
+                        values=vectors_array(rows), color=np.full(len(rows), packed(tint)[0])
                     ),
                 )
                 self.stats.rows[path] = len(rows)

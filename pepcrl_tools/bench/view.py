@@ -40,6 +40,14 @@ class ViewBench:
     """Building and saving the Rerun recording."""
     rrd_bytes: int
     sim_source: str
+    repeats: int = 1
+    """How many times the view ran; the figures above are the median run."""
+    first_view_seconds: float = 0.0
+    """The first run's read + build, start-up costs included."""
+    sim_cpu_seconds: float = 0.0
+    """CPU time of world + policy (0 when taken from a log)."""
+    view_cpu_seconds: float = 0.0
+    """Median CPU time of a whole view run (all threads of this process)."""
 
     @property
     def view_seconds(self) -> float:
@@ -60,10 +68,11 @@ def record_episode(
     max_steps: int = 800,
     n_background: int | None = None,
     kind: str = "eval",
-) -> tuple[float, float, int]:
+) -> tuple[float, float, int, float]:
     """Simulate one heuristic episode and write it to ``out_file``.
 
-    Returns (seconds in world + policy, seconds in the writer, steps).
+    Returns (wall seconds in world + policy, wall seconds in the writer, steps,
+    CPU seconds in world + policy).
     """
     import maps
     from pepcrl_tools.agents.heuristics import make_heuristic
@@ -78,14 +87,15 @@ def record_episode(
     sc = Scenario.parse(scenario)
     config = SimConfig(max_steps=max_steps, detail="full")
     bg = n_background if n_background is not None else default_bg
-    sim = rec = 0.0
+    sim = rec = cpu = 0.0
     with PursuitWorld(net, sc, config, n_background=bg) as world, out_file.open("wb") as fh:
         policy = make_heuristic(algo, net, sc, seed)
         writer = LogWriter(fh, net_xml=net_xml, run_id=f"bench-{name}")
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         frame = world.reset(seed)
         policy.reset(seed)
         sim += time.perf_counter() - t
+        cpu += time.process_time() - c
         t = time.perf_counter()
         ep = writer.begin_episode(
             {
@@ -103,10 +113,11 @@ def record_episode(
         ep.write_step(frame)
         rec += time.perf_counter() - t
         while not (frame.terminated or frame.truncated):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             decision = policy.act(frame)
             frame = world.step(decision.actions, decision.targets)
             sim += time.perf_counter() - t
+            cpu += time.process_time() - c
             t = time.perf_counter()
             ep.write_step(
                 frame,
@@ -119,7 +130,7 @@ def record_episode(
         ep.end(world.summary())
         writer.close()
         rec += time.perf_counter() - t
-    return sim, rec, int(frame.step)
+    return sim, rec, int(frame.step), cpu
 
 
 def run(
@@ -132,8 +143,13 @@ def run(
     log: Path | None = None,
     episode: int | None = None,
     keep: Path | None = None,
+    repeats: int = 3,
 ) -> ViewBench:
-    """Time ``view`` on one episode (recorded here unless ``log`` is given)."""
+    """Time ``view`` on one episode (recorded here unless ``log`` is given).
+
+    The view runs ``repeats`` times on the same log; the figures are the median run,
+    and the first run (which pays one-off start-up costs) is kept beside it.
+    """
     from analysis.rerun_view import select_episode, view_run
     from recorders import open_run
 
@@ -141,7 +157,7 @@ def run(
         record_seconds = 0.0
         if log is None:
             log = Path(tmp) / "episode.mcap"
-            sim_seconds, record_seconds, _ = record_episode(
+            sim_seconds, record_seconds, _, sim_cpu = record_episode(
                 log,
                 map_name=map_name,
                 scenario=scenario,
@@ -154,10 +170,20 @@ def run(
             ref = select_episode(open_run(log), episode)
             sim_seconds = float(ref.wall_time_s or 0.0)
             sim_source = "episode summary wall_time_s"
+            sim_cpu = 0.0
             if sim_seconds <= 0:
                 raise UserError(f"{log}: episode {ref.episode_id} carries no wall time")
         out = keep if keep is not None else Path(tmp) / "episode.rrd"
-        result = view_run(log, episode=episode, sink="save", out=out)
+        results, cpus = [], []
+        for _ in range(max(1, repeats)):
+            c = time.process_time()
+            results.append(view_run(log, episode=episode, sink="save", out=out))
+            cpus.append(time.process_time() - c)
+        first = results[0]
+        mid = sorted(
+            range(len(results)), key=lambda i: results[i].load_seconds + results[i].log_seconds
+        )[len(results) // 2]
+        result = results[mid]
         return ViewBench(
             map_name=result.info.map_name,
             scenario=result.info.scenario,
@@ -170,6 +196,10 @@ def run(
             log_seconds=result.log_seconds,
             rrd_bytes=out.stat().st_size,
             sim_source=sim_source,
+            repeats=len(results),
+            first_view_seconds=first.load_seconds + first.log_seconds,
+            sim_cpu_seconds=sim_cpu,
+            view_cpu_seconds=sorted(cpus)[len(cpus) // 2],
         )
 
 
@@ -191,6 +221,7 @@ def bench_view(
     ] = None,
     episode: Annotated[int | None, typer.Option(help="Episode id within --log.")] = None,
     keep: Annotated[Path | None, typer.Option(help="Keep the .rrd here.")] = None,
+    repeats: Annotated[int, typer.Option(min=1, help="View runs; the median is shown.")] = 3,
 ) -> None:
     """Time the Rerun view of one episode against the time it took to simulate."""
     with console.status("simulating and viewing one episode…" if log is None else "viewing…"):
@@ -203,6 +234,7 @@ def bench_view(
             log=log,
             episode=episode,
             keep=keep,
+            repeats=repeats,
         )
     verdict = "[green]ok[/]" if b.ratio < TARGET_RATIO else "[red]over target[/]"
     console.print(
@@ -218,5 +250,16 @@ def bench_view(
     )
     console.print(
         f"view total : {b.view_seconds:8.3f} s  = {100 * b.ratio:.1f} % of the simulation "
-        f"(target < {100 * TARGET_RATIO:.0f} %) {verdict}"
+        f"(target < {100 * TARGET_RATIO:.0f} %) {verdict}  \\[median of {b.repeats}]"
     )
+    if b.repeats > 1:
+        first = b.first_view_seconds / b.sim_seconds if b.sim_seconds > 0 else float("inf")
+        console.print(
+            f"first view : {b.first_view_seconds:8.3f} s  = {100 * first:.1f} % "
+            "(start-up costs included)"
+        )
+    if b.sim_cpu_seconds > 0:
+        console.print(
+            f"CPU time   : view {b.view_cpu_seconds:.3f} s / simulation {b.sim_cpu_seconds:.3f} s"
+            f" = {100 * b.view_cpu_seconds / b.sim_cpu_seconds:.1f} % (insensitive to other load)"
+        )
