@@ -7,7 +7,7 @@ netconvert to a closed downtown:
 1. dead-end spurs are removed until every junction joins at least two streets
    (the graph's 2-core), so no street ends in a cul-de-sac;
 2. a few streets become one-way (one direction deleted) where the network stays
-   strongly connected without turnarounds;
+   strongly connected without turnarounds, at most one per junction;
 3. netgenerate draws a road type per directed edge; the reverse edge of each street
    is given its forward edge's type, speed and priority so a street has one limit;
 4. traffic lights go where at least three streets meet and the incoming speed
@@ -149,17 +149,20 @@ def cut(seed: int) -> CityCut | None:
     if not EDGE_RANGE[0] <= len(alive) <= EDGE_RANGE[1] + N_ONEWAY:
         return None
     oneway: list[str] = []
+    touched: set[str] = set()
     pairs = {(e.src, e.dst) for e in alive.values()}
     for edge_id in sorted(alive, key=_id_key):
         if len(oneway) >= N_ONEWAY or len(alive) <= MIN_EDGES_AFTER_ONEWAY:
             break
         e = alive[edge_id]
-        if (e.dst, e.src) not in pairs:
+        # at most one one-way street per junction, so none funnels two of them together
+        if (e.dst, e.src) not in pairs or e.src in touched or e.dst in touched:
             continue
         trial = {k: v for k, v in alive.items() if k != edge_id}
         if _strongly_connected(trial):
             alive = trial
             pairs.discard((e.src, e.dst))
+            touched |= {e.src, e.dst}
             oneway.append(edge_id)
     if not EDGE_RANGE[0] <= len(alive) <= EDGE_RANGE[1]:
         return None
