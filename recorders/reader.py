@@ -229,6 +229,8 @@ class FileInfo:
     problems: list[str] = field(default_factory=list)
     channels: dict[str, ChannelStats] = field(default_factory=dict)
     step_frames: int = 0
+    last_clock: int = -1
+    """Largest run clock of any message read (-1: none)."""
     collected: list[tuple[EpisodeRef, Any]] = field(default_factory=list)
     """What ``scan_file(..., collect=)`` built for each complete episode."""
 
@@ -456,6 +458,7 @@ def scan_file(
     ``collect(ref, parts)`` of every complete episode lands in ``FileInfo.collected``."""
     path = Path(path)
     step_cls = MESSAGES["Step"]
+    last = [-1]
     data = _read_bytes(path)
     info = FileInfo(path=path, size=len(data))
     open_ep: dict[str, Any] = {}
@@ -466,6 +469,8 @@ def scan_file(
     )
 
     def on_message(topic: str, log_time: int, _seq: int, body: memoryview) -> None:
+        if log_time > last[0]:
+            last[0] = log_time
         st = info.channels.get(topic)
         if st is None:
             st = info.channels[topic] = ChannelStats(topic=topic)
@@ -530,6 +535,7 @@ def scan_file(
     info.has_net = w.net_xml is not None
     info.complete = w.complete
     info.cut_at = w.cut_at
+    info.last_clock = last[0] // _NS if last[0] >= 0 else -1
     if open_ep:
         m = open_ep["meta"]
         why = "the file ends before its summary" if not w.complete else "no summary"

@@ -604,8 +604,9 @@ class RunWriter:
     """A run folder: ``manifest.json`` plus rotated ``part-NNNNN.mcap`` files.
 
     ``manifest`` is stored as given, with ``schema_version`` and ``format`` added. The
-    folder must not already hold a run (nothing recorded is ever overwritten).
-    See the module docstring for the rotation rule and crash safety.
+    folder must not already hold a run (nothing recorded is ever overwritten); to add to
+    a recorded run use :meth:`reopen`. See the module docstring for the rotation rule and
+    crash safety.
     """
 
     def __init__(
@@ -629,34 +630,97 @@ class RunWriter:
             if (self.run_dir / "manifest.json").exists() or any(self.run_dir.glob("*.mcap")):
                 raise LogError(f"{self.run_dir}: already holds a recorded run; pick a new folder")
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._net = _net_bytes(net_xml)
-        self.manifest = dict(manifest)
-        self.manifest.setdefault("format", "pepcrl-log")
-        self.manifest["schema_version"] = SCHEMA_VERSION
-        if self._net is not None:
-            self.manifest.setdefault("map_sha256", map_sha256(self._net))
-        self.run_id = str(self.manifest.get("run_id") or self.run_dir.name)
-        self.manifest.setdefault("run_id", self.run_id)
+        net = _net_bytes(net_xml)
+        manifest = dict(manifest)
+        manifest.setdefault("format", "pepcrl-log")
+        manifest["schema_version"] = SCHEMA_VERSION
+        if net is not None:
+            manifest.setdefault("map_sha256", map_sha256(net))
+        manifest.setdefault("run_id", str(manifest.get("run_id") or self.run_dir.name))
         tmp = self.run_dir / "manifest.json.tmp"
-        tmp.write_text(json.dumps(self.manifest, indent=2, sort_keys=True, default=_json_default))
+        tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=_json_default))
         os.replace(tmp, self.run_dir / "manifest.json")
+        self._configure(
+            manifest, net, rotate_bytes=rotate_bytes, rotate_on_epoch=rotate_on_epoch,
+            chunk_size=chunk_size, fsync=fsync, wall_times=wall_times,
+        )  # fmt: skip
+
+    def _configure(
+        self,
+        manifest: dict[str, Any],
+        net: bytes | None,
+        *,
+        rotate_bytes: int,
+        rotate_on_epoch: bool,
+        chunk_size: int,
+        fsync: bool,
+        wall_times: bool,
+        part: int = -1,
+        clock: int = 0,
+        counters: tuple[int, int] = (0, 0),
+    ) -> None:
+        self._net = net
+        self.manifest = manifest
+        self.run_id = str(manifest.get("run_id") or self.run_dir.name)
         self.rotate_bytes = rotate_bytes
         self.rotate_on_epoch = rotate_on_epoch
         self._chunk_size = chunk_size
         self._fsync = fsync
         self._wall_times = wall_times
-        self._part = -1
+        self._part = part
         self._file: IO[bytes] | None = None
         self._log: LogWriter | None = None
-        self._clock = 0
+        self._clock = clock
+        self._counters = counters
         self.files: list[Path] = []
         self._closed = False
 
+    @classmethod
+    def reopen(
+        cls,
+        run_dir: str | Path,
+        *,
+        net_xml: bytes | str | Path | None = None,
+        rotate_bytes: int = DEFAULT_ROTATE_BYTES,
+        rotate_on_epoch: bool = False,
+        chunk_size: int = DEFAULT_CHUNK_BYTES,
+        fsync: bool = True,
+        wall_times: bool = True,
+        batch_frames: int = DEFAULT_BATCH_FRAMES,
+    ) -> RunWriter:
+        """Add to a recorded run (e.g. a resumed training): new files are numbered after
+        the last part, the run clock and the update numbers continue after the last
+        record found. Nothing already in the folder is changed, the manifest included; a
+        file cut short by a crash stays as it is (the reader recovers it)."""
+        from recorders.reader import open_run
+
+        run_dir = Path(run_dir)
+        if not (run_dir / "manifest.json").is_file():
+            raise LogError(f"{run_dir}: no recorded run to reopen (no manifest.json)")
+        run = open_run(run_dir)
+        parts = [int(p.stem.split("-")[-1]) for p in run_dir.glob("part-*.mcap")
+                 if p.stem.split("-")[-1].isdigit()]  # fmt: skip
+        clock = max((f.last_clock for f in run.files), default=-1) + 1
+        counters = (
+            max((u.update for u in run.updates()), default=-1) + 1,
+            max((u.update for u in run.pn_updates()), default=-1) + 1,
+        )
+        self = cls.__new__(cls)
+        self.run_dir = run_dir
+        self._batch_frames = batch_frames
+        self._configure(
+            dict(run.manifest), _net_bytes(net_xml), rotate_bytes=rotate_bytes,
+            rotate_on_epoch=rotate_on_epoch, chunk_size=chunk_size, fsync=fsync,
+            wall_times=wall_times, part=max(parts, default=-1), clock=clock, counters=counters,
+        )  # fmt: skip
+        return self
+
     # -- files -------------------------------------------------------------------------
     def _open_next(self) -> LogWriter:
-        counters = (0, 0)
+        counters = self._counters
         if self._log is not None:
             counters = (self._log.next_update, self._log.next_pn_update)
+            self._counters = counters
         self._close_file("rotated")
         self._part += 1
         path = self.run_dir / f"part-{self._part:05d}.mcap"

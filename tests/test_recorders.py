@@ -542,3 +542,37 @@ def test_learner_update_over_a_large_buffer(tmp_path: Path) -> None:
     (u,) = open_run(tmp_path / "r").updates()
     assert np.array_equal(u.pn_scores, scores) and np.array_equal(u.sampling_probs, probs)
     assert u.is_weights.size == 0 and u.chosen_ids.tolist() == [7, 199_999] and u.agent == 5
+
+
+def test_reopen_adds_files_and_continues_clock_and_numbers(tmp_path: Path) -> None:
+    run_dir = tmp_path / "r"
+    record_run(run_dir, episodes=2)
+    manifest = (run_dir / "manifest.json").read_bytes()
+    first = (run_dir / "part-00000.mcap").read_bytes()
+    with RunWriter.reopen(run_dir, net_xml=NET, fsync=False) as w:
+        write_episode(w, 2, steps=4)
+        w.write_update(agent=0, pn_scores=[1.0], sampling_probs=[1.0], chosen_ids=[0], beta=1.0,
+                       is_weights=[1.0], dqn_loss=0.0, epsilon=0.0)  # fmt: skip
+    assert (run_dir / "manifest.json").read_bytes() == manifest
+    assert (run_dir / "part-00000.mcap").read_bytes() == first
+    run = open_run(run_dir)
+    assert [f.path.name for f in run.files] == ["part-00000.mcap", "part-00001.mcap"]
+    assert [e.episode_id for e in run.episodes] == [0, 1, 2] and run.problems == []
+    clocks = [(e.clock_start, e.clock_end) for e in run.episodes]
+    assert all(a[1] < b[0] for a, b in zip(clocks, clocks[1:], strict=False))
+    assert [u.update for u in run.updates()] == [0, 1, 2]
+    with pytest.raises(LogError):
+        RunWriter.reopen(tmp_path / "nothing-here")
+
+
+def test_reopen_after_a_crash_keeps_the_cut_file(tmp_path: Path) -> None:
+    proc = _child(tmp_path / "run")
+    proc.kill()
+    proc.wait(timeout=10)
+    cut = (tmp_path / "run" / "part-00000.mcap").read_bytes()
+    with RunWriter.reopen(tmp_path / "run", net_xml=NET, fsync=False) as w:
+        write_episode(w, 2, steps=3)
+    assert (tmp_path / "run" / "part-00000.mcap").read_bytes() == cut
+    run = open_run(tmp_path / "run")
+    assert [e.episode_id for e in run.episodes] == [0, 1, 2]
+    assert any("partial episode 2 " in p and "part-00000" in p for p in run.problems)
