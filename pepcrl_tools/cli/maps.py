@@ -73,7 +73,7 @@ def list_maps() -> None:
 def build_maps(
     names: Annotated[
         list[str] | None,
-        typer.Argument(help="Maps to build (default: all).", show_default=False),
+        typer.Argument(metavar="NAME", help="Maps to build (default: all).", show_default=False),
     ] = None,
     out: Annotated[
         Path | None,
