@@ -15,7 +15,7 @@ logged frames and decisions with :class:`~pepcrl_tools.agents.buffer.EpisodeBuil
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +24,13 @@ import numpy as np
 from pepcrl_tools.agents.buffer import EpisodeArrays
 from pepcrl_tools.agents.checkpoint import CheckpointEntry
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner, PNRecord, UpdateRecord
+from pepcrl_tools.agents.pepcrl import (
+    LearnerSpec,
+    PEPCRLLearner,
+    PNRecord,
+    UpdateRecord,
+    _PendingPN,
+)
 from pepcrl_tools.agents.train import Algorithm2, deterministic_torch
 
 
@@ -45,6 +51,77 @@ class ReplayResult:
     checkpoints: list[tuple[int, list[CheckpointEntry]]] = field(default_factory=list)
 
 
+@dataclass(frozen=True, kw_only=True)
+class PNTriple:
+    """One PN training example set of Algorithm 1: the experiences agent n's update drew,
+    the agent parameters θ_n before that update, and the reward change Δr_n it caused."""
+
+    epoch: int
+    theta_NP: np.ndarray
+    """float32 (N, P): every agent's flat DQN parameters before the update."""
+    feats_RF: np.ndarray
+    """float32 (R, F): transition features of the U distinct chosen experiences."""
+    seg_R: np.ndarray
+    """int64 (R,): which of the U experiences each row belongs to."""
+    n_unique: int
+    pair_index_NK: np.ndarray
+    """int64 (N, K): agent n's k-th chosen experience, as an index into the U."""
+    delta_r: np.ndarray
+    """float64 (N,): Δr_n, the regression target of eq. 7."""
+
+
+@dataclass(kw_only=True)
+class EpochReplay:
+    """What one replayed epoch did (see :func:`replay_epochs`)."""
+
+    epoch: int
+    learner: PEPCRLLearner
+    reward: np.ndarray
+    """float64 (N,): r_n, the per-step average reward of the epoch's episodes."""
+    update: UpdateRecord | None = None
+    pn_update: PNRecord | None = None
+    pn_triple: PNTriple | None = None
+    checkpoint: list[CheckpointEntry] | None = None
+
+
+def replay_epochs(
+    spec: LearnerSpec,
+    map_enc: MapEncoding,
+    epochs: Iterable[EpochLog],
+    *,
+    checkpoint_dir: Path | None = None,
+    checkpoint_epochs: Iterable[int] = (),
+) -> Iterator[EpochReplay]:
+    """Like :func:`replay`, one epoch at a time: stop iterating to stop the replay.
+
+    ``epochs`` may be a generator (each epoch's episodes are read only when the replay
+    reaches it, so only G and one epoch's episodes are held)."""
+    want = set(checkpoint_epochs)
+    tc = spec.train
+    with deterministic_torch(tc.deterministic, tc.torch_threads):
+        learner = PEPCRLLearner(spec, map_enc)
+        alg2 = Algorithm2(learner)
+        for log in epochs:
+            rec = alg2.begin_epoch(log.epoch)
+            pending: _PendingPN | None = learner._pending if rec is not None else None
+            r_n, pn_rec = alg2.end_epoch(log.epoch, log.episodes)
+            out = EpochReplay(epoch=log.epoch, learner=learner, reward=r_n, update=rec,
+                              pn_update=pn_rec)  # fmt: skip
+            if pn_rec is not None and pending is not None:
+                out.pn_triple = PNTriple(
+                    epoch=log.epoch,
+                    theta_NP=pending.theta_NP.detach().numpy().astype(np.float32, copy=True),
+                    feats_RF=pending.feats_RF,
+                    seg_R=pending.seg_R,
+                    n_unique=pending.n_unique,
+                    pair_index_NK=pending.pair_index_NK,
+                    delta_r=np.asarray(pn_rec.delta_r, np.float64),
+                )
+            if checkpoint_dir is not None and log.epoch in want:
+                out.checkpoint = learner.save_checkpoint(Path(checkpoint_dir), log.epoch)
+            yield out
+
+
 def replay(
     spec: LearnerSpec,
     map_enc: MapEncoding,
@@ -54,24 +131,22 @@ def replay(
     checkpoint_epochs: Iterable[int] = (),
 ) -> ReplayResult:
     """Run Algorithm 2's learning side over logged epochs; checkpoint where asked."""
-    want = set(checkpoint_epochs)
-    tc = spec.train
-    with deterministic_torch(tc.deterministic, tc.torch_threads):
-        learner = PEPCRLLearner(spec, map_enc)
-        alg2 = Algorithm2(learner)
-        out = ReplayResult(learner=learner)
-        for log in epochs:
-            rec = alg2.begin_epoch(log.epoch)
-            if rec is not None:
-                out.updates.append(rec)
-            r_n, pn_rec = alg2.end_epoch(log.epoch, log.episodes)
-            out.epoch_rewards.append(r_n)
-            if pn_rec is not None:
-                out.pn_updates.append(pn_rec)
-            if checkpoint_dir is not None and log.epoch in want:
-                out.checkpoints.append(
-                    (log.epoch, learner.save_checkpoint(Path(checkpoint_dir), log.epoch))
-                )
+    out: ReplayResult | None = None
+    for ep in replay_epochs(
+        spec, map_enc, epochs, checkpoint_dir=checkpoint_dir, checkpoint_epochs=checkpoint_epochs
+    ):
+        if out is None:
+            out = ReplayResult(learner=ep.learner)
+        if ep.update is not None:
+            out.updates.append(ep.update)
+        out.epoch_rewards.append(ep.reward)
+        if ep.pn_update is not None:
+            out.pn_updates.append(ep.pn_update)
+        if ep.checkpoint is not None:
+            out.checkpoints.append((ep.epoch, ep.checkpoint))
+    if out is None:
+        with deterministic_torch(spec.train.deterministic, spec.train.torch_threads):
+            out = ReplayResult(learner=PEPCRLLearner(spec, map_enc))
     return out
 
 
