@@ -512,7 +512,7 @@ def test_default_output_name(recorded: Path, tmp_path: Path, monkeypatch: pytest
 def test_bench_view_small(tmp_path: Path):
     from pepcrl_tools.bench.view import run
 
-    b = run(map_name="tiny", scenario="P3-E1", max_steps=60, seed=2)
+    b = run(map_name="tiny", scenario="P3-E1", max_steps=60, seed=2, repeats=1, seed_tries=1)
     assert b.sim_seconds > 0 and b.view_seconds > 0 and b.rrd_bytes > 0
 
 

@@ -144,6 +144,7 @@ def run(
     episode: int | None = None,
     keep: Path | None = None,
     repeats: int = 3,
+    seed_tries: int = 10,
 ) -> ViewBench:
     """Time ``view`` on one episode (recorded here unless ``log`` is given).
 
@@ -157,15 +158,20 @@ def run(
         record_seconds = 0.0
         if log is None:
             log = Path(tmp) / "episode.mcap"
-            sim_seconds, record_seconds, _, sim_cpu = record_episode(
-                log,
-                map_name=map_name,
-                scenario=scenario,
-                algo=algo,
-                seed=seed,
-                max_steps=max_steps,
-            )
-            sim_source = "measured here (world + policy)"
+            # The target is stated for a full-length episode: take the first seed from
+            # ``seed`` whose episode runs to truncation (at most ``seed_tries`` seeds).
+            for k in range(max(1, seed_tries)):
+                sim_seconds, record_seconds, steps, sim_cpu = record_episode(
+                    log,
+                    map_name=map_name,
+                    scenario=scenario,
+                    algo=algo,
+                    seed=seed + k,
+                    max_steps=max_steps,
+                )
+                if steps >= max_steps:
+                    break
+            sim_source = f"measured here, world + policy, seed {seed + k}"
         else:
             ref = select_episode(open_run(log), episode)
             sim_seconds = float(ref.wall_time_s or 0.0)
@@ -208,7 +214,7 @@ def bench_view(
     map_name: Annotated[str, typer.Option("--map", help="Map name or .net.xml file.")] = "grid3x3",
     scenario: Annotated[str, typer.Option(help="P<N>-E<M>.")] = "P8-E5",
     seed: Annotated[
-        int, typer.Option(help="Episode seed (1: random runs to the 800-step truncation).")
+        int, typer.Option(help="First seed to try; the first that runs to truncation is used.")
     ] = 1,
     max_steps: Annotated[int, typer.Option(help="Truncation step count.")] = 800,
     algo: Annotated[
