@@ -113,3 +113,20 @@ def test_workers_record_the_same_episodes(tmp_path):
         assert a.keys() == b.keys()
         for k in a:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_console_script_usage_errors_are_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "pepcrl_tools.cli.main", *args],
+                              capture_output=True, text=True, timeout=120)  # fmt: skip
+
+    for args, needle in [(("view", str(tmp_path / "nope")), "does not exist"),
+                         (("record", "--bogus"), "No such option"),
+                         (("record", "--map", "nope", "--out", str(tmp_path / "r")), "unknown map")]:  # fmt: skip
+        res = run(*args)
+        assert res.returncode == 2, res
+        lines = (res.stdout + res.stderr).strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0] and "Traceback" not in lines[0], lines

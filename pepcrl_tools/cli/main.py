@@ -13,7 +13,7 @@ import sys
 
 import typer
 
-from pepcrl_tools.cli.common import fail, user_error_types
+from pepcrl_tools.cli.common import err_console, fail, user_error_types
 
 app = typer.Typer(
     name="pepcrl-tools",
@@ -54,9 +54,28 @@ _register()
 
 
 def main() -> None:
+    """The console script: every failure a user can cause is one line and exit code 2."""
+    # typer >= 0.29 carries its own copy of click
+    try:
+        from typer._click import exceptions as click_errors
+    except ImportError:  # older typer on top of click
+        from click import exceptions as click_errors  # type: ignore[no-redef]
+
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        app(standalone_mode=True)
+        code = app(standalone_mode=False)
+    except click_errors.NoArgsIsHelpError as exc:
+        # a group called without a verb prints its help: that is not an error
+        print(exc.ctx.get_help() if exc.ctx else "")
+        raise SystemExit(0) from None
+    except click_errors.UsageError as exc:  # bad option, missing argument, PATH that does not exist
+        err_console.print(f"[bold red]error:[/] {exc.format_message()}", highlight=False, soft_wrap=True)
+        raise SystemExit(2) from None
+    except typer.Exit as exc:
+        raise SystemExit(exc.exit_code) from None
+    except typer.Abort:
+        sys.stderr.write("interrupted\n")
+        raise SystemExit(130) from None
     except user_error_types() as exc:
         try:
             fail(str(exc))
@@ -65,6 +84,7 @@ def main() -> None:
     except KeyboardInterrupt:
         sys.stderr.write("interrupted\n")
         raise SystemExit(130) from None
+    raise SystemExit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":
