@@ -206,7 +206,12 @@ MESSAGES: dict[str, Any] = {
 """Message classes by short name."""
 
 
+_SMALL = [bytes([b]) for b in range(0x80)]
+
+
 def _varint(value: int) -> bytes:
+    if value < 0x80:
+        return _SMALL[value]
     out = bytearray()
     while True:
         byte = value & 0x7F
