@@ -506,42 +506,44 @@ class EpisodeWriter:
         f: np.ndarray | None,
     ) -> None:
         step = int(frame.step)
-        pxy = np.asarray(frame.pursuer_xy, np.float32)
-        exy = np.asarray(frame.evader_xy, np.float32)
-        p = MESSAGES["Pursuers"](
-            lane=frame.pursuer_lane.tolist(),
-            pos=frame.pursuer_pos.tolist(),
-            x=pxy[:, 0].tolist(),
-            y=pxy[:, 1].tolist(),
-            speed=frame.pursuer_speed.tolist(),
-            angle=frame.pursuer_angle.tolist(),
-            action=frame.pursuer_action.tolist(),
-            reward=frame.pursuer_reward.tolist(),
-            target=frame.pursuer_target.tolist(),
-            distance=frame.pursuer_distance.tolist(),
-        )
-        e = MESSAGES["Evaders"](
-            lane=frame.evader_lane.tolist(),
-            pos=frame.evader_pos.tolist(),
-            x=exy[:, 0].tolist(),
-            y=exy[:, 1].tolist(),
-            speed=frame.evader_speed.tolist(),
-            angle=frame.evader_angle.tolist(),
-            captured=frame.evader_captured.tolist(),
-        )
-        msg = MESSAGES["Step"](
-            episode_id=self._id,
-            step=step,
-            sim_time=float(frame.sim_time),
-            pursuers=p,
-            evaders=e,
-            bv=frame.bv.tolist(),
-            captures=_capture_msgs(frame.captures),
-            teleports=int(frame.teleports),
-            agent_teleports=int(frame.agent_teleports),
-            terminated=bool(frame.terminated),
-            truncated=bool(frame.truncated),
-        )
+        # dicts for the submessages and one tolist per array: protobuf builds the nested
+        # messages in C (about half the time of building Pursuers/Evaders objects first)
+        pxy = np.asarray(frame.pursuer_xy, np.float32).reshape(-1, 2).T.tolist()
+        exy = np.asarray(frame.evader_xy, np.float32).reshape(-1, 2).T.tolist()
+        fields: dict[str, Any] = {
+            "episode_id": self._id,
+            "step": step,
+            "sim_time": float(frame.sim_time),
+            "pursuers": {
+                "lane": frame.pursuer_lane.tolist(),
+                "pos": frame.pursuer_pos.tolist(),
+                "x": pxy[0],
+                "y": pxy[1],
+                "speed": frame.pursuer_speed.tolist(),
+                "angle": frame.pursuer_angle.tolist(),
+                "action": frame.pursuer_action.tolist(),
+                "reward": frame.pursuer_reward.tolist(),
+                "target": frame.pursuer_target.tolist(),
+                "distance": frame.pursuer_distance.tolist(),
+            },
+            "evaders": {
+                "lane": frame.evader_lane.tolist(),
+                "pos": frame.evader_pos.tolist(),
+                "x": exy[0],
+                "y": exy[1],
+                "speed": frame.evader_speed.tolist(),
+                "angle": frame.evader_angle.tolist(),
+                "captured": frame.evader_captured.tolist(),
+            },
+            "bv": frame.bv.tolist(),
+            "teleports": int(frame.teleports),
+            "agent_teleports": int(frame.agent_teleports),
+            "terminated": bool(frame.terminated),
+            "truncated": bool(frame.truncated),
+        }
+        if frame.captures:
+            fields["captures"] = _capture_msgs(frame.captures)
+        msg = MESSAGES["Step"](**fields)
         clock = self._clock0 + step
         log = self._log
         log._write("/episode/step", msg, clock)
