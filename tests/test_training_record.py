@@ -95,3 +95,45 @@ def test_ablations(tmp_path, algo):
         data = run.load_episode(run.episodes[0])
         assert set(np.unique(data.attention)) <= {0.0, 1.0}
         assert -1 in agents
+
+
+def test_sigkill_in_epoch_3_then_resume(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    args = ["--map", "tiny", "--scenario", "P3-E1", "--algo", "pepcrl", "--epochs", "5",
+            "--seed", "4", "--max-steps", "80", "--updates-per-epoch", "5"]  # fmt: skip
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "pepcrl_tools.cli.main", "record", *args,
+                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.time() + 120
+    try:
+        # epochs 0-2 are done once epoch 2's resume state exists: we are in epoch 3
+        while not (out / "resume" / "epoch_00002.pt").exists():
+            assert proc.poll() is None, "training ended before epoch 3"
+            assert time.time() < deadline
+            time.sleep(0.05)
+        time.sleep(0.3)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert not (out / "checkpoints" / "epoch_00004").exists()
+    res = runner.invoke(app, ["record", *args, "--out", str(out), "--resume"])
+    assert res.exit_code == 0, res.output
+    resumed = open_run(out)
+    fresh = _train_args(tmp_path / "fresh", args)
+    key = lambda r: [(e.episode_id, e.epoch, e.kind, e.seed, e.steps) for e in r.episodes]  # noqa: E731
+    assert key(resumed) == key(fresh)  # no duplicated, missing or different episode
+    assert len({e.episode_id for e in resumed.episodes}) == len(resumed.episodes)
+    hashes = lambda r: {(c.epoch, c.agent): c.sha256 for c in r.checkpoints()}  # noqa: E731
+    assert hashes(resumed) == hashes(fresh)
+    assert not resumed.problems  # the cut file was set aside under superseded/
+
+
+def _train_args(out, args):
+    res = runner.invoke(app, ["record", *args, "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    return open_run(out)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import hashlib
 import platform
 import signal
 import sys
@@ -60,6 +61,7 @@ def base_manifest(
         "algo": algo,
         "map_name": map_name,
         "net_file": net_path.name,
+        "map_sha256": hashlib.sha256(net_path.read_bytes()).hexdigest(),
         "scenario": scenario.name,
         "n_pursuers": scenario.n_pursuers,
         "n_evaders": scenario.n_evaders,

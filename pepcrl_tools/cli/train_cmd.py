@@ -179,6 +179,7 @@ def record_training(
     state = None
     if resume:
         state, cfgs = _prepare_resume(out, manifest, cfgs)
+        epochs = cfgs["train"].epochs
         writer = RunWriter.reopen(out, net_xml=net_path, rotate_on_epoch=True)
     else:
         writer = RunWriter(out, manifest=manifest, net_xml=net_path, rotate_on_epoch=True)
@@ -203,7 +204,8 @@ def record_training(
             cognition_cfg=cfgs["cognition"], recorder=rec, checkpoint_dir=ckpt_dir,
             on_epoch=on_epoch, on_epoch_end=lambda s: _save_state(out, s), resume=state,
         )  # fmt: skip
-    console.print(f"trained {algo} for {epochs} epochs; run in {out}, checkpoints in {ckpt_dir}")
+    console.print(f"trained {algo} for {epochs} epochs; run in {out}, checkpoints in {ckpt_dir}",
+                  soft_wrap=True)
 
 
 def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -> tuple[Any, dict]:
@@ -226,8 +228,10 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
     cfgs = {k: classes[k].from_dict(old[f"{k}_config"]) for k in classes if f"{k}_config" in old}
     run = open_run(out)
     logged: dict[int, dict[int, str]] = {}
+    files_of: dict[int, set[Path]] = {}
     for c in run.checkpoints():
         logged.setdefault(c.epoch, {})[c.agent] = c.sha256
+        files_of.setdefault(c.epoch, set()).add(Path(c.file))
     states = {int(p.stem.split("_")[1]): p for p in (out / RESUME).glob("epoch_*.pt")}
     usable = sorted(e for e in states if e in logged)
     if not usable:
@@ -243,7 +247,7 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
         raise UserError(f"{out}: resume state of epoch {epoch} does not match its logged checkpoints")
     # episodes and records of later epochs are set aside, never deleted
     moved = []
-    for ref_file in sorted({Path(f) for f in _files_after(run, epoch)}):
+    for ref_file in _files_after(out, max(files_of[epoch])):
         dest = out / SUPERSEDED
         dest.mkdir(exist_ok=True)
         shutil.move(str(ref_file), dest / ref_file.name)
@@ -254,18 +258,17 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
     return state, cfgs
 
 
-def _files_after(run: Any, epoch: int) -> list[Path]:
-    """Log files holding anything of an epoch after ``epoch``."""
-    from recorders import scan_file
+def _files_after(run_dir: Path, last_kept: Path) -> list[Path]:
+    """Log parts numbered after ``last_kept``, the file holding the resumed epoch's
+    checkpoints. Files rotate at every epoch boundary, so later parts hold only epochs
+    after it (and whatever a crash cut short)."""
 
-    out = []
-    for path in sorted(Path(run.path).glob("*.mcap")):
-        info = scan_file(path)
-        epochs = {e.epoch for e in info.episodes} | set(getattr(info, "epochs", set()))
-        partial = getattr(info, "partial_epochs", set())
-        if any(e > epoch for e in epochs | set(partial)):
-            out.append(path)
-    return out
+    def number(p: Path) -> int:
+        tail = p.stem.rsplit("-", 1)[-1]
+        return int(tail) if tail.isdigit() else -1
+
+    keep = number(last_kept)
+    return sorted((p for p in run_dir.glob("part-*.mcap") if number(p) > keep), key=number)
 
 
 def checkpoint_policy_factory(checkpoint: Path, scenario: Scenario) -> tuple[Any, str]:
