@@ -21,6 +21,8 @@ Two rules, both pure numpy so they are tested without SUMO:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pepcrl_tools.sim.config import CaptureRule
@@ -99,7 +101,33 @@ def body_distance_swept(
 def point_distance(p_now: np.ndarray, e_now: np.ndarray) -> np.ndarray:
     """(N, M) front-bumper distance at the sample."""
     diff = np.asarray(p_now, np.float64)[:, None, :] - np.asarray(e_now, np.float64)[None, :, :]
-    return np.linalg.norm(diff, axis=-1)
+    return np.sqrt((diff * diff).sum(axis=-1))
+
+
+def _may_come_within(
+    slack: float,
+    p_now: list[list[float]],
+    p_prev: list[list[float]],
+    e_now: list[list[float]],
+    e_prev: list[list[float]],
+) -> bool:
+    """Cheap reject for the swept rule: bodies cannot come within d_min during the interval
+    if the front points are farther apart now than ``slack`` (d_min + both lengths) plus
+    the distance each travelled. Plain Python on squared distances (with a micrometre of
+    margin against rounding): for a handful of vehicles numpy's per-call cost dominates."""
+    e_reach = []
+    for (ex, ey), (qx, qy) in zip(e_now, e_prev, strict=True):
+        mx, my = ex - qx, ey - qy
+        e_reach.append((ex, ey, math.sqrt(mx * mx + my * my)))
+    slack += 1e-6
+    for (px, py), (qx, qy) in zip(p_now, p_prev, strict=True):
+        mx, my = px - qx, py - qy
+        p_reach = slack + math.sqrt(mx * mx + my * my)
+        for ex, ey, e_move in e_reach:
+            dx, dy, reach = px - ex, py - ey, p_reach + e_move
+            if dx * dx + dy * dy < reach * reach:
+                return True
+    return False
 
 
 def capture_matrix(
@@ -119,18 +147,12 @@ def capture_matrix(
     """bool (N, M): pursuer n is within d_min of evader m under ``rule``."""
     if rule == "point":
         return point_distance(p_now, e_now) < d_min
-    # Cheap reject: the bodies cannot come closer than the front points' closest
-    # distance minus both lengths and the distance each point travelled.
-    near = point_distance(p_now, e_now)
-    reach = (
-        d_min
-        + 2.0 * length
-        + np.linalg.norm(np.asarray(p_now) - np.asarray(p_prev), axis=-1)[:, None]
-        + np.linalg.norm(np.asarray(e_now) - np.asarray(e_prev), axis=-1)[None, :]
-    )
-    out = np.zeros(near.shape, dtype=bool)
-    if not (near < reach).any():
-        return out
+    p_list, e_list = np.asarray(p_now).tolist(), np.asarray(e_now).tolist()
+    if not _may_come_within(
+        d_min + 2.0 * length,
+        p_list, np.asarray(p_prev).tolist(), e_list, np.asarray(e_prev).tolist(),
+    ):  # fmt: skip
+        return np.zeros((len(p_list), len(e_list)), dtype=bool)
     d = body_distance_swept(
         p_prev, p_ang_prev, p_now, p_ang_now, e_prev, e_ang_prev, e_now, e_ang_now, length=length
     )

@@ -34,15 +34,21 @@ Rules, documented where the paper is silent:
   ``SimConfig.capture_rule``; every pursuer within d_min is credited. A
   captured evader leaves the simulation and keeps its last state in frames.
 * **BV_t** counts background vehicles only; one on a junction-internal lane
-  counts toward the lane it leads into.
+  counts toward the lane it leads into. Lane counts (and, at detail ``full``,
+  background positions) are read with one plain getter call per lane (vehicle)
+  each step rather than through subscriptions: through libsumo's bindings a
+  subscription costs more both inside ``simulationStep()`` and when its results
+  are converted to Python dicts.
 * **Teleports** (SUMO's jam resolution) are counted per step; those of
   pursuers or evaders are counted separately.
 """
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import logging
-import operator
+import math
 import time
 from typing import Any
 
@@ -53,14 +59,12 @@ from libsumo import constants as tc
 from pepcrl_tools.sim.capture import capture_matrix
 from pepcrl_tools.sim.config import ConfigError, Scenario, SimConfig
 from pepcrl_tools.sim.network import STRAIGHT, NetworkError, RoadNetwork
-from pepcrl_tools.sim.reward import pursuit_rewards
 from pepcrl_tools.sim.types import NO_TARGET, Capture, EpisodeSummary, StepFrame
 
 log = logging.getLogger(__name__)
 
 AGENT_TYPE = "pursuit_agent"
 _AGENT_VARS = (
-    tc.VAR_ROAD_ID,
     tc.VAR_LANE_ID,
     tc.VAR_LANEPOSITION,
     tc.VAR_POSITION,
@@ -68,13 +72,36 @@ _AGENT_VARS = (
     tc.VAR_ANGLE,
 )
 _LOOKAHEAD = 2
-_BG_VARS = (tc.VAR_POSITION,)
 _REROUTE_EVERY = 5
 _INT16_MAX = 32767
-_COUNT = operator.itemgetter(tc.LAST_STEP_VEHICLE_NUMBER)
-_POSITION = operator.itemgetter(tc.VAR_POSITION)
 
 _active_world: PursuitWorld | None = None
+
+
+def _target_distances(
+    p_xy: list[list[float]], e_xy: list[list[float]], targets: list[int]
+) -> list[float]:
+    """Euclidean distance from each pursuer to the evader it targets."""
+    out = []
+    for (px, py), t in zip(p_xy, targets, strict=True):
+        ex, ey = e_xy[t]
+        dx, dy = px - ex, py - ey
+        out.append(math.sqrt(dx * dx + dy * dy))
+    return out
+
+
+def _pursuit_rewards(
+    step: int, targets: list[int], captured_now: list[bool], d_prev: list[float],
+    d_now: list[float], c: SimConfig,
+) -> list[float]:
+    """Eq. 14 exactly as :func:`pepcrl_tools.sim.reward.pursuit_rewards` computes it (same
+    float64 operations), in plain Python for the per-step path."""
+    dense = -c.time_penalty * float(step)
+    return [
+        c.capture_reward if t >= 0 and captured_now[t]
+        else dense + c.distance_gain * (dp - dn if t >= 0 else 0.0)
+        for t, dp, dn in zip(targets, d_prev, d_now, strict=True)
+    ]  # fmt: skip
 
 
 def sumo_binary() -> str:
@@ -114,7 +141,8 @@ class PursuitWorld:
         weights = np.array(
             [net.edges[e].length * len(net.edges[e].lanes) for e in self._main_edges], np.float64
         )
-        self._edge_weights = weights / weights.sum()
+        self._edge_cdf: list[float] = np.cumsum(weights / weights.sum()).tolist()
+        self._main_edge_list: list[int] = self._main_edges.tolist()
         self._started = False
         self._rng = np.random.default_rng(0)
         self._frame: StepFrame | None = None
@@ -223,12 +251,10 @@ class PursuitWorld:
         for vid in self._bg_ids:
             self._insert_background(vid, depart_pos="random_free")
         self._bg_set = set(self._bg_ids)
+        self._bg_sorted = sorted(self._bg_ids)  # background_xy rows come in ID order
+        self._congested_list: list[int] = self.congested_edges.tolist()
         self._agent_index: dict[str, int] = {}
-        if c.detail == "full":
-            for vid in self._bg_ids:
-                libsumo.vehicle.subscribe(vid, _BG_VARS)
-        self._subscribe_lanes()
-        self._veh_keys: tuple[str, ...] = ()
+        self._prepare_lane_counts()
         self._step = 0
         self._teleports = 0
         self._agent_teleports = 0
@@ -292,42 +318,39 @@ class PursuitWorld:
         self._frame = frame
         return frame
 
-    def _subscribe_lanes(self) -> None:
-        """Count vehicles per lane in SUMO (normal and internal lanes) by one subscription
-        each; internal lanes are folded into the lane they lead into."""
-        self._lane_keys: tuple[str, ...] = ()
-        for x in libsumo.lane.getIDList():
-            libsumo.lane.subscribe(x, (tc.LAST_STEP_VEHICLE_NUMBER,))
+    def _prepare_lane_counts(self) -> None:
+        """The SUMO lanes whose vehicles are counted and the normal lane each counts toward:
+        every normal lane itself, every junction-internal lane the lane it leads into."""
+        present = set(libsumo.lane.getIDList())
+        pairs = [(x, i) for x, i in self._lane_of.items() if x in present]
+        self._count_ids: list[str] = [x for x, _ in pairs]
+        self._count_target = np.array([i for _, i in pairs], np.intp)
 
     def _count_lanes(self) -> None:
-        """Vehicles of every kind per normal lane (``_bv_raw``), from the lane subscriptions."""
-        res = libsumo.lane.getAllSubscriptionResults()
-        keys = tuple(res)
-        if keys != self._lane_keys:
-            target = np.array([self._lane_of.get(x, -1) for x in keys], np.int64)
-            self._lane_keys = keys
-            self._lane_keep = target >= 0
-            self._lane_keep_target = target[self._lane_keep]
-        counts = np.fromiter(map(_COUNT, res.values()), np.float64, len(keys))
+        """Vehicles of every kind per normal lane (``_bv_raw``), one getter call per lane."""
+        ids = self._count_ids
+        counts = np.fromiter(map(libsumo.lane.getLastStepVehicleNumber, ids), np.float64, len(ids))
         self._bv_raw = np.bincount(
-            self._lane_keep_target, weights=counts[self._lane_keep], minlength=self.network.n_lanes
+            self._count_target, weights=counts, minlength=self.network.n_lanes
         ).astype(np.int64)
 
     def _random_edge(self) -> int:
-        return int(self._rng.choice(self._main_edges, p=self._edge_weights))
+        """An edge of the main component, chosen with probability proportional to lane length."""
+        i = bisect.bisect_right(self._edge_cdf, self._rng.random())
+        return self._main_edge_list[min(i, len(self._main_edge_list) - 1)]
 
-    def _destination(self, load: np.ndarray | None) -> int:
-        """A background vehicle's next destination edge (congestion attraction first)."""
-        if load is not None and len(self.congested_edges):
-            for e in self.congested_edges:
-                n = int(load[e])
-                prob = 0.0
-                for bound, p in self.config.congestion_attraction:
-                    if n <= bound:
-                        prob = p
-                        break
-                if prob > 0.0 and self._rng.random() < prob:
-                    return int(e)
+    def _destination(self, load: list[float] | None) -> int:
+        """A background vehicle's next destination edge (congestion attraction first).
+
+        ``load`` holds the current load of each designated congested edge, in order;
+        each attracts the vehicle with the probability ``congestion_attraction`` gives
+        for that load (one uniform draw per congested edge, all drawn at once)."""
+        if load is not None and self._congested_list:
+            draws = self._rng.random(len(self._congested_list)).tolist()
+            for e, n, u in zip(self._congested_list, load, draws, strict=True):
+                prob = next((p for bound, p in self.config.congestion_attraction if n <= bound), 0.0)
+                if u < prob:
+                    return e
         return self._random_edge()
 
     def _insert_background(self, vid: str, *, depart_pos: str) -> None:
@@ -351,30 +374,37 @@ class PursuitWorld:
         Route indices are polled every ``_REROUTE_EVERY`` steps, and a vehicle is given a
         new destination once it is on its last two edges, so it rarely arrives between
         polls; one that does is re-inserted at once."""
+        arrived = libsumo.simulation.getArrivedIDList()
         if self._step % _REROUTE_EVERY == 0:
-            load: np.ndarray | None = None
-            get_index = libsumo.vehicle.getRouteIndex
-            for vid in self._bg_ids:
-                try:
-                    idx = get_index(vid)
-                except libsumo.TraCIException:
-                    continue
-                if idx < 0 or idx < self._bg_route_len[vid] - 2:
-                    continue
-                if load is None:
-                    load = self._edge_load()
+            # vehicles that arrived in this step are gone from SUMO until re-inserted below
+            gone = set(arrived)
+            ids = [v for v in self._bg_ids if v not in gone] if gone else self._bg_ids
+            try:
+                indices = list(map(libsumo.vehicle.getRouteIndex, ids))
+            except libsumo.TraCIException:
+                indices = [self._route_index(v) for v in ids]
+            route_len = self._bg_route_len
+            due = [v for v, idx in zip(ids, indices, strict=True) if idx >= 0 and idx >= route_len[v] - 2]
+            load = self._edge_load()[self.congested_edges].tolist() if due else None
+            for vid in due:
                 try:
                     libsumo.vehicle.changeTarget(vid, self.network.edges[self._destination(load)].id)
-                    self._bg_route_len[vid] = len(libsumo.vehicle.getRoute(vid))
+                    route_len[vid] = len(libsumo.vehicle.getRoute(vid))
                 except libsumo.TraCIException:
                     continue
-        for vid in libsumo.simulation.getArrivedIDList():
+        for vid in arrived:
             if vid in self._bg_set:
                 self._insert_background(vid, depart_pos="random_free")
-                if self.config.detail == "full":
-                    libsumo.vehicle.subscribe(vid, _BG_VARS)
             elif vid in self._agent_index:
                 self._reinsert_agent(vid)
+
+    @staticmethod
+    def _route_index(vid: str) -> int:
+        """The vehicle's index on its route; -1 while it is not driving (or unknown)."""
+        try:
+            return libsumo.vehicle.getRouteIndex(vid)
+        except libsumo.TraCIException:
+            return -1
 
     def _reinsert_agent(self, vid: str) -> None:
         """An agent that left the network (a teleport past its route's end) comes back at
@@ -443,16 +473,19 @@ class PursuitWorld:
                 "(libsumo runs one simulation per process; use worker processes)"
             )
         sc, net, c = self.scenario, self.network, self.config
-        actions = np.asarray(actions, dtype=np.int64).reshape(sc.n_pursuers)
-        targets = np.asarray(targets, dtype=np.int64).reshape(sc.n_pursuers)
-        if ((actions < 0) | (actions > 2)).any():
-            raise ValueError(f"actions must lie in {{0, 1, 2}}, got {actions.tolist()}")
-        targets = np.where((targets >= 0) & (targets < sc.n_evaders), targets, NO_TARGET)
-        targets = np.where(targets >= 0, np.where(self._captured[np.clip(targets, 0, None)],
-                                                  NO_TARGET, targets), NO_TARGET)
+        act_list = np.asarray(actions, dtype=np.int64).reshape(sc.n_pursuers).tolist()
+        if any(a < 0 or a > 2 for a in act_list):
+            raise ValueError(f"actions must lie in {{0, 1, 2}}, got {act_list}")
+        captured = self._captured.tolist()
+        tgt_list = [
+            t if 0 <= t < sc.n_evaders and not captured[t] else NO_TARGET
+            for t in np.asarray(targets, dtype=np.int64).reshape(sc.n_pursuers).tolist()
+        ]
+        actions = np.array(act_list, np.int8)
+        targets = np.array(tgt_list, np.int64)
         # pursuers: route [current, chosen next, look-ahead]
         turn = self._turn
-        for n, (vid, a) in enumerate(zip(self._p_ids, actions.tolist(), strict=True)):
+        for n, (vid, a) in enumerate(zip(self._p_ids, act_list, strict=True)):
             cur = self._cur_edge[n]
             nxt = turn[cur][a]
             if nxt < 0:
@@ -486,10 +519,9 @@ class PursuitWorld:
         agent_tp = sum(1 for v in teleporting if v in self._agent_index)
         self._agent_teleports += agent_tp
 
-        frame = self._observe(res, actions=actions.astype(np.int8), targets=targets.astype(np.int8),
+        frame = self._observe(res, actions=actions, targets=targets.astype(np.int8),
                               rewards=np.zeros(sc.n_pursuers, np.float32), captures=())
-        # captures
-        alive = ~self._captured
+        # captures (the arrays are tiny: the common no-capture case stays out of numpy)
         hit = capture_matrix(
             c.capture_rule, d_min=c.capture_distance, length=c.vehicle_length,
             p_prev=prev.pursuer_xy, p_ang_prev=prev.pursuer_angle,
@@ -497,22 +529,23 @@ class PursuitWorld:
             e_prev=prev.evader_xy, e_ang_prev=prev.evader_angle,
             e_now=frame.evader_xy, e_ang_now=frame.evader_angle,
         )  # fmt: skip
-        hit &= alive[None, :]
-        captured_now = hit.any(axis=0)
-        captures = tuple(
-            Capture(step=self._step, evader=int(m), capturers=tuple(int(x) for x in np.flatnonzero(hit[:, m])))
-            for m in np.flatnonzero(captured_now)
+        captured_now = [False] * sc.n_evaders
+        capture_list: list[Capture] = []
+        if hit.any():
+            for m in range(sc.n_evaders):
+                capturers = np.flatnonzero(hit[:, m]).tolist()
+                if capturers and not captured[m]:
+                    captured_now[m] = True
+                    capture_list.append(Capture(step=self._step, evader=m, capturers=tuple(capturers)))
+        captures = tuple(capture_list)
+        # rewards (eq. 14); distances between the frames' float32 positions, in float64
+        safe_t = [max(t, 0) for t in tgt_list]
+        d_prev = _target_distances(prev.pursuer_xy.tolist(), prev.evader_xy.tolist(), safe_t)
+        d_now = _target_distances(frame.pursuer_xy.tolist(), frame.evader_xy.tolist(), safe_t)
+        rewards = np.array(
+            _pursuit_rewards(self._step, tgt_list, captured_now, d_prev, d_now, c), np.float32
         )
-        # rewards (eq. 14)
-        safe_t = np.clip(targets, 0, None)
-        d_prev = np.linalg.norm(prev.pursuer_xy - prev.evader_xy[safe_t], axis=1)
-        d_now = np.linalg.norm(frame.pursuer_xy - frame.evader_xy[safe_t], axis=1)
-        rewards = pursuit_rewards(
-            step=self._step, targets=targets, captured_now=captured_now, d_prev=d_prev,
-            d_now=d_now, capture_reward=c.capture_reward, time_penalty=c.time_penalty,
-            distance_gain=c.distance_gain,
-        )  # fmt: skip
-        for m in np.flatnonzero(captured_now):
+        for m in (m for m, now in enumerate(captured_now) if now):
             self._captured[m] = True
             try:
                 # a removed vehicle's subscription must go first, or SUMO's next step fails
@@ -523,7 +556,9 @@ class PursuitWorld:
         self._captures.extend(captures)
         self._reward_sum += rewards
         frame.pursuer_reward = rewards
-        frame.pursuer_distance = np.where(targets >= 0, d_now, np.nan).astype(np.float32)
+        frame.pursuer_distance = np.array(
+            [d if t >= 0 else math.nan for d, t in zip(d_now, tgt_list, strict=True)], np.float32
+        )
         frame.evader_captured = self._captured.copy()
         frame.captures = captures
         frame.teleports = len(teleporting)
@@ -581,17 +616,15 @@ class PursuitWorld:
         lane = np.array(lanes, np.int32)
         arr = np.array(rows, np.float32)
         # BV_t: every vehicle on each lane, less the pursuers and evaders on it
-        agent_lanes = [li for li, ok in zip(lanes, in_sim, strict=True) if ok and li >= 0]
-        bv_all = self._bv_raw - np.bincount(agent_lanes, minlength=self.network.n_lanes)
-        bv = np.clip(bv_all, 0, _INT16_MAX).astype(np.int16)
+        bv_all = self._bv_raw.copy()
+        for li, ok in zip(lanes, in_sim, strict=True):
+            if ok and li >= 0:
+                bv_all[li] -= 1
+        bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
         bg_xy = None
         if self.config.detail == "full":
-            keys = tuple(res)
-            if keys != self._veh_keys:
-                self._veh_keys = keys
-                self._veh_bg = np.array([k in self._bg_set for k in keys], dtype=bool)
-            pts = np.array(list(map(_POSITION, res.values())), np.float32).reshape(-1, 2)
-            pts = pts[self._veh_bg]
+            xy_flat = itertools.chain.from_iterable(map(libsumo.vehicle.getPosition, self._bg_sorted))
+            pts = np.fromiter(xy_flat, np.float32, 2 * len(self._bg_sorted)).reshape(-1, 2)
             bg_xy = pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion
         xy = arr[:, 1:3]
         return StepFrame(
