@@ -104,6 +104,11 @@ def point_distance(p_now: np.ndarray, e_now: np.ndarray) -> np.ndarray:
     return np.sqrt((diff * diff).sum(axis=-1))
 
 
+def _rows(points: np.ndarray | list[list[float]]) -> list[list[float]]:
+    """(V, 2) points as nested Python lists (lists are taken as they are)."""
+    return points if isinstance(points, list) else np.asarray(points).tolist()
+
+
 def _may_come_within(
     slack: float,
     p_now: list[list[float]],
@@ -144,14 +149,13 @@ def capture_matrix(
     e_now: np.ndarray,
     e_ang_now: np.ndarray,
 ) -> np.ndarray:
-    """bool (N, M): pursuer n is within d_min of evader m under ``rule``."""
+    """bool (N, M): pursuer n is within d_min of evader m under ``rule``.
+
+    Positions are (V, 2) arrays or nested lists of floats; headings are (V,) degrees."""
     if rule == "point":
         return point_distance(p_now, e_now) < d_min
-    p_list, e_list = np.asarray(p_now).tolist(), np.asarray(e_now).tolist()
-    if not _may_come_within(
-        d_min + 2.0 * length,
-        p_list, np.asarray(p_prev).tolist(), e_list, np.asarray(e_prev).tolist(),
-    ):  # fmt: skip
+    p_list, e_list = _rows(p_now), _rows(e_now)
+    if not _may_come_within(d_min + 2.0 * length, p_list, _rows(p_prev), e_list, _rows(e_prev)):
         return np.zeros((len(p_list), len(e_list)), dtype=bool)
     d = body_distance_swept(
         p_prev, p_ang_prev, p_now, p_ang_now, e_prev, e_ang_prev, e_now, e_ang_now, length=length

@@ -316,6 +316,7 @@ class PursuitWorld:
             captures=(),
         )
         self._frame = frame
+        self._xy_lists = (frame.pursuer_xy.tolist(), frame.evader_xy.tolist())
         return frame
 
     def _prepare_lane_counts(self) -> None:
@@ -482,7 +483,6 @@ class PursuitWorld:
             for t in np.asarray(targets, dtype=np.int64).reshape(sc.n_pursuers).tolist()
         ]
         actions = np.array(act_list, np.int8)
-        targets = np.array(tgt_list, np.int64)
         # pursuers: route [current, chosen next, look-ahead]
         turn = self._turn
         for n, (vid, a) in enumerate(zip(self._p_ids, act_list, strict=True)):
@@ -519,15 +519,17 @@ class PursuitWorld:
         agent_tp = sum(1 for v in teleporting if v in self._agent_index)
         self._agent_teleports += agent_tp
 
-        frame = self._observe(res, actions=actions, targets=targets.astype(np.int8),
+        frame = self._observe(res, actions=actions, targets=np.array(tgt_list, np.int8),
                               rewards=np.zeros(sc.n_pursuers, np.float32), captures=())
-        # captures (the arrays are tiny: the common no-capture case stays out of numpy)
+        # captures and rewards on the frames' float32 positions as Python floats: the
+        # arrays are tiny, and the common no-capture case stays out of numpy
+        p_prev, e_prev = self._xy_lists
+        p_now, e_now = frame.pursuer_xy.tolist(), frame.evader_xy.tolist()
+        self._xy_lists = (p_now, e_now)
         hit = capture_matrix(
             c.capture_rule, d_min=c.capture_distance, length=c.vehicle_length,
-            p_prev=prev.pursuer_xy, p_ang_prev=prev.pursuer_angle,
-            p_now=frame.pursuer_xy, p_ang_now=frame.pursuer_angle,
-            e_prev=prev.evader_xy, e_ang_prev=prev.evader_angle,
-            e_now=frame.evader_xy, e_ang_now=frame.evader_angle,
+            p_prev=p_prev, p_ang_prev=prev.pursuer_angle, p_now=p_now, p_ang_now=frame.pursuer_angle,
+            e_prev=e_prev, e_ang_prev=prev.evader_angle, e_now=e_now, e_ang_now=frame.evader_angle,
         )  # fmt: skip
         captured_now = [False] * sc.n_evaders
         capture_list: list[Capture] = []
@@ -538,10 +540,10 @@ class PursuitWorld:
                     captured_now[m] = True
                     capture_list.append(Capture(step=self._step, evader=m, capturers=tuple(capturers)))
         captures = tuple(capture_list)
-        # rewards (eq. 14); distances between the frames' float32 positions, in float64
+        # rewards (eq. 14)
         safe_t = [max(t, 0) for t in tgt_list]
-        d_prev = _target_distances(prev.pursuer_xy.tolist(), prev.evader_xy.tolist(), safe_t)
-        d_now = _target_distances(frame.pursuer_xy.tolist(), frame.evader_xy.tolist(), safe_t)
+        d_prev = _target_distances(p_prev, e_prev, safe_t)
+        d_now = _target_distances(p_now, e_now, safe_t)
         rewards = np.array(
             _pursuit_rewards(self._step, tgt_list, captured_now, d_prev, d_now, c), np.float32
         )
@@ -559,11 +561,12 @@ class PursuitWorld:
         frame.pursuer_distance = np.array(
             [d if t >= 0 else math.nan for d, t in zip(d_now, tgt_list, strict=True)], np.float32
         )
-        frame.evader_captured = self._captured.copy()
+        if captures:
+            frame.evader_captured = self._captured.copy()
         frame.captures = captures
         frame.teleports = len(teleporting)
         frame.agent_teleports = agent_tp
-        frame.terminated = bool(self._captured.all())
+        frame.terminated = all(was or now for was, now in zip(captured, captured_now, strict=True))
         frame.truncated = (not frame.terminated) and self._step >= c.max_steps
         self._frame = frame
         return frame
@@ -582,7 +585,8 @@ class PursuitWorld:
         prev = self._frame
         lanes: list[int] = []
         rows: list[tuple[float, float, float, float, float]] = []  # pos, x, y, speed, angle
-        in_sim: list[bool] = []
+        # BV_t: every vehicle on each lane, less the pursuers and evaders on it
+        bv_all = self._bv_raw.copy()
         lane_of, lane_edge, cur_edge = self._lane_of, self._lane_edge_list, self._cur_edge
         for i, vid in enumerate(self._agent_ids):
             r = res.get(vid)
@@ -595,7 +599,6 @@ class PursuitWorld:
                 else:
                     lanes.append(int(self._last_lane[i]))
                     rows.append((*self._last_row[i][:3], 0.0, self._last_row[i][4]))
-                in_sim.append(False)
                 continue
             li = lane_of.get(lane_id, -1)
             internal = lane_id[0] == ":"
@@ -604,8 +607,8 @@ class PursuitWorld:
             rows.append(
                 (0.0 if internal else r[tc.VAR_LANEPOSITION], x, y, r[tc.VAR_SPEED], r[tc.VAR_ANGLE])
             )
-            in_sim.append(True)
             if li >= 0:
+                bv_all[li] -= 1
                 edge = lane_edge[li]
                 if edge != cur_edge[i]:
                     self._prev_edge[i] = cur_edge[i]
@@ -615,11 +618,6 @@ class PursuitWorld:
         self._last_row = rows
         lane = np.array(lanes, np.int32)
         arr = np.array(rows, np.float32)
-        # BV_t: every vehicle on each lane, less the pursuers and evaders on it
-        bv_all = self._bv_raw.copy()
-        for li, ok in zip(lanes, in_sim, strict=True):
-            if ok and li >= 0:
-                bv_all[li] -= 1
         bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
         bg_xy = None
         if self.config.detail == "full":
