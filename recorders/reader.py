@@ -541,12 +541,18 @@ def scan_file(
         why = "the file ends before its summary" if not w.complete else "no summary"
         info.problems.append(
             f"{path}: partial episode {m.episode_id} ({m.kind}, {m.algo}) dropped: "
-            f"{why}, {open_ep['frames']} frames recorded"
+            f"{why}, {open_ep['frames']} of its frames on disk"
         )
     if not w.complete:
+        cut = w.cut_at if w.cut_at is not None else info.size
+        where = (
+            f"ends after {info.size} bytes"
+            if cut >= info.size
+            else f"truncated at byte {cut} of {info.size}"
+        )
         info.problems.append(
-            f"{path}: truncated at byte {w.cut_at if w.cut_at is not None else info.size} "
-            f"of {info.size} (no footer); {len(info.episodes)} complete episodes recovered"
+            f"{path}: {where} without a footer (the writer did not close it); "
+            f"{len(info.episodes)} complete episodes recovered"
         )
     return info
 

@@ -108,7 +108,7 @@ def inspect(
     for col in ("file", "bytes", "closed", "episodes", "frames", "net.xml"):
         files.add_column(col, justify="right" if col in ("bytes", "episodes", "frames") else "left")
     for f in info["files"]:
-        closed = "yes" if f["complete"] else f"[red]truncated at {f['truncated_at']:,}[/]"
+        closed = "yes" if f["complete"] else f"[red]no footer, cut at {f['truncated_at']:,}[/]"
         files.add_row(
             f["file"], f"{f['bytes']:,}", closed, str(f["episodes"]), str(f["step_frames"]),
             "yes" if f["has_network"] else "no",
