@@ -27,8 +27,10 @@ def bench_env(
     from pepcrl_tools.bench.env import bench_map
 
     names = maps_ or ["grid3x3", "grid4x5", "city"]
-    table = Table(title="bench env: world vs bare libsumo")
-    for col in ("map", "detail", "background", "world steps/s", "bare steps/s", "ratio", "vehicles (world/bare)"):
+    table = Table(title="bench env: world vs bare libsumo (same map, vehicles and steps)")
+    cols = ("map", "detail", "background", "world steps/s", "bare steps/s", "ratio",
+            "separate bare run", "vehicles")  # fmt: skip
+    for col in cols:
         table.add_column(col, justify="right")
     for name, level in [(n, d) for n in names for d in (detail or ["full", "agents"])]:
         try:
@@ -40,7 +42,7 @@ def bench_env(
             continue
         table.add_row(
             r.map_name, r.detail, str(r.n_background), f"{r.world_sps:.0f}", f"{r.bare_sps:.0f}",
-            f"{r.ratio:.2f}", f"{r.world_vehicles:.0f}/{r.bare_vehicles:.0f}",
+            f"{r.ratio:.2f}", f"{r.separate_bare_sps:.0f}", f"{r.vehicles:.0f}",
         )  # fmt: skip
     console.print(table)
 
