@@ -130,3 +130,25 @@ def test_console_script_usage_errors_are_one_line(tmp_path):
         assert res.returncode == 2, res
         lines = (res.stdout + res.stderr).strip().splitlines()
         assert len(lines) == 1 and needle in lines[0] and "Traceback" not in lines[0], lines
+
+
+def test_user_network_multilane_one_way_dead_ends(tmp_path):
+    """A random network like an OSM import: multi-lane edges, one-way streets, dead-end
+    spurs, internal junction lanes; the corners snap onto the main component."""
+    import subprocess
+
+    import maps
+    from pepcrl_tools.sim import RoadNetwork
+
+    net = tmp_path / "osm_like.net.xml"
+    subprocess.run([str(maps.sumo_binary("netgenerate")), "--rand", "--rand.iterations", "80",
+                    "--seed", "5", "--default.lanenumber", "2", "--rand.random-lanenumber", "true",
+                    "--no-turnarounds", "true", "--bidi-probability", "0.7", "-o", str(net)],
+                   check=True, capture_output=True, timeout=120)  # fmt: skip
+    rn = RoadNetwork.from_file(net)
+    assert rn.n_lanes > rn.n_edges  # multi-lane edges
+    assert not rn.main_component.all()  # dead ends and one-way stubs outside the main component
+    assert any(k.startswith(":") for k in rn.internal_to_lane)
+    res = _record("--net", str(net), "--scenario", "P4-E2", "--algo", "greedy", "--episodes", "1",
+                  "--background", "60", "--max-steps", "300", "--out", str(tmp_path / "r"))  # fmt: skip
+    assert res.exit_code == 0, res.output

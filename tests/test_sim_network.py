@@ -109,3 +109,15 @@ def test_bad_network_files(tmp_path, text, match):
 def test_missing_file(tmp_path):
     with pytest.raises(NetworkError, match="not found"):
         RoadNetwork.from_file(tmp_path / "nope.net.xml")
+
+
+def test_corner_on_a_dead_end_spur_moves_to_the_main_component(tmp_path):
+    # a two-way loop A-B-C-A plus a one-way spur D->A from the far lower-left corner D
+    junctions = {"A": (100, 100), "B": (300, 100), "C": (300, 300), "D": (0, 0)}
+    edges = ["AB", "BA", "BC", "CB", "CA", "AC", "DA"]
+    conns = [("AB", "BC", "l"), ("BC", "CA", "l"), ("CA", "AB", "l"), ("AC", "CB", "r"),
+             ("CB", "BA", "r"), ("BA", "AC", "r"), ("DA", "AB", "s")]  # fmt: skip
+    net = RoadNetwork.from_file(write(tmp_path, "spur.net.xml", star_net(conns, edges, junctions)))
+    assert net.start_corners()[0] == "D"  # the geometric corner is the spur's end
+    assert not net.main_component[net.edge_index["DA"]]
+    assert net.check_corners_connected() == ("A", "C")  # moved to the nearest loop junction

@@ -214,15 +214,47 @@ class RoadNetwork:
         ]
 
     def check_corners_connected(self) -> tuple[str, str]:
-        """The start corners, after checking both lie on the main component."""
-        p, e = self.start_corners()
-        for name, j in (("pursuer", p), ("evader", e)):
-            if not self.edges_leaving(j):
+        """The junctions where pursuers and evaders start.
+
+        Each geometric corner of :meth:`start_corners` is used as it is when it lies on
+        the main component. A corner on a dead-end spur or one-way stub that is still
+        joined to the main component (as OSM imports often have) is moved to the
+        main-component junction nearest to it. A corner cut off from the main component
+        altogether means there is no route between the start corners: NetworkError."""
+        on_main = {self.edges[i].from_node for i in np.flatnonzero(self.main_component)}
+        joined = self._weakly_joined(on_main)
+        main_j = [i for i, j in enumerate(self.junctions) if j in on_main]
+        out = []
+        for name, j in zip(("pursuer", "evader"), self.start_corners(), strict=True):
+            if j in on_main:
+                out.append(j)
+                continue
+            if j not in joined or not main_j:
                 raise NetworkError(
-                    f"{self.path.name}: no route between the start corners "
-                    f"({name} corner {j!r} is not on the network's main connected component)"
+                    f"{self.path.name}: no route between the start corners ({name} corner "
+                    f"{j!r} is cut off from the network's main connected component)"
                 )
-        return p, e
+            xy = self.junction_xy[self.junctions.index(j)]
+            d = np.linalg.norm(self.junction_xy[main_j] - xy, axis=1)
+            out.append(self.junctions[main_j[int(np.argmin(d))]])
+        if out[0] == out[1]:
+            raise NetworkError(f"{self.path.name}: both start corners fall on junction {out[0]!r}")
+        return out[0], out[1]
+
+    def _weakly_joined(self, seeds: set[str]) -> set[str]:
+        """Junctions joined to ``seeds`` by edges taken in either direction."""
+        nbrs: dict[str, set[str]] = {}
+        for e in self.edges:
+            nbrs.setdefault(e.from_node, set()).add(e.to_node)
+            nbrs.setdefault(e.to_node, set()).add(e.from_node)
+        seen = set(seeds)
+        todo = list(seeds)
+        while todo:
+            for n in nbrs.get(todo.pop(), ()):
+                if n not in seen:
+                    seen.add(n)
+                    todo.append(n)
+        return seen
 
     # ------------------------------------------------------------- loading
     @classmethod
