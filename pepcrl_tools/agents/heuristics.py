@@ -26,19 +26,12 @@ import numpy as np
 from pepcrl_tools.policy import Decision
 from pepcrl_tools.sim.config import Scenario
 from pepcrl_tools.sim.network import STRAIGHT, RoadNetwork
+from pepcrl_tools.sim.targets import nearest_targets
 from pepcrl_tools.sim.types import NO_TARGET, StepFrame
 
+__all__ = ["HEURISTICS", "GreedyInterceptor", "RandomPolicy", "make_heuristic", "nearest_targets"]
+
 HEURISTICS = ("random", "greedy")
-
-
-def nearest_targets(frame: StepFrame) -> np.ndarray:
-    """int (N,): each pursuer's nearest uncaptured evader by straight-line distance."""
-    alive = ~np.asarray(frame.evader_captured, bool)
-    if not alive.any():
-        return np.full(len(frame.pursuer_xy), NO_TARGET, np.int64)
-    d = np.linalg.norm(frame.pursuer_xy[:, None, :] - frame.evader_xy[None, :, :], axis=-1)
-    d[:, ~alive] = np.inf
-    return d.argmin(axis=1).astype(np.int64)
 
 
 class RandomPolicy:

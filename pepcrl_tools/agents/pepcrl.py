@@ -54,6 +54,7 @@ from pepcrl_tools.agents.networks import (
 from pepcrl_tools.agents.pn import PrioritizationNet
 from pepcrl_tools.agents.priorities import anneal_beta, prioritized_sampling
 from pepcrl_tools.policy import Decision as BaseDecision
+from pepcrl_tools.sim.targets import nearest_targets
 from pepcrl_tools.sim.types import StepFrame
 
 log = logging.getLogger(__name__)
@@ -141,21 +142,6 @@ class _PendingPN:
 
 
 # ---------------------------------------------------------------------------- helpers
-def _nearest_targets(frame: StepFrame) -> np.ndarray:
-    """int64 (N,): the nearest uncaptured evader by straight-line distance (b-mvp)."""
-    free = ~np.asarray(frame.evader_captured, dtype=bool)
-    n = len(frame.pursuer_lane)
-    if not free.any():
-        return np.full(n, -1, dtype=np.int64)
-    d = np.linalg.norm(
-        np.asarray(frame.pursuer_xy, np.float64)[:, None, :]
-        - np.asarray(frame.evader_xy, np.float64)[None, :, :],
-        axis=2,
-    )
-    d[:, ~free] = np.inf
-    return d.argmin(axis=1).astype(np.int64)
-
-
 def _torch_obs(
     loc_p: np.ndarray, loc_e: np.ndarray, bv: np.ndarray, captured: np.ndarray
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -230,7 +216,7 @@ class PEPCRLPolicy:
         cap = torch.from_numpy(np.asarray(frame.evader_captured, dtype=bool))
         f_D = self.cognition.feature_1(self._rt_code_cached(), bv)
         if self.algo == "b-mvp":
-            tgt_N = torch.from_numpy(_nearest_targets(frame))
+            tgt_N = torch.from_numpy(nearest_targets(frame))
             w_NM = one_hot_attention(tgt_N, self.n_evaders)
         else:
             w_NM = self.cognition.attention_1(lp, le, f_D, cap)

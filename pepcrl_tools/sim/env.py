@@ -25,16 +25,8 @@ from pettingzoo import ParallelEnv
 
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
+from pepcrl_tools.sim.targets import nearest_targets
 from pepcrl_tools.sim.types import StepFrame
-
-
-def nearest_evader(frame: StepFrame) -> np.ndarray:
-    alive = ~np.asarray(frame.evader_captured, bool)
-    if not alive.any():
-        return np.full(len(frame.pursuer_xy), -1, np.int64)
-    d = np.linalg.norm(frame.pursuer_xy[:, None, :] - frame.evader_xy[None, :, :], axis=-1)
-    d[:, ~alive] = np.inf
-    return d.argmin(axis=1)
 
 
 class PursuitParallelEnv(ParallelEnv):
@@ -47,7 +39,7 @@ class PursuitParallelEnv(ParallelEnv):
         config: SimConfig | None = None,
         *,
         n_background: int | None = None,
-        target_fn: Callable[[StepFrame], np.ndarray] = nearest_evader,
+        target_fn: Callable[[StepFrame], np.ndarray] = nearest_targets,
         seed: int | None = None,
     ) -> None:
         from pepcrl_tools.sim.world import PursuitWorld
