@@ -348,8 +348,9 @@ class PursuitWorld:
         for that load (one uniform draw per congested edge, all drawn at once)."""
         if load is not None and self._congested_list:
             draws = self._rng.random(len(self._congested_list)).tolist()
+            attraction = self.config.congestion_attraction
             for e, n, u in zip(self._congested_list, load, draws, strict=True):
-                prob = next((p for bound, p in self.config.congestion_attraction if n <= bound), 0.0)
+                prob = next((p for bound, p in attraction if n <= bound), 0.0)
                 if u < prob:
                     return e
         return self._random_edge()
@@ -385,11 +386,13 @@ class PursuitWorld:
             except libsumo.TraCIException:
                 indices = [self._route_index(v) for v in ids]
             route_len = self._bg_route_len
-            due = [v for v, idx in zip(ids, indices, strict=True) if idx >= 0 and idx >= route_len[v] - 2]
+            # on its last two edges (a negative index: not yet departed)
+            due = [v for v, i in zip(ids, indices, strict=True) if 0 <= i and route_len[v] - 2 <= i]
             load = self._edge_load()[self.congested_edges].tolist() if due else None
+            edges = self.network.edges
             for vid in due:
                 try:
-                    libsumo.vehicle.changeTarget(vid, self.network.edges[self._destination(load)].id)
+                    libsumo.vehicle.changeTarget(vid, edges[self._destination(load)].id)
                     route_len[vid] = len(libsumo.vehicle.getRoute(vid))
                 except libsumo.TraCIException:
                     continue
@@ -473,7 +476,7 @@ class PursuitWorld:
                 "another PursuitWorld has reset the simulation in this process "
                 "(libsumo runs one simulation per process; use worker processes)"
             )
-        sc, net, c = self.scenario, self.network, self.config
+        sc, c = self.scenario, self.config
         act_list = np.asarray(actions, dtype=np.int64).reshape(sc.n_pursuers).tolist()
         if any(a < 0 or a > 2 for a in act_list):
             raise ValueError(f"actions must lie in {{0, 1, 2}}, got {act_list}")
@@ -528,8 +531,10 @@ class PursuitWorld:
         self._xy_lists = (p_now, e_now)
         hit = capture_matrix(
             c.capture_rule, d_min=c.capture_distance, length=c.vehicle_length,
-            p_prev=p_prev, p_ang_prev=prev.pursuer_angle, p_now=p_now, p_ang_now=frame.pursuer_angle,
-            e_prev=e_prev, e_ang_prev=prev.evader_angle, e_now=e_now, e_ang_now=frame.evader_angle,
+            p_prev=p_prev, p_ang_prev=prev.pursuer_angle,
+            p_now=p_now, p_ang_now=frame.pursuer_angle,
+            e_prev=e_prev, e_ang_prev=prev.evader_angle,
+            e_now=e_now, e_ang_now=frame.evader_angle,
         )  # fmt: skip
         captured_now = [False] * sc.n_evaders
         capture_list: list[Capture] = []
@@ -538,7 +543,9 @@ class PursuitWorld:
                 capturers = np.flatnonzero(hit[:, m]).tolist()
                 if capturers and not captured[m]:
                     captured_now[m] = True
-                    capture_list.append(Capture(step=self._step, evader=m, capturers=tuple(capturers)))
+                    capture_list.append(
+                        Capture(step=self._step, evader=m, capturers=tuple(capturers))
+                    )
         captures = tuple(capture_list)
         # rewards (eq. 14)
         safe_t = [max(t, 0) for t in tgt_list]
@@ -621,7 +628,8 @@ class PursuitWorld:
         bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
         bg_xy = None
         if self.config.detail == "full":
-            xy_flat = itertools.chain.from_iterable(map(libsumo.vehicle.getPosition, self._bg_sorted))
+            positions = map(libsumo.vehicle.getPosition, self._bg_sorted)
+            xy_flat = itertools.chain.from_iterable(positions)
             pts = np.fromiter(xy_flat, np.float32, 2 * len(self._bg_sorted)).reshape(-1, 2)
             bg_xy = pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion
         xy = arr[:, 1:3]
