@@ -175,3 +175,26 @@ def test_pn_baseline_mse_and_split_by_hand():
     tr, ho = split(8, 0.25, 0)
     assert len(ho) == 2 and len(tr) == 6 and set(tr) | set(ho) == set(range(8))
     assert split(1, 0.25, 0)[1].size == 0
+
+
+def test_bench_retrain_reports_peak_rss_per_run(logs):
+    res = _invoke("bench", "retrain", logs["greedy"], logs["greedy"], "--capacity", "6",
+                  "--episodes-per-update", "3", "--gradient-steps", "1")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "peak RSS" in res.output and "target <= 1.5x" in res.output
+
+
+@pytest.mark.slow
+def test_peak_rss_over_1000_episodes_is_within_1_5x_of_100(tmp_path):
+    from pepcrl_tools.bench.retrain import TARGET_RATIO, run
+
+    runs = []
+    for n in (100, 1000):
+        out = tmp_path / f"g{n}"
+        res = _invoke("record", *TINY, "--algo", "greedy", "--episodes", n, "--max-steps", "100",
+                      "--workers", "2", "--out", out)  # fmt: skip
+        assert res.exit_code == 0, res.output
+        runs.append(out)
+    small, large = run(runs)
+    assert (small.episodes_read, large.episodes_read) == (100, 1000)
+    assert large.peak_rss_bytes <= TARGET_RATIO * small.peak_rss_bytes
