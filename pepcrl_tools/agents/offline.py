@@ -5,8 +5,10 @@ episodes alone (Algorithm 2's learning side, :class:`~pepcrl_tools.agents.train.
 fed the logged episodes in order). The learner's randomness (network initialisation,
 personalized-set and minibatch sampling) derives from the stored seed and does not
 depend on acting, so with the same spec, the same map and the same episodes it
-reproduces the online checkpoints bit for bit on CPU. :func:`first_divergence` names
-the first update whose record differs.
+reproduces the online checkpoints bit for bit on CPU. :func:`replay_epochs` is the same
+one epoch at a time (stop iterating to stop; it also hands out each PN update's
+(experiences, θ, Δr) :class:`PNTriple` for the offline PN trainer).
+:func:`first_divergence` names the first update whose record differs.
 
 Episodes come in as :class:`~pepcrl_tools.agents.buffer.EpisodeArrays`; build them from
 logged frames and decisions with :class:`~pepcrl_tools.agents.buffer.EpisodeBuilder`
