@@ -105,18 +105,17 @@ def test_sigkill_in_epoch_3_then_resume(tmp_path):
     import time
 
     args = ["--map", "tiny", "--scenario", "P3-E1", "--algo", "pepcrl", "--epochs", "5",
-            "--seed", "4", "--max-steps", "80", "--updates-per-epoch", "5"]  # fmt: skip
+            "--seed", "4", "--max-steps", "150", "--updates-per-epoch", "20"]  # fmt: skip
     out = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "pepcrl_tools.cli.main", "record", *args,
                              "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     deadline = time.time() + 120
     try:
-        # epochs 0-2 are done once epoch 2's resume state exists: we are in epoch 3
-        while not (out / "resume" / "epoch_00002.pt").exists():
+        # logs rotate at every epoch: the fourth part file appears when epoch 3 begins
+        while not (out / "part-00003.mcap").exists():
             assert proc.poll() is None, "training ended before epoch 3"
             assert time.time() < deadline
-            time.sleep(0.05)
-        time.sleep(0.3)
+            time.sleep(0.01)
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
