@@ -84,7 +84,10 @@ def _write(sink: StepSink, frame: StepFrame, decision: Decision | None) -> None:
         sink.write_step(frame)
     else:
         sink.write_step(
-            frame, q_values=decision.q_values, attention=decision.attention, feature=decision.feature
+            frame,
+            q_values=decision.q_values,
+            attention=decision.attention,
+            feature=decision.feature,
         )
 
 
@@ -114,7 +117,9 @@ def _worker_init(spec: WorldSpec) -> None:
     from pepcrl_tools.sim.world import PursuitWorld
 
     net = RoadNetwork.from_file(spec.net_path)
-    _worker_state["world"] = PursuitWorld(net, spec.scenario, spec.sim, n_background=spec.n_background)
+    _worker_state["world"] = PursuitWorld(
+        net, spec.scenario, spec.sim, n_background=spec.n_background
+    )
     _worker_state["policy"] = spec.policy_factory(net, spec.scenario)
 
 

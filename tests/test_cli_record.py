@@ -17,8 +17,20 @@ def _record(*args: str):
 
 def test_record_greedy_grid3x3_episode(tmp_path):
     out = tmp_path / "run"
-    res = _record("--map", "grid3x3", "--scenario", "P6-E3", "--algo", "greedy",
-                  "--episodes", "1", "--seed", "3", "--out", str(out))  # fmt: skip
+    res = _record(
+        "--map",
+        "grid3x3",
+        "--scenario",
+        "P6-E3",
+        "--algo",
+        "greedy",
+        "--episodes",
+        "1",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+    )
     assert res.exit_code == 0, res.output
     assert (out / "manifest.json").is_file()
     assert list(out.glob("*.mcap"))
@@ -45,7 +57,9 @@ def test_bad_scenarios(tmp_path, scenario, needle):
 
 def test_unknown_map_and_algorithm(tmp_path):
     _assert_one_line_error(_record("--map", "atlantis", "--out", str(tmp_path / "r")), "atlantis")
-    res = _record("--map", "tiny", "--scenario", "P3-E1", "--algo", "magic", "--out", str(tmp_path / "r"))
+    res = _record(
+        "--map", "tiny", "--scenario", "P3-E1", "--algo", "magic", "--out", str(tmp_path / "r")
+    )
     _assert_one_line_error(res, "unknown algorithm", "magic")
 
 
@@ -65,8 +79,16 @@ def test_no_route_between_corners(tmp_path):
 
 
 def test_too_many_background_vehicles(tmp_path):
-    res = _record("--map", "tiny", "--scenario", "P3-E1", "--background", "100000",
-                  "--out", str(tmp_path / "r"))  # fmt: skip
+    res = _record(
+        "--map",
+        "tiny",
+        "--scenario",
+        "P3-E1",
+        "--background",
+        "100000",
+        "--out",
+        str(tmp_path / "r"),
+    )
     _assert_one_line_error(res, "100000 background vehicles exceed")
 
 
@@ -102,8 +124,20 @@ def _episodes(run_dir):
 def test_workers_record_the_same_episodes(tmp_path):
     import numpy as np
 
-    common = ("--map", "tiny", "--scenario", "P3-E1", "--algo", "random", "--episodes", "4",
-              "--seed", "5", "--max-steps", "120")  # fmt: skip
+    common = (
+        "--map",
+        "tiny",
+        "--scenario",
+        "P3-E1",
+        "--algo",
+        "random",
+        "--episodes",
+        "4",
+        "--seed",
+        "5",
+        "--max-steps",
+        "120",
+    )
     assert _record(*common, "--workers", "1", "--out", str(tmp_path / "w1")).exit_code == 0
     assert _record(*common, "--workers", "2", "--out", str(tmp_path / "w2")).exit_code == 0
     one, two = _episodes(tmp_path / "w1"), _episodes(tmp_path / "w2")
@@ -120,12 +154,18 @@ def test_console_script_usage_errors_are_one_line(tmp_path):
     import sys
 
     def run(*args):
-        return subprocess.run([sys.executable, "-m", "pepcrl_tools.cli.main", *args],
-                              capture_output=True, text=True, timeout=120)  # fmt: skip
+        return subprocess.run(
+            [sys.executable, "-m", "pepcrl_tools.cli.main", *args],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
 
-    for args, needle in [(("view", str(tmp_path / "nope")), "does not exist"),
-                         (("record", "--bogus"), "No such option"),
-                         (("record", "--map", "nope", "--out", str(tmp_path / "r")), "unknown map")]:  # fmt: skip
+    for args, needle in [
+        (("view", str(tmp_path / "nope")), "does not exist"),
+        (("record", "--bogus"), "No such option"),
+        (("record", "--map", "nope", "--out", str(tmp_path / "r")), "unknown map"),
+    ]:
         res = run(*args)
         assert res.returncode == 2, res
         lines = (res.stdout + res.stderr).strip().splitlines()
@@ -141,14 +181,47 @@ def test_user_network_multilane_one_way_dead_ends(tmp_path):
     from pepcrl_tools.sim import RoadNetwork
 
     net = tmp_path / "osm_like.net.xml"
-    subprocess.run([str(maps.sumo_binary("netgenerate")), "--rand", "--rand.iterations", "80",
-                    "--seed", "5", "--default.lanenumber", "2", "--rand.random-lanenumber", "true",
-                    "--no-turnarounds", "true", "--bidi-probability", "0.7", "-o", str(net)],
-                   check=True, capture_output=True, timeout=120)  # fmt: skip
+    subprocess.run(
+        [
+            str(maps.sumo_binary("netgenerate")),
+            "--rand",
+            "--rand.iterations",
+            "80",
+            "--seed",
+            "5",
+            "--default.lanenumber",
+            "2",
+            "--rand.random-lanenumber",
+            "true",
+            "--no-turnarounds",
+            "true",
+            "--bidi-probability",
+            "0.7",
+            "-o",
+            str(net),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     rn = RoadNetwork.from_file(net)
     assert rn.n_lanes > rn.n_edges  # multi-lane edges
     assert not rn.main_component.all()  # dead ends and one-way stubs outside the main component
     assert any(k.startswith(":") for k in rn.internal_to_lane)
-    res = _record("--net", str(net), "--scenario", "P4-E2", "--algo", "greedy", "--episodes", "1",
-                  "--background", "60", "--max-steps", "300", "--out", str(tmp_path / "r"))  # fmt: skip
+    res = _record(
+        "--net",
+        str(net),
+        "--scenario",
+        "P4-E2",
+        "--algo",
+        "greedy",
+        "--episodes",
+        "1",
+        "--background",
+        "60",
+        "--max-steps",
+        "300",
+        "--out",
+        str(tmp_path / "r"),
+    )
     assert res.exit_code == 0, res.output

@@ -9,12 +9,24 @@ from netxml import star_net, write
 from pepcrl_tools.sim.network import LEFT, RIGHT, STRAIGHT, NetworkError, RoadNetwork
 
 FULL = [
-    ("AB", "BC", "s"), ("AB", "BN", "l"), ("AB", "BS", "r"), ("AB", "BA", "t"),
-    ("CB", "BA", "s"), ("CB", "BS", "l"), ("CB", "BN", "r"),
-    ("NB", "BS", "s"), ("NB", "BC", "l"), ("NB", "BA", "r"),
-    ("SB", "BN", "s"), ("SB", "BA", "l"), ("SB", "BC", "r"),
-    ("BA", "AB", "t"), ("BC", "CB", "t"), ("BN", "NB", "t"), ("BS", "SB", "t"),
-]  # fmt: skip
+    ("AB", "BC", "s"),
+    ("AB", "BN", "l"),
+    ("AB", "BS", "r"),
+    ("AB", "BA", "t"),
+    ("CB", "BA", "s"),
+    ("CB", "BS", "l"),
+    ("CB", "BN", "r"),
+    ("NB", "BS", "s"),
+    ("NB", "BC", "l"),
+    ("NB", "BA", "r"),
+    ("SB", "BN", "s"),
+    ("SB", "BA", "l"),
+    ("SB", "BC", "r"),
+    ("BA", "AB", "t"),
+    ("BC", "CB", "t"),
+    ("BN", "NB", "t"),
+    ("BS", "SB", "t"),
+]
 
 
 @pytest.fixture
@@ -47,8 +59,13 @@ def test_lane_code_layout(star):
 
 
 def test_lane_code_bits_grow_with_lanes(tmp_path):
-    net = RoadNetwork.from_file(write(tmp_path, "two.net.xml", star_net(
-        [("AB", "BA", "t"), ("BA", "AB", "t")], edges=["AB", "BA"])))  # fmt: skip
+    net = RoadNetwork.from_file(
+        write(
+            tmp_path,
+            "two.net.xml",
+            star_net([("AB", "BA", "t"), ("BA", "AB", "t")], edges=["AB", "BA"]),
+        )
+    )
     assert net.code_bits == 1
     assert net.lane_codes().tolist() == [[0.0], [1.0]]
 
@@ -99,7 +116,11 @@ def test_disconnected_corners_are_rejected(tmp_path):
 
 @pytest.mark.parametrize(
     "text, match",
-    [("<net><edge", "malformed"), ("<routes/>", "not a SUMO network"), ("<net></net>", "no drivable")],
+    [
+        ("<net><edge", "malformed"),
+        ("<routes/>", "not a SUMO network"),
+        ("<net></net>", "no drivable"),
+    ],
 )
 def test_bad_network_files(tmp_path, text, match):
     with pytest.raises(NetworkError, match=match):
@@ -115,8 +136,15 @@ def test_corner_on_a_dead_end_spur_moves_to_the_main_component(tmp_path):
     # a two-way loop A-B-C-A plus a one-way spur D->A from the far lower-left corner D
     junctions = {"A": (100, 100), "B": (300, 100), "C": (300, 300), "D": (0, 0)}
     edges = ["AB", "BA", "BC", "CB", "CA", "AC", "DA"]
-    conns = [("AB", "BC", "l"), ("BC", "CA", "l"), ("CA", "AB", "l"), ("AC", "CB", "r"),
-             ("CB", "BA", "r"), ("BA", "AC", "r"), ("DA", "AB", "s")]  # fmt: skip
+    conns = [
+        ("AB", "BC", "l"),
+        ("BC", "CA", "l"),
+        ("CA", "AB", "l"),
+        ("AC", "CB", "r"),
+        ("CB", "BA", "r"),
+        ("BA", "AC", "r"),
+        ("DA", "AB", "s"),
+    ]
     net = RoadNetwork.from_file(write(tmp_path, "spur.net.xml", star_net(conns, edges, junctions)))
     assert net.start_corners()[0] == "D"  # the geometric corner is the spur's end
     assert not net.main_component[net.edge_index["DA"]]

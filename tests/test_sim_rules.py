@@ -13,12 +13,18 @@ L = 5.0
 
 def _cap(rule, p0, pa0, p1, pa1, e0, ea0, e1, ea1):
     return capture_matrix(
-        rule, d_min=5.0, length=L,
-        p_prev=np.array([p0], float), p_ang_prev=np.array([pa0], float),
-        p_now=np.array([p1], float), p_ang_now=np.array([pa1], float),
-        e_prev=np.array([e0], float), e_ang_prev=np.array([ea0], float),
-        e_now=np.array([e1], float), e_ang_now=np.array([ea1], float),
-    )[0, 0]  # fmt: skip
+        rule,
+        d_min=5.0,
+        length=L,
+        p_prev=np.array([p0], float),
+        p_ang_prev=np.array([pa0], float),
+        p_now=np.array([p1], float),
+        p_ang_now=np.array([pa1], float),
+        e_prev=np.array([e0], float),
+        e_ang_prev=np.array([ea0], float),
+        e_now=np.array([e1], float),
+        e_ang_now=np.array([ea1], float),
+    )[0, 0]
 
 
 def test_rear_approach_point_rule_never_captures_swept_does():
@@ -27,9 +33,16 @@ def test_rear_approach_point_rule_never_captures_swept_does():
     assert not _cap("point", *args)  # front-bumper distance 7.5 m > 5 m
     assert _cap("swept", *args)  # bodies 2.5 m apart
     d = body_distance_swept(
-        np.array([[0, 0.0]]), np.array([0.0]), np.array([[0, 0.0]]), np.array([0.0]),
-        np.array([[0, 7.5]]), np.array([0.0]), np.array([[0, 7.5]]), np.array([0.0]), length=L,
-    )  # fmt: skip
+        np.array([[0, 0.0]]),
+        np.array([0.0]),
+        np.array([[0, 0.0]]),
+        np.array([0.0]),
+        np.array([[0, 7.5]]),
+        np.array([0.0]),
+        np.array([[0, 7.5]]),
+        np.array([0.0]),
+        length=L,
+    )
     assert d[0, 0] == pytest.approx(2.5)
 
 
@@ -44,24 +57,35 @@ def test_head_on_pass_between_samples():
 
 
 def test_point_rule_at_the_sample():
-    assert not _cap("point", (0, 0), 0, (0, 0), 0, (3, 4.0), 0, (3, 4.0), 0)  # exactly 5 m: not within
+    assert not _cap(
+        "point", (0, 0), 0, (0, 0), 0, (3, 4.0), 0, (3, 4.0), 0
+    )  # exactly 5 m: not within
     assert not _cap("point", (0, 0), 0, (0, 0), 0, (3, 4.01), 0, (3, 4.01), 0)
     assert _cap("point", (0, 0), 0, (0, 0), 0, (3, 3.9), 0, (3, 3.9), 0)
 
 
 def test_segment_distance_cases():
     a0, a1 = np.array([0.0, 0.0]), np.array([10.0, 0.0])
-    assert segment_distance(a0, a1, np.array([5.0, 3.0]), np.array([5.0, 8.0])) == pytest.approx(3.0)
+    assert segment_distance(a0, a1, np.array([5.0, 3.0]), np.array([5.0, 8.0])) == pytest.approx(
+        3.0
+    )
     assert segment_distance(a0, a1, np.array([5.0, -1.0]), np.array([5.0, 1.0])) == 0.0  # crossing
-    assert segment_distance(a0, a1, np.array([13.0, 4.0]), np.array([20.0, 4.0])) == pytest.approx(5.0)
+    assert segment_distance(a0, a1, np.array([13.0, 4.0]), np.array([20.0, 4.0])) == pytest.approx(
+        5.0
+    )
 
 
 def test_reward_eq14_hand_computed():
     r = pursuit_rewards(
-        step=10, targets=np.array([0, 0, 1, -1]), captured_now=np.array([True, False]),
-        d_prev=np.array([50.0, 40.0, 30.0, 0.0]), d_now=np.array([45.0, 42.0, 20.0, 0.0]),
-        capture_reward=400.0, time_penalty=0.02, distance_gain=5.0,
-    )  # fmt: skip
+        step=10,
+        targets=np.array([0, 0, 1, -1]),
+        captured_now=np.array([True, False]),
+        d_prev=np.array([50.0, 40.0, 30.0, 0.0]),
+        d_now=np.array([45.0, 42.0, 20.0, 0.0]),
+        capture_reward=400.0,
+        time_penalty=0.02,
+        distance_gain=5.0,
+    )
     # group of evader 0 (pursuers 0 and 1) both get V; pursuer 2: -0.02*10 + 5*(30-20);
     # pursuer 3 has no target: the time term only
     assert r.tolist() == pytest.approx([400.0, 400.0, 49.8, -0.2])
@@ -70,7 +94,13 @@ def test_reward_eq14_hand_computed():
 
 def test_reward_moving_away_is_punished():
     r = pursuit_rewards(
-        step=1, targets=np.array([0]), captured_now=np.array([False]), d_prev=np.array([10.0]),
-        d_now=np.array([12.0]), capture_reward=400.0, time_penalty=0.02, distance_gain=5.0,
-    )  # fmt: skip
+        step=1,
+        targets=np.array([0]),
+        captured_now=np.array([False]),
+        d_prev=np.array([10.0]),
+        d_now=np.array([12.0]),
+        capture_reward=400.0,
+        time_penalty=0.02,
+        distance_gain=5.0,
+    )
     assert r[0] == pytest.approx(-0.02 - 10.0)

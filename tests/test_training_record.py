@@ -16,9 +16,28 @@ runner = CliRunner()
 
 
 def _train(out, algo="pepcrl", seed=1, epochs=3):
-    res = runner.invoke(app, ["record", "--map", "tiny", "--scenario", "P3-E1", "--algo", algo,
-                              "--epochs", str(epochs), "--seed", str(seed), "--max-steps", "60",
-                              "--updates-per-epoch", "5", "--out", str(out)])  # fmt: skip
+    res = runner.invoke(
+        app,
+        [
+            "record",
+            "--map",
+            "tiny",
+            "--scenario",
+            "P3-E1",
+            "--algo",
+            algo,
+            "--epochs",
+            str(epochs),
+            "--seed",
+            str(seed),
+            "--max-steps",
+            "60",
+            "--updates-per-epoch",
+            "5",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 0, res.output
     return open_run(out)
 
@@ -52,7 +71,9 @@ def test_updates_score_every_entry_of_g_for_every_agent(pepcrl_run):
     for u in updates:
         by_epoch.setdefault(u.epoch, set()).add(u.agent)
         assert u.pn_scores.shape == (cap,) and np.isfinite(u.pn_scores).all()
-        assert u.sampling_probs.shape == (cap,) and u.sampling_probs.sum() == pytest.approx(1, abs=1e-5)
+        assert u.sampling_probs.shape == (cap,) and u.sampling_probs.sum() == pytest.approx(
+            1, abs=1e-5
+        )
         assert len(u.chosen_ids) == len(u.is_weights) > 0
     assert by_epoch == {1: {0, 1, 2}, 2: {0, 1, 2}}
     assert [p.epoch for p in run.pn_updates()] == [1, 2]
@@ -74,7 +95,14 @@ def test_same_seed_same_run(pepcrl_run, tmp_path):
     assert a == b
     for x, y in zip(run.episodes, again.episodes, strict=True):
         dx, dy = run.load_episode(x), again.load_episode(y)
-        for name in ("pursuer_xy", "pursuer_action", "pursuer_reward", "attention", "q_values", "bv"):
+        for name in (
+            "pursuer_xy",
+            "pursuer_action",
+            "pursuer_reward",
+            "attention",
+            "q_values",
+            "bv",
+        ):
             np.testing.assert_array_equal(getattr(dx, name), getattr(dy, name), err_msg=name)
     other = _train(tmp_path / "other", seed=2)
     c = {(r.epoch, r.agent): r.sha256 for r in other.checkpoints()}
@@ -104,11 +132,28 @@ def test_sigkill_in_epoch_3_then_resume(tmp_path):
     import sys
     import time
 
-    args = ["--map", "tiny", "--scenario", "P3-E1", "--algo", "pepcrl", "--epochs", "5",
-            "--seed", "4", "--max-steps", "150", "--updates-per-epoch", "20"]  # fmt: skip
+    args = [
+        "--map",
+        "tiny",
+        "--scenario",
+        "P3-E1",
+        "--algo",
+        "pepcrl",
+        "--epochs",
+        "5",
+        "--seed",
+        "4",
+        "--max-steps",
+        "150",
+        "--updates-per-epoch",
+        "20",
+    ]
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "pepcrl_tools.cli.main", "record", *args,
-                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pepcrl_tools.cli.main", "record", *args, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 120
     try:
         # logs rotate at every epoch: the fourth part file appears when epoch 3 begins

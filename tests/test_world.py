@@ -97,7 +97,9 @@ def test_parallel_api(tiny):
     from pettingzoo.test import parallel_api_test
 
     net, n_bg = tiny
-    env = PursuitParallelEnv(net, Scenario.parse("P3-E1"), SimConfig(max_steps=50), n_background=n_bg)
+    env = PursuitParallelEnv(
+        net, Scenario.parse("P3-E1"), SimConfig(max_steps=50), n_background=n_bg
+    )
     try:
         parallel_api_test(env, num_cycles=60)
         obs, infos = env.reset(seed=3)
@@ -136,7 +138,9 @@ def test_run_episode_summary_matches_frames(tiny):
     world = PursuitWorld(net, sc, SimConfig(max_steps=300), n_background=n_bg)
     frames = []
     try:
-        s = run_episode(world, make_heuristic("greedy", net, sc), 5, on_step=lambda f, d: frames.append(f))
+        s = run_episode(
+            world, make_heuristic("greedy", net, sc), 5, on_step=lambda f, d: frames.append(f)
+        )
     finally:
         world.close()
     assert s.steps == frames[-1].step == len(frames) - 1

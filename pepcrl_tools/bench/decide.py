@@ -89,6 +89,7 @@ def run(
                 frame = env.step(np.ones(n, np.int64), np.zeros(n, np.int64))
             ref = pol.act(frame)
             per = pol.act_per_agent(frame)
+            assert ref.q_values is not None and per.q_values is not None
             if not np.allclose(ref.q_values, per.q_values, atol=1e-5):
                 raise RuntimeError("batched and per-agent Q-values differ")
             s_NS = pol.states(frame)[0]

@@ -37,7 +37,12 @@ class EnvBench:
 
 
 def bench_map(
-    map_name: str, *, steps: int = 300, rounds: int = 3, scenario: str = "P6-E3", detail: str = "full"
+    map_name: str,
+    *,
+    steps: int = 300,
+    rounds: int = 3,
+    scenario: str = "P6-E3",
+    detail: str = "full",
 ) -> EnvBench:
     import libsumo
 
@@ -49,7 +54,10 @@ def bench_map(
     path, n_bg, name = maps.resolve(map_name)
     sc = Scenario.parse(scenario)
     world = PursuitWorld(
-        RoadNetwork.from_file(path), sc, SimConfig(detail=detail), n_background=n_bg or 0  # type: ignore[arg-type]
+        RoadNetwork.from_file(path),
+        sc,
+        SimConfig(detail="agents" if detail == "agents" else "full"),
+        n_background=n_bg or 0,
     )
     straight = np.ones(sc.n_pursuers, np.int64)
     clock = {"sumo": 0.0}

@@ -42,10 +42,15 @@ class HeuristicResult:
 
 
 def run(
-    *, map_name: str = "grid3x3", scenario: str = "P6-E3", episodes: int = 30, seed: int = 0,
-    policies: tuple[str, ...] = ("greedy", "random"), captures: tuple[str, ...] = ("swept", "point"),
+    *,
+    map_name: str = "grid3x3",
+    scenario: str = "P6-E3",
+    episodes: int = 30,
+    seed: int = 0,
+    policies: tuple[str, ...] = ("greedy", "random"),
+    captures: tuple[str, ...] = ("swept", "point"),
     workers: int = 2,
-) -> list[HeuristicResult]:  # fmt: skip
+) -> list[HeuristicResult]:
     import time
 
     import maps
@@ -60,22 +65,27 @@ def run(
     for policy in policies:
         for capture in captures:
             spec = WorldSpec(
-                net_path=str(path), scenario=sc, sim=SimConfig(capture_rule=capture, detail="agents"),  # type: ignore[arg-type]
-                n_background=n_bg or 0, policy_factory=functools.partial(make_heuristic, policy),
-            )  # fmt: skip
+                net_path=str(path),
+                scenario=sc,
+                sim=SimConfig(capture_rule=capture, detail="agents"),  # type: ignore[arg-type]
+                n_background=n_bg or 0,
+                policy_factory=functools.partial(make_heuristic, policy),
+            )
             t0 = time.perf_counter()
             results = list(run_parallel(spec, jobs, workers))
             limit = spec.sim.max_steps
             out.append(
                 HeuristicResult(
-                    policy=policy, capture=capture, episodes=episodes,
+                    policy=policy,
+                    capture=capture,
+                    episodes=episodes,
                     successes=sum(r.summary.success for r in results),
-                    mean_steps=sum(r.summary.steps if r.summary.success else limit
-                                   for r in results) / episodes,
+                    mean_steps=sum(r.summary.steps if r.summary.success else limit for r in results)
+                    / episodes,
                     teleports=sum(r.summary.teleports for r in results),
                     agent_teleports=sum(r.summary.agent_teleports for r in results),
                     seconds=time.perf_counter() - t0,
-                )  # fmt: skip
+                )
             )
     return out
 
@@ -90,13 +100,20 @@ def bench_heuristics(
 ) -> None:
     """SR, mean steps and teleports of greedy and random under both capture rules."""
     rows = run(map_name=map_name, scenario=scenario, episodes=episodes, seed=seed, workers=workers)
-    table = Table(title=f"bench heuristics: {map_name} {scenario}, {episodes} episodes, seed {seed}")
+    table = Table(
+        title=f"bench heuristics: {map_name} {scenario}, {episodes} episodes, seed {seed}"
+    )
     for col in ("policy", "capture", "SR", "95% CI", "mean steps", "teleports (all/agents)", "s"):
         table.add_column(col, justify="right")
     for r in rows:
         lo, hi = r.wilson()
         table.add_row(
-            r.policy, r.capture, f"{r.sr:.2f}", f"{lo:.2f}-{hi:.2f}", f"{r.mean_steps:.1f}",
-            f"{r.teleports}/{r.agent_teleports}", f"{r.seconds:.0f}",
-        )  # fmt: skip
+            r.policy,
+            r.capture,
+            f"{r.sr:.2f}",
+            f"{lo:.2f}-{hi:.2f}",
+            f"{r.mean_steps:.1f}",
+            f"{r.teleports}/{r.agent_teleports}",
+            f"{r.seconds:.0f}",
+        )
     console.print(table)

@@ -28,8 +28,16 @@ def bench_env(
 
     names = maps_ or ["grid3x3", "grid4x5", "city"]
     table = Table(title="bench env: world vs bare libsumo (same map, vehicles and steps)")
-    cols = ("map", "detail", "background", "world steps/s", "bare steps/s", "ratio",
-            "separate bare run", "vehicles")  # fmt: skip
+    cols = (
+        "map",
+        "detail",
+        "background",
+        "world steps/s",
+        "bare steps/s",
+        "ratio",
+        "separate bare run",
+        "vehicles",
+    )
     for col in cols:
         table.add_column(col, justify="right")
     for name, level in [(n, d) for n in names for d in (detail or ["full", "agents"])]:
@@ -41,9 +49,15 @@ def bench_env(
             console.print(f"[yellow]skipped {name}: {exc}")
             continue
         table.add_row(
-            r.map_name, r.detail, str(r.n_background), f"{r.world_sps:.0f}", f"{r.bare_sps:.0f}",
-            f"{r.ratio:.2f}", f"{r.separate_bare_sps:.0f}", f"{r.vehicles:.0f}",
-        )  # fmt: skip
+            r.map_name,
+            r.detail,
+            str(r.n_background),
+            f"{r.world_sps:.0f}",
+            f"{r.bare_sps:.0f}",
+            f"{r.ratio:.2f}",
+            f"{r.separate_bare_sps:.0f}",
+            f"{r.vehicles:.0f}",
+        )
     console.print(table)
 
 

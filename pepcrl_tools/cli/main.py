@@ -69,7 +69,9 @@ def main() -> None:
         print(exc.ctx.get_help() if exc.ctx else "")
         raise SystemExit(0) from None
     except click_errors.UsageError as exc:  # bad option, missing argument, PATH that does not exist
-        err_console.print(f"[bold red]error:[/] {exc.format_message()}", highlight=False, soft_wrap=True)
+        err_console.print(
+            f"[bold red]error:[/] {exc.format_message()}", highlight=False, soft_wrap=True
+        )
         raise SystemExit(2) from None
     except typer.Exit as exc:
         raise SystemExit(exc.exit_code) from None

@@ -52,9 +52,16 @@ def check_algo(algo: str) -> str:
 
 
 def base_manifest(
-    *, algo: str, map_name: str, net_path: Path, scenario: Scenario, sim: SimConfig,
-    n_background: int, seed: int, extra: dict[str, Any] | None = None,
-) -> dict[str, Any]:  # fmt: skip
+    *,
+    algo: str,
+    map_name: str,
+    net_path: Path,
+    scenario: Scenario,
+    sim: SimConfig,
+    n_background: int,
+    seed: int,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     from pepcrl_tools.runner import git_revision, package_versions
 
     m: dict[str, Any] = {
@@ -79,21 +86,27 @@ def base_manifest(
 @cli_errors
 def record(
     out: Annotated[Path, typer.Option("--out", help="Run folder to create (must not hold a run).")],
-    map_name: Annotated[str, typer.Option("--map", help="A standard map name (see `maps list`).")] = "grid3x3",
+    map_name: Annotated[
+        str, typer.Option("--map", help="A standard map name (see `maps list`).")
+    ] = "grid3x3",
     net: Annotated[
         Path | None, typer.Option("--net", help="Any SUMO .net.xml instead of a standard map.")
     ] = None,
     scenario: Annotated[str, typer.Option(help="P{N}-E{M} with N > M >= 1.")] = "P6-E3",
     algo: Annotated[str, typer.Option(help="random, greedy, pepcrl, a-mvp or b-mvp.")] = "greedy",
     episodes: Annotated[int | None, typer.Option(help="Evaluation episodes to record.")] = None,
-    epochs: Annotated[int | None, typer.Option(help="Training epochs (learning algorithms).")] = None,
+    epochs: Annotated[
+        int | None, typer.Option(help="Training epochs (learning algorithms).")
+    ] = None,
     checkpoint: Annotated[
         Path | None, typer.Option(help="Evaluate a trained run's checkpoint: RUN or RUN/epoch-K.")
     ] = None,
     seed: Annotated[int, typer.Option(help="Run seed; episode k uses a seed derived from it.")] = 0,
     workers: Annotated[int, typer.Option(min=1, help="Local processes, one libsumo each.")] = 1,
     capture: Annotated[str, typer.Option(help="Capture rule: swept (default) or point.")] = "swept",
-    detail: Annotated[str, typer.Option(help="full, or agents (no background positions).")] = "full",
+    detail: Annotated[
+        str, typer.Option(help="full, or agents (no background positions).")
+    ] = "full",
     background: Annotated[
         int | None, typer.Option(help="Background vehicles (default: the map's own count).")
     ] = None,
@@ -103,7 +116,8 @@ def record(
         int, typer.Option(min=1, help="Training: Algorithm 2 episodes per epoch (they feed G).")
     ] = 2,
     max_cap: Annotated[
-        int | None, typer.Option(help="Training: capacity of G in entries (default N x episodes/epoch).")
+        int | None,
+        typer.Option(help="Training: capacity of G in entries (default N x episodes/epoch)."),
     ] = None,
     updates_per_epoch: Annotated[
         int, typer.Option(min=1, help="Training: gradient steps per agent per Algorithm 1 call.")
@@ -135,11 +149,23 @@ def record(
         from pepcrl_tools.cli.train_cmd import record_training
 
         record_training(
-            out=out, algo=algo, network=network, map_name=name, net_path=net_path, scenario=sc,
-            sim=sim, n_background=n_bg, seed=seed, epochs=epochs or 1, resume=resume,
-            progress=_progress(), episodes_per_epoch=episodes_per_epoch, max_cap=max_cap,
-            updates_per_epoch=updates_per_epoch, test_episodes=test_episodes,
-        )  # fmt: skip
+            out=out,
+            algo=algo,
+            network=network,
+            map_name=name,
+            net_path=net_path,
+            scenario=sc,
+            sim=sim,
+            n_background=n_bg,
+            seed=seed,
+            epochs=epochs or 1,
+            resume=resume,
+            progress=_progress(),
+            episodes_per_epoch=episodes_per_epoch,
+            max_cap=max_cap,
+            updates_per_epoch=updates_per_epoch,
+            test_episodes=test_episodes,
+        )
         return
     if resume:
         raise UserError("--resume applies to training runs (--algo pepcrl|a-mvp|b-mvp --epochs E)")
@@ -156,36 +182,69 @@ def record(
     if n_episodes < 1:
         raise UserError("--episodes must be >= 1")
     record_episodes(
-        out=out, factory=factory, algo=algo_label, network=network, map_name=name,
-        net_path=net_path, scenario=sc, sim=sim, n_background=n_bg, seed=seed,
-        episodes=n_episodes, workers=workers,
+        out=out,
+        factory=factory,
+        algo=algo_label,
+        network=network,
+        map_name=name,
+        net_path=net_path,
+        scenario=sc,
+        sim=sim,
+        n_background=n_bg,
+        seed=seed,
+        episodes=n_episodes,
+        workers=workers,
         manifest_extra={"checkpoint": str(checkpoint) if checkpoint else None},
-    )  # fmt: skip
+    )
 
 
 def record_episodes(
-    *, out: Path, factory: Any, algo: str, network: Any, map_name: str, net_path: Path,
-    scenario: Scenario, sim: SimConfig, n_background: int, seed: int, episodes: int,
-    workers: int, manifest_extra: dict[str, Any] | None = None, kind: str = "eval",
-) -> Path:  # fmt: skip
+    *,
+    out: Path,
+    factory: Any,
+    algo: str,
+    network: Any,
+    map_name: str,
+    net_path: Path,
+    scenario: Scenario,
+    sim: SimConfig,
+    n_background: int,
+    seed: int,
+    episodes: int,
+    workers: int,
+    manifest_extra: dict[str, Any] | None = None,
+    kind: str = "eval",
+) -> Path:
     """Record ``episodes`` evaluation episodes of a policy into a new run folder."""
     from pepcrl_tools.runner import WorldSpec, episode_seed, run_episode, run_parallel, write_result
     from pepcrl_tools.sim.world import PursuitWorld
     from recorders import RunWriter
 
     manifest = base_manifest(
-        algo=algo, map_name=map_name, net_path=net_path, scenario=scenario, sim=sim,
-        n_background=n_background, seed=seed,
+        algo=algo,
+        map_name=map_name,
+        net_path=net_path,
+        scenario=scenario,
+        sim=sim,
+        n_background=n_background,
+        seed=seed,
         extra={"episodes": episodes, "workers": workers, "kind": kind, **(manifest_extra or {})},
-    )  # fmt: skip
+    )
     jobs = [(k, episode_seed(seed, k)) for k in range(episodes)]
 
     def meta(k: int, s: int) -> dict[str, Any]:
         return {
-            "run_id": out.name, "episode_id": k, "seed": s, "map_name": map_name,
-            "map_sha256": network.sha256, "scenario": scenario, "algo": algo, "kind": kind,
-            "epoch": -1, "sim_config": sim,
-        }  # fmt: skip
+            "run_id": out.name,
+            "episode_id": k,
+            "seed": s,
+            "map_name": map_name,
+            "map_sha256": network.sha256,
+            "scenario": scenario,
+            "algo": algo,
+            "kind": kind,
+            "epoch": -1,
+            "sim_config": sim,
+        }
 
     successes = 0
     with RunWriter(out, manifest=manifest, net_xml=net_path) as writer, _progress() as progress:
@@ -193,15 +252,20 @@ def record_episodes(
         task = progress.add_task(f"{algo} {map_name} {scenario.name}", total=episodes, status="")
         if workers > 1:
             spec = WorldSpec(
-                net_path=str(net_path), scenario=scenario, sim=sim, n_background=n_background,
+                net_path=str(net_path),
+                scenario=scenario,
+                sim=sim,
+                n_background=n_background,
                 policy_factory=factory,
-            )  # fmt: skip
+            )
             for result in run_parallel(spec, jobs, workers):
                 ep = writer.begin_episode(meta(result.episode_id, result.seed))
                 write_result(ep, result)
                 ep.end(result.summary)
                 successes += result.summary.success
-                progress.update(task, advance=1, status=f"SR {successes / (result.episode_id + 1):.2f}")
+                progress.update(
+                    task, advance=1, status=f"SR {successes / (result.episode_id + 1):.2f}"
+                )
         else:
             world = PursuitWorld(network, scenario, sim, n_background=n_background)
             policy = factory(network, scenario)

@@ -53,14 +53,25 @@ class McapTrainingRecorder:
     """Binds the training loop's hooks to a :class:`recorders.RunWriter`."""
 
     def __init__(
-        self, writer: Any, *, run_id: str, map_name: str, map_sha256: str, scenario: Scenario,
-        sim: SimConfig, progress: Progress | None = None, task: Any = None,
-    ) -> None:  # fmt: skip
+        self,
+        writer: Any,
+        *,
+        run_id: str,
+        map_name: str,
+        map_sha256: str,
+        scenario: Scenario,
+        sim: SimConfig,
+        progress: Progress | None = None,
+        task: Any = None,
+    ) -> None:
         self.writer = writer
         self.base = {
-            "run_id": run_id, "map_name": map_name, "map_sha256": map_sha256,
-            "scenario": scenario, "sim_config": sim,
-        }  # fmt: skip
+            "run_id": run_id,
+            "map_name": map_name,
+            "map_sha256": map_sha256,
+            "scenario": scenario,
+            "sim_config": sim,
+        }
         self._ep: Any = None
         self._meta: Any = None
         self.progress = progress
@@ -83,7 +94,10 @@ class McapTrainingRecorder:
 
     def on_step(self, frame: Any, decision: Any) -> None:
         self._ep.write_step(
-            frame, q_values=decision.q_values, attention=decision.attention, feature=decision.feature
+            frame,
+            q_values=decision.q_values,
+            attention=decision.attention,
+            feature=decision.feature,
         )
 
     def on_episode_end(self, summary: Any) -> None:
@@ -97,14 +111,21 @@ class McapTrainingRecorder:
         chosen_pos = _positions(record.entry_ids, record.chosen_ids)
         for n in range(record.pn_scores.shape[0]):
             self.writer.write_update(
-                agent=n, epoch=record.epoch, pn_scores=record.pn_scores[n],
-                sampling_probs=record.probabilities[n], chosen_ids=record.chosen_ids[n],
-                beta=record.beta, is_weights=record.is_weights[n][chosen_pos[n]],
-                dqn_loss=float(record.dqn_loss[n]), epsilon=record.epsilon,
-            )  # fmt: skip
+                agent=n,
+                epoch=record.epoch,
+                pn_scores=record.pn_scores[n],
+                sampling_probs=record.probabilities[n],
+                chosen_ids=record.chosen_ids[n],
+                beta=record.beta,
+                is_weights=record.is_weights[n][chosen_pos[n]],
+                dqn_loss=float(record.dqn_loss[n]),
+                epsilon=record.epsilon,
+            )
 
     def on_pn_update(self, record: Any) -> None:
-        self.writer.write_pn_update(delta_r=record.delta_r, pn_loss=float(record.loss), epoch=record.epoch)
+        self.writer.write_pn_update(
+            delta_r=record.delta_r, pn_loss=float(record.loss), epoch=record.epoch
+        )
 
     def on_checkpoint(self, epoch: int, agent: str, sha256: str, path: Path) -> None:
         self.writer.write_checkpoint(
@@ -119,18 +140,30 @@ def _positions(entry_ids: np.ndarray, chosen_ids: np.ndarray) -> np.ndarray:
 
 
 def training_configs(
-    *, algo: str, epochs: int, seed: int, scenario: Scenario, episodes_per_epoch: int,
-    max_cap: int | None, updates_per_epoch: int, test_episodes: int,
-) -> dict[str, Any]:  # fmt: skip
+    *,
+    algo: str,
+    epochs: int,
+    seed: int,
+    scenario: Scenario,
+    episodes_per_epoch: int,
+    max_cap: int | None,
+    updates_per_epoch: int,
+    test_episodes: int,
+) -> dict[str, Any]:
     from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 
     cap = max_cap if max_cap is not None else scenario.n_pursuers * episodes_per_epoch
     train_cfg = TrainConfig(
         algo=algo,  # type: ignore[arg-type]
-        epochs=epochs, seed=seed, episodes_per_epoch=episodes_per_epoch, max_cap=cap,
-        updates_per_epoch=updates_per_epoch, eval_every=1 if test_episodes > 0 else 0,
-        eval_episodes=test_episodes, checkpoint_every=1,
-    )  # fmt: skip
+        epochs=epochs,
+        seed=seed,
+        episodes_per_epoch=episodes_per_epoch,
+        max_cap=cap,
+        updates_per_epoch=updates_per_epoch,
+        eval_every=1 if test_episodes > 0 else 0,
+        eval_episodes=test_episodes,
+        checkpoint_every=1,
+    )
     return {
         "train": train_cfg,
         "dqn": DQNConfig(),
@@ -155,27 +188,53 @@ def _save_state(run_dir: Path, state: Any) -> None:
 
 
 def record_training(
-    *, out: Path, algo: str, network: RoadNetwork, map_name: str, net_path: Path,
-    scenario: Scenario, sim: SimConfig, n_background: int, seed: int, epochs: int,
-    resume: bool, progress: Progress, episodes_per_epoch: int = 2, max_cap: int | None = None,
-    updates_per_epoch: int = 50, test_episodes: int = 1,
-) -> None:  # fmt: skip
+    *,
+    out: Path,
+    algo: str,
+    network: RoadNetwork,
+    map_name: str,
+    net_path: Path,
+    scenario: Scenario,
+    sim: SimConfig,
+    n_background: int,
+    seed: int,
+    epochs: int,
+    resume: bool,
+    progress: Progress,
+    episodes_per_epoch: int = 2,
+    max_cap: int | None = None,
+    updates_per_epoch: int = 50,
+    test_episodes: int = 1,
+) -> None:
     from pepcrl_tools.agents.train import train
     from pepcrl_tools.cli.record import base_manifest
     from pepcrl_tools.sim.world import PursuitWorld
     from recorders import RunWriter
 
     cfgs = training_configs(
-        algo=algo, epochs=epochs, seed=seed, scenario=scenario,
-        episodes_per_epoch=episodes_per_epoch, max_cap=max_cap,
-        updates_per_epoch=updates_per_epoch, test_episodes=test_episodes,
-    )  # fmt: skip
+        algo=algo,
+        epochs=epochs,
+        seed=seed,
+        scenario=scenario,
+        episodes_per_epoch=episodes_per_epoch,
+        max_cap=max_cap,
+        updates_per_epoch=updates_per_epoch,
+        test_episodes=test_episodes,
+    )
     manifest = base_manifest(
-        algo=algo, map_name=map_name, net_path=net_path, scenario=scenario, sim=sim,
-        n_background=n_background, seed=seed,
-        extra={"kind": "training", "epochs": epochs,
-               **{f"{k}_config": v.to_dict() for k, v in cfgs.items()}},
-    )  # fmt: skip
+        algo=algo,
+        map_name=map_name,
+        net_path=net_path,
+        scenario=scenario,
+        sim=sim,
+        n_background=n_background,
+        seed=seed,
+        extra={
+            "kind": "training",
+            "epochs": epochs,
+            **{f"{k}_config": v.to_dict() for k, v in cfgs.items()},
+        },
+    )
     state = None
     if resume:
         state, cfgs = _prepare_resume(out, manifest, cfgs)
@@ -186,26 +245,40 @@ def record_training(
     first = 0 if state is None else state.epoch + 1
     ckpt_dir = out / CHECKPOINTS
     with writer, progress:
-        task = progress.add_task(f"{algo} {map_name} {scenario.name}", total=epochs, completed=first,
-                                 status="")  # fmt: skip
+        task = progress.add_task(
+            f"{algo} {map_name} {scenario.name}", total=epochs, completed=first, status=""
+        )
         rec = McapTrainingRecorder(
-            writer, run_id=str(manifest.get("run_id") or out.name), map_name=map_name,
-            map_sha256=network.sha256, scenario=scenario, sim=sim,
-        )  # fmt: skip
+            writer,
+            run_id=str(manifest.get("run_id") or out.name),
+            map_name=map_name,
+            map_sha256=network.sha256,
+            scenario=scenario,
+            sim=sim,
+        )
 
         def on_epoch(epoch: int) -> None:
             r = rec.last_test_reward
-            progress.update(task, completed=epoch + 1,
-                            status="" if r is None else f"test reward/step {r:.2f}")  # fmt: skip
+            progress.update(
+                task, completed=epoch + 1, status="" if r is None else f"test reward/step {r:.2f}"
+            )
 
         train(
             lambda: PursuitWorld(network, scenario, sim, n_background=n_background),
-            train_cfg=cfgs["train"], dqn_cfg=cfgs["dqn"], pn_cfg=cfgs["pn"],
-            cognition_cfg=cfgs["cognition"], recorder=rec, checkpoint_dir=ckpt_dir,
-            on_epoch=on_epoch, on_epoch_end=lambda s: _save_state(out, s), resume=state,
-        )  # fmt: skip
-    console.print(f"trained {algo} for {epochs} epochs; run in {out}, checkpoints in {ckpt_dir}",
-                  soft_wrap=True)
+            train_cfg=cfgs["train"],
+            dqn_cfg=cfgs["dqn"],
+            pn_cfg=cfgs["pn"],
+            cognition_cfg=cfgs["cognition"],
+            recorder=rec,
+            checkpoint_dir=ckpt_dir,
+            on_epoch=on_epoch,
+            on_epoch_end=lambda s: _save_state(out, s),
+            resume=state,
+        )
+    console.print(
+        f"trained {algo} for {epochs} epochs; run in {out}, checkpoints in {ckpt_dir}",
+        soft_wrap=True,
+    )
 
 
 def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -> tuple[Any, dict]:
@@ -224,7 +297,12 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
             raise UserError(f"{out}: --resume with a different {key} than the run was started with")
     from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 
-    classes = {"train": TrainConfig, "dqn": DQNConfig, "pn": PNConfig, "cognition": CognitionConfig}
+    classes: dict[str, Any] = {
+        "train": TrainConfig,
+        "dqn": DQNConfig,
+        "pn": PNConfig,
+        "cognition": CognitionConfig,
+    }
     cfgs = {k: classes[k].from_dict(old[f"{k}_config"]) for k in classes if f"{k}_config" in old}
     run = open_run(out)
     logged: dict[int, dict[int, str]] = {}
@@ -244,7 +322,9 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
     got = {checkpoint_agent_id(a): sha for a, sha, _ in entries}
     shutil.rmtree(check, ignore_errors=True)
     if got != logged[epoch]:
-        raise UserError(f"{out}: resume state of epoch {epoch} does not match its logged checkpoints")
+        raise UserError(
+            f"{out}: resume state of epoch {epoch} does not match its logged checkpoints"
+        )
     # episodes and records of later epochs are set aside, never deleted
     moved = []
     for ref_file in _files_after(out, max(files_of[epoch])):

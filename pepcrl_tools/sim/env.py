@@ -108,8 +108,10 @@ class PursuitParallelEnv(ParallelEnv):
         self._frame = frame
         self.agents = list(self.possible_agents)
         targets = self.target_fn(frame)
-        infos = {a: {"rt": self.rt, "target": int(targets[i]), "seed": episode_seed}
-                 for i, a in enumerate(self.agents)}  # fmt: skip
+        infos = {
+            a: {"rt": self.rt, "target": int(targets[i]), "seed": episode_seed}
+            for i, a in enumerate(self.agents)
+        }
         return self._observe(frame, targets), infos
 
     def step(self, actions: dict[str, int]) -> tuple[dict, dict, dict, dict, dict]:

@@ -124,9 +124,7 @@ class RoadNetwork:
 
     def capacity(self, vehicle_space: float = 7.5) -> int:
         """Vehicles the main component's lanes can hold bumper to bumper."""
-        total = sum(
-            ln.length for ln in self.lanes if self.main_component[ln.edge]
-        )
+        total = sum(ln.length for ln in self.lanes if self.main_component[ln.edge])
         return int(total // vehicle_space)
 
     # ------------------------------------------------------------ turn table

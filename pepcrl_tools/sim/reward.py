@@ -40,5 +40,9 @@ def pursuit_rewards(
         has_target, np.asarray(d_prev, np.float64) - np.asarray(d_now, np.float64), 0.0
     )
     captured_now = np.asarray(captured_now, dtype=bool)
-    won = has_target & captured_now[np.clip(targets, 0, None)] if captured_now.size else has_target & False
+    won = (
+        has_target & captured_now[np.clip(targets, 0, None)]
+        if captured_now.size
+        else has_target & False
+    )
     return np.where(won, capture_reward, dense).astype(np.float32)

@@ -91,17 +91,22 @@ def _target_distances(
 
 
 def _pursuit_rewards(
-    step: int, targets: list[int], captured_now: list[bool], d_prev: list[float],
-    d_now: list[float], c: SimConfig,
+    step: int,
+    targets: list[int],
+    captured_now: list[bool],
+    d_prev: list[float],
+    d_now: list[float],
+    c: SimConfig,
 ) -> list[float]:
     """Eq. 14 exactly as :func:`pepcrl_tools.sim.reward.pursuit_rewards` computes it (same
     float64 operations), in plain Python for the per-step path."""
     dense = -c.time_penalty * float(step)
     return [
-        c.capture_reward if t >= 0 and captured_now[t]
+        c.capture_reward
+        if t >= 0 and captured_now[t]
         else dense + c.distance_gain * (dp - dn if t >= 0 else 0.0)
         for t, dp, dn in zip(targets, d_prev, d_now, strict=True)
-    ]  # fmt: skip
+    ]
 
 
 def sumo_binary() -> str:
@@ -186,18 +191,29 @@ class PursuitWorld:
     def _sumo_args(self, sumo_seed: int) -> list[str]:
         c = self.config
         return [
-            "-n", str(self.network.path),
-            "--step-length", str(c.step_length),
-            "--seed", str(sumo_seed),
-            "--no-step-log", "true",
-            "--no-warnings", "true",
-            "--duration-log.disable", "true",
-            "--xml-validation", "never",
-            "--time-to-teleport", str(c.time_to_teleport),
-            "--ignore-route-errors", "true",
-            "--collision.action", "warn",
-            "--begin", "0",
-        ]  # fmt: skip
+            "-n",
+            str(self.network.path),
+            "--step-length",
+            str(c.step_length),
+            "--seed",
+            str(sumo_seed),
+            "--no-step-log",
+            "true",
+            "--no-warnings",
+            "true",
+            "--duration-log.disable",
+            "true",
+            "--xml-validation",
+            "never",
+            "--time-to-teleport",
+            str(c.time_to_teleport),
+            "--ignore-route-errors",
+            "true",
+            "--collision.action",
+            "warn",
+            "--begin",
+            "0",
+        ]
 
     def _load(self, sumo_seed: int) -> None:
         global _active_world
@@ -276,7 +292,9 @@ class PursuitWorld:
         self._agent_index = {v: i for i, v in enumerate(agent_ids)}
         self._agent_reinserted = 0
         self._captured = np.zeros(sc.n_evaders, dtype=bool)
-        for i, (vid, (e, pos)) in enumerate(zip(agent_ids, self._p_start + self._e_start, strict=True)):
+        for i, (vid, (e, pos)) in enumerate(
+            zip(agent_ids, self._p_start + self._e_start, strict=True)
+        ):
             self._cur_edge[i] = e
             if i >= sc.n_pursuers:
                 self._planned[i] = self._random_walk(e)
@@ -285,9 +303,14 @@ class PursuitWorld:
             rid = f"r_{vid}"
             libsumo.route.add(rid, [net.edges[x].id for x in self._planned[i]])
             libsumo.vehicle.add(
-                vid, rid, typeID=AGENT_TYPE, depart="now", departPos=f"{pos:.2f}",
-                departSpeed="0", departLane="first",
-            )  # fmt: skip
+                vid,
+                rid,
+                typeID=AGENT_TYPE,
+                depart="now",
+                departPos=f"{pos:.2f}",
+                departSpeed="0",
+                departLane="first",
+            )
             libsumo.vehicle.subscribe(vid, _AGENT_VARS)
         self._on_internal = [False] * len(agent_ids)
         for _ in range(30):
@@ -366,8 +389,9 @@ class PursuitWorld:
         self._bg_serial += 1
         rid = f"rb{self._bg_serial}"
         libsumo.route.add(rid, list(route))
-        libsumo.vehicle.add(vid, rid, depart="now", departPos=depart_pos, departSpeed="0",
-                            departLane="best")  # fmt: skip
+        libsumo.vehicle.add(
+            vid, rid, depart="now", departPos=depart_pos, departSpeed="0", departLane="best"
+        )
         self._bg_route_len[vid] = len(route)
 
     def _maintain_background(self) -> None:
@@ -428,12 +452,22 @@ class PursuitWorld:
         self._bg_serial += 1
         rid = f"ra{self._bg_serial}"
         libsumo.route.add(rid, [self.network.edges[x].id for x in self._planned[i]])
-        libsumo.vehicle.add(vid, rid, typeID=AGENT_TYPE, depart="now", departPos="base",
-                            departSpeed="0", departLane="best")  # fmt: skip
+        libsumo.vehicle.add(
+            vid,
+            rid,
+            typeID=AGENT_TYPE,
+            depart="now",
+            departPos="base",
+            departSpeed="0",
+            departLane="best",
+        )
         libsumo.vehicle.subscribe(vid, _AGENT_VARS)
         self._agent_reinserted += 1
-        log.info("agent %s left the network after a teleport; re-inserted on %s", vid,
-                 self.network.edges[e].id)
+        log.info(
+            "agent %s left the network after a teleport; re-inserted on %s",
+            vid,
+            self.network.edges[e].id,
+        )
 
     def _edge_load(self) -> np.ndarray:
         """Vehicles per edge now (all kinds; the attraction rule looks at lane fill)."""
@@ -505,7 +539,7 @@ class PursuitWorld:
             plan = self._planned[i]
             if not plan or plan[0] != cur:
                 if cur in plan:
-                    plan = plan[plan.index(cur):]
+                    plan = plan[plan.index(cur) :]
                     plan = plan + self._random_walk(plan[-1], 4 - len(plan) + 1)[1:]
                 else:
                     plan = self._random_walk(cur)
@@ -522,20 +556,31 @@ class PursuitWorld:
         agent_tp = sum(1 for v in teleporting if v in self._agent_index)
         self._agent_teleports += agent_tp
 
-        frame = self._observe(res, actions=actions, targets=np.array(tgt_list, np.int8),
-                              rewards=np.zeros(sc.n_pursuers, np.float32), captures=())
+        frame = self._observe(
+            res,
+            actions=actions,
+            targets=np.array(tgt_list, np.int8),
+            rewards=np.zeros(sc.n_pursuers, np.float32),
+            captures=(),
+        )
         # captures and rewards on the frames' float32 positions as Python floats: the
         # arrays are tiny, and the common no-capture case stays out of numpy
         p_prev, e_prev = self._xy_lists
         p_now, e_now = frame.pursuer_xy.tolist(), frame.evader_xy.tolist()
         self._xy_lists = (p_now, e_now)
         hit = capture_matrix(
-            c.capture_rule, d_min=c.capture_distance, length=c.vehicle_length,
-            p_prev=p_prev, p_ang_prev=prev.pursuer_angle,
-            p_now=p_now, p_ang_now=frame.pursuer_angle,
-            e_prev=e_prev, e_ang_prev=prev.evader_angle,
-            e_now=e_now, e_ang_now=frame.evader_angle,
-        )  # fmt: skip
+            c.capture_rule,
+            d_min=c.capture_distance,
+            length=c.vehicle_length,
+            p_prev=p_prev,
+            p_ang_prev=prev.pursuer_angle,
+            p_now=p_now,
+            p_ang_now=frame.pursuer_angle,
+            e_prev=e_prev,
+            e_ang_prev=prev.evader_angle,
+            e_now=e_now,
+            e_ang_now=frame.evader_angle,
+        )
         captured_now = [False] * sc.n_evaders
         capture_list: list[Capture] = []
         if hit.any():
@@ -607,12 +652,19 @@ class PursuitWorld:
                     lanes.append(int(self._last_lane[i]))
                     rows.append((*self._last_row[i][:3], 0.0, self._last_row[i][4]))
                 continue
+            assert r is not None  # a lane id came from it
             li = lane_of.get(lane_id, -1)
             internal = lane_id[0] == ":"
             x, y = r[tc.VAR_POSITION]
             lanes.append(li)
             rows.append(
-                (0.0 if internal else r[tc.VAR_LANEPOSITION], x, y, r[tc.VAR_SPEED], r[tc.VAR_ANGLE])
+                (
+                    0.0 if internal else r[tc.VAR_LANEPOSITION],
+                    x,
+                    y,
+                    r[tc.VAR_SPEED],
+                    r[tc.VAR_ANGLE],
+                )
             )
             if li >= 0:
                 bv_all[li] -= 1
@@ -621,8 +673,8 @@ class PursuitWorld:
                     self._prev_edge[i] = cur_edge[i]
                     cur_edge[i] = edge
             self._on_internal[i] = internal
-        self._last_lane = lanes
-        self._last_row = rows
+        self._last_lane: list[int] = lanes
+        self._last_row: list[tuple[float, float, float, float, float]] = rows
         lane = np.array(lanes, np.int32)
         arr = np.array(rows, np.float32)
         bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
