@@ -252,10 +252,12 @@ def _run_offline(
                 )  # fmt: skip
 
         def on_checkpoint(epoch: int, entries: list[Any]) -> None:
-            from pepcrl_tools.offline.replay import _agent_id
+            from pepcrl_tools.offline.replay import agent_id_of
 
             for agent, sha, path in entries:
-                writer.write_checkpoint(epoch=epoch, agent=_agent_id(agent), sha256=sha, path=path)
+                writer.write_checkpoint(
+                    epoch=epoch, agent=agent_id_of(agent), sha256=sha, path=path
+                )
 
         with writer:
             result = train_offline(

@@ -56,7 +56,8 @@ def agent_label(agent: int | str) -> str:
     return {-1: "PN", -2: "cognition"}.get(agent, f"pursuer {agent}")
 
 
-def _agent_id(name: str) -> int:
+def agent_id_of(name: str) -> int:
+    """The log's agent id of a checkpoint file: n for pursuer_n, -1 PN, -2 cognition."""
     if name.startswith("pursuer_"):
         return int(name.split("_", 1)[1])
     return {"pn": -1, "cognition": -2}.get(name, -3)
@@ -224,7 +225,7 @@ def _compare_checkpoint(
     lr: LoggedRun, ep: EpochReplay, logged: list[CheckpointRecord]
 ) -> tuple[Divergence | None, int]:
     want = {c.agent: c for c in logged}  # the last record per agent wins
-    got = {_agent_id(e.agent): e for e in ep.checkpoint or []}
+    got = {agent_id_of(e.agent): e for e in ep.checkpoint or []}
     matched = 0
     for agent_id in sorted(set(want) | set(got), key=lambda a: (a < 0, abs(a))):
         label = agent_label(agent_id)
