@@ -13,6 +13,7 @@ finished ones are already on disk.
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -102,11 +103,41 @@ class WorldSpec:
     policy_factory: Callable[[RoadNetwork, Scenario], Policy]
 
 
+_FRAME_FIELDS = tuple(f.name for f in dataclasses.fields(StepFrame))
+_OUTPUTS = ("q_values", "attention", "feature")
+
+
+@dataclass
+class PackedFrames:
+    """An episode's frames as one array per field (and the policy outputs per frame), so
+    that a worker process hands back a few large arrays instead of thousands of small
+    ones: pickling frame by frame cost more than the second worker saved."""
+
+    columns: dict[str, Any]
+    outputs: list[tuple[np.ndarray | None, ...] | None]
+
+    @classmethod
+    def pack(cls, frames: list[tuple[StepFrame, Decision | None]]) -> PackedFrames:
+        columns: dict[str, Any] = {}
+        for name in _FRAME_FIELDS:
+            values = [getattr(f, name) for f, _ in frames]
+            stackable = name != "background_xy" and isinstance(values[0], np.ndarray)
+            columns[name] = np.stack(values) if stackable else values
+        outputs = [None if d is None else tuple(getattr(d, k) for k in _OUTPUTS) for _, d in frames]
+        return cls(columns=columns, outputs=outputs)
+
+    def __len__(self) -> int:
+        return len(self.outputs)
+
+    def frame(self, t: int) -> StepFrame:
+        return StepFrame(**{name: self.columns[name][t] for name in _FRAME_FIELDS})
+
+
 @dataclass
 class EpisodeResult:
     episode_id: int
     seed: int
-    frames: list[tuple[StepFrame, Decision | None]]
+    packed: PackedFrames
     summary: EpisodeSummary
 
 
@@ -131,7 +162,9 @@ def _worker_run(job: tuple[int, int]) -> EpisodeResult:
         frames.append((frame, decision))
 
     summary = run_episode(_worker_state["world"], _worker_state["policy"], seed, on_step=keep)
-    return EpisodeResult(episode_id=episode_id, seed=seed, frames=frames, summary=summary)
+    return EpisodeResult(
+        episode_id=episode_id, seed=seed, packed=PackedFrames.pack(frames), summary=summary
+    )
 
 
 def run_parallel(
@@ -144,8 +177,13 @@ def run_parallel(
 
 
 def write_result(sink: StepSink, result: EpisodeResult) -> None:
-    for frame, decision in result.frames:
-        _write(sink, frame, decision)
+    packed = result.packed
+    for t in range(len(packed)):
+        out = packed.outputs[t]
+        if out is None:
+            sink.write_step(packed.frame(t))
+        else:
+            sink.write_step(packed.frame(t), q_values=out[0], attention=out[1], feature=out[2])
 
 
 def git_revision(path: Path) -> str | None:
