@@ -218,3 +218,17 @@ def test_replay_without_training_episodes_is_exit_2(tmp_path):
     assert res.exit_code == 2
     assert "not an online training run" in res.output
     assert np.sum([line.startswith("error") for line in res.output.splitlines()]) == 1
+
+
+def test_run_resumed_by_record_replays(pepcrl_run, tmp_path):
+    # the same through `record --resume`: a kill inside epoch 2 (its part cut, its
+    # checkpoint and resume state not yet written), then resumed to the end
+    out = tmp_path / "resumed"
+    shutil.copytree(pepcrl_run, out)
+    cut_inside_second_episode(out / "part-00002.mcap")
+    shutil.rmtree(out / "checkpoints" / "epoch_00002")
+    (out / "resume" / "epoch_00002.pt").unlink()
+    _record(out, "--resume")
+    assert (out / "superseded" / "part-00002.mcap").is_file()
+    report = replay_run(out)
+    assert report.reproduced and report.checkpoint_files_checked == 15, report
