@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 import functools
-import hashlib
 import platform
 import signal
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from pepcrl_tools.cli.common import UserError, cli_errors, console
 from pepcrl_tools.sim.config import CaptureRule, Detail, Scenario, SimConfig
+from pepcrl_tools.sim.network import RoadNetwork
+
+if TYPE_CHECKING:
+    from pepcrl_tools.sim.world import PursuitWorld
 
 HEURISTIC_ALGOS = ("random", "greedy")
 LEARNING_ALGOS = ("pepcrl", "a-mvp", "b-mvp")
@@ -51,36 +55,61 @@ def check_algo(algo: str) -> str:
     raise UserError(f"unknown algorithm {algo!r}; known: {known}")
 
 
-def base_manifest(
-    *,
-    algo: str,
-    map_name: str,
-    net_path: Path,
-    scenario: Scenario,
-    sim: SimConfig,
-    n_background: int,
-    seed: int,
-    extra: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    from pepcrl_tools.runner import git_revision, package_versions
+@dataclass(frozen=True, kw_only=True)
+class RecordSetup:
+    """What every recording of one ``record`` call shares: its world and its seed."""
 
-    m: dict[str, Any] = {
-        "algo": algo,
-        "map_name": map_name,
-        "net_file": net_path.name,
-        "map_sha256": hashlib.sha256(net_path.read_bytes()).hexdigest(),
-        "scenario": scenario.name,
-        "n_pursuers": scenario.n_pursuers,
-        "n_evaders": scenario.n_evaders,
-        "n_background": n_background,
-        "seed": seed,
-        "sim_config": sim.to_dict(),
-        "versions": {**package_versions(), "python": platform.python_version()},
-        "git_revision": git_revision(Path(__file__).resolve().parent),
-        "command": sys.argv[1:],
-    }
-    m.update(extra or {})
-    return m
+    network: RoadNetwork
+    """The parsed road network."""
+    map_name: str
+    """A standard map's name, or the file name of a user network."""
+    net_path: Path
+    """The .net.xml file (attached to every log file)."""
+    scenario: Scenario
+    """P{N}-E{M}."""
+    sim: SimConfig
+    """The world's rules."""
+    n_background: int
+    """Background vehicles kept on the map."""
+    seed: int
+    """The run seed; episode seeds derive from it."""
+
+    def make_world(self) -> PursuitWorld:
+        from pepcrl_tools.sim.world import PursuitWorld
+
+        return PursuitWorld(self.network, self.scenario, self.sim, n_background=self.n_background)
+
+    def manifest(self, algo: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The run folder's manifest: configs, seed, versions, map hash, git revision."""
+        from pepcrl_tools.runner import git_revision, package_versions
+
+        m: dict[str, Any] = {
+            "algo": algo,
+            "map_name": self.map_name,
+            "net_file": self.net_path.name,
+            "map_sha256": self.network.sha256,
+            "scenario": self.scenario.name,
+            "n_pursuers": self.scenario.n_pursuers,
+            "n_evaders": self.scenario.n_evaders,
+            "n_background": self.n_background,
+            "seed": self.seed,
+            "sim_config": self.sim.to_dict(),
+            "versions": {**package_versions(), "python": platform.python_version()},
+            "git_revision": git_revision(Path(__file__).resolve().parent),
+            "command": sys.argv[1:],
+        }
+        m.update(extra or {})
+        return m
+
+    def episode_meta(self, **fields: Any) -> dict[str, Any]:
+        """An episode's meta: this setup's map and scenario plus ``fields``."""
+        return {
+            "map_name": self.map_name,
+            "map_sha256": self.network.sha256,
+            "scenario": self.scenario,
+            "sim_config": self.sim,
+            **fields,
+        }
 
 
 @cli_errors
@@ -127,9 +156,6 @@ def record(
     ] = 1,
 ) -> None:
     """Run episodes and record them to a run folder of MCAP files."""
-    from pepcrl_tools.sim.network import RoadNetwork
-    from pepcrl_tools.sim.world import PursuitWorld
-
     algo = check_algo(algo)
     if capture not in ("swept", "point"):
         raise UserError(f"capture rule {capture!r}: expected swept or point")
@@ -142,22 +168,24 @@ def record(
     cap_rule: CaptureRule = "point" if capture == "point" else "swept"
     det: Detail = "agents" if detail == "agents" else "full"
     sim = SimConfig(capture_rule=cap_rule, detail=det, max_steps=max_steps, n_background=n_bg)
-    # validates corners, start slots and the background count before anything is written
-    PursuitWorld(network, sc, sim, n_background=n_bg)
+    setup = RecordSetup(
+        network=network,
+        map_name=name,
+        net_path=net_path,
+        scenario=sc,
+        sim=sim,
+        n_background=n_bg,
+        seed=seed,
+    )
+    setup.make_world()  # checks corners, start slots and the background count: nothing written yet
 
     if algo in LEARNING_ALGOS and checkpoint is None:
         from pepcrl_tools.cli.train_cmd import record_training
 
         record_training(
+            setup,
             out=out,
             algo=algo,
-            network=network,
-            map_name=name,
-            net_path=net_path,
-            scenario=sc,
-            sim=sim,
-            n_background=n_bg,
-            seed=seed,
             epochs=epochs or 1,
             resume=resume,
             progress=_progress(),
@@ -182,16 +210,10 @@ def record(
     if n_episodes < 1:
         raise UserError("--episodes must be >= 1")
     record_episodes(
+        setup,
         out=out,
         factory=factory,
         algo=algo_label,
-        network=network,
-        map_name=name,
-        net_path=net_path,
-        scenario=sc,
-        sim=sim,
-        n_background=n_bg,
-        seed=seed,
         episodes=n_episodes,
         workers=workers,
         manifest_extra={"checkpoint": str(checkpoint) if checkpoint else None},
@@ -199,17 +221,11 @@ def record(
 
 
 def record_episodes(
+    setup: RecordSetup,
     *,
     out: Path,
     factory: Any,
     algo: str,
-    network: Any,
-    map_name: str,
-    net_path: Path,
-    scenario: Scenario,
-    sim: SimConfig,
-    n_background: int,
-    seed: int,
     episodes: int,
     workers: int,
     manifest_extra: dict[str, Any] | None = None,
@@ -217,45 +233,31 @@ def record_episodes(
 ) -> Path:
     """Record ``episodes`` evaluation episodes of a policy into a new run folder."""
     from pepcrl_tools.runner import WorldSpec, episode_seed, run_episode, run_parallel, write_result
-    from pepcrl_tools.sim.world import PursuitWorld
     from recorders import RunWriter
 
-    manifest = base_manifest(
-        algo=algo,
-        map_name=map_name,
-        net_path=net_path,
-        scenario=scenario,
-        sim=sim,
-        n_background=n_background,
-        seed=seed,
-        extra={"episodes": episodes, "workers": workers, "kind": kind, **(manifest_extra or {})},
-    )
-    jobs = [(k, episode_seed(seed, k)) for k in range(episodes)]
+    sc = setup.scenario
+    extra = {"episodes": episodes, "workers": workers, "kind": kind, **(manifest_extra or {})}
+    manifest = setup.manifest(algo, extra)
+    jobs = [(k, episode_seed(setup.seed, k)) for k in range(episodes)]
 
     def meta(k: int, s: int) -> dict[str, Any]:
-        return {
-            "run_id": out.name,
-            "episode_id": k,
-            "seed": s,
-            "map_name": map_name,
-            "map_sha256": network.sha256,
-            "scenario": scenario,
-            "algo": algo,
-            "kind": kind,
-            "epoch": -1,
-            "sim_config": sim,
-        }
+        return setup.episode_meta(
+            run_id=out.name, episode_id=k, seed=s, algo=algo, kind=kind, epoch=-1
+        )
 
     successes = 0
-    with RunWriter(out, manifest=manifest, net_xml=net_path) as writer, _progress() as progress:
+    with (
+        RunWriter(out, manifest=manifest, net_xml=setup.net_path) as writer,
+        _progress() as progress,
+    ):
         _install_sigterm()
-        task = progress.add_task(f"{algo} {map_name} {scenario.name}", total=episodes, status="")
+        task = progress.add_task(f"{algo} {setup.map_name} {sc.name}", total=episodes, status="")
         if workers > 1:
             spec = WorldSpec(
-                net_path=str(net_path),
-                scenario=scenario,
-                sim=sim,
-                n_background=n_background,
+                net_path=str(setup.net_path),
+                scenario=sc,
+                sim=setup.sim,
+                n_background=setup.n_background,
                 policy_factory=factory,
             )
             for result in run_parallel(spec, jobs, workers):
@@ -267,8 +269,8 @@ def record_episodes(
                     task, advance=1, status=f"SR {successes / (result.episode_id + 1):.2f}"
                 )
         else:
-            world = PursuitWorld(network, scenario, sim, n_background=n_background)
-            policy = factory(network, scenario)
+            world = setup.make_world()
+            policy = factory(setup.network, sc)
             try:
                 for k, s in jobs:
                     ep = writer.begin_episode(meta(k, s))

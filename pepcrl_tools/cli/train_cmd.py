@@ -25,14 +25,16 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from rich.progress import Progress
 
 from pepcrl_tools.cli.common import UserError, console
-from pepcrl_tools.sim.config import Scenario, SimConfig
-from pepcrl_tools.sim.network import RoadNetwork
+from pepcrl_tools.sim.config import Scenario
+
+if TYPE_CHECKING:
+    from pepcrl_tools.cli.record import RecordSetup
 
 CHECKPOINTS = "checkpoints"
 RESUME = "resume"
@@ -52,44 +54,26 @@ def checkpoint_agent_id(name: str) -> int:
 class McapTrainingRecorder:
     """Binds the training loop's hooks to a :class:`recorders.RunWriter`."""
 
-    def __init__(
-        self,
-        writer: Any,
-        *,
-        run_id: str,
-        map_name: str,
-        map_sha256: str,
-        scenario: Scenario,
-        sim: SimConfig,
-        progress: Progress | None = None,
-        task: Any = None,
-    ) -> None:
+    def __init__(self, writer: Any, *, run_id: str, setup: RecordSetup) -> None:
         self.writer = writer
-        self.base = {
-            "run_id": run_id,
-            "map_name": map_name,
-            "map_sha256": map_sha256,
-            "scenario": scenario,
-            "sim_config": sim,
-        }
+        self.run_id = run_id
+        self.setup = setup
         self._ep: Any = None
         self._meta: Any = None
-        self.progress = progress
-        self.task = task
         self.last_test_reward: float | None = None
 
     def on_episode_start(self, meta: Any) -> None:
         self._meta = meta
         self._ep = self.writer.begin_episode(
-            {
-                **self.base,
-                "episode_id": meta.episode,
-                "seed": meta.seed,
-                "algo": meta.algo,
-                "kind": _KIND.get(meta.kind, meta.kind),
-                "epoch": meta.epoch,
-                "extra": {"epsilon": float(meta.epsilon)},
-            }
+            self.setup.episode_meta(
+                run_id=self.run_id,
+                episode_id=meta.episode,
+                seed=meta.seed,
+                algo=meta.algo,
+                kind=_KIND.get(meta.kind, meta.kind),
+                epoch=meta.epoch,
+                extra={"epsilon": float(meta.epsilon)},
+            )
         )
 
     def on_step(self, frame: Any, decision: Any) -> None:
@@ -188,16 +172,10 @@ def _save_state(run_dir: Path, state: Any) -> None:
 
 
 def record_training(
+    setup: RecordSetup,
     *,
     out: Path,
     algo: str,
-    network: RoadNetwork,
-    map_name: str,
-    net_path: Path,
-    scenario: Scenario,
-    sim: SimConfig,
-    n_background: int,
-    seed: int,
     epochs: int,
     resume: bool,
     progress: Progress,
@@ -207,34 +185,28 @@ def record_training(
     test_episodes: int = 1,
 ) -> None:
     from pepcrl_tools.agents.train import train
-    from pepcrl_tools.cli.record import base_manifest
-    from pepcrl_tools.sim.world import PursuitWorld
     from recorders import RunWriter
 
+    sc = setup.scenario
     cfgs = training_configs(
         algo=algo,
         epochs=epochs,
-        seed=seed,
-        scenario=scenario,
+        seed=setup.seed,
+        scenario=sc,
         episodes_per_epoch=episodes_per_epoch,
         max_cap=max_cap,
         updates_per_epoch=updates_per_epoch,
         test_episodes=test_episodes,
     )
-    manifest = base_manifest(
-        algo=algo,
-        map_name=map_name,
-        net_path=net_path,
-        scenario=scenario,
-        sim=sim,
-        n_background=n_background,
-        seed=seed,
-        extra={
+    manifest = setup.manifest(
+        algo,
+        {
             "kind": "training",
             "epochs": epochs,
             **{f"{k}_config": v.to_dict() for k, v in cfgs.items()},
         },
     )
+    net_path = setup.net_path
     state = None
     if resume:
         state, cfgs = _prepare_resume(out, manifest, cfgs)
@@ -246,15 +218,10 @@ def record_training(
     ckpt_dir = out / CHECKPOINTS
     with writer, progress:
         task = progress.add_task(
-            f"{algo} {map_name} {scenario.name}", total=epochs, completed=first, status=""
+            f"{algo} {setup.map_name} {sc.name}", total=epochs, completed=first, status=""
         )
         rec = McapTrainingRecorder(
-            writer,
-            run_id=str(manifest.get("run_id") or out.name),
-            map_name=map_name,
-            map_sha256=network.sha256,
-            scenario=scenario,
-            sim=sim,
+            writer, run_id=str(manifest.get("run_id") or out.name), setup=setup
         )
 
         def on_epoch(epoch: int) -> None:
@@ -264,7 +231,7 @@ def record_training(
             )
 
         train(
-            lambda: PursuitWorld(network, scenario, sim, n_background=n_background),
+            setup.make_world,
             train_cfg=cfgs["train"],
             dqn_cfg=cfgs["dqn"],
             pn_cfg=cfgs["pn"],
