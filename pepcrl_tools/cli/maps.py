@@ -21,7 +21,7 @@ app = typer.Typer(
     no_args_is_help=True,
 )
 
-_TYPE_SHORT = {"traffic_light": "TL", "priority": "priority", "dead_end": "dead end"}
+_TYPE_SHORT = {"traffic_light": "TL", "priority": "prio", "dead_end": "dead end"}
 
 
 def _junction_summary(types: list[str]) -> str:
@@ -43,9 +43,11 @@ def list_maps() -> None:
     table = Table(
         title="standard maps",
         box=box.SIMPLE_HEAD,
-        caption="edges: directed normal edges; background: vehicles kept on the map",
+        padding=(0, 1),
+        caption="edges: directed normal edges; block: block length (m); "
+        "bg: background vehicles kept on the map",
     )
-    for column in ("map", "junctions", "edges", "lanes", "m/s", "block m", "background"):
+    for column in ("map", "junctions", "edges", "lanes", "m/s", "block", "bg"):
         table.add_column(column, justify="left" if column == "map" else "right", no_wrap=True)
     table.add_column("junction types", overflow="fold")
     notes = []
