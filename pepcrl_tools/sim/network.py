@@ -186,13 +186,6 @@ class RoadNetwork:
         self._dist_cache[edge] = dist
         return dist
 
-    def route_distance(self, from_edge: int, from_pos: float, to_edge: int, to_pos: float) -> float:
-        """Metres along the road from (from_edge, from_pos) to (to_edge, to_pos)."""
-        if from_edge == to_edge and to_pos >= from_pos:
-            return to_pos - from_pos
-        rest = self.edges[from_edge].length - from_pos
-        return rest + float(self.dist_from(from_edge)[to_edge]) + to_pos
-
     # ---------------------------------------------------------------- corners
     def start_corners(self) -> tuple[str, str]:
         """(pursuer corner, evader corner): the junctions nearest the bounding-box corners

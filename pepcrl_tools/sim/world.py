@@ -715,15 +715,6 @@ class PursuitWorld:
             raise RuntimeError("reset() has not been called")
         return self._frame
 
-    @property
-    def pursuer_edges(self) -> np.ndarray:
-        """int32 (N,): each pursuer's current edge (the one an internal lane leads into)."""
-        return np.array(self._cur_edge[: self.scenario.n_pursuers], np.int32)
-
-    @property
-    def evader_edges(self) -> np.ndarray:
-        return np.array(self._cur_edge[self.scenario.n_pursuers :], np.int32)
-
     def summary(self) -> EpisodeSummary:
         f = self.frame
         return EpisodeSummary(
