@@ -224,7 +224,7 @@ def test_dqn_update_lowers_td_loss_on_fixed_batch():
     n, bsz = 3, 8
     rng = np.random.default_rng(0)
     pos = np.repeat(np.arange(n), bsz)  # agent n trains on entry n
-    t = rng.integers(res.steps, size=n * bsz)
+    t = rng.integers(learner.buffer.entry_lengths()[pos])
     batch = learner.buffer.gather(pos, t)
     w = torch.ones(n, bsz)
     loss0, _ = learner.td_loss(batch, w, grad=False)
@@ -248,7 +248,8 @@ def test_terminated_masks_bootstrap_truncated_does_not():
     l_live, d_live = learner.td_loss(live, w, grad=False)
     s = learner._batch_states(batch, next_state=False, grad=False)
     q_sa = learner.q_net(s.view(3, 1, -1)).gather(2, torch.from_numpy(batch.action).view(3, 1, 1))
-    torch.testing.assert_close(d_term.view(-1), torch.from_numpy(batch.reward) - q_sa.view(-1))
+    scaled = torch.from_numpy(batch.reward) * learner.spec.dqn.reward_scale
+    torch.testing.assert_close(d_term.view(-1), scaled - q_sa.view(-1))
     assert not torch.allclose(d_term, d_live)
 
 
@@ -493,3 +494,87 @@ def test_single_frame_inference_path_matches_batched_cognition():
     s_NS = learner.policy.states(frame)[0]
     batch = learner.buffer.gather(np.arange(3), np.zeros(3, np.int64))
     torch.testing.assert_close(learner._batch_states(batch, next_state=False, grad=False), s_NS)
+
+
+# ------------------------------------------------------------ decision segments
+def _toy_episode(lanes: list[list[int]], rewards: list[list[float]], terminated_last: bool):
+    from pepcrl_tools.agents.buffer import EpisodeArrays
+
+    lane = np.array(lanes, np.int32)  # (T+1, N)
+    t1, n = lane.shape
+    acts = (np.arange((t1 - 1) * n).reshape(t1 - 1, n) % 3).astype(np.int8)
+    term = np.zeros(t1 - 1, bool)
+    term[-1] = terminated_last
+    return EpisodeArrays(
+        loc_p=np.zeros((t1, n, 2), np.float32),
+        loc_e=np.zeros((t1, 1, 2), np.float32),
+        bv=np.zeros((t1, 3), np.int16),
+        captured=np.zeros((t1, 1), bool),
+        targets=np.zeros((t1, n), np.int16),
+        actions=acts,
+        rewards=np.array(rewards, np.float32),
+        terminated=term,
+        lane_p=lane,
+    )
+
+
+def test_lane_segments_sum_rewards_and_take_the_junction_action():
+    from pepcrl_tools.agents.buffer import decision_segments
+
+    # one pursuer: lane 4 for frames 0-2, lane 7 for frames 3-4, lane 1 at frame 5 (= T)
+    ep = _toy_episode([[4], [4], [4], [7], [7], [1]], [[1], [2], [3], [10], [20]], True)
+    seg = decision_segments(ep, 0, "lane")
+    np.testing.assert_array_equal(seg.start, [0, 3])
+    np.testing.assert_array_equal(seg.end, [3, 5])
+    np.testing.assert_array_equal(seg.reward, [6.0, 30.0])
+    # the action on each segment's last step (steps 2 and 4): 2 % 3 and 4 % 3
+    np.testing.assert_array_equal(seg.action, [2, 1])
+    np.testing.assert_array_equal(seg.terminated, [False, True])
+    step = decision_segments(ep, 0, "step")
+    np.testing.assert_array_equal(step.start, np.arange(5))
+    np.testing.assert_array_equal(step.reward, [1, 2, 3, 10, 20])
+
+
+def test_buffer_gathers_segment_transitions_from_segment_start_to_end():
+    ep = _toy_episode([[4, 0], [4, 0], [5, 0], [5, 2]], [[1, 1], [2, 2], [3, 3]], False)
+    ep.loc_p[:, :, 0] = np.arange(4)[:, None]  # loc encodes the frame index
+    buf = GlobalBuffer(4, decision="lane")
+    buf.add_episode(ep)
+    np.testing.assert_array_equal(buf.entry_lengths(), [2, 1])
+    b = buf.gather(np.array([0, 0, 1]), np.array([0, 1, 0]))
+    np.testing.assert_array_equal(b.loc_p[:, 0, 0], [0, 2, 0])
+    np.testing.assert_array_equal(b.next_loc_p[:, 0, 0], [2, 3, 3])
+    np.testing.assert_array_equal(b.reward, [3.0, 3.0, 6.0])
+    assert buf.pn_features()[0].shape[0] == 3
+
+
+def test_lane_decisions_hold_the_turn_until_the_next_lane():
+    learner, env = make_learner()
+    pol = learner.policy
+    frame = env.reset(seed=3)
+    pol.reset()
+    rngs = learner.explore_rngs(0, 0)
+    prev_lane, prev_act = None, None
+    fresh_seen = held_seen = 0
+    for _ in range(30):
+        d = pol.act(frame, epsilon=0.5, rngs=rngs)
+        if prev_lane is not None:
+            same = frame.pursuer_lane == prev_lane
+            np.testing.assert_array_equal(d.fresh, ~same)
+            np.testing.assert_array_equal(d.actions[same], prev_act[same])
+            assert not d.explored[same].any()
+            held_seen += int(same.sum())
+        fresh_seen += int(d.fresh.sum())
+        prev_lane, prev_act = frame.pursuer_lane.copy(), d.actions.copy()
+        if frame.terminated or frame.truncated:
+            break
+        frame = env.step(d.actions, d.targets)
+    assert fresh_seen > 3 and held_seen > 3
+
+
+def test_old_dqn_configs_read_as_per_step_unscaled():
+    d = DQNConfig().to_dict()
+    del d["decision"], d["reward_scale"]
+    old = DQNConfig.from_dict(d)
+    assert (old.decision, old.reward_scale) == ("step", 1.0)
+    assert DQNConfig.from_dict(DQNConfig().to_dict()) == DQNConfig()

@@ -1,7 +1,11 @@
 """The global experience buffer G of §III, stored compactly.
 
 An entry of G is one experience E: one pursuer's transitions (s, a, r, s', terminated)
-over one episode. The N experiences of an episode share that episode's raw
+over one episode. A transition spans one *decision segment* (:func:`decision_segments`):
+with ``decision="step"`` every simulation step is one; with ``decision="lane"`` (the
+default) a segment runs from the frame a pursuer enters a lane to the frame it enters
+the next, its reward is the sum of the steps' rewards, and its action is the turn that
+took effect at the segment's junction (the last step's action). The N experiences of an episode share that episode's raw
 observations (:class:`EpisodeArrays`: loc of every vehicle, BV_t, captured flags and
 the targets each pursuer pursued), held once; an entry is (episode, agent). States
 s_t^n are assembled from them at training time, so the cognition module can be
@@ -13,11 +17,15 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 
 from pepcrl_tools.sim.types import StepFrame
+
+
+DecisionMode = Literal["lane", "step"]
+DECISION_MODES: tuple[DecisionMode, ...] = ("lane", "step")
 
 
 class MapEncodingLike(Protocol):
@@ -44,6 +52,8 @@ class EpisodeArrays:
     """float32 (T, N): r_t^n, received on the step t -> t+1."""
     terminated: np.ndarray
     """bool (T,): step t -> t+1 ended the episode by capturing every evader."""
+    lane_p: np.ndarray
+    """int32 (T+1, N): pursuers' lane index (where decision segments start)."""
 
     @property
     def n_steps(self) -> int:
@@ -62,23 +72,80 @@ class EpisodeArrays:
                 self.actions,
                 self.rewards,
                 self.terminated,
+                self.lane_p,
             )
         )
 
 
-def pn_transition_features(ep: EpisodeArrays, agent: int, reward_scale: float) -> np.ndarray:
-    """float32 (T, 2d + 5): [loc_n, loc_target, one-hot a, r·scale, terminated] per step.
+@dataclass(frozen=True)
+class Segments:
+    """One pursuer's transitions over one episode: transition i runs from frame
+    ``start[i]`` to frame ``end[i]`` (``end[i] = start[i+1]``, the last ends at T)."""
+
+    start: np.ndarray
+    """int64 (K,)."""
+    end: np.ndarray
+    """int64 (K,)."""
+    action: np.ndarray
+    """int8 (K,): the action in effect on the segment's last step (at its junction)."""
+    reward: np.ndarray
+    """float32 (K,): the sum of the segment's step rewards."""
+    terminated: np.ndarray
+    """bool (K,): the segment ended the episode by capturing every evader."""
+
+    def __len__(self) -> int:
+        return int(self.start.shape[0])
+
+
+def decision_segments(ep: EpisodeArrays, agent: int, mode: DecisionMode) -> Segments:
+    """Agent ``agent``'s transitions of ``ep`` under decision mode ``mode``.
+
+    ``"step"``: one transition per step. ``"lane"``: a new segment starts at frame 0 and
+    at every frame t < T whose lane differs from frame t-1's; rewards are summed over the
+    segment (no discount inside it: γ applies once per segment, per decision).
+    """
+    t = ep.n_steps
+    if mode == "step":
+        start = np.arange(t, dtype=np.int64)
+    elif mode == "lane":
+        lanes = ep.lane_p[:t, agent]
+        start = np.concatenate([[0], np.flatnonzero(lanes[1:] != lanes[:-1]) + 1])
+        start = start.astype(np.int64)
+    else:
+        raise ValueError(f"unknown decision mode {mode!r}")
+    end = np.append(start[1:], t).astype(np.int64)
+    if t == 0:
+        start = end = np.zeros(0, np.int64)
+    cum = np.concatenate([[0.0], np.cumsum(ep.rewards[:, agent], dtype=np.float64)])
+    return Segments(
+        start=start,
+        end=end,
+        action=ep.actions[end - 1, agent].astype(np.int8),
+        reward=(cum[end] - cum[start]).astype(np.float32),
+        terminated=ep.terminated[end - 1].astype(bool),
+    )
+
+
+def pn_transition_features(
+    ep: EpisodeArrays, agent: int, reward_scale: float, seg: Segments | None = None
+) -> np.ndarray:
+    """float32 (K, 2d + 5): [loc_n, loc_target, one-hot a, r·scale, terminated] per
+    transition (per step when ``seg`` is None).
 
     What the PN sees of an experience (§III-B); computed once when the entry is stored.
     """
-    t = ep.n_steps
-    loc_n = ep.loc_p[:t, agent]
-    tgt = ep.targets[:t, agent].astype(np.int64)
-    loc_t = ep.loc_e[np.arange(t), np.clip(tgt, 0, None)] * (tgt >= 0)[:, None]
-    onehot = np.eye(3, dtype=np.float32)[ep.actions[:, agent].astype(np.int64)]
-    r = (ep.rewards[:, agent] * reward_scale)[:, None]
-    term = ep.terminated.astype(np.float32)[:, None]
+    seg = seg if seg is not None else decision_segments(ep, agent, "step")
+    t0 = seg.start
+    loc_n = ep.loc_p[t0, agent]
+    tgt = ep.targets[t0, agent].astype(np.int64)
+    loc_t = ep.loc_e[t0, np.clip(tgt, 0, None)] * (tgt >= 0)[:, None]
+    onehot = np.eye(3, dtype=np.float32)[seg.action.astype(np.int64)]
+    r = (seg.reward * reward_scale)[:, None]
+    term = seg.terminated.astype(np.float32)[:, None]
     return np.concatenate([loc_n, loc_t, onehot, r, term], axis=1).astype(np.float32)
+
+
+_SEGMENT_FIELDS = ("start", "end", "action", "reward", "terminated")
 
 
 @dataclass(frozen=True)
@@ -86,8 +153,13 @@ class _Entry:
     entry_id: int
     episode_id: int
     agent: int
-    n_steps: int
+    segments: Segments
     pn_features: np.ndarray
+
+    @property
+    def n_steps(self) -> int:
+        """Transitions in this experience."""
+        return len(self.segments)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -117,11 +189,16 @@ class TransitionBatch:
 class GlobalBuffer:
     """G: at most ``capacity`` experiences, oldest out first."""
 
-    def __init__(self, capacity: int, *, reward_scale: float = 0.01) -> None:
+    def __init__(
+        self, capacity: int, *, reward_scale: float = 0.01, decision: DecisionMode = "lane"
+    ) -> None:
         if capacity < 1:
             raise ValueError("capacity must be >= 1")
+        if decision not in DECISION_MODES:
+            raise ValueError(f"unknown decision mode {decision!r}")
         self.capacity = capacity
         self.reward_scale = reward_scale
+        self.decision: DecisionMode = decision
         self._entries: deque[_Entry] = deque()
         self._episodes: dict[int, EpisodeArrays] = {}
         self._refs: dict[int, int] = {}
@@ -140,7 +217,11 @@ class GlobalBuffer:
     def nbytes(self) -> int:
         """Bytes held by the episodes' arrays and the PN features."""
         eps = sum(e.nbytes for e in self._episodes.values())
-        return eps + sum(e.pn_features.nbytes for e in self._entries)
+        per_entry = sum(
+            e.pn_features.nbytes + sum(getattr(e.segments, f).nbytes for f in _SEGMENT_FIELDS)
+            for e in self._entries
+        )
+        return eps + per_entry
 
     def add_episode(self, ep: EpisodeArrays) -> list[int]:
         """Store each pursuer's experience of ``ep`` as one entry; returns their entry ids."""
@@ -152,8 +233,9 @@ class GlobalBuffer:
         self._refs[eid] = 0
         ids = []
         for n in range(ep.loc_p.shape[1]):
-            feats = pn_transition_features(ep, n, self.reward_scale)
-            entry = _Entry(self._next_entry, eid, n, ep.n_steps, feats)
+            seg = decision_segments(ep, n, self.decision)
+            feats = pn_transition_features(ep, n, self.reward_scale, seg)
+            entry = _Entry(self._next_entry, eid, n, seg, feats)
             self._next_entry += 1
             self._entries.append(entry)
             self._refs[eid] += 1
@@ -193,37 +275,47 @@ class GlobalBuffer:
         return feats, seg
 
     def gather(self, positions: np.ndarray, steps: np.ndarray) -> TransitionBatch:
-        """Rows for entry positions ``positions`` (B,) at steps ``steps`` (B,)."""
+        """Rows for entry positions ``positions`` (B,) at transition indices ``steps`` (B,)."""
         positions = np.asarray(positions, dtype=np.int64)
         steps = np.asarray(steps, dtype=np.int64)
-        entries = [self._entries[int(p)] for p in positions]
-        ep_ids = np.array([e.episode_id for e in entries], dtype=np.int64)
-        agent = np.array([e.agent for e in entries], dtype=np.int64)
+        b = len(positions)
+        ep_ids = np.empty(b, np.int64)
+        agent = np.empty(b, np.int64)
+        t0 = np.empty(b, np.int64)
+        t1 = np.empty(b, np.int64)
+        action = np.empty(b, np.int64)
+        reward = np.empty(b, np.float32)
+        term = np.empty(b, bool)
+        for p in np.unique(positions):
+            rows = np.flatnonzero(positions == p)
+            e = self._entries[int(p)]
+            i = steps[rows]
+            if np.any(i < 0) or np.any(i >= e.n_steps):
+                raise IndexError("gather: step outside the experience")
+            seg = e.segments
+            ep_ids[rows], agent[rows] = e.episode_id, e.agent
+            t0[rows], t1[rows] = seg.start[i], seg.end[i]
+            action[rows], reward[rows], term[rows] = seg.action[i], seg.reward[i], seg.terminated[i]
         out: dict[str, np.ndarray] = {}
         for eid in np.unique(ep_ids):
             rows = np.flatnonzero(ep_ids == eid)
             ep = self._episodes[int(eid)]
-            t = steps[rows]
-            if np.any(t < 0) or np.any(t >= ep.n_steps):
-                raise IndexError("gather: step outside the experience")
+            a, z = t0[rows], t1[rows]
             parts = {
-                "loc_p": ep.loc_p[t],
-                "loc_e": ep.loc_e[t],
-                "bv": ep.bv[t],
-                "captured": ep.captured[t],
-                "targets": ep.targets[t],
-                "next_loc_p": ep.loc_p[t + 1],
-                "next_loc_e": ep.loc_e[t + 1],
-                "next_bv": ep.bv[t + 1],
-                "next_captured": ep.captured[t + 1],
-                "next_targets": ep.targets[t + 1],
-                "action": ep.actions[t, agent[rows]],
-                "reward": ep.rewards[t, agent[rows]],
-                "terminated": ep.terminated[t],
+                "loc_p": ep.loc_p[a],
+                "loc_e": ep.loc_e[a],
+                "bv": ep.bv[a],
+                "captured": ep.captured[a],
+                "targets": ep.targets[a],
+                "next_loc_p": ep.loc_p[z],
+                "next_loc_e": ep.loc_e[z],
+                "next_bv": ep.bv[z],
+                "next_captured": ep.captured[z],
+                "next_targets": ep.targets[z],
             }
             for k, v in parts.items():
                 if k not in out:
-                    out[k] = np.empty((len(positions), *v.shape[1:]), dtype=v.dtype)
+                    out[k] = np.empty((b, *v.shape[1:]), dtype=v.dtype)
                 out[k][rows] = v
         return TransitionBatch(
             agent=agent,
@@ -237,9 +329,9 @@ class GlobalBuffer:
             next_bv=out["next_bv"],
             next_captured=out["next_captured"],
             next_targets=out["next_targets"],
-            action=out["action"].astype(np.int64),
-            reward=out["reward"].astype(np.float32),
-            terminated=out["terminated"].astype(bool),
+            action=action,
+            reward=reward,
+            terminated=term,
         )
 
 
@@ -261,6 +353,7 @@ class EpisodeBuilder:
         self._act: list[np.ndarray] = []
         self._rew: list[np.ndarray] = []
         self._term: list[bool] = []
+        self._lane: list[np.ndarray] = []
         self._pending_action: np.ndarray | None = None
 
     def add(self, frame: StepFrame, actions: np.ndarray, targets: np.ndarray) -> None:
@@ -268,6 +361,7 @@ class EpisodeBuilder:
             self._act.append(self._pending_action)
             self._rew.append(np.asarray(frame.pursuer_reward, np.float32))
             self._term.append(bool(frame.terminated))
+        self._lane.append(np.asarray(frame.pursuer_lane, np.int32))
         self._loc_p.append(self.map.loc(frame.pursuer_lane, frame.pursuer_pos))
         self._loc_e.append(self.map.loc(frame.evader_lane, frame.evader_pos))
         self._bv.append(np.asarray(frame.bv, np.int16))
@@ -288,4 +382,5 @@ class EpisodeBuilder:
             actions=np.stack(self._act) if self._act else np.zeros((0, n), np.int8),
             rewards=np.stack(self._rew) if self._rew else np.zeros((0, n), np.float32),
             terminated=np.array(self._term, dtype=bool),
+            lane_p=np.stack(self._lane),
         )

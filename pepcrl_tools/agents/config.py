@@ -96,14 +96,37 @@ class DQNConfig(_Serializable):
     """Epochs over which ε falls linearly from eps_start to eps_end."""
     grad_clip: float | None = 10.0
     """Max global gradient norm per agent (None: no clipping); the paper is silent."""
+    decision: str = "lane"
+    """When a pursuer decides: 'lane' (once per lane, on entering it; the turn is held
+    until the next lane, and one transition spans the lane, so γ discounts per decision)
+    or 'step' (every simulation step is a transition; a turn only takes effect on the
+    lane's last step). The paper is silent; 'step' with γ = 0.9 at 1 s steps looks
+    about 10 s (200 m) ahead, less than one block."""
+    reward_scale: float = 0.01
+    """Rewards are multiplied by this in the TD target (eq. 17): eq. 14 in metres with
+    σ = 5 gives lane-segment rewards in the thousands. Any positive scale leaves the
+    optimal policy unchanged."""
 
     def __post_init__(self) -> None:
+        if self.decision not in ("lane", "step"):
+            raise ConfigError(f"dqn: decision must be 'lane' or 'step', got {self.decision!r}")
+        if self.reward_scale <= 0.0:
+            raise ConfigError("dqn: reward_scale must be > 0")
         if not 0.0 <= self.gamma < 1.0:
             raise ConfigError("dqn: gamma must lie in [0, 1)")
         if not 0.0 < self.tau <= 1.0:
             raise ConfigError("dqn: tau must lie in (0, 1]")
         if self.batch_size < 1:
             raise ConfigError("dqn: batch_size must be >= 1")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DQNConfig:
+        """As the base class, but a dict from before ``decision`` and ``reward_scale``
+        existed reads as what those runs did: per-step decisions, unscaled rewards."""
+        data = dict(data)
+        data.setdefault("decision", "step")
+        data.setdefault("reward_scale", 1.0)
+        return super().from_dict(data)
 
     def epsilon(self, epoch: int) -> float:
         """ε at an epoch: linear from eps_start to eps_end over eps_decay_epochs."""

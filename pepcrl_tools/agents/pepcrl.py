@@ -71,6 +71,9 @@ class Decision(BaseDecision):
 
     explored: np.ndarray
     """bool (N,): the action was drawn at random by ε-greedy."""
+    fresh: np.ndarray
+    """bool (N,): a new decision was taken on this frame (decision 'lane': the pursuer
+    entered a lane, or the episode began); otherwise the held action was repeated."""
     epsilon: float = 0.0
     """ε used for this decision (0 is greedy)."""
 
@@ -166,8 +169,10 @@ class PEPCRLPolicy:
         algo: Algo,
         cognition: CognitionNet,
         q_net: StackedQNet,
+        decision: str = "lane",
     ) -> None:
         self.map = map_enc
+        self.decision = decision
         self.n_pursuers = n_pursuers
         self.n_evaders = n_evaders
         self.algo = algo
@@ -176,6 +181,21 @@ class PEPCRLPolicy:
         self._rt_LL = torch.from_numpy(map_enc.rt)
         self._rt_code: torch.Tensor | None = None
         self._singles: list[torch.nn.Module] | None = None
+        self._held_lane: np.ndarray | None = None
+        self._held_action: np.ndarray | None = None
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start an episode: forget held actions (frame 0 decides afresh anyway)."""
+        del seed
+        self._held_lane = None
+        self._held_action = None
+
+    def _fresh(self, frame: StepFrame) -> np.ndarray:
+        """bool (N,): which pursuers decide on this frame (see :attr:`Decision.fresh`)."""
+        lane = np.asarray(frame.pursuer_lane)
+        if self.decision == "step" or frame.step == 0 or self._held_lane is None:
+            return np.ones(self.n_pursuers, dtype=bool)
+        return lane != self._held_lane
 
     @property
     def rt_LL(self) -> torch.Tensor:
@@ -240,7 +260,7 @@ class PEPCRLPolicy:
         """Decide for all pursuers: one batched Q call; ε-greedy per agent from ``rngs``."""
         s_NS, tgt_N, w_NM, f_D = self._states(frame)
         q_NA = self.q_net(s_NS[:, None, :])[:, 0, :]
-        return self._decide(q_NA, tgt_N, w_NM, f_D, epsilon, rngs)
+        return self._decide(q_NA, tgt_N, w_NM, f_D, epsilon, rngs, frame)
 
     @torch.inference_mode()
     def act_per_agent(self, frame: StepFrame) -> Decision:
@@ -249,7 +269,7 @@ class PEPCRLPolicy:
             self._singles = [self.q_net.agent_module(n) for n in range(self.n_pursuers)]
         s_NS, tgt_N, w_NM, f_D = self._states(frame)
         q_NA = torch.stack([net(s_NS[n : n + 1])[0] for n, net in enumerate(self._singles)])
-        return self._decide(q_NA, tgt_N, w_NM, f_D, 0.0, None)
+        return self._decide(q_NA, tgt_N, w_NM, f_D, 0.0, None, frame)
 
     def _decide(
         self,
@@ -259,17 +279,24 @@ class PEPCRLPolicy:
         f_D: torch.Tensor,
         epsilon: float,
         rngs: Sequence[np.random.Generator] | None,
+        frame: StepFrame,
     ) -> Decision:
         q = q_NA.numpy().astype(np.float32, copy=True)
         actions = q.argmax(axis=1).astype(np.int64)
         explored = np.zeros(self.n_pursuers, dtype=bool)
+        fresh = self._fresh(frame)
         if epsilon > 0.0:
             if rngs is None or len(rngs) != self.n_pursuers:
                 raise ValueError("ε-greedy needs one RNG per pursuer")
             for n, rng in enumerate(rngs):
-                if rng.random() < epsilon:
+                if fresh[n] and rng.random() < epsilon:
                     explored[n] = True
                     actions[n] = int(rng.integers(N_ACTIONS))
+        if not fresh.all():
+            assert self._held_action is not None
+            actions = np.where(fresh, actions, self._held_action)
+        self._held_lane = np.array(frame.pursuer_lane, copy=True)
+        self._held_action = actions.copy()
         return Decision(
             actions=actions,
             targets=tgt_N.numpy().astype(np.int64, copy=True),
@@ -277,6 +304,7 @@ class PEPCRLPolicy:
             attention=w_NM.numpy().astype(np.float32, copy=True),
             feature=f_D.numpy().astype(np.float32, copy=True),
             explored=explored,
+            fresh=fresh,
             epsilon=float(epsilon),
         )
 
@@ -372,6 +400,7 @@ class PEPCRLLearner:
             algo=self.algo,
             cognition=self.cognition,
             q_net=self.q_net,
+            decision=spec.dqn.decision,
         )
         self.q_opt = torch.optim.Adam(self.q_net.parameters(), lr=spec.dqn.lr)
         self.train_cognition = spec.cognition.train_cognition
@@ -380,7 +409,9 @@ class PEPCRLLearner:
             for p in self.cognition.parameters():
                 p.requires_grad_(False)
         self.pn_opt = torch.optim.Adam(self.pn.parameters(), lr=spec.pn.lr)
-        self.buffer = GlobalBuffer(spec.train.max_cap, reward_scale=spec.pn.reward_scale)
+        self.buffer = GlobalBuffer(
+            spec.train.max_cap, reward_scale=spec.pn.reward_scale, decision=spec.dqn.decision
+        )
         self.rng = np.random.default_rng(_seed_for(spec.train.seed, 5))
         self._pending: _PendingPN | None = None
 
@@ -437,7 +468,7 @@ class PEPCRLLearner:
             s_next = self._batch_states(batch, next_state=True, grad=False)
             q_next_NBA = self.q_target(s_next.view(n_agents, bsz, -1))
             not_term = torch.from_numpy(~batch.terminated).to(torch.float32).view(n_agents, bsz)
-            reward = torch.from_numpy(batch.reward).view(n_agents, bsz)
+            reward = torch.from_numpy(batch.reward).view(n_agents, bsz) * self.spec.dqn.reward_scale
             y_NB = reward + gamma * not_term * q_next_NBA.max(dim=2).values
         with torch.set_grad_enabled(grad):
             q_NBA = self.q_net(s.view(n_agents, bsz, -1))
@@ -688,4 +719,5 @@ def load_policy(checkpoint_dir: Path) -> PEPCRLPolicy:
         algo=spec.train.algo,
         cognition=cog,
         q_net=q,
+        decision=spec.dqn.decision,
     )

@@ -136,6 +136,7 @@ def run_episode(
     """One episode; returns its compact arrays (for G) and summary."""
     rec = recorder or NullRecorder()
     frame = env.reset(seed)
+    policy.reset(seed)
     builder = EpisodeBuilder(policy.map)
     while True:
         decision = policy.act(frame, epsilon=epsilon, rngs=rngs)

@@ -368,7 +368,7 @@ class _CheckpointPolicy:
         self.name = _algo_of(Path(path))
 
     def reset(self, seed: int) -> None:
-        del seed
+        self._policy.reset(seed)
 
     def act(self, frame: Any) -> Any:
         return self._policy.act(frame, epsilon=0.0)
