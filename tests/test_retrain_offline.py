@@ -135,9 +135,7 @@ def test_last_frame_targets_follow_the_policy_argmax_and_ties():
         [[[0.2, 0.4, 0.4], [0.5, 0.3, 0.2]], [[0.6, 0.2, 0.2], [0.1, 0.1, 0.8]]], np.float32
     )
     for t in range(2):
-        want = select_targets(
-            torch.from_numpy(d.attention[t])[None], torch.from_numpy(d.evader_captured[t])[None]
-        )[0].numpy()
+        want = select_targets(d.attention[t], d.evader_captured[t])
         assert np.array_equal(last_frame_targets(d, t), want)
     assert last_frame_targets(d, 0).tolist() == [1, 0]  # the first maximum on a tie
     assert last_frame_targets(d, 1).tolist() == [1, 2]  # a captured evader is never a target

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import cast
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -116,53 +117,88 @@ class CognitionNet(nn.Module):
             w_g_BNM = w_g_BNM.masked_fill(captured_BM[:, None, :], 0.0)
         return w_g_BNM
 
-    # ------------------------------------------------ single-frame inference path
-    # The same arithmetic as feature()/attention() for one frame (no batch axis), in
-    # functional form: per-step inference spends most of its time in op dispatch.
-    def feature_1(self, rt_code_C: torch.Tensor, bv_L: torch.Tensor) -> torch.Tensor:
-        """(D,): F for one frame."""
-        fc1, fc2 = cast(nn.Linear, self.fc[0]), cast(nn.Linear, self.fc[2])
-        x = torch.cat([rt_code_C, bv_L / self.cfg.bv_scale])
-        h = torch.relu(nn.functional.linear(x, fc1.weight, fc1.bias))
-        return nn.functional.linear(h, fc2.weight, fc2.bias)
+    def frozen(self, rt_LL: torch.Tensor) -> FrozenCognition:
+        """The single-frame inference form of this module at its current weights."""
+        return FrozenCognition(self, rt_LL)
 
-    def attention_1(
+
+class FrozenCognition:
+    """Per-step inference of :class:`CognitionNet` for one frame (no batch axis).
+
+    The same function as ``feature()``/``attention()``, rearranged for a per-step call
+    where op dispatch is most of the cost: everything that depends only on the weights
+    and the map is folded once, when this object is built (RT's CNN code and the first
+    FC bias become one vector; 1/sqrt(d_K) is folded into the query weights; the
+    [loc, F] concatenations become a sum of two products), and the weights are plain
+    tensors. Build a new one after every weight change. The result equals the batched
+    path up to float rounding.
+    """
+
+    def __init__(self, net: CognitionNet, rt_LL: torch.Tensor) -> None:
+        with torch.no_grad():
+            code_C = net.rt_code(rt_LL)
+            fc1, fc2 = cast(nn.Linear, net.fc[0]), cast(nn.Linear, net.fc[2])
+            c = code_C.shape[0]
+            w1 = fc1.weight.detach()
+            self.h1_bias = (w1[:, :c] @ code_C + fc1.bias).clone()
+            self.w1_bv_T = (w1[:, c:] / net.cfg.bv_scale).T.contiguous()
+            self.w2_T = fc2.weight.detach().T.contiguous()
+            self.b2 = fc2.bias.detach().clone()
+            d = net.loc_dim
+            h, dk = net.cfg.n_heads, net.cfg.key_dim
+            scale = 1.0 / math.sqrt(dk)
+            wq, wk = net.w_q.weight.detach() * scale, net.w_k.weight.detach()
+            self.wq_loc_T = wq[:, :d].T.contiguous()
+            self.wq_f_T = wq[:, d:].T.contiguous()
+            self.bq = net.w_q.bias.detach() * scale
+            self.wk_loc_T = wk[:, :d].T.contiguous()
+            self.wk_f_T = wk[:, d:].T.contiguous()
+            self.bk = net.w_k.bias.detach().clone()
+            self.psi_T = net.psi.weight.detach().T.contiguous()
+            self.psi_b = net.psi.bias.detach().clone()
+        self.n_heads, self.key_dim = h, dk
+
+    def feature(self, bv_L: torch.Tensor) -> torch.Tensor:
+        """(D,): F for one frame."""
+        h = torch.relu(torch.addmv(self.h1_bias, self.w1_bv_T.T, bv_L))
+        return torch.addmv(self.b2, self.w2_T.T, h)
+
+    def attention(
         self,
         loc_p_Nd: torch.Tensor,
         loc_e_Md: torch.Tensor,
         feature_D: torch.Tensor,
-        captured_M: torch.Tensor,
+        captured: np.ndarray,
     ) -> torch.Tensor:
-        """(N, M): W_g for one frame (see :meth:`attention`)."""
+        """(N, M): W_g for one frame; ``captured`` is the frame's bool (M,) array."""
         n, m = loc_p_Nd.shape[0], loc_e_Md.shape[0]
-        h, dk = self.cfg.n_heads, self.cfg.key_dim
-        lin = nn.functional.linear
-        x_q = torch.cat([loc_p_Nd, feature_D.expand(n, -1)], 1)
-        x_k = torch.cat([loc_e_Md, feature_D.expand(m, -1)], 1)
-        q_HNK = lin(x_q, self.w_q.weight, self.w_q.bias).view(n, h, dk).transpose(0, 1)
-        k_HMK = lin(x_k, self.w_k.weight, self.w_k.bias).view(m, h, dk).transpose(0, 1)
-        logits_HNM = torch.bmm(q_HNK, k_HMK.transpose(1, 2)) / math.sqrt(dk)
-        any_captured = bool(captured_M.any())
+        h, dk = self.n_heads, self.key_dim
+        q_NX = torch.addmm(torch.addmv(self.bq, self.wq_f_T.T, feature_D), loc_p_Nd, self.wq_loc_T)
+        k_MX = torch.addmm(torch.addmv(self.bk, self.wk_f_T.T, feature_D), loc_e_Md, self.wk_loc_T)
+        logits_HNM = torch.bmm(
+            q_NX.view(n, h, dk).transpose(0, 1), k_MX.view(m, h, dk).permute(1, 2, 0)
+        )
+        any_captured = bool(captured.any())
         if any_captured:
-            if bool(captured_M.all()):
+            if bool(captured.all()):
                 logits_HNM = torch.zeros_like(logits_HNM)
             else:
-                logits_HNM = logits_HNM.masked_fill(captured_M, float("-inf"))
+                logits_HNM = logits_HNM.masked_fill(torch.from_numpy(captured), float("-inf"))
         w_NX = torch.softmax(logits_HNM, 2).transpose(0, 1).reshape(n, h * m)
-        w_g_NM = lin(w_NX, self.psi.weight, self.psi.bias)
+        w_g_NM = torch.addmm(self.psi_b, w_NX, self.psi_T)
         if any_captured:
-            w_g_NM = w_g_NM.masked_fill(captured_M, 0.0)
+            w_g_NM = w_g_NM.masked_fill(torch.from_numpy(captured), 0.0)
         return w_g_NM
 
 
-def select_targets(w_g_BNM: torch.Tensor, captured_BM: torch.Tensor) -> torch.Tensor:
-    """(B, N) int64: each pursuer's argmax of its W_g row over uncaptured evaders; -1 if none."""
-    if not bool(captured_BM.any()):
-        return w_g_BNM.argmax(dim=2)
-    masked = w_g_BNM.masked_fill(captured_BM[:, None, :], float("-inf"))
-    tgt = masked.argmax(dim=2)
-    none_left = captured_BM.all(dim=1, keepdim=True).expand_as(tgt)
-    return torch.where(none_left, torch.full_like(tgt, -1), tgt)
+def select_targets(w_g_NM: np.ndarray, captured_M: np.ndarray) -> np.ndarray:
+    """int64 (N,): each pursuer's argmax of its W_g row over uncaptured evaders (the
+    first maximum on ties); -1 when every evader is captured."""
+    if not captured_M.any():
+        return w_g_NM.argmax(axis=1)
+    if captured_M.all():
+        return np.full(w_g_NM.shape[0], -1, np.int64)
+    return np.where(captured_M[None, :], -np.inf, w_g_NM).argmax(axis=1)
 
 
 def one_hot_attention(targets_BN: torch.Tensor, n_evaders: int) -> torch.Tensor:
@@ -190,6 +226,19 @@ def assemble_states(
 
 def state_dim(loc_dim: int, feature_dim: int, n_evaders: int) -> int:
     return 2 * loc_dim + feature_dim + n_evaders
+
+
+def stacked_mlp(
+    layers: tuple[tuple[torch.Tensor, torch.Tensor], ...], x_NBS: torch.Tensor
+) -> torch.Tensor:
+    """N stacked MLPs in one pass: one ``baddbmm`` per layer, ReLU between layers."""
+    h = x_NBS
+    last = len(layers) - 1
+    for i, (w, b) in enumerate(layers):
+        h = torch.baddbmm(b, h, w)
+        if i < last:
+            h = torch.relu(h)
+    return h
 
 
 class StackedQNet(nn.Module):
@@ -227,13 +276,12 @@ class StackedQNet(nn.Module):
 
     def forward(self, x_NBS: torch.Tensor) -> torch.Tensor:
         """(N, B, S) -> (N, B, A) Q-values, agent n's rows through agent n's network."""
-        h = x_NBS
-        last = len(self._layers) - 1
-        for i, (w, b) in enumerate(self._layers):
-            h = torch.baddbmm(b, h, w)
-            if i < last:
-                h = torch.relu(h)
-        return h
+        return stacked_mlp(self._layers, x_NBS)
+
+    def frozen_layers(self) -> tuple[tuple[torch.Tensor, torch.Tensor], ...]:
+        """The layers as detached tensors (they share storage with the parameters), for
+        :func:`stacked_mlp` in inference with no autograd bookkeeping."""
+        return tuple((w.detach(), b.detach()) for w, b in self._layers)
 
     @property
     def params_per_agent(self) -> int:

@@ -19,6 +19,7 @@ import typer
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.fake import CountingFakeWorld
+from pepcrl_tools.agents.networks import stacked_mlp
 from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner
 from pepcrl_tools.sim.config import Scenario
 
@@ -93,15 +94,15 @@ def run(
             if not np.allclose(ref.q_values, per.q_values, atol=1e-5):
                 raise RuntimeError("batched and per-agent Q-values differ")
             s_NS = pol.states(frame)[0]
-            singles = [pol.q_net.agent_module(i) for i in range(n)]
+            # the Q stage exactly as act() and act_per_agent() run it
+            layers = pol.q_net.frozen_layers()
+            singles = [pol.q_net.agent_module(i).requires_grad_(False) for i in range(n)]
 
-            def q_batched(s_NS=s_NS, pol=pol) -> None:
-                with torch.no_grad():
-                    pol.q_net(s_NS[:, None, :])
+            def q_batched(s_NS=s_NS, layers=layers) -> None:
+                stacked_mlp(layers, s_NS[:, None, :])
 
             def q_loop(s_NS=s_NS, singles=singles) -> None:
-                with torch.no_grad():
-                    torch.stack([net(s_NS[i : i + 1])[0] for i, net in enumerate(singles)])
+                torch.stack([net(s_NS[i : i + 1])[0] for i, net in enumerate(singles)])
 
             out.append(
                 DecideFigures(
