@@ -165,8 +165,9 @@ def test_shapes_of_feature_attention_and_q_values():
     assert attn_BNM.shape == (b, n, m)
     assert torch.isfinite(attn_BNM).all()
     assert (attn_BNM[0, :, 1] == 0).all() and (attn_BNM[1] == 0).all()
-    tgt_BN = select_targets(attn_BNM, captured_BM)
-    assert (tgt_BN[0] == 0).all() and (tgt_BN[1] == -1).all()
+    tgt0 = select_targets(attn_BNM[0].detach().numpy(), captured_BM[0].numpy())
+    tgt1 = select_targets(attn_BNM[1].detach().numpy(), captured_BM[1].numpy())
+    assert (tgt0 != 1).all() and (tgt1 == -1).all()
     q = StackedQNet(
         n_agents=n,
         in_dim=state_dim(enc.loc_dim, 8, m),
@@ -478,15 +479,19 @@ def test_single_frame_inference_path_matches_batched_cognition():
     gen = torch.Generator().manual_seed(0)
     lp, le = torch.rand(3, 5, generator=gen), torch.rand(2, 5, generator=gen)
     bv = torch.rand(12, generator=gen) * 10
+    frozen = cog.frozen(learner.policy.rt_LL)
     with torch.no_grad():
-        f1 = cog.feature_1(code, bv)
+        f1 = frozen.feature(bv)
         torch.testing.assert_close(f1, cog.feature(code, bv[None])[0])
         for cap in ([False, False], [True, False], [True, True]):
             c = torch.tensor(cap)
-            torch.testing.assert_close(
-                cog.attention_1(lp, le, f1, c),
-                cog.attention(lp[None], le[None], f1[None], c[None])[0],
-            )
+            w1 = frozen.attention(lp, le, f1, c.numpy())
+            torch.testing.assert_close(w1, cog.attention(lp[None], le[None], f1[None], c[None])[0])
+            want = [
+                -1 if all(cap) else max((j for j in range(2) if not cap[j]), key=lambda j: w1[i, j])
+                for i in range(3)
+            ]
+            np.testing.assert_array_equal(select_targets(w1.numpy(), c.numpy()), want)
     # and the policy's states equal the learner's training-time states for the same step
     res = run_episode(env, learner.policy, seed=6)
     learner.buffer.add_episode(res.arrays)
@@ -578,3 +583,35 @@ def test_old_dqn_configs_read_as_per_step_unscaled():
     old = DQNConfig.from_dict(d)
     assert (old.decision, old.reward_scale) == ("step", 1.0)
     assert DQNConfig.from_dict(DQNConfig().to_dict()) == DQNConfig()
+
+
+def test_target_loss_is_cross_entropy_toward_the_best_valued_evader():
+    learner, env = make_learner()
+    res = run_episode(env, learner.policy, seed=5, epsilon=1.0, rngs=learner.explore_rngs(0, 0))
+    learner.buffer.add_episode(res.arrays)
+    n, bsz = 3, 4
+    pos = np.repeat(np.arange(n), bsz)
+    t = np.random.default_rng(1).integers(learner.buffer.entry_lengths()[pos])
+    batch = learner.buffer.gather(pos, t)
+    s, w, le, cap = learner._batch_cognition(batch, next_state=False, grad=True)
+    loss_N = learner.target_loss(s, w, le, cap)
+    d, m = le.shape[2], le.shape[1]
+    want = np.zeros(n)
+    with torch.no_grad():
+        for r in range(n * bsz):
+            agent = r // bsz
+            v = []
+            for j in range(m):
+                x = s[r].clone()
+                x[d : 2 * d] = le[r, j]
+                q = learner.q_target(x.expand(n, 1, -1))[agent, 0]
+                v.append(-np.inf if cap[r, j] else float(q.max()))
+            if cap[r].all():
+                continue
+            logits = np.where(cap[r].numpy(), -np.inf, w[r].numpy().astype(np.float64))
+            logp = logits - np.log(np.exp(logits - logits.max()).sum()) - logits.max()
+            want[agent] -= logp[int(np.argmax(v))] / bsz
+    np.testing.assert_allclose(loss_N.detach().numpy(), want, rtol=1e-4, atol=1e-5)
+    loss_N.sum().backward()
+    assert learner.cognition.psi.weight.grad is not None
+    assert all(p.grad is None for p in learner.q_net.parameters())

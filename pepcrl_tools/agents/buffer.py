@@ -5,9 +5,11 @@ over one episode. A transition spans one *decision segment* (:func:`decision_seg
 with ``decision="step"`` every simulation step is one; with ``decision="lane"`` (the
 default) a segment runs from the frame a pursuer enters a lane to the frame it enters
 the next, its reward is the sum of the steps' rewards, and its action is the turn that
-took effect at the segment's junction (the last step's action). The N experiences of an episode share that episode's raw
-observations (:class:`EpisodeArrays`: loc of every vehicle, BV_t, captured flags and
-the targets each pursuer pursued), held once; an entry is (episode, agent). States
+took effect at the segment's junction (the last step's action).
+
+The N experiences of an episode share that episode's raw observations
+(:class:`EpisodeArrays`: loc of every vehicle, BV_t, captured flags and the targets
+each pursuer pursued), held once; an entry is (episode, agent). States
 s_t^n are assembled from them at training time, so the cognition module can be
 trained and RT is never stored per step. Capacity counts entries; the oldest entry
 leaves first, and an episode's arrays go when its last entry does.
@@ -22,7 +24,6 @@ from typing import Literal, Protocol
 import numpy as np
 
 from pepcrl_tools.sim.types import StepFrame
-
 
 DecisionMode = Literal["lane", "step"]
 DECISION_MODES: tuple[DecisionMode, ...] = ("lane", "step")

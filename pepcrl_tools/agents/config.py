@@ -66,12 +66,23 @@ class CognitionConfig(_Serializable):
     how the module is trained); False keeps it at its seeded initialisation."""
     lr: float = 1e-4
     """Adam learning rate of the cognition module (α of Table II by default)."""
+    target_loss_weight: float = 1.0
+    """Weight of the W_g target-selection loss added to each agent's TD loss during
+    training (:meth:`PEPCRLLearner.target_loss`): each W_g row is pulled toward the
+    evader the agent's target network values most. 0 trains W_g through the TD loss
+    alone, which let every row collapse onto one evader in our runs."""
 
     def __post_init__(self) -> None:
         if self.n_heads < 1 or self.key_dim < 1 or self.feature_dim < 1:
             raise ConfigError("cognition: n_heads, key_dim and feature_dim must be >= 1")
         if not self.conv_channels:
             raise ConfigError("cognition: conv_channels needs at least one layer")
+
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CognitionConfig:
+        """As the base class; a dict from before the target loss reads as weight 0."""
+        return super().from_dict({"target_loss_weight": 0.0, **data})
 
 
 @dataclass(frozen=True, kw_only=True)

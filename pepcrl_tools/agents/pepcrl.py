@@ -44,11 +44,13 @@ from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.networks import (
     N_ACTIONS,
     CognitionNet,
+    FrozenCognition,
     StackedQNet,
     assemble_states,
     one_hot_attention,
     select_targets,
     soft_update_,
+    stacked_mlp,
     state_dim,
 )
 from pepcrl_tools.agents.pn import PrioritizationNet
@@ -179,7 +181,8 @@ class PEPCRLPolicy:
         self.cognition = cognition
         self.q_net = q_net
         self._rt_LL = torch.from_numpy(map_enc.rt)
-        self._rt_code: torch.Tensor | None = None
+        self._frozen: FrozenCognition | None = None
+        self._q_layers: tuple[tuple[torch.Tensor, torch.Tensor], ...] | None = None
         self._singles: list[torch.nn.Module] | None = None
         self._held_lane: np.ndarray | None = None
         self._held_action: np.ndarray | None = None
@@ -203,14 +206,14 @@ class PEPCRLPolicy:
 
     def refresh(self) -> None:
         """Forget caches derived from the weights (call after every weight change)."""
-        self._rt_code = None
+        self._frozen = None
+        self._q_layers = None
         self._singles = None
 
-    def _rt_code_cached(self) -> torch.Tensor:
-        if self._rt_code is None:
-            with torch.inference_mode():
-                self._rt_code = self.cognition.rt_code(self._rt_LL)
-        return self._rt_code
+    def _frozen_cognition(self) -> FrozenCognition:
+        if self._frozen is None:
+            self._frozen = self.cognition.frozen(self._rt_LL)
+        return self._frozen
 
     def observe(self, frame: StepFrame) -> tuple[np.ndarray, np.ndarray]:
         """(loc_p (N, d), loc_e (M, d)) of a frame."""
@@ -219,37 +222,32 @@ class PEPCRLPolicy:
             self.map.loc(frame.evader_lane, frame.evader_pos),
         )
 
-    @torch.inference_mode()
     def states(
         self, frame: StepFrame
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(states (N, S), targets (N,), W_g (N, M), F (D,)) for one frame."""
-        return self._states(frame)
+        """(states (N, S), targets (N,), W_g (N, M), F (D,)) for one frame.
 
-    def _states(
-        self, frame: StepFrame
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        Inference runs on detached copies of the weights (:class:`FrozenCognition`,
+        :meth:`StackedQNet.frozen_layers`), so it needs no ``no_grad`` context."""
         loc_p, loc_e = self.observe(frame)
         lp = torch.from_numpy(loc_p)
-        le = torch.from_numpy(loc_e)
         bv = torch.from_numpy(np.asarray(frame.bv, dtype=np.float32))
-        cap = torch.from_numpy(np.asarray(frame.evader_captured, dtype=bool))
-        f_D = self.cognition.feature_1(self._rt_code_cached(), bv)
+        cap = np.asarray(frame.evader_captured, dtype=bool)
+        cog = self._frozen_cognition()
+        f_D = cog.feature(bv)
         if self.algo == "b-mvp":
-            tgt_N = torch.from_numpy(nearest_targets(frame))
-            w_NM = one_hot_attention(tgt_N, self.n_evaders)
+            tgt = nearest_targets(frame)
+            w_NM = one_hot_attention(torch.from_numpy(tgt), self.n_evaders)
         else:
-            w_NM = self.cognition.attention_1(lp, le, f_D, cap)
-            tgt_N = select_targets(w_NM[None], cap[None])[0]
+            w_NM = cog.attention(lp, torch.from_numpy(loc_e), f_D, cap)
+            tgt = select_targets(w_NM.numpy(), cap)
+        loc_t = loc_e[np.maximum(tgt, 0)]
+        if (tgt < 0).any():
+            loc_t = loc_t * (tgt >= 0)[:, None].astype(np.float32)
         n = lp.shape[0]
-        if bool((tgt_N < 0).any()):
-            loc_t = le[tgt_N.clamp(min=0)] * (tgt_N >= 0)[:, None].to(le.dtype)
-        else:
-            loc_t = le[tgt_N]
-        s_NS = torch.cat([lp, loc_t, f_D.expand(n, -1), w_NM], 1)
-        return s_NS, tgt_N, w_NM, f_D
+        s_NS = torch.cat([lp, torch.from_numpy(loc_t), f_D.expand(n, -1), w_NM], 1)
+        return s_NS, torch.from_numpy(tgt), w_NM, f_D
 
-    @torch.inference_mode()
     def act(
         self,
         frame: StepFrame,
@@ -258,16 +256,19 @@ class PEPCRLPolicy:
         rngs: Sequence[np.random.Generator] | None = None,
     ) -> Decision:
         """Decide for all pursuers: one batched Q call; ε-greedy per agent from ``rngs``."""
-        s_NS, tgt_N, w_NM, f_D = self._states(frame)
-        q_NA = self.q_net(s_NS[:, None, :])[:, 0, :]
+        s_NS, tgt_N, w_NM, f_D = self.states(frame)
+        if self._q_layers is None:
+            self._q_layers = self.q_net.frozen_layers()
+        q_NA = stacked_mlp(self._q_layers, s_NS[:, None, :])[:, 0, :]
         return self._decide(q_NA, tgt_N, w_NM, f_D, epsilon, rngs, frame)
 
-    @torch.inference_mode()
     def act_per_agent(self, frame: StepFrame) -> Decision:
         """The same decision, one agent's network at a time (reference and benchmark)."""
         if self._singles is None:
-            self._singles = [self.q_net.agent_module(n) for n in range(self.n_pursuers)]
-        s_NS, tgt_N, w_NM, f_D = self._states(frame)
+            self._singles = [
+                self.q_net.agent_module(n).requires_grad_(False) for n in range(self.n_pursuers)
+            ]
+        s_NS, tgt_N, w_NM, f_D = self.states(frame)
         q_NA = torch.stack([net(s_NS[n : n + 1])[0] for n, net in enumerate(self._singles)])
         return self._decide(q_NA, tgt_N, w_NM, f_D, 0.0, None, frame)
 
@@ -281,7 +282,7 @@ class PEPCRLPolicy:
         rngs: Sequence[np.random.Generator] | None,
         frame: StepFrame,
     ) -> Decision:
-        q = q_NA.numpy().astype(np.float32, copy=True)
+        q = q_NA.numpy()
         actions = q.argmax(axis=1).astype(np.int64)
         explored = np.zeros(self.n_pursuers, dtype=bool)
         fresh = self._fresh(frame)
@@ -299,10 +300,10 @@ class PEPCRLPolicy:
         self._held_action = actions.copy()
         return Decision(
             actions=actions,
-            targets=tgt_N.numpy().astype(np.int64, copy=True),
+            targets=tgt_N.numpy().astype(np.int64, copy=False),
             q_values=q,
-            attention=w_NM.numpy().astype(np.float32, copy=True),
-            feature=f_D.numpy().astype(np.float32, copy=True),
+            attention=w_NM.numpy(),
+            feature=f_D.numpy(),
             explored=explored,
             fresh=fresh,
             epsilon=float(epsilon),
@@ -432,6 +433,13 @@ class PEPCRLLearner:
     # ------------------------------------------------------------------- states
     def _batch_states(self, b: TransitionBatch, *, next_state: bool, grad: bool) -> torch.Tensor:
         """(R, S): s (or s') of each row's own agent, assembled with the current cognition."""
+        return self._batch_cognition(b, next_state=next_state, grad=grad)[0]
+
+    def _batch_cognition(
+        self, b: TransitionBatch, *, next_state: bool, grad: bool
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(s (R, S), W_g rows (R, M), evaders' loc (R, M, d), captured (R, M)) of each
+        row's own agent, with the current cognition."""
         if next_state:
             arrays = (b.next_loc_p, b.next_loc_e, b.next_bv, b.next_captured)
             targets = b.next_targets
@@ -449,7 +457,31 @@ class PEPCRLLearner:
                 w_BNM = self.cognition.attention(lp, le, f_BD, cap)
             s_BNS = assemble_states(lp, le, f_BD, w_BNM, tgt_BN)
             rows = torch.arange(s_BNS.shape[0])
-            return s_BNS[rows, torch.from_numpy(b.agent)]
+            agent = torch.from_numpy(b.agent)
+            return s_BNS[rows, agent], w_BNM[rows, agent], le, cap
+
+    def target_loss(
+        self, s_RS: torch.Tensor, w_RM: torch.Tensor, loc_e_RMd: torch.Tensor, cap_RM: torch.Tensor
+    ) -> torch.Tensor:
+        """(N,): the W_g target-selection loss (a departure; the paper leaves W_g's training
+        open). For each row, the target network values pursuing each live evader m,
+        V_m = max_a Q'(s with loc_target = loc_m); the row of W_g, as logits over the live
+        evaders, is trained by cross-entropy toward argmax_m V_m. Mean over each agent's
+        rows (rows with no live evader count 0)."""
+        n_agents = self.spec.n_pursuers
+        r, m = w_RM.shape
+        d = loc_e_RMd.shape[2]
+        with torch.no_grad():
+            s_RMS = s_RS.detach()[:, None, :].repeat(1, m, 1)
+            s_RMS[:, :, d : 2 * d] = loc_e_RMd
+            q_NXA = self.q_target(s_RMS.reshape(n_agents, (r // n_agents) * m, -1))
+            v_RM = q_NXA.max(dim=2).values.reshape(r, m).masked_fill(cap_RM, float("-inf"))
+            live_R = ~cap_RM.all(dim=1)
+            best_R = v_RM.argmax(dim=1)
+        logits_RM = w_RM.masked_fill(cap_RM, float("-inf"))
+        logits_RM = torch.where(live_R[:, None], logits_RM, torch.zeros_like(logits_RM))
+        ce_R = torch.nn.functional.cross_entropy(logits_RM, best_R, reduction="none")
+        return (ce_R * live_R.to(ce_R.dtype)).view(n_agents, -1).mean(dim=1)
 
     def td_loss(
         self, batch: TransitionBatch, weights_NB: torch.Tensor, *, grad: bool = True
@@ -463,7 +495,9 @@ class PEPCRLLearner:
         n_agents = self.spec.n_pursuers
         bsz = weights_NB.shape[1]
         gamma = self.spec.dqn.gamma
-        s = self._batch_states(batch, next_state=False, grad=grad and self.train_cognition)
+        s, w_RM, le_RMd, cap_RM = self._batch_cognition(
+            batch, next_state=False, grad=grad and self.train_cognition
+        )
         with torch.no_grad():
             s_next = self._batch_states(batch, next_state=True, grad=False)
             q_next_NBA = self.q_target(s_next.view(n_agents, bsz, -1))
@@ -476,6 +510,9 @@ class PEPCRLLearner:
             q_sa_NB = q_NBA.gather(2, act).squeeze(2)
             delta_NB = y_NB - q_sa_NB
             loss_N = (0.5 * weights_NB * delta_NB.pow(2)).mean(dim=1)
+            weight = self.spec.cognition.target_loss_weight
+            if weight > 0.0 and self.algo != "b-mvp" and grad and self.train_cognition:
+                loss_N = loss_N + weight * self.target_loss(s, w_RM, le_RMd, cap_RM)
         return loss_N, delta_NB.detach()
 
     def _clip_per_agent(self) -> None:
