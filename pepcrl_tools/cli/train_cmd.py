@@ -150,7 +150,8 @@ def training_configs(
     )
     return {
         "train": train_cfg,
-        "dqn": DQNConfig(),
+        # ε falls linearly over the first half of the run, then stays at eps_end
+        "dqn": DQNConfig(eps_decay_epochs=max(1, epochs // 2)),
         "pn": PNConfig(),
         "cognition": CognitionConfig(),
     }
