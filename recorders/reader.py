@@ -178,6 +178,8 @@ class UpdateRecord:
     is_weights: np.ndarray
     dqn_loss: float
     epsilon: float
+    target_loss: float = 0.0
+    """The W_g target-selection loss (schema 1.1; 0 in older files)."""
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -903,6 +905,7 @@ class Run:
                 is_weights=np.array(m.is_weights, np.float32),
                 dqn_loss=float(m.dqn_loss),
                 epsilon=float(m.epsilon),
+                target_loss=float(m.target_loss),
             ),
         )
 

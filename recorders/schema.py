@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"
 """Version of the log format written by this package (major.minor)."""
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
 
@@ -141,6 +141,8 @@ _MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
         ("is_weights", "float", True),
         ("dqn_loss", "double", False),
         ("epsilon", "double", False),
+        # 1.1: the W_g target-selection loss, mean over the update (0 when not trained)
+        ("target_loss", "double", False),
     ],
     "PNUpdate": [
         ("update", "uint64", False),

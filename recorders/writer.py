@@ -356,10 +356,12 @@ class LogWriter:
         epsilon: float,
         epoch: int = -1,
         update: int | None = None,
+        target_loss: float = 0.0,
     ) -> None:
         """One agent's prioritized-replay DQN update (Algorithm 2): the PN's scores over all
         of G (|G|,), the sampling probabilities (|G|,), the chosen experience ids (K,), β,
-        the IS weights (K,), the DQN loss and ε. ``update`` defaults to one more than the
+        the IS weights (K,), the DQN (TD) loss, ε and the W_g target-selection loss.
+        ``update`` defaults to one more than the
         last update number written."""
         if update is None:
             update = self.next_update
@@ -372,6 +374,7 @@ class LogWriter:
             beta=float(beta),
             dqn_loss=float(dqn_loss),
             epsilon=float(epsilon),
+            target_loss=float(target_loss),
         ).SerializeToString()
         # the |G|-long arrays go straight from numpy to wire bytes
         data = (

@@ -17,7 +17,7 @@ from test_recorders import NET, record_run, write_episode
 from typer.testing import CliRunner
 
 from pepcrl_tools.cli.main import app
-from recorders import RunWriter
+from recorders import SCHEMA_VERSION, RunWriter
 
 RERUN = Path(sys.executable).with_name("rerun")
 
@@ -80,7 +80,7 @@ def test_inspect_lists_episodes_channels_and_problems(tmp_path: Path) -> None:
     result = runner.invoke(app, ["inspect", str(tmp_path / "r"), "--json"])
     assert result.exit_code == 0, result.output
     info = json.loads(result.output)
-    assert info["schema_version"] == "1.0" and info["problems"] == []
+    assert info["schema_version"] == SCHEMA_VERSION and info["problems"] == []
     assert [e["episode_id"] for e in info["episodes"]] == [0, 1]
     assert info["channels"]["/episode/step"]["messages"] == 62
     assert info["channels"]["/learner/update"]["messages"] == 2
@@ -88,7 +88,7 @@ def test_inspect_lists_episodes_channels_and_problems(tmp_path: Path) -> None:
     text = runner.invoke(app, ["inspect", str(cut)])
     assert text.exit_code == 0, text.output
     assert "partial episode 1 " in text.output and "truncated" in text.output
-    assert "/episode/step" in text.output and "schema 1.0" in text.output
+    assert "/episode/step" in text.output and f"schema {SCHEMA_VERSION}" in text.output
 
 
 def test_inspect_bad_file_is_one_line_exit_2(tmp_path: Path) -> None:

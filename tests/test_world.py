@@ -148,3 +148,20 @@ def test_run_episode_summary_matches_frames(tiny):
     total = np.sum([f.pursuer_reward for f in frames], axis=0)
     np.testing.assert_allclose(s.reward_per_agent, total, rtol=1e-5)
     assert [c.evader for c in s.captures] == [c.evader for f in frames for c in f.captures]
+
+
+def test_reset_waits_past_30_s_for_a_gap_at_a_busy_corner():
+    # this grid3x3 episode (a training episode of a seed-2 run) needs 34 s before every
+    # pursuer finds a gap in the corner's traffic; a 30 s limit aborted the whole run
+    from pepcrl_tools.agents.train import episode_seed
+
+    path, n_bg, _ = maps.resolve("grid3x3")
+    world = PursuitWorld(
+        RoadNetwork.from_file(path), Scenario(n_pursuers=6, n_evaders=3), SimConfig(),
+        n_background=n_bg,
+    )  # fmt: skip
+    frame = world.reset(episode_seed(2, "train", 51, 0))
+    warmup = SimConfig().warmup_steps * SimConfig().step_length
+    assert frame.sim_time - warmup > 30
+    assert frame.pursuer_lane.shape == (6,) and (frame.pursuer_lane >= 0).all()
+    world.close()

@@ -19,14 +19,12 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 
+from pepcrl_tools.agents.config import DECISION_MODES, DecisionMode
 from pepcrl_tools.sim.types import StepFrame
-
-DecisionMode = Literal["lane", "step"]
-DECISION_MODES: tuple[DecisionMode, ...] = ("lane", "step")
 
 
 class MapEncodingLike(Protocol):

@@ -17,6 +17,8 @@ from typing import Any, Literal, TypeVar
 from pepcrl_tools.sim.config import ConfigError
 
 Algo = Literal["pepcrl", "a-mvp", "b-mvp"]
+DecisionMode = Literal["lane", "step"]
+DECISION_MODES: tuple[DecisionMode, ...] = ("lane", "step")
 ALGOS: tuple[Algo, ...] = ("pepcrl", "a-mvp", "b-mvp")
 
 _C = TypeVar("_C")
@@ -107,7 +109,7 @@ class DQNConfig(_Serializable):
     """Epochs over which ε falls linearly from eps_start to eps_end."""
     grad_clip: float | None = 10.0
     """Max global gradient norm per agent (None: no clipping); the paper is silent."""
-    decision: str = "lane"
+    decision: DecisionMode = "lane"
     """When a pursuer decides: 'lane' (once per lane, on entering it; the turn is held
     until the next lane, and one transition spans the lane, so γ discounts per decision)
     or 'step' (every simulation step is a transition; a turn only takes effect on the
@@ -119,7 +121,7 @@ class DQNConfig(_Serializable):
     optimal policy unchanged."""
 
     def __post_init__(self) -> None:
-        if self.decision not in ("lane", "step"):
+        if self.decision not in DECISION_MODES:
             raise ConfigError(f"dqn: decision must be 'lane' or 'step', got {self.decision!r}")
         if self.reward_scale <= 0.0:
             raise ConfigError("dqn: reward_scale must be > 0")

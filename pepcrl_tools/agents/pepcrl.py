@@ -36,6 +36,7 @@ from pepcrl_tools.agents.checkpoint import (
 from pepcrl_tools.agents.config import (
     Algo,
     CognitionConfig,
+    DecisionMode,
     DQNConfig,
     PNConfig,
     TrainConfig,
@@ -110,6 +111,8 @@ class UpdateRecord:
     """float32 (N,): the loss at the last gradient step."""
     td_abs_mean: np.ndarray
     """float32 (N,): mean |δ| over the update."""
+    target_loss: np.ndarray
+    """float32 (N,): mean W_g target-selection loss over the update (0: not trained)."""
     gradient_steps: int
 
 
@@ -171,7 +174,7 @@ class PEPCRLPolicy:
         algo: Algo,
         cognition: CognitionNet,
         q_net: StackedQNet,
-        decision: str = "lane",
+        decision: DecisionMode = "lane",
     ) -> None:
         self.map = map_enc
         self.decision = decision
@@ -490,8 +493,16 @@ class PEPCRLLearner:
 
         Row block n (rows n·B .. n·B+B-1) of ``batch`` trains agent n. Returns
         (loss_N, δ_NB) with loss_n = mean_b ½ ω δ²: its gradient is -ω δ ∇Q (eq. 16);
-        ``terminated`` rows do not bootstrap, truncated ones do.
+        ``terminated`` rows do not bootstrap, truncated ones do. Rewards are scaled by
+        ``DQNConfig.reward_scale``; γ applies once per transition (one decision).
         """
+        loss_N, delta_NB, _ = self._losses(batch, weights_NB, grad=grad, targets=False)
+        return loss_N, delta_NB
+
+    def _losses(
+        self, batch: TransitionBatch, weights_NB: torch.Tensor, *, grad: bool, targets: bool
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """(TD loss (N,), δ (N, B), target-selection loss (N,) when ``targets``)."""
         n_agents = self.spec.n_pursuers
         bsz = weights_NB.shape[1]
         gamma = self.spec.dqn.gamma
@@ -510,10 +521,17 @@ class PEPCRLLearner:
             q_sa_NB = q_NBA.gather(2, act).squeeze(2)
             delta_NB = y_NB - q_sa_NB
             loss_N = (0.5 * weights_NB * delta_NB.pow(2)).mean(dim=1)
-            weight = self.spec.cognition.target_loss_weight
-            if weight > 0.0 and self.algo != "b-mvp" and grad and self.train_cognition:
-                loss_N = loss_N + weight * self.target_loss(s, w_RM, le_RMd, cap_RM)
-        return loss_N, delta_NB.detach()
+            tgt_N = self.target_loss(s, w_RM, le_RMd, cap_RM) if targets else None
+        return loss_N, delta_NB.detach(), tgt_N
+
+    @property
+    def trains_targets(self) -> bool:
+        """W_g gets the target-selection loss (attention trained, weight > 0)."""
+        return (
+            self.algo != "b-mvp"
+            and self.train_cognition
+            and self.spec.cognition.target_loss_weight > 0.0
+        )
 
     def _clip_per_agent(self) -> None:
         clip = self.spec.dqn.grad_clip
@@ -528,12 +546,20 @@ class PEPCRLLearner:
 
     def gradient_step(
         self, batch: TransitionBatch, weights_NB: torch.Tensor
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """One step of every agent on its own rows; soft target update after (eq. 19)."""
-        loss_N, delta_NB = self.td_loss(batch, weights_NB, grad=True)
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One step of every agent on its own rows; soft target update after (eq. 19).
+
+        Returns the TD loss (N,), mean |δ| (N,) and the target-selection loss (N,)."""
+        loss_N, delta_NB, tgt = self._losses(
+            batch, weights_NB, grad=True, targets=self.trains_targets
+        )
+        total = loss_N.sum()
+        tgt_N = torch.zeros_like(loss_N) if tgt is None else tgt
+        if tgt is not None:
+            total = total + self.spec.cognition.target_loss_weight * tgt.sum()
         self.q_opt.zero_grad(set_to_none=True)
         self.cog_opt.zero_grad(set_to_none=True)
-        loss_N.sum().backward()
+        total.backward()
         self._clip_per_agent()
         self.q_opt.step()
         if self.train_cognition:
@@ -542,7 +568,11 @@ class PEPCRLLearner:
             self.cog_opt.step()
         soft_update_(self.q_target, self.q_net, self.spec.dqn.tau)
         self.policy.refresh()
-        return loss_N.detach().numpy().astype(np.float32), delta_NB.abs().mean(1).numpy()
+        return (
+            loss_N.detach().numpy().astype(np.float32),
+            delta_NB.abs().mean(1).numpy(),
+            tgt_N.detach().numpy().astype(np.float32),
+        )
 
     # ----------------------------------------------------------------- Algorithm 1
     def score_buffer(self) -> np.ndarray:
@@ -591,6 +621,7 @@ class PEPCRLLearner:
         bsz = spec.dqn.batch_size
         losses = np.zeros((max(1, steps), n_agents), dtype=np.float32)
         tds = np.zeros((max(1, steps), n_agents), dtype=np.float32)
+        tgt_losses = np.zeros((max(1, steps), n_agents), dtype=np.float32)
         for it in range(steps):
             pick = chosen_pos[
                 np.arange(n_agents)[:, None], self.rng.integers(k, size=(n_agents, bsz))
@@ -598,7 +629,7 @@ class PEPCRLLearner:
             t = np.floor(self.rng.random((n_agents, bsz)) * lengths[pick]).astype(np.int64)
             batch = self.buffer.gather(pick.reshape(-1), t.reshape(-1))
             w_NB = torch.from_numpy(weights[np.arange(n_agents)[:, None], pick].astype(np.float32))
-            losses[it], tds[it] = self.gradient_step(batch, w_NB)
+            losses[it], tds[it], tgt_losses[it] = self.gradient_step(batch, w_NB)
         if self.uses_pn:
             uniq, inv = np.unique(chosen_pos, return_inverse=True)
             feats, seg = self.buffer.pn_features_of(uniq)
@@ -627,6 +658,7 @@ class PEPCRLLearner:
             dqn_loss_first=losses[0],
             dqn_loss_last=losses[-1],
             td_abs_mean=tds.mean(0),
+            target_loss=tgt_losses.mean(0),
             gradient_steps=steps,
         )
 

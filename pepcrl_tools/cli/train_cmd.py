@@ -104,6 +104,7 @@ class McapTrainingRecorder:
                 is_weights=record.is_weights[n][chosen_pos[n]],
                 dqn_loss=float(record.dqn_loss[n]),
                 epsilon=record.epsilon,
+                target_loss=float(record.target_loss[n]),
             )
 
     def on_pn_update(self, record: Any) -> None:

@@ -61,6 +61,9 @@ from pepcrl_tools.sim.config import ConfigError, Scenario, SimConfig
 from pepcrl_tools.sim.network import STRAIGHT, NetworkError, RoadNetwork
 from pepcrl_tools.sim.types import NO_TARGET, Capture, EpisodeSummary, StepFrame
 
+INSERT_WAIT_STEPS = 300
+"""Steps a reset waits for every pursuer and evader to be on the road."""
+
 log = logging.getLogger(__name__)
 
 AGENT_TYPE = "pursuit_agent"
@@ -313,7 +316,9 @@ class PursuitWorld:
             )
             libsumo.vehicle.subscribe(vid, _AGENT_VARS)
         self._on_internal = [False] * len(agent_ids)
-        for _ in range(30):
+        # an insertion waits for a gap in the corner's traffic: usually 1-2 s, rarely
+        # more than 30 s on a busy map (it happened about once in 150 grid3x3 resets)
+        for _ in range(INSERT_WAIT_STEPS):
             libsumo.simulationStep()
             self._step += 1
             self._count_lanes()
@@ -322,9 +327,10 @@ class PursuitWorld:
             if all(v in res and res[v][tc.VAR_LANE_ID] for v in agent_ids):
                 break
         else:
-            missing = [v for v in agent_ids if v not in res]
+            missing = [v for v in agent_ids if v not in res or not res[v][tc.VAR_LANE_ID]]
             raise NetworkError(
-                f"{net.path.name}: could not insert {missing} at the start corners within 30 s"
+                f"{net.path.name}: could not insert {', '.join(missing)} at the start corners "
+                f"within {INSERT_WAIT_STEPS} steps"
             )
         self._step = 0
         self._step_time = float(libsumo.simulation.getTime())
