@@ -473,7 +473,9 @@ def test_replay_from_logged_episodes_reproduces_checkpoints(tmp_path: Path):
 
 
 def test_single_frame_inference_path_matches_batched_cognition():
-    learner, env = make_learner()
+    import dataclasses
+
+    learner, env = make_learner(dqn=dataclasses.replace(SMALL_DQN, decision="step"))
     cog = learner.cognition
     code = cog.rt_code(learner.policy.rt_LL)
     gen = torch.Generator().manual_seed(0)
@@ -534,7 +536,17 @@ def test_lane_segments_sum_rewards_and_take_the_junction_action():
     np.testing.assert_array_equal(seg.reward, [6.0, 30.0])
     # the action on each segment's last step (steps 2 and 4): 2 % 3 and 4 % 3
     np.testing.assert_array_equal(seg.action, [2, 1])
+    assert decision_segments(ep, 0, "junction").start.tolist() != seg.start.tolist()
     np.testing.assert_array_equal(seg.terminated, [False, True])
+    # junction: from the last frame before each lane change (2 and 4) to the next one
+    junction = decision_segments(ep, 0, "junction")
+    np.testing.assert_array_equal(junction.start, [2, 4])
+    np.testing.assert_array_equal(junction.end, [4, 5])
+    np.testing.assert_array_equal(junction.reward, [13.0, 20.0])
+    np.testing.assert_array_equal(junction.action, [2, 1])  # actions on frames 2 and 4
+    np.testing.assert_array_equal(junction.terminated, [False, True])
+    stuck = _toy_episode([[3], [3], [3]], [[1], [2]], False)
+    np.testing.assert_array_equal(decision_segments(stuck, 0, "junction").start, [1])
     step = decision_segments(ep, 0, "step")
     np.testing.assert_array_equal(step.start, np.arange(5))
     np.testing.assert_array_equal(step.reward, [1, 2, 3, 10, 20])
@@ -554,7 +566,7 @@ def test_buffer_gathers_segment_transitions_from_segment_start_to_end():
 
 
 def test_lane_decisions_hold_the_turn_until_the_next_lane():
-    learner, env = make_learner()
+    learner, env = make_learner(dqn=DQNConfig(hidden=(16, 16), decision="lane"))
     pol = learner.policy
     frame = env.reset(seed=3)
     pol.reset()

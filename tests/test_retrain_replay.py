@@ -135,8 +135,9 @@ def test_changed_reward_in_epoch_1_diverges_at_its_pn_update_and_not_before(pepc
 
 def test_changed_reward_in_epoch_0_diverges_at_the_first_dqn_update(pepcrl_run, tmp_path):
     # epoch 0's episodes fill G; the first update that reads them is epoch 1's Algorithm 1
-    # (the PN scores every entry, and a changed reward changes its entry's score)
-    copy_run(pepcrl_run, tmp_path / "copy", change=_bump(epoch=0))
+    # (the PN scores every entry, and a changed reward changes its entry's score). The
+    # last step's reward: it lies in a transition whatever the junction frames are
+    copy_run(pepcrl_run, tmp_path / "copy", change=_bump(epoch=0, t=-1))
     report = replay_run(tmp_path / "copy")
     div = report.divergence
     assert div is not None and (div.epoch, div.stage, div.agent) == (1, "update", "pursuer 0")

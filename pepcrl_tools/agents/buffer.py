@@ -2,10 +2,10 @@
 
 An entry of G is one experience E: one pursuer's transitions (s, a, r, s', terminated)
 over one episode. A transition spans one *decision segment* (:func:`decision_segments`):
-with ``decision="step"`` every simulation step is one; with ``decision="lane"`` (the
-default) a segment runs from the frame a pursuer enters a lane to the frame it enters
-the next, its reward is the sum of the steps' rewards, and its action is the turn that
-took effect at the segment's junction (the last step's action).
+with ``decision="junction"`` (the default) a segment runs from a pursuer's last frame
+before one junction to its last frame before the next, its action is the turn in
+effect at the first junction and its reward the sum of the steps' rewards; with
+``"lane"`` a segment is one lane from its entry; with ``"step"`` each step is one.
 
 The N experiences of an episode share that episode's raw observations
 (:class:`EpisodeArrays`: loc of every vehicle, BV_t, captured flags and the targets
@@ -86,7 +86,8 @@ class Segments:
     end: np.ndarray
     """int64 (K,)."""
     action: np.ndarray
-    """int8 (K,): the action in effect on the segment's last step (at its junction)."""
+    """int8 (K,): the turn the segment's decision took ('junction': the action on its
+    first frame; 'lane' and 'step': on its last frame, the one in effect at the lane's end)."""
     reward: np.ndarray
     """float32 (K,): the sum of the segment's step rewards."""
     terminated: np.ndarray
@@ -100,8 +101,12 @@ def decision_segments(ep: EpisodeArrays, agent: int, mode: DecisionMode) -> Segm
     """Agent ``agent``'s transitions of ``ep`` under decision mode ``mode``.
 
     ``"step"``: one transition per step. ``"lane"``: a new segment starts at frame 0 and
-    at every frame t < T whose lane differs from frame t-1's; rewards are summed over the
-    segment (no discount inside it: γ applies once per segment, per decision).
+    at every frame t < T whose lane differs from frame t-1's. ``"junction"``: a segment
+    starts at every frame t < T whose *next* frame is on another lane, i.e. at the last
+    frame before each junction, where the action in effect picks the next lane (a
+    pursuer that never leaves its lane gets its last step as its one transition).
+    Rewards are summed over a segment (no discount inside it: γ applies once per
+    segment, per decision).
     """
     t = ep.n_steps
     if mode == "step":
@@ -110,16 +115,23 @@ def decision_segments(ep: EpisodeArrays, agent: int, mode: DecisionMode) -> Segm
         lanes = ep.lane_p[:t, agent]
         start = np.concatenate([[0], np.flatnonzero(lanes[1:] != lanes[:-1]) + 1])
         start = start.astype(np.int64)
+    elif mode == "junction":
+        lanes = ep.lane_p[: t + 1, agent]
+        start = np.flatnonzero(lanes[1:] != lanes[:-1]).astype(np.int64)
+        if start.size == 0 and t > 0:
+            start = np.array([t - 1], np.int64)  # never left its lane: its last step
     else:
         raise ValueError(f"unknown decision mode {mode!r}")
     end = np.append(start[1:], t).astype(np.int64)
     if t == 0:
         start = end = np.zeros(0, np.int64)
+    # the frame whose action picked the segment's turn: its first ('junction') or last
+    decided = start if mode == "junction" else end - 1
     cum = np.concatenate([[0.0], np.cumsum(ep.rewards[:, agent], dtype=np.float64)])
     return Segments(
         start=start,
         end=end,
-        action=ep.actions[end - 1, agent].astype(np.int8),
+        action=ep.actions[decided, agent].astype(np.int8),
         reward=(cum[end] - cum[start]).astype(np.float32),
         terminated=ep.terminated[end - 1].astype(bool),
     )
@@ -189,7 +201,7 @@ class GlobalBuffer:
     """G: at most ``capacity`` experiences, oldest out first."""
 
     def __init__(
-        self, capacity: int, *, reward_scale: float = 0.01, decision: DecisionMode = "lane"
+        self, capacity: int, *, reward_scale: float = 0.01, decision: DecisionMode = "junction"
     ) -> None:
         if capacity < 1:
             raise ValueError("capacity must be >= 1")

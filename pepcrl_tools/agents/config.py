@@ -17,8 +17,8 @@ from typing import Any, Literal, TypeVar
 from pepcrl_tools.sim.config import ConfigError
 
 Algo = Literal["pepcrl", "a-mvp", "b-mvp"]
-DecisionMode = Literal["lane", "step"]
-DECISION_MODES: tuple[DecisionMode, ...] = ("lane", "step")
+DecisionMode = Literal["junction", "lane", "step"]
+DECISION_MODES: tuple[DecisionMode, ...] = ("junction", "lane", "step")
 ALGOS: tuple[Algo, ...] = ("pepcrl", "a-mvp", "b-mvp")
 
 _C = TypeVar("_C")
@@ -109,12 +109,15 @@ class DQNConfig(_Serializable):
     """Epochs over which ε falls linearly from eps_start to eps_end."""
     grad_clip: float | None = 10.0
     """Max global gradient norm per agent (None: no clipping); the paper is silent."""
-    decision: DecisionMode = "lane"
-    """When a pursuer decides: 'lane' (once per lane, on entering it; the turn is held
-    until the next lane, and one transition spans the lane, so γ discounts per decision)
-    or 'step' (every simulation step is a transition; a turn only takes effect on the
-    lane's last step). The paper is silent; 'step' with γ = 0.9 at 1 s steps looks
-    about 10 s (200 m) ahead, less than one block."""
+    decision: DecisionMode = "junction"
+    """What one transition is (the paper is silent). 'junction': the policy acts every
+    step, and the turn in effect on a lane's last frame is the one SUMO takes (checked:
+    every crossing on grid3x3 and city), so one transition runs from that frame to the
+    last frame before the next junction: its reward (the next lane's traversal, queue
+    included) depends on the turn, and γ discounts per junction. 'lane': decide once on
+    entering a lane and hold the turn; one transition per lane. 'step': every 1 s step
+    is a transition; a turn only matters on a lane's last step, and γ = 0.9 looks about
+    10 s (200 m) ahead, less than one block."""
     reward_scale: float = 0.01
     """Rewards are multiplied by this in the TD target (eq. 17): eq. 14 in metres with
     σ = 5 gives lane-segment rewards in the thousands. Any positive scale leaves the

@@ -75,8 +75,8 @@ class Decision(BaseDecision):
     explored: np.ndarray
     """bool (N,): the action was drawn at random by ε-greedy."""
     fresh: np.ndarray
-    """bool (N,): a new decision was taken on this frame (decision 'lane': the pursuer
-    entered a lane, or the episode began); otherwise the held action was repeated."""
+    """bool (N,): a new decision was taken on this frame; only decision 'lane' holds
+    actions (a pursuer decides on entering a lane and repeats that turn until the next)."""
     epsilon: float = 0.0
     """ε used for this decision (0 is greedy)."""
 
@@ -174,7 +174,7 @@ class PEPCRLPolicy:
         algo: Algo,
         cognition: CognitionNet,
         q_net: StackedQNet,
-        decision: DecisionMode = "lane",
+        decision: DecisionMode = "junction",
     ) -> None:
         self.map = map_enc
         self.decision = decision
@@ -199,7 +199,7 @@ class PEPCRLPolicy:
     def _fresh(self, frame: StepFrame) -> np.ndarray:
         """bool (N,): which pursuers decide on this frame (see :attr:`Decision.fresh`)."""
         lane = np.asarray(frame.pursuer_lane)
-        if self.decision == "step" or frame.step == 0 or self._held_lane is None:
+        if self.decision != "lane" or frame.step == 0 or self._held_lane is None:
             return np.ones(self.n_pursuers, dtype=bool)
         return lane != self._held_lane
 
