@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from netxml import star_net, write
 from typer.testing import CliRunner
@@ -225,3 +227,38 @@ def test_user_network_multilane_one_way_dead_ends(tmp_path):
         str(tmp_path / "r"),
     )
     assert res.exit_code == 0, res.output
+
+
+@pytest.mark.parametrize(
+    "item, needle",
+    [
+        ("dqn.lr", "SECTION.FIELD=VALUE"),
+        ("net.lr=1", "unknown section 'net'"),
+        ("dqn.alpha=1", "dqn has no field 'alpha'"),
+        ("dqn.batch_size=big", "expected an integer"),
+        ("dqn.gamma=1.5", "gamma must lie in [0, 1)"),
+        ("train.deterministic=maybe", "expected true or false"),
+    ],
+)
+def test_bad_config_overrides(tmp_path, item, needle):
+    args = ["--map", "tiny", "--scenario", "P3-E1", "--algo", "pepcrl", "--epochs", "1"]
+    res = _record(*args, "--set", item, "--out", str(tmp_path / "r"))
+    _assert_one_line_error(res, needle)
+    assert not (tmp_path / "r").exists()
+    res = _record("--map", "tiny", "--set", "dqn.lr=1e-3", "--out", str(tmp_path / "h"))
+    _assert_one_line_error(res, "--set applies to training runs")
+
+
+def test_config_overrides_reach_the_manifest(tmp_path):
+    out = tmp_path / "r"
+    res = _record(
+        "--map", "tiny", "--scenario", "P3-E1", "--algo", "b-mvp", "--epochs", "1",
+        "--max-steps", "20", "--updates-per-epoch", "2",
+        "--set", "dqn.lr=0.002", "--set", "dqn.hidden=8,8", "--set", "pn.k=3",
+        "--set", "dqn.grad_clip=none", "--out", str(out),
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    dqn = manifest["dqn_config"]
+    assert (dqn["lr"], dqn["hidden"], dqn["grad_clip"]) == (0.002, [8, 8], None)
+    assert manifest["pn_config"]["k"] == 3

@@ -154,6 +154,14 @@ def record(
     test_episodes: Annotated[
         int, typer.Option(min=0, help="Training: greedy test episodes after each epoch (not in G).")
     ] = 1,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="Training: override a config field, SECTION.FIELD=VALUE with SECTION train, "
+            "dqn, pn or cognition (repeatable), e.g. --set dqn.lr=1e-3.",
+        ),
+    ] = None,
 ) -> None:
     """Run episodes and record them to a run folder of MCAP files."""
     algo = check_algo(algo)
@@ -193,10 +201,13 @@ def record(
             max_cap=max_cap,
             updates_per_epoch=updates_per_epoch,
             test_episodes=test_episodes,
+            overrides=set_,
         )
         return
     if resume:
         raise UserError("--resume applies to training runs (--algo pepcrl|a-mvp|b-mvp --epochs E)")
+    if set_:
+        raise UserError("--set applies to training runs (--algo pepcrl|a-mvp|b-mvp --epochs E)")
     if checkpoint is not None:
         from pepcrl_tools.cli.train_cmd import checkpoint_policy_factory
 

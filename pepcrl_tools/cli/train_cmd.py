@@ -158,6 +158,57 @@ def training_configs(
     }
 
 
+def _parse_value(raw: str, current: Any, key: str) -> Any:
+    """``raw`` as the type of the field's current value (None: 'none' or a number)."""
+    text = raw.strip()
+    if text.lower() == "none":
+        return None
+    try:
+        if isinstance(current, bool):
+            if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError
+            return text.lower() in ("true", "1", "yes")
+        if isinstance(current, int):
+            return int(text)
+        if isinstance(current, float) or current is None:
+            return float(text)
+        if isinstance(current, tuple):
+            return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        kinds = {bool: "true or false", int: "an integer", tuple: "comma-separated integers"}
+        kind = kinds.get(type(current), "a number")
+        raise UserError(f"--set {key}={raw}: expected {kind}") from None
+    return text
+
+
+def apply_overrides(cfgs: dict[str, Any], sets: list[str] | None) -> dict[str, Any]:
+    """``--set SECTION.FIELD=VALUE`` (repeatable) on the training configs: SECTION is
+    train, dqn, pn or cognition; FIELD any field of that config (see ``agents.config``)."""
+    import dataclasses
+
+    from pepcrl_tools.sim.config import ConfigError
+
+    out = dict(cfgs)
+    for item in sets or []:
+        key, sep, raw = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot:
+            raise UserError(f"--set {item!r}: expected SECTION.FIELD=VALUE, e.g. dqn.lr=1e-3")
+        if section not in out:
+            raise UserError(f"--set {key}: unknown section {section!r} (train, dqn, pn, cognition)")
+        fields = {f.name for f in dataclasses.fields(out[section])}
+        if name not in fields:
+            raise UserError(
+                f"--set {key}: {section} has no field {name!r} ({', '.join(sorted(fields))})"
+            )
+        value = _parse_value(raw, getattr(out[section], name), key)
+        try:
+            out[section] = dataclasses.replace(out[section], **{name: value})
+        except (ConfigError, TypeError, ValueError) as exc:
+            raise UserError(f"--set {key}={raw}: {exc}") from None
+    return out
+
+
 def _save_state(run_dir: Path, state: Any) -> None:
     import torch
 
@@ -185,6 +236,7 @@ def record_training(
     max_cap: int | None = None,
     updates_per_epoch: int = 50,
     test_episodes: int = 1,
+    overrides: list[str] | None = None,
 ) -> None:
     from pepcrl_tools.agents.train import train
     from recorders import RunWriter
@@ -200,6 +252,8 @@ def record_training(
         updates_per_epoch=updates_per_epoch,
         test_episodes=test_episodes,
     )
+    cfgs = apply_overrides(cfgs, overrides)
+    epochs = cfgs["train"].epochs
     manifest = setup.manifest(
         algo,
         {
