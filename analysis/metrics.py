@@ -170,3 +170,31 @@ def metric_table(
         {m: i for i, m in enumerate(METRICS)}, return_dtype=pl.UInt8
     )
     return pl.concat(parts, how="vertical").sort([*by, order])
+
+
+def learning_windows(
+    episodes: pl.LazyFrame, window: int = 10, by: Sequence[str] = GROUP
+) -> pl.LazyFrame:
+    """Has training helped? AR and SR over each group's first and last ``window`` epochs.
+
+    ``episodes`` are a training run's per-epoch episodes (kind ``test``, or ``train``);
+    rows whose epoch is negative are ignored. Metric names are ``AR first K``,
+    ``AR last K``, ``SR first K`` and ``SR last K`` (same columns and intervals as
+    :func:`metric_table`); with fewer than 2K epochs the windows overlap.
+    """
+    eps = episodes.filter(pl.col("epoch") >= 0)
+    bounds = eps.group_by(list(by)).agg(
+        pl.col("epoch").min().alias("_first"), pl.col("epoch").max().alias("_last")
+    )
+    eps = eps.join(bounds, on=list(by))
+    windows = {
+        "first": pl.col("epoch") < pl.col("_first") + window,
+        "last": pl.col("epoch") > pl.col("_last") - window,
+    }
+    parts = []
+    for name, keep in windows.items():
+        chosen = eps.filter(keep)
+        for fn, metric in ((average_reward, "AR"), (success_rate, "SR")):
+            parts.append(fn(chosen, by).with_columns(metric=pl.lit(f"{metric} {name} {window}")))
+    # "AR first" < "AR last" < "SR first" < "SR last"
+    return pl.concat(parts, how="vertical").sort([*by, "metric"])

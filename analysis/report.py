@@ -21,7 +21,7 @@ import polars as pl
 
 from analysis import plots
 from analysis.load import Loaded, load_episodes
-from analysis.metrics import metric_table
+from analysis.metrics import learning_windows, metric_table
 from analysis.paper import with_paper
 from pepcrl_tools.sim.network import RoadNetwork
 from recorders import LogError, open_run
@@ -53,11 +53,14 @@ def build(
     cache_dir: Path | None = None,
     use_cache: bool = True,
     on_file: Callable[[int, int], None] | None = None,
+    learning: int | None = None,
 ) -> Report:
-    """Load the runs' episodes and compute the metric table (see module doc for ``kind``)."""
+    """Load the runs' episodes and compute the metric table (see module doc for ``kind``);
+    with ``learning=K`` the first-and-last-K-epochs table instead
+    (:func:`analysis.metrics.learning_windows`)."""
     loaded = load_episodes(paths, cache_dir=cache_dir, use_cache=use_cache, on_file=on_file)
     chosen = loaded.episodes.filter(pl.col("kind") == kind)
-    table = metric_table(chosen)
+    table = metric_table(chosen) if learning is None else learning_windows(chosen, learning)
     if paper:
         table = with_paper(table)
     out = table.collect()

@@ -130,3 +130,33 @@ def test_t_critical_matches_tables(df: int, t: float) -> None:
 def test_chi2_quantiles_match_tables(df: int, lo: float, hi: float) -> None:
     assert chi2_quantile(0.025, df) == pytest.approx(lo, rel=1e-7)
     assert chi2_quantile(0.975, df) == pytest.approx(hi, rel=1e-7)
+
+
+def test_learning_windows_compare_first_and_last_epochs() -> None:
+    from analysis.metrics import learning_windows
+
+    # epochs 0..5, two test episodes each; windows of 2 epochs: 0-1 and 4-5
+    epochs = [e for e in range(6) for _ in range(2)]
+    reward = [1.0, 3.0, 2.0, 2.0, 9.0, 9.0, 9.0, 9.0, 5.0, 7.0, 6.0, 6.0]
+    success = [False, False, False, True, True, True, True, True, True, True, True, False]
+    eps = pl.LazyFrame(
+        {
+            "algo": ["pepcrl"] * 12 + ["pepcrl"],
+            "map_name": ["grid3x3"] * 13,
+            "scenario": ["P6-E3"] * 13,
+            "epoch": [*epochs, -1],  # a negative epoch is not a training epoch
+            "reward_mean": [*reward, 100.0],
+            "success": [*success, True],
+            "steps": [5] * 13,
+        }
+    )
+    out = learning_windows(eps, window=2).collect()
+    got = dict(zip(out["metric"], zip(out["value"], out["n"], strict=True), strict=True))
+    assert got["AR first 2"] == (pytest.approx(2.0), 4)
+    assert got["AR last 2"] == (pytest.approx(6.0), 4)
+    assert got["SR first 2"] == (pytest.approx(0.25), 4)
+    assert got["SR last 2"] == (pytest.approx(0.75), 4)
+    assert out["metric"].to_list() == ["AR first 2", "AR last 2", "SR first 2", "SR last 2"]
+    sd = math.sqrt(sum((x - 2.0) ** 2 for x in (1, 3, 2, 2)) / 3)
+    first = out.filter(pl.col("metric") == "AR first 2")
+    assert first["ci_high"][0] == pytest.approx(2.0 + t_critical(3) * sd / 2)

@@ -50,6 +50,14 @@ def report(
         typer.Option(help="Parquet cache folder (default $PEPCRL_CACHE or ~/.cache/pepcrl-tools)."),
     ] = None,
     no_cache: Annotated[bool, typer.Option("--no-cache", help="Read every log afresh.")] = False,
+    learning: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="Training runs: AR and SR of the first and last K epochs' test episodes "
+            "(--kind test unless given) instead of Table III.",
+        ),
+    ] = None,
 ) -> None:
     """Table III metrics (AR, SDR, ATS, SDTS, SR with 95 % CIs and episode counts) by
     algorithm x map x scenario, from the runs' evaluation episodes."""
@@ -60,6 +68,8 @@ def report(
         raise UserError(f"--format {format!r}: expected table, md, csv or parquet")
     if kind not in ("eval", "test", "train"):
         raise UserError(f"--kind {kind!r}: expected eval, test or train")
+    if learning is not None and kind == "eval":
+        kind = "test"
     if format == "parquet" and out is None:
         raise UserError("--format parquet writes a file: give --out DIR")
     with Progress(
@@ -71,6 +81,7 @@ def report(
             result = rep.build(
                 runs, kind=kind, paper=paper, cache_dir=cache,  # type: ignore[arg-type]
                 use_cache=not no_cache,
+                learning=learning,
                 on_file=lambda done, total: bar.update(task, completed=done, total=total),
             )
         except rep.NoEpisodes as exc:
@@ -80,7 +91,12 @@ def report(
                           soft_wrap=True)
     table = result.table
     if format == "table":
-        console.print(output.to_rich(table, title=f"Table III metrics ({kind} episodes)"))
+        title = (
+            f"first and last {learning} epochs ({kind} episodes)"
+            if learning is not None
+            else f"Table III metrics ({kind} episodes)"
+        )
+        console.print(output.to_rich(table, title=title))
         if out is not None:
             for fmt in ("md", "csv", "parquet"):
                 output.write(table, fmt, out)  # type: ignore[arg-type]
