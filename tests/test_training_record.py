@@ -77,6 +77,8 @@ def test_updates_score_every_entry_of_g_for_every_agent(pepcrl_run):
         assert len(u.chosen_ids) == len(u.is_weights) > 0
     assert by_epoch == {1: {0, 1, 2}, 2: {0, 1, 2}}
     assert [p.epoch for p in run.pn_updates()] == [1, 2]
+    # the W_g target loss is logged apart; with one evader there is nothing to choose
+    assert all(u.target_loss == 0 for u in updates)
 
 
 def test_logged_checkpoint_hashes_match_the_files(pepcrl_run):
@@ -119,7 +121,8 @@ def test_ablations(tmp_path, algo):
         assert all(np.isnan(u.pn_scores).all() for u in updates)
         assert all(np.allclose(u.sampling_probs, u.sampling_probs[0]) for u in updates)
         assert -1 not in agents and not list(run.pn_updates())
-    else:  # no attention: W_g is the one-hot of the nearest target
+    else:  # no attention: W_g is the one-hot of the nearest target, nothing to train
+        assert all(u.target_loss == 0 for u in updates)
         data = run.load_episode(run.episodes[0])
         assert set(np.unique(data.attention)) <= {0.0, 1.0}
         assert -1 in agents
