@@ -483,11 +483,12 @@ def test_single_frame_inference_path_matches_batched_cognition():
     bv = torch.rand(12, generator=gen) * 10
     frozen = cog.frozen(learner.policy.rt_LL)
     with torch.no_grad():
-        f1 = frozen.feature(bv)
+        f1 = torch.from_numpy(frozen.feature(bv.numpy()))
         torch.testing.assert_close(f1, cog.feature(code, bv[None])[0])
         for cap in ([False, False], [True, False], [True, True]):
             c = torch.tensor(cap)
-            w1 = frozen.attention(lp, le, f1, c.numpy())
+            loc = torch.cat([lp, le]).numpy()
+            w1 = torch.from_numpy(frozen.attention(loc, 3, f1.numpy(), c.numpy()))
             torch.testing.assert_close(w1, cog.attention(lp[None], le[None], f1[None], c[None])[0])
             want = [
                 -1 if all(cap) else max((j for j in range(2) if not cap[j]), key=lambda j: w1[i, j])

@@ -123,71 +123,72 @@ class CognitionNet(nn.Module):
 
 
 class FrozenCognition:
-    """Per-step inference of :class:`CognitionNet` for one frame (no batch axis).
+    """Per-step inference of :class:`CognitionNet` for one frame (no batch axis), in
+    float32 numpy.
 
     The same function as ``feature()``/``attention()``, rearranged for a per-step call
-    where op dispatch is most of the cost: everything that depends only on the weights
-    and the map is folded once, when this object is built (RT's CNN code and the first
-    FC bias become one vector; 1/sqrt(d_K) is folded into the query weights; the
-    [loc, F] concatenations become a sum of two products), and the weights are plain
-    tensors. Build a new one after every weight change. The result equals the batched
-    path up to float rounding.
+    on arrays of a few dozen numbers, where a torch op's dispatch costs more than its
+    arithmetic (numpy's is several times cheaper): everything that depends only on the
+    weights and the map is folded once, when this object is built (RT's CNN code and
+    the first FC bias become one vector; 1/sqrt(d_K) is folded into the query weights;
+    the [loc, F] concatenations become a sum of two products; the query and key
+    projections of pursuers and evaders become one product). Build a new one after
+    every weight change. The result equals the batched torch path up to float rounding.
     """
 
     def __init__(self, net: CognitionNet, rt_LL: torch.Tensor) -> None:
+        def np32(t: torch.Tensor) -> np.ndarray:
+            return np.ascontiguousarray(t.detach().numpy(), dtype=np.float32)
+
         with torch.no_grad():
             code_C = net.rt_code(rt_LL)
             fc1, fc2 = cast(nn.Linear, net.fc[0]), cast(nn.Linear, net.fc[2])
             c = code_C.shape[0]
-            w1 = fc1.weight.detach()
-            self.h1_bias = (w1[:, :c] @ code_C + fc1.bias).clone()
-            self.w1_bv_T = (w1[:, c:] / net.cfg.bv_scale).T.contiguous()
-            self.w2_T = fc2.weight.detach().T.contiguous()
-            self.b2 = fc2.bias.detach().clone()
+            w1 = fc1.weight
+            self.h1_bias = np32(w1[:, :c] @ code_C + fc1.bias)
+            self.w1_bv_T = np32((w1[:, c:] / net.cfg.bv_scale).T)
+            self.w2_T = np32(fc2.weight.T)
+            self.b2 = np32(fc2.bias)
             d = net.loc_dim
             h, dk = net.cfg.n_heads, net.cfg.key_dim
             scale = 1.0 / math.sqrt(dk)
-            wq, wk = net.w_q.weight.detach() * scale, net.w_k.weight.detach()
-            self.wq_loc_T = wq[:, :d].T.contiguous()
-            self.wq_f_T = wq[:, d:].T.contiguous()
-            self.bq = net.w_q.bias.detach() * scale
-            self.wk_loc_T = wk[:, :d].T.contiguous()
-            self.wk_f_T = wk[:, d:].T.contiguous()
-            self.bk = net.w_k.bias.detach().clone()
-            self.psi_T = net.psi.weight.detach().T.contiguous()
-            self.psi_b = net.psi.bias.detach().clone()
+            wq, wk = net.w_q.weight * scale, net.w_k.weight
+            # [q | k] = loc @ [Wq_loc | Wk_loc] + (F @ [Wq_F | Wk_F] + [bq | bk])
+            self.w_loc_T = np32(torch.cat([wq[:, :d], wk[:, :d]]).T)
+            self.w_f_T = np32(torch.cat([wq[:, d:], wk[:, d:]]).T)
+            self.b_qk = np32(torch.cat([net.w_q.bias * scale, net.w_k.bias]))
+            self.psi_T = np32(net.psi.weight.T)
+            self.psi_b = np32(net.psi.bias)
         self.n_heads, self.key_dim = h, dk
 
-    def feature(self, bv_L: torch.Tensor) -> torch.Tensor:
-        """(D,): F for one frame."""
-        h = torch.relu(torch.addmv(self.h1_bias, self.w1_bv_T.T, bv_L))
-        return torch.addmv(self.b2, self.w2_T.T, h)
+    def feature(self, bv_L: np.ndarray) -> np.ndarray:
+        """float32 (D,): F for one frame (``bv_L`` float32)."""
+        h = np.maximum(bv_L @ self.w1_bv_T + self.h1_bias, 0.0)
+        return h @ self.w2_T + self.b2
 
     def attention(
-        self,
-        loc_p_Nd: torch.Tensor,
-        loc_e_Md: torch.Tensor,
-        feature_D: torch.Tensor,
-        captured: np.ndarray,
-    ) -> torch.Tensor:
-        """(N, M): W_g for one frame; ``captured`` is the frame's bool (M,) array."""
-        n, m = loc_p_Nd.shape[0], loc_e_Md.shape[0]
+        self, loc_Vd: np.ndarray, n: int, feature_D: np.ndarray, captured: np.ndarray
+    ) -> np.ndarray:
+        """float32 (N, M): W_g for one frame. ``loc_Vd`` stacks the N pursuers' loc over
+        the M evaders'; ``captured`` is the frame's bool (M,) array."""
         h, dk = self.n_heads, self.key_dim
-        q_NX = torch.addmm(torch.addmv(self.bq, self.wq_f_T.T, feature_D), loc_p_Nd, self.wq_loc_T)
-        k_MX = torch.addmm(torch.addmv(self.bk, self.wk_f_T.T, feature_D), loc_e_Md, self.wk_loc_T)
-        logits_HNM = torch.bmm(
-            q_NX.view(n, h, dk).transpose(0, 1), k_MX.view(m, h, dk).permute(1, 2, 0)
-        )
+        x = h * dk
+        qk = loc_Vd @ self.w_loc_T + (feature_D @ self.w_f_T + self.b_qk)
+        m = loc_Vd.shape[0] - n
+        q_HNK = qk[:n, :x].reshape(n, h, dk).transpose(1, 0, 2)
+        k_HKM = qk[n:, x:].reshape(m, h, dk).transpose(1, 2, 0)
+        logits_HNM = q_HNK @ k_HKM
         any_captured = bool(captured.any())
         if any_captured:
             if bool(captured.all()):
-                logits_HNM = torch.zeros_like(logits_HNM)
+                logits_HNM = np.zeros_like(logits_HNM)
             else:
-                logits_HNM = logits_HNM.masked_fill(torch.from_numpy(captured), float("-inf"))
-        w_NX = torch.softmax(logits_HNM, 2).transpose(0, 1).reshape(n, h * m)
-        w_g_NM = torch.addmm(self.psi_b, w_NX, self.psi_T)
+                logits_HNM = np.where(captured, np.float32(-np.inf), logits_HNM)
+        e = np.exp(logits_HNM - logits_HNM.max(axis=2, keepdims=True))
+        w_NX = (e / e.sum(axis=2, keepdims=True)).transpose(1, 0, 2).reshape(n, h * m)
+        w_g_NM = w_NX @ self.psi_T + self.psi_b
         if any_captured:
-            w_g_NM = w_g_NM.masked_fill(torch.from_numpy(captured), 0.0)
+            w_g_NM = np.where(captured, np.float32(0.0), w_g_NM)
         return w_g_NM
 
 

@@ -220,36 +220,45 @@ class PEPCRLPolicy:
 
     def observe(self, frame: StepFrame) -> tuple[np.ndarray, np.ndarray]:
         """(loc_p (N, d), loc_e (M, d)) of a frame."""
-        return (
-            self.map.loc(frame.pursuer_lane, frame.pursuer_pos),
-            self.map.loc(frame.evader_lane, frame.evader_pos),
-        )
+        loc = self._observe_all(frame)
+        return loc[: self.n_pursuers], loc[self.n_pursuers :]
+
+    def _observe_all(self, frame: StepFrame) -> np.ndarray:
+        """(N + M, d): the pursuers' loc over the evaders', in one pass."""
+        lanes = np.concatenate([frame.pursuer_lane, frame.evader_lane])
+        return self.map.loc(lanes, np.concatenate([frame.pursuer_pos, frame.evader_pos]))
 
     def states(
         self, frame: StepFrame
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(states (N, S), targets (N,), W_g (N, M), F (D,)) for one frame.
 
-        Inference runs on detached copies of the weights (:class:`FrozenCognition`,
-        :meth:`StackedQNet.frozen_layers`), so it needs no ``no_grad`` context."""
-        loc_p, loc_e = self.observe(frame)
-        lp = torch.from_numpy(loc_p)
-        bv = torch.from_numpy(np.asarray(frame.bv, dtype=np.float32))
+        The cognition runs in numpy on frozen weights (:class:`FrozenCognition`) and the
+        Q-networks on detached ones (:meth:`StackedQNet.frozen_layers`): per-step
+        inference needs no ``no_grad`` context and builds no graph."""
+        n = self.n_pursuers
+        loc = self._observe_all(frame)
+        bv = np.asarray(frame.bv, dtype=np.float32)
         cap = np.asarray(frame.evader_captured, dtype=bool)
         cog = self._frozen_cognition()
         f_D = cog.feature(bv)
         if self.algo == "b-mvp":
             tgt = nearest_targets(frame)
-            w_NM = one_hot_attention(torch.from_numpy(tgt), self.n_evaders)
+            w_NM = np.zeros((n, self.n_evaders), np.float32)
+            w_NM[np.flatnonzero(tgt >= 0), tgt[tgt >= 0]] = 1.0
         else:
-            w_NM = cog.attention(lp, torch.from_numpy(loc_e), f_D, cap)
-            tgt = select_targets(w_NM.numpy(), cap)
-        loc_t = loc_e[np.maximum(tgt, 0)]
+            w_NM = cog.attention(loc, n, f_D, cap)
+            tgt = select_targets(w_NM, cap)
+        loc_t = loc[n + np.maximum(tgt, 0)]
         if (tgt < 0).any():
             loc_t = loc_t * (tgt >= 0)[:, None].astype(np.float32)
-        n = lp.shape[0]
-        s_NS = torch.cat([lp, torch.from_numpy(loc_t), f_D.expand(n, -1), w_NM], 1)
-        return s_NS, torch.from_numpy(tgt), w_NM, f_D
+        s_NS = np.concatenate([loc[:n], loc_t, np.broadcast_to(f_D, (n, f_D.shape[0])), w_NM], 1)
+        return (
+            torch.from_numpy(s_NS),
+            torch.from_numpy(np.asarray(tgt, np.int64)),
+            torch.from_numpy(w_NM),
+            torch.from_numpy(f_D),
+        )
 
     def act(
         self,

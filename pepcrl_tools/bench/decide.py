@@ -3,7 +3,9 @@
 Compares the batched path (all N DQNs in one stacked call, :meth:`PEPCRLPolicy.act`)
 with one network at a time (:meth:`PEPCRLPolicy.act_per_agent`), on a fake world with
 a city-sized lane graph, for each N asked. Two figures per path: the whole decision
-(encoding, cognition, Q-values, action choice) and the Q stage alone.
+(encoding, cognition, Q-values, action choice) and the Q stage alone. Both paths share
+the per-step cognition (numpy, :class:`~pepcrl_tools.agents.networks.FrozenCognition`)
+and differ only in the Q stage; the two paths are timed in alternating blocks of calls.
 """
 
 from __future__ import annotations
@@ -48,15 +50,25 @@ class DecideFigures:
         return self.q_per_agent_us / self.q_batched_us
 
 
-def _median_us(fn, repeats: int) -> float:
-    for _ in range(max(3, repeats // 10)):
-        fn()
-    times = np.empty(repeats)
-    for i in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times[i] = time.perf_counter() - t0
-    return float(np.median(times) * 1e6)
+def _median_us_pair(fa, fb, repeats: int, block: int = 25) -> tuple[float, float]:
+    """Median microseconds per call of ``fa`` and of ``fb``, timed in alternating blocks
+    of ``block`` calls: a shared CPU's speed drifts within seconds, and alternating
+    blocks give both the same machine, while each path still runs as it does in a
+    recording, call after call of itself (alternating single calls would make each
+    evict the other's weights from the caches)."""
+    for _ in range(max(2 * block, repeats // 10)):
+        fa()
+        fb()
+    n_blocks = max(1, repeats // block)
+    ta, tb = np.empty(n_blocks * block), np.empty(n_blocks * block)
+    clock = time.perf_counter
+    for k in range(n_blocks):
+        for fn, out in ((fa, ta), (fb, tb)):
+            for i in range(k * block, (k + 1) * block):
+                t0 = clock()
+                fn()
+                out[i] = clock() - t0
+    return float(np.median(ta) * 1e6), float(np.median(tb) * 1e6)
 
 
 def run(
@@ -104,16 +116,22 @@ def run(
             def q_loop(s_NS=s_NS, singles=singles) -> None:
                 torch.stack([net(s_NS[i : i + 1])[0] for i, net in enumerate(singles)])
 
+            batched, per_agent = _median_us_pair(
+                lambda pol=pol, f=frame: pol.act(f),
+                lambda pol=pol, f=frame: pol.act_per_agent(f),
+                repeats,
+            )
+            q_b, q_p = _median_us_pair(q_batched, q_loop, repeats)
             out.append(
                 DecideFigures(
                     n_pursuers=n,
                     n_evaders=m,
                     n_lanes=n_lanes,
                     params_per_agent=pol.q_net.params_per_agent,
-                    batched_us=_median_us(lambda pol=pol, f=frame: pol.act(f), repeats),
-                    per_agent_us=_median_us(lambda pol=pol, f=frame: pol.act_per_agent(f), repeats),
-                    q_batched_us=_median_us(q_batched, repeats),
-                    q_per_agent_us=_median_us(q_loop, repeats),
+                    batched_us=batched,
+                    per_agent_us=per_agent,
+                    q_batched_us=q_b,
+                    q_per_agent_us=q_p,
                 )
             )
     finally:
