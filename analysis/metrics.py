@@ -180,9 +180,12 @@ def learning_windows(
     ``episodes`` are a training run's per-epoch episodes (kind ``test``, or ``train``);
     rows whose epoch is negative are ignored. Metric names are ``AR first K``,
     ``AR last K``, ``SR first K`` and ``SR last K`` (same columns and intervals as
-    :func:`metric_table`); with fewer than 2K epochs the windows overlap.
+    :func:`metric_table`); with fewer than 2K epochs the windows overlap. Each run is
+    its own group: with a ``run_id`` column, ``algo`` reads ``algo [run_id]``.
     """
     eps = episodes.filter(pl.col("epoch") >= 0)
+    if "run_id" in eps.collect_schema().names():  # one row set per run: "algo [run_id]"
+        eps = eps.with_columns(algo=pl.format("{} [{}]", pl.col("algo"), pl.col("run_id")))
     bounds = eps.group_by(list(by)).agg(
         pl.col("epoch").min().alias("_first"), pl.col("epoch").max().alias("_last")
     )

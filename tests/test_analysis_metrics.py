@@ -151,6 +151,12 @@ def test_learning_windows_compare_first_and_last_epochs() -> None:
         }
     )
     out = learning_windows(eps, window=2).collect()
+    assert out["algo"].unique().to_list() == ["pepcrl"]
+    # two runs of one algorithm stay apart
+    two = pl.concat([eps.with_columns(run_id=pl.lit("a")), eps.with_columns(run_id=pl.lit("b"))])
+    assert sorted(learning_windows(two, window=2).collect()["algo"].unique()) == [
+        "pepcrl [a]", "pepcrl [b]",
+    ]  # fmt: skip
     got = dict(zip(out["metric"], zip(out["value"], out["n"], strict=True), strict=True))
     assert got["AR first 2"] == (pytest.approx(2.0), 4)
     assert got["AR last 2"] == (pytest.approx(6.0), 4)
