@@ -595,7 +595,11 @@ def test_old_dqn_configs_read_as_per_step_unscaled():
     del d["decision"], d["reward_scale"]
     old = DQNConfig.from_dict(d)
     assert (old.decision, old.reward_scale) == ("step", 1.0)
+    assert old.to_dict() == d  # written back as read: a replayed checkpoint keeps its bytes
     assert DQNConfig.from_dict(DQNConfig().to_dict()) == DQNConfig()
+    cog = CognitionConfig().to_dict()
+    del cog["target_loss_weight"]
+    assert CognitionConfig.from_dict(cog).target_loss_weight == 0.0
 
 
 def test_target_loss_is_cross_entropy_toward_the_best_valued_evader():

@@ -11,8 +11,9 @@ plain JSON types so every log and checkpoint can store them.
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
-from typing import Any, Literal, TypeVar
+from typing import Any, ClassVar, Literal, TypeVar
 
 from pepcrl_tools.sim.config import ConfigError
 
@@ -25,9 +26,20 @@ _C = TypeVar("_C")
 
 
 class _Serializable:
-    """``to_dict``/``from_dict`` for flat frozen dataclasses (tuples become lists in JSON)."""
+    """``to_dict``/``from_dict`` for flat frozen dataclasses (tuples become lists in JSON).
+
+    A config read with ``from_dict`` writes back exactly the dict it was read from, so
+    a checkpoint written while replaying an old run carries that run's own config bytes
+    even after fields were added (``_LEGACY`` holds the values a missing field takes:
+    what runs from before that field did).
+    """
+
+    _LEGACY: ClassVar[dict[str, Any]] = {}
 
     def to_dict(self) -> dict[str, Any]:
+        source = getattr(self, "_source", None)
+        if source is not None:
+            return json.loads(json.dumps(source))
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
             v = getattr(self, f.name)
@@ -36,18 +48,23 @@ class _Serializable:
 
     @classmethod
     def from_dict(cls: type[_C], data: dict[str, Any]) -> _C:
+        full = {**cls._LEGACY, **data}  # type: ignore[attr-defined]
         kwargs: dict[str, Any] = {}
         for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-            if f.name not in data:
+            if f.name not in full:
                 continue
-            v = data[f.name]
+            v = full[f.name]
             kwargs[f.name] = tuple(v) if isinstance(v, list) else v
-        return cls(**kwargs)
+        obj = cls(**kwargs)
+        object.__setattr__(obj, "_source", json.loads(json.dumps(data)))
+        return obj
 
 
 @dataclass(frozen=True, kw_only=True)
 class CognitionConfig(_Serializable):
     """The attention-based progression cognition module (§IV-A)."""
+
+    _LEGACY: ClassVar[dict[str, Any]] = {"target_loss_weight": 0.0}  # before the target loss
 
     conv_channels: tuple[int, ...] = (8, 16)
     """Output channels of the convolutional layers over RT (kernel 3, stride 2 each)."""
@@ -81,15 +98,13 @@ class CognitionConfig(_Serializable):
             raise ConfigError("cognition: conv_channels needs at least one layer")
 
 
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> CognitionConfig:
-        """As the base class; a dict from before the target loss reads as weight 0."""
-        return super().from_dict({"target_loss_weight": 0.0, **data})
-
 
 @dataclass(frozen=True, kw_only=True)
 class DQNConfig(_Serializable):
     """Each pursuer's DQN path planner (§IV-B, eq. 16-19, Table II)."""
+
+    # runs from before these fields decided every step on unscaled rewards
+    _LEGACY: ClassVar[dict[str, Any]] = {"decision": "step", "reward_scale": 1.0}
 
     lr: float = 1e-4
     """α: Adam learning rate (Table II)."""
@@ -134,15 +149,6 @@ class DQNConfig(_Serializable):
             raise ConfigError("dqn: tau must lie in (0, 1]")
         if self.batch_size < 1:
             raise ConfigError("dqn: batch_size must be >= 1")
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> DQNConfig:
-        """As the base class, but a dict from before ``decision`` and ``reward_scale``
-        existed reads as what those runs did: per-step decisions, unscaled rewards."""
-        data = dict(data)
-        data.setdefault("decision", "step")
-        data.setdefault("reward_scale", 1.0)
-        return super().from_dict(data)
 
     def epsilon(self, epoch: int) -> float:
         """ε at an epoch: linear from eps_start to eps_end over eps_decay_epochs."""
