@@ -58,11 +58,14 @@ def _panel_grid(n: int) -> tuple[Any, Any]:
 
 # ------------------------------------------------------------------ Fig. 4
 def training_curve_frame(episodes: pl.LazyFrame) -> pl.LazyFrame:
-    """Per map, scenario, algorithm and epoch: the mean over seeds of each seed's mean
-    episode reward (``reward_mean``), with the min and max over seeds and their count."""
+    """Per map, scenario, algorithm and epoch: the mean over training runs of each run's
+    mean episode reward (``reward_mean``) in that epoch, with the min and max over runs
+    and their count (``seeds``: one run per training seed). A run is its ``run_id``: the
+    episode ``seed`` differs between the test episodes of one epoch."""
+    run = "run_id" if "run_id" in episodes.collect_schema().names() else "seed"
     return (
         episodes.filter(pl.col("epoch") >= 0)
-        .group_by("map_name", "scenario", "algo", "seed", "epoch")
+        .group_by("map_name", "scenario", "algo", run, "epoch")
         .agg(pl.col("reward_mean").mean().alias("reward"))
         .group_by("map_name", "scenario", "algo", "epoch")
         .agg(

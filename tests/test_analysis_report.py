@@ -214,3 +214,23 @@ def test_bench_report_times_first_and_cached(tmp_path) -> None:  # type: ignore[
     r = bench_run(episodes=8, runs_per_algo=1, max_steps=10, work_dir=tmp_path)
     assert r.episodes == 8 and r.files == 4 and r.cache_hits == 4
     assert r.first_seconds > 0 and r.cached_seconds > 0
+
+
+def test_training_curves_average_runs_not_test_episodes() -> None:
+    from analysis.plots import training_curve_frame
+
+    # two runs, two test episodes per epoch each (their episode seeds all differ)
+    eps = pl.LazyFrame(
+        {
+            "map_name": ["grid3x3"] * 4,
+            "scenario": ["P6-E3"] * 4,
+            "algo": ["pepcrl"] * 4,
+            "run_id": ["a", "a", "b", "b"],
+            "seed": [11, 12, 13, 14],
+            "epoch": [0, 0, 0, 0],
+            "reward_mean": [1.0, 3.0, 10.0, 20.0],
+        }
+    )
+    row = training_curve_frame(eps).collect().row(0, named=True)
+    assert row["seeds"] == 2
+    assert (row["mean"], row["low"], row["high"]) == (8.5, 2.0, 15.0)
