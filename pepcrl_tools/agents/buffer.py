@@ -96,6 +96,11 @@ class Segments:
     def __len__(self) -> int:
         return int(self.start.shape[0])
 
+    @property
+    def nbytes(self) -> int:
+        arrays = (self.start, self.end, self.action, self.reward, self.terminated)
+        return sum(a.nbytes for a in arrays)
+
 
 def decision_segments(ep: EpisodeArrays, agent: int, mode: DecisionMode) -> Segments:
     """Agent ``agent``'s transitions of ``ep`` under decision mode ``mode``.
@@ -138,14 +143,13 @@ def decision_segments(ep: EpisodeArrays, agent: int, mode: DecisionMode) -> Segm
 
 
 def pn_transition_features(
-    ep: EpisodeArrays, agent: int, reward_scale: float, seg: Segments | None = None
+    ep: EpisodeArrays, agent: int, seg: Segments, reward_scale: float
 ) -> np.ndarray:
     """float32 (K, 2d + 5): [loc_n, loc_target, one-hot a, r·scale, terminated] per
-    transition (per step when ``seg`` is None).
+    transition ``seg`` of agent ``agent``.
 
     What the PN sees of an experience (§III-B); computed once when the entry is stored.
     """
-    seg = seg if seg is not None else decision_segments(ep, agent, "step")
     t0 = seg.start
     loc_n = ep.loc_p[t0, agent]
     tgt = ep.targets[t0, agent].astype(np.int64)
@@ -154,9 +158,6 @@ def pn_transition_features(
     r = (seg.reward * reward_scale)[:, None]
     term = seg.terminated.astype(np.float32)[:, None]
     return np.concatenate([loc_n, loc_t, onehot, r, term], axis=1).astype(np.float32)
-
-
-_SEGMENT_FIELDS = ("start", "end", "action", "reward", "terminated")
 
 
 @dataclass(frozen=True)
@@ -228,11 +229,7 @@ class GlobalBuffer:
     def nbytes(self) -> int:
         """Bytes held by the episodes' arrays and the PN features."""
         eps = sum(e.nbytes for e in self._episodes.values())
-        per_entry = sum(
-            e.pn_features.nbytes + sum(getattr(e.segments, f).nbytes for f in _SEGMENT_FIELDS)
-            for e in self._entries
-        )
-        return eps + per_entry
+        return eps + sum(e.pn_features.nbytes + e.segments.nbytes for e in self._entries)
 
     def add_episode(self, ep: EpisodeArrays) -> list[int]:
         """Store each pursuer's experience of ``ep`` as one entry; returns their entry ids."""
@@ -245,7 +242,7 @@ class GlobalBuffer:
         ids = []
         for n in range(ep.loc_p.shape[1]):
             seg = decision_segments(ep, n, self.decision)
-            feats = pn_transition_features(ep, n, self.reward_scale, seg)
+            feats = pn_transition_features(ep, n, seg, self.reward_scale)
             entry = _Entry(self._next_entry, eid, n, seg, feats)
             self._next_entry += 1
             self._entries.append(entry)

@@ -98,7 +98,6 @@ class CognitionConfig(_Serializable):
             raise ConfigError("cognition: conv_channels needs at least one layer")
 
 
-
 @dataclass(frozen=True, kw_only=True)
 class DQNConfig(_Serializable):
     """Each pursuer's DQN path planner (§IV-B, eq. 16-19, Table II)."""
@@ -140,7 +139,9 @@ class DQNConfig(_Serializable):
 
     def __post_init__(self) -> None:
         if self.decision not in DECISION_MODES:
-            raise ConfigError(f"dqn: decision must be 'lane' or 'step', got {self.decision!r}")
+            raise ConfigError(
+                f"dqn: decision must be one of {', '.join(DECISION_MODES)}, got {self.decision!r}"
+            )
         if self.reward_scale <= 0.0:
             raise ConfigError("dqn: reward_scale must be > 0")
         if not 0.0 <= self.gamma < 1.0:
