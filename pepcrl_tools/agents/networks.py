@@ -202,11 +202,10 @@ def select_targets(w_g_NM: np.ndarray, captured_M: np.ndarray) -> np.ndarray:
     return np.where(captured_M[None, :], -np.inf, w_g_NM).argmax(axis=1)
 
 
-def one_hot_attention(targets_BN: torch.Tensor, n_evaders: int) -> torch.Tensor:
-    """(B, N, M) float: the b-mvp stand-in for W_g, a one-hot of each pursuer's target."""
-    safe = targets_BN.clamp(min=0)
-    out = torch.nn.functional.one_hot(safe, n_evaders).to(torch.float32)
-    return out * (targets_BN >= 0)[..., None].to(torch.float32)
+def one_hot_attention(targets: np.ndarray, n_evaders: int) -> np.ndarray:
+    """float32 (..., M): the b-mvp stand-in for W_g, a one-hot of each pursuer's target
+    (all zeros for -1, no target); ``targets`` int (...)."""
+    return (np.asarray(targets)[..., None] == np.arange(n_evaders)).astype(np.float32)
 
 
 def assemble_states(

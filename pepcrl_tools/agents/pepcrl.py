@@ -244,8 +244,7 @@ class PEPCRLPolicy:
         f_D = cog.feature(bv)
         if self.algo == "b-mvp":
             tgt = nearest_targets(frame)
-            w_NM = np.zeros((n, self.n_evaders), np.float32)
-            w_NM[np.flatnonzero(tgt >= 0), tgt[tgt >= 0]] = 1.0
+            w_NM = one_hot_attention(tgt, self.n_evaders)
         else:
             w_NM = cog.attention(loc, n, f_D, cap)
             tgt = select_targets(w_NM, cap)
@@ -464,7 +463,7 @@ class PEPCRLLearner:
             code = self.cognition.rt_code(self.policy.rt_LL)
             f_BD = self.cognition.feature(code, bv)
             if self.algo == "b-mvp":
-                w_BNM = one_hot_attention(tgt_BN, self.spec.n_evaders)
+                w_BNM = torch.from_numpy(one_hot_attention(targets, self.spec.n_evaders))
             else:
                 w_BNM = self.cognition.attention(lp, le, f_BD, cap)
             s_BNS = assemble_states(lp, le, f_BD, w_BNM, tgt_BN)
