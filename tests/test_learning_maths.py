@@ -1,0 +1,234 @@
+"""The learning maths of Algorithm 1 on cases where a wrong line changes the answer.
+
+Each test sets up what a plausible bug would need to hide behind and takes it away:
+a target network that differs from the online one, non-uniform IS weights, γ ≠ 1,
+terminated and live rows in one batch, a soft update that visibly moves θ', and PN
+probabilities far from uniform. The values are computed here, from the networks'
+own forward passes, independently of the learner's loss code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
+from pepcrl_tools.agents.encoding import MapEncoding
+from pepcrl_tools.agents.fake import CountingFakeWorld
+from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner
+from pepcrl_tools.agents.train import run_episode
+
+N, B = 3, 4
+SMALL_COG = CognitionConfig(
+    conv_channels=(4,), feature_hidden=16, feature_dim=8, n_heads=2, key_dim=4
+)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _learner(
+    algo: str = "pepcrl", *, dqn: DQNConfig | None = None, pn: PNConfig | None = None, **train
+) -> tuple[PEPCRLLearner, CountingFakeWorld]:
+    env = CountingFakeWorld(max_steps=12)
+    args = dict(algo=algo, epochs=5, max_cap=6, updates_per_epoch=3, seed=3)
+    args.update(train)
+    spec = LearnerSpec(
+        n_pursuers=env.scenario.n_pursuers,
+        n_evaders=env.scenario.n_evaders,
+        cognition=SMALL_COG,
+        dqn=dqn or DQNConfig(hidden=(8,), batch_size=B, gamma=0.7, tau=0.3, lr=1e-2),
+        pn=pn or PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=5, k=2),
+        train=TrainConfig(**args),
+    )
+    return PEPCRLLearner(spec, MapEncoding.from_network(env.network)), env
+
+
+def _filled(learner: PEPCRLLearner, env: CountingFakeWorld, episodes: int = 2) -> None:
+    for i in range(episodes):
+        res = run_episode(
+            env, learner.policy, seed=10 + i, epsilon=1.0, rngs=learner.explore_rngs(0, i)
+        )
+        learner.buffer.add_episode(res.arrays)
+
+
+def _perturb_target(learner: PEPCRLLearner) -> None:
+    """Make θ' differ from θ (they are equal at initialisation)."""
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in learner.q_target.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * 0.5)
+    for a, b in zip(learner.q_target.parameters(), learner.q_net.parameters(), strict=True):
+        assert not torch.allclose(a, b)
+
+
+def _batch(learner: PEPCRLLearner):
+    """B rows per agent from agent n's own entries, half of them terminated."""
+    agents = learner.buffer.entry_agents()
+    lengths = learner.buffer.entry_lengths()
+    rng = np.random.default_rng(1)
+    pos = np.concatenate(
+        [rng.choice(np.flatnonzero((agents == n) & (lengths > 0)), size=B) for n in range(N)]
+    )
+    t = np.floor(rng.random(len(pos)) * lengths[pos]).astype(np.int64)
+    batch = learner.buffer.gather(pos, t)
+    term = np.tile(np.array([True, False] * (B // 2)), N)
+    return dataclasses.replace(batch, terminated=term)
+
+
+def _hand_delta(learner: PEPCRLLearner, batch) -> torch.Tensor:
+    """δ = r·scale + γ·(1 - terminated)·max_a Q'(s', a) - Q(s, a), from the networks."""
+    dqn = learner.spec.dqn
+    with torch.no_grad():
+        s = learner._batch_states(batch, next_state=False, grad=False).view(N, B, -1)
+        s2 = learner._batch_states(batch, next_state=True, grad=False).view(N, B, -1)
+        q_sa = learner.q_net(s).gather(2, torch.from_numpy(batch.action).view(N, B, 1))[..., 0]
+        boot = learner.q_target(s2).max(dim=2).values
+        live = torch.from_numpy(~batch.terminated).float().view(N, B)
+        r = torch.from_numpy(batch.reward).view(N, B) * dqn.reward_scale
+        return r + dqn.gamma * live * boot - q_sa
+
+
+def test_td_error_bootstraps_from_the_target_network_with_the_right_sign():
+    learner, env = _learner()
+    _filled(learner, env)
+    _perturb_target(learner)
+    batch = _batch(learner)
+    expected = _hand_delta(learner, batch)
+    _, delta = learner.td_loss(batch, torch.ones(N, B), grad=False)
+    torch.testing.assert_close(delta, expected)
+    # the online network would give another answer here, so the check above has teeth
+    with torch.no_grad():
+        s2 = learner._batch_states(batch, next_state=True, grad=False).view(N, B, -1)
+        online = learner.q_net(s2).max(dim=2).values
+        target = learner.q_target(s2).max(dim=2).values
+    assert not torch.allclose(online, target)
+
+
+def test_td_loss_is_the_importance_weighted_half_square():
+    learner, env = _learner()
+    _filled(learner, env)
+    _perturb_target(learner)
+    batch = _batch(learner)
+    w = torch.linspace(0.1, 1.0, N * B).view(N, B)
+    loss, _ = learner.td_loss(batch, w, grad=False)
+    delta = _hand_delta(learner, batch)
+    torch.testing.assert_close(loss, (0.5 * w * delta.pow(2)).mean(dim=1))
+    unweighted, _ = learner.td_loss(batch, torch.ones(N, B), grad=False)
+    assert not torch.allclose(loss, unweighted)
+
+
+def test_gradient_step_moves_theta_prime_by_tau():
+    learner, env = _learner()
+    _filled(learner, env)
+    _perturb_target(learner)
+    tau = learner.spec.dqn.tau
+    before = [p.detach().clone() for p in learner.q_target.parameters()]
+    learner.gradient_step(_batch(learner), torch.ones(N, B))
+    for old, new, online in zip(
+        before, learner.q_target.parameters(), learner.q_net.parameters(), strict=True
+    ):
+        torch.testing.assert_close(new.detach(), tau * online.detach() + (1 - tau) * old)
+        assert not torch.allclose(new.detach(), old)
+
+
+def test_gradient_step_follows_the_weighted_loss_gradient():
+    """One SGD-like check: the applied Adam step's direction starts from the weighted
+    loss's gradient, so with all weight on one row the others' rows do not matter."""
+    learner, env = _learner(dqn=DQNConfig(hidden=(8,), batch_size=B, gamma=0.7, grad_clip=None))
+    _filled(learner, env)
+    batch = _batch(learner)
+    w = torch.zeros(N, B)
+    w[:, 0] = 1.0
+    loss, _ = learner.td_loss(batch, w, grad=True)
+    learner.q_opt.zero_grad(set_to_none=True)
+    loss.sum().backward()
+    g_weighted = [p.grad.clone() for p in learner.q_net.parameters()]
+    # change every other row's reward: the gradient must not move
+    r = batch.reward.copy()
+    r[np.arange(N * B) % B != 0] += 1000.0
+    loss2, _ = learner.td_loss(dataclasses.replace(batch, reward=r), w, grad=True)
+    learner.q_opt.zero_grad(set_to_none=True)
+    loss2.sum().backward()
+    for a, p in zip(g_weighted, learner.q_net.parameters(), strict=True):
+        torch.testing.assert_close(a, p.grad)
+
+
+def _peaked_update(learner: PEPCRLLearner, monkeypatch, top: np.ndarray):
+    """Run Algorithm 1 with PN scores that put almost all probability on ``top[n]``."""
+    g = len(learner.buffer)
+
+    def scores() -> np.ndarray:
+        s = np.zeros((N, g), np.float32)
+        s[np.arange(N), top] = 1.0
+        return s
+
+    monkeypatch.setattr(learner, "score_buffer", scores)
+    gathered: list[np.ndarray] = []
+    weights: list[torch.Tensor] = []
+    real_gather, real_step = learner.buffer.gather, learner.gradient_step
+
+    def gather(positions, steps):
+        gathered.append(np.asarray(positions).reshape(N, -1).copy())
+        return real_gather(positions, steps)
+
+    def step(batch, w_NB):
+        weights.append(w_NB.clone())
+        return real_step(batch, w_NB)
+
+    monkeypatch.setattr(learner.buffer, "gather", gather)
+    monkeypatch.setattr(learner, "gradient_step", step)
+    record = learner.update(learner.spec.train.epochs - 1)  # β = 1: no flattening
+    return record, gathered, weights
+
+
+def test_personal_sets_follow_the_logged_pn_probabilities(monkeypatch):
+    learner, env = _learner(
+        pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=40, k=2),
+        max_cap=6,
+        updates_per_epoch=4,
+    )
+    _filled(learner, env)
+    top = np.array([0, 3, 5])
+    record, gathered, weights = _peaked_update(learner, monkeypatch, top)
+    ids = learner.buffer.entry_ids()
+    # the logged probabilities are the peaked ones ...
+    assert (record.probabilities.argmax(axis=1) == top).all()
+    assert (record.probabilities[np.arange(N), top] > 0.99).all()
+    # ... and the draws follow them: P(top) > 0.99, uniform would give 1/6
+    share = (record.chosen_ids == ids[top][:, None]).mean(axis=1)
+    assert (share > 0.9).all(), share
+    # every training row of agent n comes from agent n's personal set
+    chosen_pos = np.searchsorted(ids, record.chosen_ids)
+    for pos_NB in gathered:
+        for n in range(N):
+            assert set(pos_NB[n].tolist()) <= set(chosen_pos[n].tolist())
+    # and carries that entry's logged IS weight
+    for pos_NB, w_NB in zip(gathered, weights, strict=True):
+        expected = record.is_weights[np.arange(N)[:, None], pos_NB]
+        np.testing.assert_allclose(w_NB.numpy(), expected, rtol=1e-6)
+    assert not np.allclose(record.is_weights, 1.0)
+
+
+def test_a_mvp_samples_uniformly_with_unit_weights(monkeypatch):
+    learner, env = _learner(
+        "a-mvp",
+        pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=600, k=2),
+    )
+    _filled(learner, env)
+    record = learner.update(0)
+    g = len(learner.buffer)
+    np.testing.assert_allclose(record.probabilities, 1.0 / g)
+    np.testing.assert_allclose(record.is_weights, 1.0)
+    ids = learner.buffer.entry_ids()
+    counts = (record.chosen_ids[:, :, None] == ids[None, None, :]).sum(axis=1)
+    # 600 draws over 6 entries: each count within 100 ± 40 (> 4 SD)
+    assert (np.abs(counts - 100) < 40).all(), counts
