@@ -112,10 +112,12 @@ def main() -> None:
     print(f"  final-untrained {_mean_ci(ar['final'] - ar['untrained'])}")
     print(f"  final-random    {_mean_ci(ar['final'] - ar['random'])}")
     curve = result.epoch_rewards.mean(axis=1)
-    print("  train reward/step by fifth:", " ".join(f"{c.mean():.2f}" for c in np.array_split(curve, 5)))
+    fifths = np.array_split(curve, 5)
+    print("  train reward/step by fifth:", " ".join(f"{c.mean():.2f}" for c in fifths))
     losses = [float(np.mean(u.dqn_loss)) for u in result.updates]
     if losses:
-        print("  dqn loss by fifth:", " ".join(f"{np.mean(c):.3f}" for c in np.array_split(losses, min(5, len(losses)))))
+        parts = np.array_split(losses, min(5, len(losses)))
+        print("  dqn loss by fifth:", " ".join(f"{np.mean(c):.3f}" for c in parts))
     if args.json:
         out = {
             "args": vars(args), "train_s": train_s, "updates": n_updates,
