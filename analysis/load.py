@@ -92,6 +92,10 @@ def log_files(paths: Iterable[str | Path]) -> Iterator[Path]:
             yield from sorted(d.glob("*.mcap"))
 
 
+UNTRAINED_MARK = " (0 updates)"
+"""Appended to ``algo`` for evaluations whose checkpoint had no learner update."""
+
+
 def _find_max_steps(obj: Any) -> int | None:
     if isinstance(obj, dict):
         if isinstance(obj.get("max_steps"), int):
@@ -115,6 +119,9 @@ def _file_table(path: Path) -> tuple[pl.DataFrame | None, list[str]]:
         for e in run.episodes
     }
     rows = episodes_frame([path]).collect()
+    if run.manifest.get("checkpoint_updates") == 0:
+        # an evaluation of a checkpoint saved before any learner update: say so in every row
+        rows = rows.with_columns(algo=pl.col("algo") + UNTRAINED_MARK)
     rows = rows.with_columns(
         step_limit=pl.col("episode_id").replace_strict(limits, default=DEFAULT_STEP_LIMIT,
                                                        return_dtype=pl.Int64),

@@ -172,6 +172,29 @@ def metric_table(
     return pl.concat(parts, how="vertical").sort([*by, order])
 
 
+def overlapping_windows(
+    episodes: pl.LazyFrame, window: int, by: Sequence[str] = GROUP
+) -> list[str]:
+    """The groups (``algo [run_id]`` as :func:`learning_windows` names them, with map and
+    scenario) whose epochs span fewer than 2 x ``window``: their first and last windows
+    share epochs, so comparing them says less than it seems."""
+    eps = episodes.filter(pl.col("epoch") >= 0)
+    if "run_id" in eps.collect_schema().names():
+        eps = eps.with_columns(algo=pl.format("{} [{}]", pl.col("algo"), pl.col("run_id")))
+    spans = (
+        eps.group_by(list(by))
+        .agg((pl.col("epoch").max() - pl.col("epoch").min() + 1).alias("_span"))
+        .filter(pl.col("_span") < 2 * window)
+        .sort(list(by))
+        .collect()
+    )
+    return [
+        f"{' '.join(str(r[c]) for c in by)}: {r['_span']} epochs, so the first and last "
+        f"{window} overlap"
+        for r in spans.iter_rows(named=True)
+    ]
+
+
 def learning_windows(
     episodes: pl.LazyFrame, window: int = 10, by: Sequence[str] = GROUP
 ) -> pl.LazyFrame:

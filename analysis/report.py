@@ -21,7 +21,7 @@ import polars as pl
 
 from analysis import plots
 from analysis.load import Loaded, load_episodes
-from analysis.metrics import learning_windows, metric_table
+from analysis.metrics import learning_windows, metric_table, overlapping_windows
 from analysis.paper import with_paper
 from pepcrl_tools.sim.network import RoadNetwork
 from recorders import LogError, open_run
@@ -43,6 +43,8 @@ class Report:
     kind: Kind
     plots: list[Path] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    """Printed before the table (e.g. learning windows that overlap)."""
 
 
 def build(
@@ -74,7 +76,10 @@ def build(
         raise NoEpisodes(
             f"no complete '{kind}' episodes in {names} (episodes found: {found}){hint}"
         )
-    return Report(table=out, loaded=loaded, kind=kind)
+    report = Report(table=out, loaded=loaded, kind=kind)
+    if learning is not None:
+        report.warnings += overlapping_windows(chosen, learning)
+    return report
 
 
 def _pick_episode(episodes: pl.DataFrame, choice: str | None) -> dict[str, object]:

@@ -229,6 +229,20 @@ def deterministic_torch(enabled: bool, threads: int | None = None) -> Iterator[N
             torch.set_num_threads(threads_before)
 
 
+def first_update_epoch(train_cfg: TrainConfig, n_pursuers: int) -> int:
+    """The first epoch whose Algorithm 1 runs: G holds max_cap entries once
+    ceil(max_cap / (N · episodes_per_epoch)) epochs have fed it (one entry per pursuer
+    and episode)."""
+    per_epoch = n_pursuers * train_cfg.episodes_per_epoch
+    return -(-train_cfg.max_cap // per_epoch)
+
+
+def learner_updates_through(train_cfg: TrainConfig, n_pursuers: int, epoch: int) -> int:
+    """Algorithm 1 calls made in epochs 0..epoch (each is ``updates_per_epoch`` gradient
+    steps per agent): 0 for a checkpoint saved before G first filled."""
+    return max(0, epoch - first_update_epoch(train_cfg, n_pursuers) + 1)
+
+
 def episode_seed(seed: int, kind: EpisodeKind, epoch: int, index: int) -> int:
     """The reset seed of an episode, derived from the master seed."""
     return _seed_for(seed, 7 if kind == "train" else 8, epoch, index)
@@ -406,6 +420,8 @@ __all__: list[Any] = [
     "deterministic_torch",
     "episode_seed",
     "evaluate",
+    "first_update_epoch",
+    "learner_updates_through",
     "run_episode",
     "train",
 ]

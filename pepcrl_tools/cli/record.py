@@ -217,6 +217,11 @@ def record(
 
         factory = functools.partial(make_heuristic, algo)
         algo_label = algo
+    extra: dict[str, Any] = {"checkpoint": None}
+    if checkpoint is not None:
+        from pepcrl_tools.cli.train_cmd import checkpoint_info
+
+        extra = checkpoint_info(checkpoint)
     n_episodes = episodes if episodes is not None else 1
     if n_episodes < 1:
         raise UserError("--episodes must be >= 1")
@@ -227,7 +232,7 @@ def record(
         algo=algo_label,
         episodes=n_episodes,
         workers=workers,
-        manifest_extra={"checkpoint": str(checkpoint) if checkpoint else None},
+        manifest_extra=extra,
     )
 
 

@@ -89,6 +89,9 @@ def report(
     for problem in result.loaded.problems:
         err_console.print(f"[yellow]warning:[/] {problem}", highlight=False, markup=True,
                           soft_wrap=True)
+    for warning in result.warnings:
+        err_console.print(f"[yellow]warning:[/] {warning}", highlight=False, markup=True,
+                          soft_wrap=True)
     table = result.table
     if format == "table":
         title = (

@@ -61,6 +61,8 @@ class McapTrainingRecorder:
         self._ep: Any = None
         self._meta: Any = None
         self.last_test_reward: float | None = None
+        self.updates = 0
+        """Algorithm 1 calls recorded by this command (a resumed run counts from its resume)."""
 
     def on_episode_start(self, meta: Any) -> None:
         self._meta = meta
@@ -92,6 +94,7 @@ class McapTrainingRecorder:
         self._ep = None
 
     def on_update(self, record: Any) -> None:
+        self.updates += 1
         chosen_pos = _positions(record.entry_ids, record.chosen_ids)
         for n in range(record.pn_scores.shape[0]):
             self.writer.write_update(
@@ -238,7 +241,7 @@ def record_training(
     test_episodes: int = 1,
     overrides: list[str] | None = None,
 ) -> None:
-    from pepcrl_tools.agents.train import train
+    from pepcrl_tools.agents.train import learner_updates_through, train
     from recorders import RunWriter
 
     sc = setup.scenario
@@ -282,9 +285,9 @@ def record_training(
 
         def on_epoch(epoch: int) -> None:
             r = rec.last_test_reward
-            progress.update(
-                task, completed=epoch + 1, status="" if r is None else f"test reward/step {r:.2f}"
-            )
+            done = learner_updates_through(cfgs["train"], sc.n_pursuers, epoch)
+            status = f"{done} updates" + ("" if r is None else f", test reward/step {r:.2f}")
+            progress.update(task, completed=epoch + 1, status=status)
 
         train(
             setup.make_world,
@@ -298,9 +301,29 @@ def record_training(
             on_epoch_end=lambda s: _save_state(out, s),
             resume=state,
         )
-    console.print(
-        f"trained {algo} for {epochs} epochs; run in {out}, checkpoints in {ckpt_dir}",
-        soft_wrap=True,
+    console.print(_training_summary(cfgs["train"], sc.n_pursuers, algo, out), soft_wrap=True)
+
+
+def _training_summary(train_cfg: Any, n_pursuers: int, algo: str, out: Path) -> str:
+    """The closing line of a training run: how many learner updates it made, and why
+    none when G never filled."""
+    from pepcrl_tools.agents.train import first_update_epoch, learner_updates_through
+
+    epochs = train_cfg.epochs
+    updates = learner_updates_through(train_cfg, n_pursuers, epochs - 1)
+    where = f"run in {out}, checkpoints in {out / CHECKPOINTS}"
+    if updates == 0:
+        first = first_update_epoch(train_cfg, n_pursuers)
+        return (
+            f"[yellow]warning:[/] 0 learner updates in {epochs} epochs: G fills at epoch "
+            f"{first} with --max-cap {train_cfg.max_cap} ({n_pursuers} pursuers x "
+            f"{train_cfg.episodes_per_epoch} episodes per epoch); the checkpoints are "
+            f"untrained. Run at least {first + 1} epochs. {where}"
+        )
+    steps = updates * train_cfg.updates_per_epoch
+    return (
+        f"trained {algo} for {epochs} epochs ({updates} learner updates, {steps} gradient "
+        f"steps per agent); {where}"
     )
 
 
@@ -388,6 +411,28 @@ def checkpoint_policy_factory(checkpoint: Path, scenario: Scenario) -> tuple[Any
         )
     algo = str(getattr(policy, "algo", None) or _algo_of(path))
     return functools.partial(_load_checkpoint_policy, str(path)), algo
+
+
+def checkpoint_info(checkpoint: Path) -> dict[str, Any]:
+    """What an evaluation's manifest says of its checkpoint: the path, its epoch, and
+    how many learner updates (Algorithm 1 calls) trained it, from the spec it stores;
+    ``report`` marks rows whose checkpoint had none."""
+    from pepcrl_tools.agents.checkpoint import read_state_file
+    from pepcrl_tools.agents.config import TrainConfig
+    from pepcrl_tools.agents.train import learner_updates_through
+
+    path = _checkpoint_dir(checkpoint)
+    _, meta = read_state_file(path / "cognition.ckpt")
+    spec = meta.get("spec", {})
+    info: dict[str, Any] = {"checkpoint": str(checkpoint), "checkpoint_epoch": meta.get("epoch")}
+    try:
+        train_cfg = TrainConfig.from_dict(spec["train"])
+        info["checkpoint_updates"] = learner_updates_through(
+            train_cfg, int(spec["n_pursuers"]), int(meta["epoch"])
+        )
+    except (KeyError, TypeError, ValueError):
+        info["checkpoint_updates"] = None  # a checkpoint of another algorithm's format
+    return info
 
 
 def _algo_of(path: Path) -> str:
