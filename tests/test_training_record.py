@@ -184,3 +184,38 @@ def _train_args(out, args):
     res = runner.invoke(app, ["record", *args, "--out", str(out)])
     assert res.exit_code == 0, res.output
     return open_run(out)
+
+
+def _train_with(out, workers: int):
+    res = runner.invoke(
+        app,
+        ["record", "--map", "tiny", "--scenario", "P3-E1", "--algo", "pepcrl", "--epochs", "3",
+         "--seed", "4", "--max-steps", "60", "--updates-per-epoch", "5", "--max-cap", "6",
+         "--episodes-per-epoch", "3", "--test-episodes", "2", "--workers", str(workers),
+         "--out", str(out)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    return open_run(out)
+
+
+def test_training_with_two_workers_is_the_same_run(tmp_path):
+    """An epoch's episodes on 2 processes: the same episodes, updates and checkpoints."""
+    one = _train_with(tmp_path / "w1", 1)
+    two = _train_with(tmp_path / "w2", 2)
+    a = {(r.epoch, r.agent): r.sha256 for r in one.checkpoints()}
+    b = {(r.epoch, r.agent): r.sha256 for r in two.checkpoints()}
+    assert a == b and len(a) == 3 * 5  # 3 epochs x (3 pursuers, cognition, PN)
+    ua, ub = list(one.updates()), list(two.updates())
+    assert ua and len(ua) == len(ub)
+    for x, y in zip(ua, ub, strict=True):
+        np.testing.assert_array_equal(x.chosen_ids, y.chosen_ids)
+        assert x.dqn_loss == y.dqn_loss
+    assert [(e.kind, e.seed, e.epoch, e.steps) for e in one.episodes] == [
+        (e.kind, e.seed, e.epoch, e.steps) for e in two.episodes
+    ]
+    assert [e.kind for e in one.episodes].count("test") == 3 * 2
+    for x, y in zip(one.episodes, two.episodes, strict=True):
+        dx, dy = one.load_episode(x), two.load_episode(y)
+        for name in ("pursuer_xy", "pursuer_action", "pursuer_reward", "attention", "q_values",
+                     "feature", "bv"):  # fmt: skip
+            np.testing.assert_array_equal(getattr(dx, name), getattr(dy, name), err_msg=name)

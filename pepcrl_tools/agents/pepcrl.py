@@ -17,8 +17,9 @@ pursuers, as in §IV-A) receives the sum of the agents' gradients.
 
 from __future__ import annotations
 
+import functools
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -716,6 +717,17 @@ class PEPCRLLearner:
             loss_after=float(after),
         )
 
+    def policy_builder(self) -> Callable[[], PEPCRLPolicy]:
+        """A picklable callable that rebuilds the current policy (its weights copied now)."""
+        return functools.partial(
+            policy_from_weights,
+            self.spec.to_dict(),
+            self.map.rt,
+            self.map.lane_length,
+            {k: v.detach().clone() for k, v in self.cognition.state_dict().items()},
+            {k: v.detach().clone() for k, v in self.q_net.state_dict().items()},
+        )
+
     # ----------------------------------------------------------------- checkpoints
     def _meta(self, epoch: int, agent: str) -> dict[str, Any]:
         return {
@@ -765,6 +777,31 @@ class PEPCRLLearner:
                 )
             )
         return entries
+
+
+def policy_from_weights(
+    spec: dict[str, Any],
+    rt: np.ndarray,
+    lane_length: np.ndarray,
+    cognition: dict[str, torch.Tensor],
+    q_net: dict[str, torch.Tensor],
+) -> PEPCRLPolicy:
+    """A policy with given weights (what a rollout worker rebuilds each epoch)."""
+    lspec = LearnerSpec.from_dict(spec)
+    map_enc = MapEncoding.from_arrays(rt, lane_length)
+    cog, q, _, _ = build_networks(lspec, map_enc)
+    cog.load_state_dict(cognition)
+    q.load_state_dict(q_net)
+    cog.eval()
+    return PEPCRLPolicy(
+        map_enc=map_enc,
+        n_pursuers=lspec.n_pursuers,
+        n_evaders=lspec.n_evaders,
+        algo=lspec.train.algo,
+        cognition=cog,
+        q_net=q,
+        decision=lspec.dqn.decision,
+    )
 
 
 def load_policy(checkpoint_dir: Path) -> PEPCRLPolicy:

@@ -39,6 +39,7 @@ from pepcrl_tools.agents.pepcrl import (
     UpdateRecord,
     _seed_for,
 )
+from pepcrl_tools.agents.rollouts import RolloutJob, RolloutPool, play
 from pepcrl_tools.sim.config import Scenario
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
 
@@ -135,18 +136,8 @@ def run_episode(
 ) -> EpisodeResult:
     """One episode; returns its compact arrays (for G) and summary."""
     rec = recorder or NullRecorder()
-    frame = env.reset(seed)
-    policy.reset(seed)
-    builder = EpisodeBuilder(policy.map)
-    while True:
-        decision = policy.act(frame, epsilon=epsilon, rngs=rngs)
-        rec.on_step(frame, decision)
-        builder.add(frame, decision.actions, decision.targets)
-        if frame.terminated or frame.truncated:
-            break
-        frame = env.step(decision.actions, decision.targets)
-    arrays = builder.finish()
-    summary = env.summary()
+    job = RolloutJob(seed=seed, epsilon=epsilon, rngs=None if rngs is None else tuple(rngs))
+    arrays, summary = play(env, policy, job, on_step=rec.on_step)
     rec.on_episode_end(summary)
     reward_sum = arrays.rewards.sum(axis=0, dtype=np.float64)
     return EpisodeResult(
@@ -274,11 +265,15 @@ def train(
     on_epoch: Callable[[int], None] | None = None,
     on_epoch_end: Callable[[TrainState], None] | None = None,
     resume: TrainState | None = None,
+    workers: int = 1,
 ) -> TrainResult:
     """Run Algorithm 2 for ``train_cfg.epochs`` epochs (see the module docstring).
 
     ``resume`` continues from a :class:`TrainState` saved by ``on_epoch_end`` at the end
-    of an epoch: the following epochs run exactly as they would have without the stop."""
+    of an epoch: the following epochs run exactly as they would have without the stop.
+    ``workers`` > 1 runs each epoch's episodes on that many processes, each with its own
+    world from ``env_factory`` (which must then pickle): the run is the same for any K
+    (:mod:`pepcrl_tools.agents.rollouts`)."""
     tc = train_cfg or TrainConfig()
     rec = recorder or NullRecorder()
     env = env_factory()
@@ -292,9 +287,17 @@ def train(
     )
     if resume is not None and resume.learner.spec.to_dict() != spec.to_dict():
         raise ValueError("resume state was made with another learner configuration")
+    pool = RolloutPool(env_factory, workers) if workers > 1 else None
     try:
-        return _train(env, spec, rec, checkpoint_dir, on_epoch, on_epoch_end, resume)
+        return _train(env, spec, rec, checkpoint_dir, on_epoch, on_epoch_end, resume, pool)
+    except BaseException:
+        if pool is not None:
+            pool.terminate()
+            pool = None
+        raise
     finally:
+        if pool is not None:
+            pool.close()
         close = getattr(env, "close", None)
         if callable(close):
             close()  # the env came from our factory: it is ours to close
@@ -308,6 +311,7 @@ def _train(
     on_epoch: Callable[[int], None] | None,
     on_epoch_end: Callable[[TrainState], None] | None = None,
     resume: TrainState | None = None,
+    pool: RolloutPool | None = None,
 ) -> TrainResult:
     tc = spec.train
     map_enc = MapEncoding.from_network(env.network)
@@ -325,48 +329,37 @@ def _train(
             if record is not None:
                 rec.on_update(record)
                 result.updates.append(record)
+            testing = tc.eval_every > 0 and (epoch + 1) % tc.eval_every == 0
+            n_test = tc.eval_episodes if testing else 0
+            metas: list[EpisodeMeta] = []
+            jobs: list[RolloutJob] = []
+            for kind, count in (("train", tc.episodes_per_epoch), ("eval", n_test)):
+                for i in range(count):
+                    seed = episode_seed(tc.seed, kind, epoch, i)  # type: ignore[arg-type]
+                    explore = kind == "train"
+                    metas.append(
+                        EpisodeMeta(
+                            episode=episode_counter + len(metas), epoch=epoch,
+                            kind=kind, seed=seed, algo=tc.algo,  # type: ignore[arg-type]
+                            epsilon=eps if explore else 0.0,
+                        )
+                    )  # fmt: skip
+                    rngs = tuple(learner.explore_rngs(epoch, i)) if explore else None
+                    jobs.append(RolloutJob(seed=seed, epsilon=metas[-1].epsilon, rngs=rngs))
+            episode_counter += len(metas)
+            played = _play_epoch(env, learner, rec, metas, jobs, pool, epoch)
             arrays = []
-            for i in range(tc.episodes_per_epoch):
-                seed = episode_seed(tc.seed, "train", epoch, i)
-                rec.on_episode_start(
-                    EpisodeMeta(
-                        episode=episode_counter,
-                        epoch=epoch,
-                        kind="train",
-                        seed=seed,
-                        algo=tc.algo,
-                        epsilon=eps,
-                    )
-                )
-                episode_counter += 1
-                res = run_episode(
-                    env, learner.policy, seed=seed, epsilon=eps,
-                    rngs=learner.explore_rngs(epoch, i), recorder=rec,
-                )  # fmt: skip
-                arrays.append(res.arrays)
-                result.train_summaries.append(res.summary)
+            for _ in range(tc.episodes_per_epoch):
+                ep_arrays, summary = next(played)
+                arrays.append(ep_arrays)
+                result.train_summaries.append(summary)
             r_n, pn_record = alg2.end_epoch(epoch, arrays)
             result.epoch_rewards[epoch] = r_n
             if pn_record is not None:
                 rec.on_pn_update(pn_record)
                 result.pn_updates.append(pn_record)
-            if tc.eval_every > 0 and tc.eval_episodes > 0 and (epoch + 1) % tc.eval_every == 0:
-                sums = []
-                for i in range(tc.eval_episodes):
-                    seed = episode_seed(tc.seed, "eval", epoch, i)
-                    rec.on_episode_start(
-                        EpisodeMeta(
-                            episode=episode_counter,
-                            epoch=epoch,
-                            kind="eval",
-                            seed=seed,
-                            algo=tc.algo,
-                            epsilon=0.0,
-                        )
-                    )
-                    episode_counter += 1
-                    sums.append(run_episode(env, learner.policy, seed=seed, recorder=rec).summary)
-                result.eval_summaries.append((epoch, sums))
+            if n_test:
+                result.eval_summaries.append((epoch, [s for _, s in played]))
             last = epoch == tc.epochs - 1
             every = tc.checkpoint_every > 0 and (epoch + 1) % tc.checkpoint_every == 0
             if checkpoint_dir is not None and (last or every):
@@ -385,6 +378,32 @@ def _train(
                 on_epoch(epoch)
             log.debug("epoch %d: r=%s |G|=%d", epoch, np.round(r_n, 3), len(learner.buffer))
     return result
+
+
+def _play_epoch(
+    env: PursuitEnv,
+    learner: PEPCRLLearner,
+    rec: Recorder,
+    metas: Sequence[EpisodeMeta],
+    jobs: Sequence[RolloutJob],
+    pool: RolloutPool | None,
+    epoch: int,
+) -> Iterator[tuple[EpisodeArrays, EpisodeSummary]]:
+    """The epoch's episodes in job order, each recorded (hooks in order) as it is
+    yielded: in this process, or on the pool's workers with the epoch's weights."""
+    if pool is None:
+        for meta, job in zip(metas, jobs, strict=True):
+            rec.on_episode_start(meta)
+            arrays, summary = play(env, learner.policy, job, on_step=rec.on_step)
+            rec.on_episode_end(summary)
+            yield arrays, summary
+        return
+    for meta, packed in zip(metas, pool.run(epoch, learner.policy_builder(), jobs), strict=True):
+        rec.on_episode_start(meta)
+        for t in range(len(packed)):
+            rec.on_step(*packed.step(t))
+        rec.on_episode_end(packed.summary)
+        yield packed.arrays, packed.summary
 
 
 def evaluate(

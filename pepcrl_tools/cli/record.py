@@ -202,6 +202,7 @@ def record(
             updates_per_epoch=updates_per_epoch,
             test_episodes=test_episodes,
             overrides=set_,
+            workers=workers,
         )
         return
     if resume:

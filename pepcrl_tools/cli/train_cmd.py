@@ -240,6 +240,7 @@ def record_training(
     updates_per_epoch: int = 50,
     test_episodes: int = 1,
     overrides: list[str] | None = None,
+    workers: int = 1,
 ) -> None:
     from pepcrl_tools.agents.train import learner_updates_through, train
     from recorders import RunWriter
@@ -300,6 +301,7 @@ def record_training(
             on_epoch=on_epoch,
             on_epoch_end=lambda s: _save_state(out, s),
             resume=state,
+            workers=workers,
         )
     console.print(_training_summary(cfgs["train"], sc.n_pursuers, algo, out), soft_wrap=True)
 
