@@ -26,7 +26,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 import torch
 
-from pepcrl_tools.agents.buffer import EpisodeArrays, EpisodeBuilder
+from pepcrl_tools.agents.buffer import EpisodeArrays
 from pepcrl_tools.agents.checkpoint import CheckpointEntry
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding, NetworkLike
