@@ -69,6 +69,7 @@ for _module, _func, _name in (
     ("pepcrl_tools.bench.view", "bench_view", "view"),
     ("pepcrl_tools.bench.report", "bench_report", "report"),
     ("pepcrl_tools.bench.retrain", "bench_retrain", "retrain"),
+    ("pepcrl_tools.bench.train", "bench_train", "train"),
 ):
     try:
         _mod = importlib.import_module(_module)
