@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from pepcrl_tools.cli.common import UserError, cli_errors, console, err_console
+
+if TYPE_CHECKING:
+    from analysis.report import Report
 
 FormatName = Literal["table", "md", "csv", "parquet"]
 KindName = Literal["eval", "test", "train"]
@@ -50,6 +53,14 @@ def report(
         typer.Option(help="Parquet cache folder (default $PEPCRL_CACHE or ~/.cache/pepcrl-tools)."),
     ] = None,
     no_cache: Annotated[bool, typer.Option("--no-cache", help="Read every log afresh.")] = False,
+    paired: Annotated[
+        str | None,
+        typer.Option(
+            metavar="RUN",
+            help="Compare every run with this one (its folder name) over the episode seeds "
+            "they share: paired differences of AR, ATS and SR with 95 % t intervals.",
+        ),
+    ] = None,
     learning: Annotated[
         int | None,
         typer.Option(
@@ -73,13 +84,20 @@ def report(
     if format == "parquet" and out is None:
         raise UserError("--format parquet writes a file: give --out DIR")
     with Progress(
-        TextColumn("reading logs"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=err_console, transient=True,
+        TextColumn("reading logs"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
     ) as bar:
         task = bar.add_task("read", total=None)
         try:
             result = rep.build(
-                runs, kind=kind, paper=paper, cache_dir=cache,  # type: ignore[arg-type]
+                runs,
+                kind=kind,
+                paper=paper,
+                cache_dir=cache,  # type: ignore[arg-type]
                 use_cache=not no_cache,
                 learning=learning,
                 on_file=lambda done, total: bar.update(task, completed=done, total=total),
@@ -87,11 +105,16 @@ def report(
         except rep.NoEpisodes as exc:
             raise UserError(str(exc)) from None
     for problem in result.loaded.problems:
-        err_console.print(f"[yellow]warning:[/] {problem}", highlight=False, markup=True,
-                          soft_wrap=True)
+        err_console.print(
+            f"[yellow]warning:[/] {problem}", highlight=False, markup=True, soft_wrap=True
+        )
+    if paired is not None:
+        _print_paired(result, paired, format)
+        return
     for warning in result.warnings:
-        err_console.print(f"[yellow]warning:[/] {warning}", highlight=False, markup=True,
-                          soft_wrap=True)
+        err_console.print(
+            f"[yellow]warning:[/] {warning}", highlight=False, markup=True, soft_wrap=True
+        )
     table = result.table
     if format == "table":
         title = (
@@ -108,20 +131,53 @@ def report(
         path = output.write(table, format, out)  # type: ignore[arg-type]
         console.print(f"wrote {path}")
     elif format == "md":
-        console.print(output.to_markdown(table), markup=False, highlight=False, soft_wrap=True,
-                      end="")
+        console.print(
+            output.to_markdown(table), markup=False, highlight=False, soft_wrap=True, end=""
+        )
     else:
         console.print(output.to_csv(table), markup=False, highlight=False, soft_wrap=True, end="")
     if plots is not None:
         try:
-            written = rep.write_plots(result, plots, episode=episode,
-                                      congestion_episodes=congestion_episodes)
+            written = rep.write_plots(
+                result, plots, episode=episode, congestion_episodes=congestion_episodes
+            )
         except rep.NoEpisodes as exc:
             raise UserError(str(exc)) from None
         for note in result.notes:
             err_console.print(f"note: {note}", highlight=False, soft_wrap=True)
         for path in written:
             console.print(f"wrote {path}", highlight=False)
+
+
+def _print_paired(result: Report, reference: str, format: str) -> None:
+    import polars as pl
+    from rich.table import Table
+
+    from analysis.paired import paired_table
+
+    episodes = result.loaded.episodes.filter(pl.col("kind") == result.kind).collect()
+    try:
+        table = paired_table(episodes, reference)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    if format == "csv":
+        console.print(table.write_csv(), markup=False, highlight=False, soft_wrap=True, end="")
+        return
+    out = Table(title=f"paired differences over shared episode seeds ({result.kind} episodes)")
+    for col in ("run", "vs", "metric", "mean", "95% CI", "pairs"):
+        out.add_column(
+            col, justify="left" if col in ("run", "vs", "metric") else "right", overflow="fold"
+        )
+    for r in table.iter_rows(named=True):
+        out.add_row(
+            r["run"],
+            r["vs"],
+            r["metric"],
+            f"{r['mean']:+.3f}",
+            f"[{r['ci_low']:+.3f}, {r['ci_high']:+.3f}]",
+            str(r["pairs"]),
+        )
+    console.print(out)
 
 
 __all__ = ["report"]
