@@ -329,7 +329,8 @@ def test_train_runs_algorithm_2_end_to_end(algo, tmp_path: Path):
             np.testing.assert_allclose(u.is_weights, 1.0)
         else:
             assert np.isfinite(u.pn_scores).all()
-            assert np.isclose(u.is_weights.max(1), 1.0).all()
+            # eq. 10 normalised by the expected weight under P (PNConfig.is_normalization)
+            assert np.allclose((u.probabilities * u.is_weights).sum(1), 1.0)
     if algo == "a-mvp":
         assert res.pn_updates == []
     else:

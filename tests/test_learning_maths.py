@@ -232,3 +232,22 @@ def test_a_mvp_samples_uniformly_with_unit_weights(monkeypatch):
     counts = (record.chosen_ids[:, :, None] == ids[None, None, :]).sum(axis=1)
     # 600 draws over 6 entries: each count within 100 ± 40 (> 4 SD)
     assert (np.abs(counts - 100) < 40).all(), counts
+
+
+def test_eq10_mean_normalised_weights_hand_case():
+    from pepcrl_tools.agents.priorities import importance_weights
+
+    p = np.array([0.5, 0.25, 0.25])
+    raw = np.array([1.5**-0.5, 0.75**-0.5, 0.75**-0.5])  # (3 · P)^-0.5
+    expected = raw / (0.5 * raw[0] + 0.25 * raw[1] + 0.25 * raw[2])
+    w = importance_weights(p, capacity=3, lam=0.5, normalization="mean")
+    np.testing.assert_allclose(w, expected)
+    assert (p * w).sum() == pytest.approx(1.0)  # a sampled row weighs 1 on average
+    np.testing.assert_allclose(
+        importance_weights(p, capacity=3, lam=0.5, normalization="max"), raw / raw.max()
+    )
+
+
+def test_old_pn_configs_read_as_max_normalised():
+    cfg = PNConfig.from_dict({"beta0": 0.01})
+    assert cfg.is_normalization == "max" and PNConfig().is_normalization == "mean"

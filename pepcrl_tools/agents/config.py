@@ -15,6 +15,7 @@ import json
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, TypeVar
 
+from pepcrl_tools.agents.priorities import ISNormalization
 from pepcrl_tools.sim.config import ConfigError
 
 Algo = Literal["pepcrl", "a-mvp", "b-mvp"]
@@ -163,6 +164,9 @@ class DQNConfig(_Serializable):
 class PNConfig(_Serializable):
     """The prioritization network and prioritized sampling (§III-B/C, eq. 6-10, Table II)."""
 
+    # runs from before this field normalised the IS weights by their maximum
+    _LEGACY: ClassVar[dict[str, Any]] = {"is_normalization": "max"}
+
     beta0: float = 0.01
     """β0: the priority exponent at the first epoch, annealed linearly to 1 (eq. 9)."""
     lam: float = 0.5
@@ -187,6 +191,12 @@ class PNConfig(_Serializable):
     """Rewards are multiplied by this in the PN's transition features."""
     target_scale: float = 1.0
     """Δr is multiplied by this before the regression of eq. 7 (and scores divided back)."""
+    is_normalization: ISNormalization = "mean"
+    """How eq. 10's IS weights are normalised: 'max' (ω / max ω, every weight <= 1, as
+    in prioritized replay) or 'mean' (ω / E_P[ω], a sampled row's weight is 1 on
+    average). A departure: with 'max', ζ = 1e-3 and β near 1, the priorities span
+    1000:1 and the mean sampled weight falls to about 0.04 (measured on 240 random
+    scores), which cut the DQN's step size 25-fold in the second half of training."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.beta0 <= 1.0:
@@ -195,6 +205,10 @@ class PNConfig(_Serializable):
             raise ConfigError("pn: zeta must be > 0")
         if self.k < 1 or self.personal_set_size < 1:
             raise ConfigError("pn: k and personal_set_size must be >= 1")
+        if self.is_normalization not in ("max", "mean"):
+            raise ConfigError(
+                f"pn: is_normalization must be 'max' or 'mean', got {self.is_normalization!r}"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)

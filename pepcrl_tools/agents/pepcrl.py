@@ -616,6 +616,7 @@ class PEPCRLLearner:
                     zeta=spec.pn.zeta,
                     lam=spec.pn.lam,
                     capacity=spec.train.max_cap,
+                    normalization=spec.pn.is_normalization,
                 )
         else:
             scores = np.full((n_agents, g), np.nan, dtype=np.float32)

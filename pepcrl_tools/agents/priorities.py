@@ -7,8 +7,11 @@ the offline tools can call them on logged PN scores.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
+
+ISNormalization = Literal["max", "mean"]
 
 
 def minmax_priorities(scores: np.ndarray, zeta: float) -> np.ndarray:
@@ -43,12 +46,21 @@ def anneal_beta(epoch: int, epochs: int, beta0: float) -> float:
     return float(beta0 + frac * (1.0 - beta0))
 
 
-def importance_weights(p: np.ndarray, capacity: int, lam: float) -> np.ndarray:
-    """Eq. 10: ω_i = (capacity · P(i))^(-λ) / max_j ω_j over the last axis.
+def importance_weights(
+    p: np.ndarray, capacity: int, lam: float, normalization: ISNormalization = "max"
+) -> np.ndarray:
+    """Eq. 10: ω_i = (capacity · P(i))^(-λ), normalised over the last axis.
 
+    ``normalization`` 'max' divides by max_j ω_j (eq. 10 as in prioritized replay), so
+    every weight is <= 1; 'mean' divides by the expected weight under P, Σ_j P(j) ω_j,
+    so a sampled row's weight is 1 on average (a departure: with 'max', min-max
+    priorities with a small ζ make the weights of nearly every row tiny once β nears 1).
     ``capacity`` is max_cap (G is full whenever Algorithm 1 runs).
     """
-    w = np.power(capacity * np.asarray(p, dtype=np.float64), -lam)
+    prob = np.asarray(p, dtype=np.float64)
+    w = np.power(capacity * prob, -lam)
+    if normalization == "mean":
+        return w / (prob * w).sum(axis=-1, keepdims=True)
     return w / w.max(axis=-1, keepdims=True)
 
 
@@ -70,7 +82,8 @@ def prioritized_sampling(
     zeta: float,
     lam: float,
     capacity: int,
+    normalization: ISNormalization = "max",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 8 -> 9 -> 10 for one agent's scores over G: returns (P, ω)."""
     p = annealed_probabilities(minmax_priorities(scores, zeta), beta)
-    return p, importance_weights(p, capacity, lam)
+    return p, importance_weights(p, capacity, lam, normalization)
