@@ -13,6 +13,8 @@ encoding, decision mode, α, τ) from the online loop (Algorithm 2, the PN, ε).
 from __future__ import annotations
 
 import argparse
+import os
+import pickle
 import time
 
 import numpy as np
@@ -38,6 +40,12 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--tau", type=float, default=0.01)
     ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument(
+        "--sampling", default="own", choices=("own", "all"),
+        help="own: agent n trains on its own entries; all: on every agent's (as G is shared)",
+    )  # fmt: skip
+    ap.add_argument("--cache", default=None, help="pickle of the collected episodes (reused)")
+    ap.add_argument("--seed", type=int, default=0, help="network and sampling seed")
     args = ap.parse_args()
     torch.set_num_threads(1)
     path, n_bg, _ = maps.resolve("grid3x3")
@@ -50,15 +58,25 @@ def main() -> None:
         dqn=DQNConfig(decision=args.decision, lr=args.lr, tau=args.tau),
         cognition=CognitionConfig(lr=args.lr),
         pn=PNConfig(),
-        train=TrainConfig(algo=args.algo, max_cap=sc.n_pursuers * args.episodes, seed=0),
+        train=TrainConfig(algo=args.algo, max_cap=sc.n_pursuers * args.episodes, seed=args.seed),
     )
     learner = PEPCRLLearner(spec, MapEncoding.from_network(net))
     t0 = time.perf_counter()
-    for i in range(args.episodes):
-        res = run_episode(
-            world, learner.policy, seed=1000 + i, epsilon=1.0, rngs=learner.explore_rngs(0, i)
-        )
-        learner.buffer.add_episode(res.arrays)
+    if args.cache and os.path.exists(args.cache):
+        with open(args.cache, "rb") as fh:
+            episodes = pickle.load(fh)
+    else:
+        episodes = []
+        for i in range(args.episodes):
+            res = run_episode(
+                world, learner.policy, seed=1000 + i, epsilon=1.0, rngs=learner.explore_rngs(0, i)
+            )
+            episodes.append(res.arrays)
+        if args.cache:
+            with open(args.cache, "wb") as fh:
+                pickle.dump(episodes, fh)
+    for ep in episodes:
+        learner.buffer.add_episode(ep)
     lengths, agents = learner.buffer.entry_lengths(), learner.buffer.entry_agents()
     print(
         f"G: {len(learner.buffer)} experiences, {int(lengths.sum())} {args.decision} "
@@ -72,8 +90,12 @@ def main() -> None:
         return f"greedy reward/step {reward:.2f}, SR {success:.2f}"
 
     print(f"untrained: {evaluate()}")
-    rng = np.random.default_rng(0)
-    own = [np.flatnonzero(agents == n) for n in range(sc.n_pursuers)]
+    rng = np.random.default_rng(args.seed)
+    every = np.flatnonzero(lengths > 0)
+    own = [
+        np.flatnonzero((agents == n) & (lengths > 0)) if args.sampling == "own" else every
+        for n in range(sc.n_pursuers)
+    ]
     for it in range(args.steps):
         pick = np.stack([rng.choice(own[n], size=args.batch) for n in range(sc.n_pursuers)])
         t = np.floor(rng.random(pick.shape) * lengths[pick]).astype(np.int64)

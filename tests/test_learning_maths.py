@@ -190,14 +190,22 @@ def _peaked_update(learner: PEPCRLLearner, monkeypatch, top: np.ndarray):
     return record, gathered, weights
 
 
-def test_personal_sets_follow_the_logged_pn_probabilities(monkeypatch):
+@pytest.mark.parametrize("pool", ["all", "own"])
+def test_personal_sets_follow_the_logged_pn_probabilities(monkeypatch, pool):
     learner, env = _learner(
-        pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=40, k=2),
+        pn=PNConfig(
+            hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=40, k=2,
+            personal_pool=pool,
+        ),
         max_cap=6,
         updates_per_epoch=4,
-    )
+    )  # fmt: skip
     _filled(learner, env)
-    top = np.array([0, 3, 5])
+    agents = learner.buffer.entry_agents()
+    # a peak each agent may draw: with 'own', one of its own entries
+    top = np.array([0, 3, 5]) if pool == "all" else np.array([
+        np.flatnonzero(agents == n)[-1] for n in range(N)
+    ])  # fmt: skip
     record, gathered, weights = _peaked_update(learner, monkeypatch, top)
     ids = learner.buffer.entry_ids()
     # the logged probabilities are the peaked ones ...
@@ -216,13 +224,21 @@ def test_personal_sets_follow_the_logged_pn_probabilities(monkeypatch):
         expected = record.is_weights[np.arange(N)[:, None], pos_NB]
         np.testing.assert_allclose(w_NB.numpy(), expected, rtol=1e-6)
     assert not np.allclose(record.is_weights, 1.0)
+    if pool == "own":  # nothing outside an agent's own entries can be drawn
+        own = agents[None, :] == np.arange(N)[:, None]
+        assert (record.probabilities[~own] == 0).all()
+        np.testing.assert_allclose(record.probabilities.sum(axis=1), 1.0)
+        assert (agents[chosen_pos] == np.arange(N)[:, None]).all()
 
 
 def test_a_mvp_samples_uniformly_with_unit_weights(monkeypatch):
     learner, env = _learner(
         "a-mvp",
-        pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=600, k=2),
-    )
+        pn=PNConfig(
+            hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=600, k=2,
+            personal_pool="all",
+        ),
+    )  # fmt: skip
     _filled(learner, env)
     record = learner.update(0)
     g = len(learner.buffer)
@@ -251,3 +267,18 @@ def test_eq10_mean_normalised_weights_hand_case():
 def test_old_pn_configs_read_as_max_normalised():
     cfg = PNConfig.from_dict({"beta0": 0.01})
     assert cfg.is_normalization == "max" and PNConfig().is_normalization == "mean"
+
+
+def test_a_mvp_own_pool_is_uniform_over_each_agents_entries():
+    learner, env = _learner(
+        "a-mvp", pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=50)
+    )
+    _filled(learner, env)
+    record = learner.update(0)
+    agents = learner.buffer.entry_agents()
+    own = agents[None, :] == np.arange(N)[:, None]
+    np.testing.assert_allclose(record.probabilities[own], 1.0 / own[0].sum())
+    assert (record.probabilities[~own] == 0).all()
+    ids = learner.buffer.entry_ids()
+    for n in range(N):
+        assert set(record.chosen_ids[n].tolist()) <= set(ids[agents == n].tolist())

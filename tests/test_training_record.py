@@ -119,7 +119,9 @@ def test_ablations(tmp_path, algo):
     agents = {r.agent for r in run.checkpoints()}
     if algo == "a-mvp":  # no PN: uniform sampling, no PN scores, no PN checkpoint
         assert all(np.isnan(u.pn_scores).all() for u in updates)
-        assert all(np.allclose(u.sampling_probs, u.sampling_probs[0]) for u in updates)
+        # uniform over the entries the agent may draw (its own: PNConfig.personal_pool)
+        drawn = [u.sampling_probs[u.sampling_probs > 0] for u in updates]
+        assert all(np.allclose(p, p[0]) and np.isclose(p.sum(), 1.0) for p in drawn)
         assert -1 not in agents and not list(run.pn_updates())
     else:  # no attention: W_g is the one-hot of the nearest target, nothing to train
         assert all(u.target_loss == 0 for u in updates)

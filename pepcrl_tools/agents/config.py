@@ -21,6 +21,7 @@ from pepcrl_tools.sim.config import ConfigError
 Algo = Literal["pepcrl", "a-mvp", "b-mvp"]
 DecisionMode = Literal["junction", "lane", "step"]
 DECISION_MODES: tuple[DecisionMode, ...] = ("junction", "lane", "step")
+PersonalPool = Literal["all", "own"]
 ALGOS: tuple[Algo, ...] = ("pepcrl", "a-mvp", "b-mvp")
 
 _C = TypeVar("_C")
@@ -165,7 +166,7 @@ class PNConfig(_Serializable):
     """The prioritization network and prioritized sampling (§III-B/C, eq. 6-10, Table II)."""
 
     # runs from before this field normalised the IS weights by their maximum
-    _LEGACY: ClassVar[dict[str, Any]] = {"is_normalization": "max"}
+    _LEGACY: ClassVar[dict[str, Any]] = {"is_normalization": "max", "personal_pool": "all"}
 
     beta0: float = 0.01
     """β0: the priority exponent at the first epoch, annealed linearly to 1 (eq. 9)."""
@@ -191,6 +192,14 @@ class PNConfig(_Serializable):
     """Rewards are multiplied by this in the PN's transition features."""
     target_scale: float = 1.0
     """Δr is multiplied by this before the regression of eq. 7 (and scores divided back)."""
+    personal_pool: PersonalPool = "own"
+    """The entries of G agent n's personalized set is drawn from, by P_n: 'all' (every
+    entry of G, as Algorithm 1 reads) or 'own' (the experiences agent n collected; P_n
+    and the IS weights are taken over those, a departure). On the same 240 random
+    entries, 1800 DQN steps on each agent's own entries took greedy reward/step from
+    11.5 to 17.2 (SR 0.9), on every agent's entries to 13.4 (SR 0.7), with twice the TD
+    loss: the agents then learn one policy, and six pursuers that turn alike sweep the
+    map as one (``benchmarks/offline_dqn_check.py --sampling own|all``)."""
     is_normalization: ISNormalization = "mean"
     """How eq. 10's IS weights are normalised: 'max' (ω / max ω, every weight <= 1, as
     in prioritized replay) or 'mean' (ω / E_P[ω], a sampled row's weight is 1 on
@@ -205,6 +214,10 @@ class PNConfig(_Serializable):
             raise ConfigError("pn: zeta must be > 0")
         if self.k < 1 or self.personal_set_size < 1:
             raise ConfigError("pn: k and personal_set_size must be >= 1")
+        if self.personal_pool not in ("all", "own"):
+            raise ConfigError(
+                f"pn: personal_pool must be 'all' or 'own', got {self.personal_pool!r}"
+            )
         if self.is_normalization not in ("max", "mean"):
             raise ConfigError(
                 f"pn: is_normalization must be 'max' or 'mean', got {self.is_normalization!r}"

@@ -605,23 +605,28 @@ class PEPCRLLearner:
         k = spec.pn.personal_set_size
         beta = anneal_beta(epoch, spec.train.epochs, spec.pn.beta0)
         theta_NP = self.q_net.flat_params()
-        if self.uses_pn:
-            scores = self.score_buffer()
-            probs = np.empty((n_agents, g))
-            weights = np.empty((n_agents, g))
-            for n in range(n_agents):
-                probs[n], weights[n] = prioritized_sampling(
-                    scores[n],
+        # the entries each agent's personal set is drawn from (PNConfig.personal_pool)
+        if spec.pn.personal_pool == "own":
+            agents = self.buffer.entry_agents()
+            pools = [np.flatnonzero(agents == n) for n in range(n_agents)]
+            pools = [pool if pool.size else np.arange(g) for pool in pools]
+        else:
+            pools = [np.arange(g)] * n_agents
+        scores = self.score_buffer() if self.uses_pn else np.full((n_agents, g), np.nan, np.float32)
+        probs = np.zeros((n_agents, g))
+        weights = np.zeros((n_agents, g))
+        for n, pool in enumerate(pools):
+            if self.uses_pn:
+                probs[n, pool], weights[n, pool] = prioritized_sampling(
+                    scores[n, pool],
                     beta=beta,
                     zeta=spec.pn.zeta,
                     lam=spec.pn.lam,
-                    capacity=spec.train.max_cap,
+                    capacity=len(pool) if spec.pn.personal_pool == "own" else spec.train.max_cap,
                     normalization=spec.pn.is_normalization,
                 )
-        else:
-            scores = np.full((n_agents, g), np.nan, dtype=np.float32)
-            probs = np.full((n_agents, g), 1.0 / g)
-            weights = np.ones((n_agents, g))
+            else:
+                probs[n, pool], weights[n, pool] = 1.0 / len(pool), 1.0
         chosen_pos = np.stack(
             [self.rng.choice(g, size=k, replace=True, p=probs[n]) for n in range(n_agents)]
         )
