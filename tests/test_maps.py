@@ -63,12 +63,13 @@ def test_city_size_and_mix() -> None:
     assert min(speeds) == pytest.approx(13.89) and max(speeds) == pytest.approx(27.78)
     assert len(set(speeds)) >= 3
     assert maps.get_spec("city").block_length is None
-    # a closed downtown: no dead ends, mostly two-way streets with a few one-way ones
-    neighbours: dict[str, set[str]] = {j: set() for j in net.junctions}
-    for e in net.edges:
-        neighbours[e.from_node].add(e.to_node)
-        neighbours[e.to_node].add(e.from_node)
-    assert min(len(nb) for nb in neighbours.values()) >= 2
+    # a downtown: dead ends (turnarounds there and only there), mostly two-way streets
+    # with a few one-way ones, traffic lights and priority junctions
+    dead = set(net.dead_ends())
+    assert len(dead) >= 8
+    assert types["traffic_light"] >= 5 and types["priority"] >= 20
+    turn_at = {net.edges[e].to_node for e, s in enumerate(net.edge_succ) if "t" in s.values()}
+    assert turn_at == dead
     assert 1 <= int((net.reverse_edge < 0).sum()) <= 10
     # one speed limit per street
     for i, e in enumerate(net.edges):

@@ -89,6 +89,41 @@ def test_turn_fallback_prefers_left_then_straight_then_right(tmp_path):
     assert net.turn_edge[net.edge_index["AB"]].tolist() == [e["BC"], e["BC"], e["BS"]]
 
 
+def test_two_exits_of_one_class_are_both_reachable(tmp_path):
+    """A right 'r' and a sharp right 'R' (irregular and imported networks have them): the
+    sharper keeps 'right', the other takes 'straight', and shortest paths use both."""
+    conns = [("AB", "BN", "r"), ("AB", "BS", "R"), ("NB", "BA", "l"), ("NB", "BS", "L")]
+    conns += [(x, y, "t") for x, y in (("BA", "AB"), ("BN", "NB"), ("BS", "SB"))]
+    conns += [("SB", "BA", "r"), ("SB", "BN", "s")]
+    edges = ["AB", "BA", "BN", "NB", "BS", "SB"]
+    net = RoadNetwork.from_file(write(tmp_path, "rr.net.xml", star_net(conns, edges=edges)))
+    e = net.edge_index
+    assert net.turn_edge[e["AB"]].tolist() == [e["BN"], e["BN"], e["BS"]]
+    # two lefts: the sharper keeps 'left', the other takes 'straight'; right falls back
+    assert net.turn_edge[e["NB"]].tolist() == [e["BS"], e["BA"], e["BS"]]
+    assert np.isfinite(net.dist_from(e["AB"])[e["BS"]])
+    assert net.dist_from(e["AB"])[e["BS"]] == 0.0
+
+
+def test_three_exits_with_a_shared_class(tmp_path):
+    conns = [("AB", "BN", "l"), ("AB", "BS", "r"), ("AB", "BC", "R")]
+    conns += [(x, y, "t") for x, y in (("BN", "NB"), ("BS", "SB"), ("BC", "CB"), ("BA", "AB"))]
+    conns += [("NB", "BA", "r"), ("SB", "BA", "l"), ("CB", "BA", "s")]
+    net = RoadNetwork.from_file(write(tmp_path, "lrr.net.xml", star_net(conns)))
+    e = net.edge_index
+    assert net.turn_edge[e["AB"]].tolist() == [e["BN"], e["BS"], e["BC"]]
+
+
+def test_distances_follow_the_turn_table(tmp_path):
+    """A U-turn SUMO allows but no action takes (another exit exists) is not a path."""
+    conns = [c for c in FULL] + [("AB", "BA", "t")]
+    net = RoadNetwork.from_file(write(tmp_path, "u.net.xml", star_net(conns)))
+    e = net.edge_index
+    assert net.edge_succ[e["AB"]][e["BA"]] == "t"
+    assert e["BA"] not in net.turn_edge[e["AB"]].tolist()
+    assert net.dist_from(e["AB"])[e["BA"]] > 0.0  # not reached by the U-turn at B
+
+
 def test_dead_end_falls_back_to_turnaround(star):
     e = star.edge_index
     # BA ends at A, a dead end with only the turnaround back onto AB

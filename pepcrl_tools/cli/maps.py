@@ -44,10 +44,10 @@ def list_maps() -> None:
         title="standard maps",
         box=box.SIMPLE_HEAD,
         padding=(0, 1),
-        caption="edges: directed normal edges; block: block length (m); "
-        "bg: background vehicles kept on the map",
+        caption="dead ends: junctions joined to one other junction; edges: directed normal "
+        "edges; block: block length (m); bg: background vehicles kept on the map",
     )
-    for column in ("map", "junctions", "edges", "lanes", "m/s", "block", "bg"):
+    for column in ("map", "junctions", "dead ends", "edges", "lanes", "m/s", "block", "bg"):
         table.add_column(column, justify="left" if column == "map" else "right", no_wrap=True)
     table.add_column("junction types", overflow="fold")
     notes = []
@@ -57,6 +57,7 @@ def list_maps() -> None:
         table.add_row(
             name,
             str(net.n_junctions),
+            str(len(net.dead_ends())),
             str(net.n_edges),
             str(net.n_lanes),
             _speed_summary(net),

@@ -100,6 +100,9 @@ class SimConfig:
     (the authors' values); above the last bound, never."""
     time_to_teleport: float = 300.0
     """SUMO's --time-to-teleport: seconds a vehicle may stand before SUMO resolves the jam."""
+    background_jam_time: float = 120.0
+    """Seconds a background vehicle may stand still before the world takes it out of a jam
+    and re-inserts it elsewhere (pursuers and evaders are never moved); 0 disables."""
     detail: Detail = "full"
     """'full' also reports background vehicle positions each step; 'agents' omits them."""
 
@@ -112,6 +115,8 @@ class SimConfig:
             raise ConfigError(f"detail {self.detail!r}: expected 'full' or 'agents'")
         if self.n_background is not None and self.n_background < 0:
             raise ConfigError("n_background must be >= 0")
+        if self.background_jam_time < 0:
+            raise ConfigError("background_jam_time must be >= 0")
         if not 0.0 <= self.congested_fraction <= 1.0:
             raise ConfigError("congested_fraction must lie in [0, 1]")
 

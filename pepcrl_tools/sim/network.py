@@ -16,7 +16,11 @@ Conventions
   ``a`` (0 left, 1 straight, 2 right). SUMO's connection ``dir`` attribute decides
   the class ('l'/'L' left, 's' straight, 'r'/'R' right, 't' turnaround). A missing
   turn falls back to the first available of left, straight, right, and only where
-  none exists (a dead end) to the turnaround.
+  none exists (a dead end) to the turnaround. Where two exits share a class (a right
+  'r' and a sharp right 'R', as irregular and imported networks have), every exit is
+  still reachable: of two, the sharper keeps the class and the other takes the
+  straight slot; of three or more, left goes to the left-most, right to the
+  right-most and straight to the 's' exit (else the middle one).
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ LEFT, STRAIGHT, RIGHT = 0, 1, 2
 ACTIONS = ("left", "straight", "right")
 _DIR_CLASS = {"l": LEFT, "L": LEFT, "s": STRAIGHT, "r": RIGHT, "R": RIGHT}
 _DIR_RANK = {"l": 0, "s": 0, "r": 0, "L": 1, "R": 1}
+_DIR_ORDER = {"L": 0, "l": 1, "s": 2, "r": 3, "R": 4}
+"""Exits from left to right: sharp left, left, straight, right, sharp right."""
 
 
 class NetworkError(ValueError):
@@ -87,11 +93,13 @@ class RoadNetwork:
     reverse_edge: np.ndarray = field(init=False)
     """int32 (E,): the edge running the opposite way between the same junctions, or -1."""
     _dist_cache: dict[int, np.ndarray] = field(init=False, default_factory=dict, repr=False)
+    _moves: list[list[int]] = field(init=False, default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         self.lane_index = {ln.id: i for i, ln in enumerate(self.lanes)}
         self.edge_index = {e.id: i for i, e in enumerate(self.edges)}
         self.turn_edge = self._build_turn_table()
+        self._moves = [sorted({int(x) for x in row if x >= 0}) for row in self.turn_edge]
         pair = {(e.from_node, e.to_node): i for i, e in enumerate(self.edges)}
         self.reverse_edge = np.array(
             [pair.get((e.to_node, e.from_node), -1) for e in self.edges], dtype=np.int32
@@ -122,6 +130,22 @@ class RoadNetwork:
         shifts = np.arange(bits - 1, -1, -1, dtype=np.int64)[None, :]
         return ((idx >> shifts) & 1).astype(np.float32)
 
+    def neighbours(self) -> dict[str, set[str]]:
+        """Junction -> the junctions joined to it by an edge in either direction."""
+        out: dict[str, set[str]] = {j: set() for j in self.junctions}
+        for e in self.edges:
+            out.setdefault(e.from_node, set()).add(e.to_node)
+            out.setdefault(e.to_node, set()).add(e.from_node)
+        return out
+
+    def dead_ends(self) -> list[str]:
+        """Junctions joined to exactly one other junction (cul-de-sacs), in file order.
+
+        SUMO types such a junction 'priority' where it has a turnaround and 'dead_end'
+        where it has none; both count here."""
+        nb = self.neighbours()
+        return [j for j in self.junctions if len(nb.get(j, ())) == 1]
+
     def capacity(self, vehicle_space: float = 7.5) -> int:
         """Vehicles the main component's lanes can hold bumper to bumper."""
         total = sum(ln.length for ln in self.lanes if self.main_component[ln.edge])
@@ -131,22 +155,35 @@ class RoadNetwork:
     def _build_turn_table(self) -> np.ndarray:
         table = np.full((self.n_edges, 3), -1, dtype=np.int32)
         for e, succ in enumerate(self.edge_succ):
-            by_class: dict[int, tuple[int, int]] = {}
-            turnaround = -1
-            for nxt, d in sorted(succ.items()):
-                if d == "t":
-                    turnaround = nxt if turnaround < 0 else turnaround
-                    continue
-                cls = _DIR_CLASS.get(d)
-                if cls is None:
-                    continue
-                rank = _DIR_RANK[d]
-                if cls not in by_class or rank < by_class[cls][0]:
-                    by_class[cls] = (rank, nxt)
-            available = [by_class[c][1] for c in (LEFT, STRAIGHT, RIGHT) if c in by_class]
+            exits = sorted(
+                ((d, nxt) for nxt, d in succ.items() if d in _DIR_CLASS),
+                key=lambda x: (_DIR_ORDER[x[0]], x[1]),
+            )
+            turnaround = min((n for n, d in succ.items() if d == "t"), default=-1)
+            classes = {_DIR_CLASS[d] for d, _ in exits}
+            slots: dict[int, int] = {}
+            if len(classes) == len(exits):
+                # one exit per class: each action takes its own class
+                slots = {_DIR_CLASS[d]: nxt for d, nxt in exits}
+            elif len(exits) == 2:
+                # two exits of one class (say 'r' and 'R'): the sharper keeps the class,
+                # the other takes the straight slot
+                (_, a), (_, b) = exits
+                cls = _DIR_CLASS[exits[0][0]]
+                slots = {LEFT: a, STRAIGHT: b} if cls == LEFT else {STRAIGHT: a, RIGHT: b}
+            else:
+                # three or more exits with a shared class: left-most, straight (or the
+                # middle one), right-most; a fourth exit and beyond are not reachable
+                straight = [nxt for d, nxt in exits if d == "s"]
+                slots = {
+                    LEFT: exits[0][1],
+                    STRAIGHT: straight[0] if straight else exits[len(exits) // 2][1],
+                    RIGHT: exits[-1][1],
+                }
+            available = [slots[c] for c in (LEFT, STRAIGHT, RIGHT) if c in slots]
             fallback = available[0] if available else turnaround
             for a in (LEFT, STRAIGHT, RIGHT):
-                table[e, a] = by_class[a][1] if a in by_class else fallback
+                table[e, a] = slots.get(a, fallback)
         return table
 
     def successors(self, edge: int, *, allow_turnaround: bool = False) -> list[int]:
@@ -159,16 +196,18 @@ class RoadNetwork:
 
     # --------------------------------------------------------- shortest paths
     def dist_from(self, edge: int) -> np.ndarray:
-        """float64 (E,): metres driven from the end of ``edge`` to the start of each edge.
+        """float64 (E,): metres driven from the end of ``edge`` to the start of each edge,
+        by the moves a pursuer can make (the turn table's left, straight and right).
 
         The target edge's own length is not included; unreachable edges are inf.
         """
         cached = self._dist_cache.get(edge)
         if cached is not None:
             return cached
+        moves = self._moves
         dist = np.full(self.n_edges, np.inf)
         heap: list[tuple[float, int]] = []
-        for nxt in self.edge_succ[edge]:
+        for nxt in moves[edge]:
             if 0.0 < dist[nxt]:
                 dist[nxt] = 0.0
                 heap.append((0.0, nxt))
@@ -178,7 +217,7 @@ class RoadNetwork:
             if d > dist[e]:
                 continue
             nd = d + self.edges[e].length
-            for nxt in self.edge_succ[e]:
+            for nxt in moves[e]:
                 if nd < dist[nxt]:
                     dist[nxt] = nd
                     heapq.heappush(heap, (nd, nxt))

@@ -267,6 +267,8 @@ class PursuitWorld:
         self._bg_ids: list[str] = [f"bg{i}" for i in range(self.n_background)]
         self._bg_route_len: dict[str, int] = {}
         self._bg_serial = 0
+        self._bg_pending: set[str] = set()
+        self._bg_unjams = 0
         for vid in self._bg_ids:
             self._insert_background(vid, depart_pos="random_free")
         self._bg_set = set(self._bg_ids)
@@ -401,12 +403,24 @@ class PursuitWorld:
         self._bg_route_len[vid] = len(route)
 
     def _maintain_background(self) -> None:
-        """Re-route background vehicles near their route's end; re-insert any that left.
+        """Re-route background vehicles near their route's end; re-insert any that left;
+        take background vehicles out of jams.
 
         Route indices are polled every ``_REROUTE_EVERY`` steps, and a vehicle is given a
         new destination once it is on its last two edges, so it rarely arrives between
-        polls; one that does is re-inserted at once."""
+        polls; one that does is re-inserted at once. At the same polls, a background
+        vehicle that has stood still for ``SimConfig.background_jam_time`` seconds or more
+        is removed and re-inserted at once at a random free place (counted in
+        ``background_unjams``): the gridlock policy, which keeps a jam from deciding an
+        episode without ever moving a pursuer or an evader."""
         arrived = libsumo.simulation.getArrivedIDList()
+        pending = self._bg_pending
+        if pending:
+            gone = set(arrived)
+            for vid in sorted(pending):
+                if vid not in gone:
+                    self._insert_background(vid, depart_pos="random_free")
+            pending.clear()
         if self._step % _REROUTE_EVERY == 0:
             # vehicles that arrived in this step are gone from SUMO until re-inserted below
             gone = set(arrived)
@@ -426,11 +440,36 @@ class PursuitWorld:
                     route_len[vid] = len(libsumo.vehicle.getRoute(vid))
                 except libsumo.TraCIException:
                     continue
+            jam = self.config.background_jam_time
+            if jam > 0:
+                try:
+                    waits = list(map(libsumo.vehicle.getWaitingTime, ids))
+                except libsumo.TraCIException:
+                    waits = [self._waiting_time(v) for v in ids]
+                for vid, wait in zip(ids, waits, strict=True):
+                    if wait >= jam:
+                        try:
+                            libsumo.vehicle.remove(vid)
+                        except libsumo.TraCIException:
+                            continue
+                        self._bg_unjams += 1
+                        try:
+                            self._insert_background(vid, depart_pos="random_free")
+                        except libsumo.TraCIException:
+                            pending.add(vid)
         for vid in arrived:
             if vid in self._bg_set:
                 self._insert_background(vid, depart_pos="random_free")
             elif vid in self._agent_index:
                 self._reinsert_agent(vid)
+
+    @staticmethod
+    def _waiting_time(vid: str) -> float:
+        """Seconds the vehicle has stood still; 0 while it is not driving (or unknown)."""
+        try:
+            return libsumo.vehicle.getWaitingTime(vid)
+        except libsumo.TraCIException:
+            return 0.0
 
     @staticmethod
     def _route_index(vid: str) -> int:
