@@ -39,9 +39,8 @@ def main() -> None:
         s = episode_seed(args.seed, k)
         still = np.zeros(sc.n_pursuers + sc.n_evaders, int)
         where: list[Counter[str]] = [Counter() for _ in range(sc.n_pursuers + sc.n_evaders)]
-        goals: list[Counter[int]] = [Counter() for _ in range(sc.n_pursuers)]
 
-        def on_step(frame, decision) -> None:
+        def on_step(frame, decision, still=still, where=where) -> None:
             sp = np.concatenate([frame.pursuer_speed, frame.evader_speed])
             ln = np.concatenate([frame.pursuer_lane, frame.evader_lane])
             live = np.concatenate([np.ones(sc.n_pursuers, bool), ~frame.evader_captured])

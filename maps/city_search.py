@@ -103,9 +103,7 @@ def _strongly_connected(edges: dict[str, RawEdge], dead_ends: set[str]) -> bool:
     for edge in edges.values():
         leaving[edge.src].append(edge.id)
     succ = {
-        edge.id: [
-            f for f in leaving[edge.dst] if edges[f].dst != edge.src or edge.dst in dead_ends
-        ]
+        edge.id: [f for f in leaving[edge.dst] if edges[f].dst != edge.src or edge.dst in dead_ends]
         for edge in edges.values()
     }
     pred: dict[str, list[str]] = defaultdict(list)
