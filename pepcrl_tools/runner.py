@@ -101,6 +101,8 @@ class WorldSpec:
     sim: SimConfig
     n_background: int
     policy_factory: Callable[[RoadNetwork, Scenario], Policy]
+    warnings_dir: str | None = None
+    """Where the world keeps SUMO's warnings (None: not kept)."""
 
 
 _FRAME_FIELDS = tuple(f.name for f in dataclasses.fields(StepFrame))
@@ -149,7 +151,7 @@ def _worker_init(spec: WorldSpec) -> None:
 
     net = RoadNetwork.from_file(spec.net_path)
     _worker_state["world"] = PursuitWorld(
-        net, spec.scenario, spec.sim, n_background=spec.n_background
+        net, spec.scenario, spec.sim, n_background=spec.n_background, warnings_dir=spec.warnings_dir
     )
     _worker_state["policy"] = spec.policy_factory(net, spec.scenario)
 

@@ -78,6 +78,18 @@ class EpisodeRef:
     sim_config: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
     wall_time_s: float = 0.0
+    pursuer_still_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    """int32 (N,): steps each pursuer stood still (schema 1.2; zeros in older files)."""
+    evader_still_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    """int32 (M,): steps each evader stood still before its capture (1.2; zeros before)."""
+    collisions: int = 0
+    """Collisions SUMO reported (schema 1.2; 0 in older files)."""
+    agent_collisions: int = 0
+    """Of those, collisions of pursuers or evaders (schema 1.2; 0 in older files)."""
+    background_unjams: int = 0
+    """Background vehicles taken out of jams (schema 1.2; 0 in older files)."""
+    sumo_warnings: int = 0
+    """Warnings SUMO wrote, kept in RUN/sumo-warnings (schema 1.2; 0 in older files)."""
     schema_version: str = SCHEMA_VERSION
     frames: int = 0
     """Frames recorded (step 0 included)."""
@@ -559,6 +571,12 @@ def scan_file(
     return info
 
 
+def _counts(values: Any, n: int) -> np.ndarray:
+    """int32 (n,) per-agent counts of a summary; zeros where the file predates them."""
+    out = np.array(values, dtype=np.int32)
+    return out if out.size == n else np.zeros(n, np.int32)
+
+
 def _ref(path: Path, ep: dict[str, Any], summ: Any, clock_end: int) -> EpisodeRef:
     m = ep["meta"]
     return EpisodeRef(
@@ -584,6 +602,12 @@ def _ref(path: Path, ep: dict[str, Any], summ: Any, clock_end: int) -> EpisodeRe
         sim_config=json.loads(m.sim_config_json) if m.sim_config_json else {},
         extra=json.loads(m.extra_json) if m.extra_json else {},
         wall_time_s=float(summ.wall_time_s),
+        pursuer_still_steps=_counts(summ.pursuer_still_steps, int(m.n_pursuers)),
+        evader_still_steps=_counts(summ.evader_still_steps, int(m.n_evaders)),
+        collisions=int(summ.collisions),
+        agent_collisions=int(summ.agent_collisions),
+        background_unjams=int(summ.background_unjams),
+        sumo_warnings=int(summ.sumo_warnings),
         schema_version=m.schema_version,
         frames=int(ep["frames"]),
         clock_start=int(ep["clock0"]),
@@ -1016,6 +1040,9 @@ EPISODE_SCHEMA = {
     "reward_mean": pl.Float64,
     "teleports": pl.Int64,
     "agent_teleports": pl.Int64,
+    "pursuer_still_steps": pl.Int64,
+    "collisions": pl.Int64,
+    "background_unjams": pl.Int64,
 }
 
 
@@ -1044,6 +1071,9 @@ def episodes_frame(paths: str | Path | Iterable[str | Path]) -> pl.LazyFrame:
             )
             rows["teleports"].append(e.teleports)
             rows["agent_teleports"].append(e.agent_teleports)
+            rows["pursuer_still_steps"].append(int(e.pursuer_still_steps.sum()))
+            rows["collisions"].append(e.collisions)
+            rows["background_unjams"].append(e.background_unjams)
     return pl.DataFrame(rows, schema=EPISODE_SCHEMA).lazy()
 
 

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-SCHEMA_VERSION = "1.1"
+SCHEMA_VERSION = "1.2"
 """Version of the log format written by this package (major.minor)."""
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
 
@@ -124,6 +124,13 @@ _MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
         ("teleports", "uint32", False),
         ("agent_teleports", "uint32", False),
         ("wall_time_s", "double", False),
+        # 1.2: jams and collisions (0 and empty in older files)
+        ("pursuer_still_steps", "uint32", True),
+        ("evader_still_steps", "uint32", True),
+        ("collisions", "uint32", False),
+        ("agent_collisions", "uint32", False),
+        ("background_unjams", "uint32", False),
+        ("sumo_warnings", "uint32", False),
     ],
     "EpisodeAborted": [
         ("episode_id", "uint32", False),

@@ -580,6 +580,12 @@ class EpisodeWriter:
             teleports=int(summary.teleports),
             agent_teleports=int(summary.agent_teleports),
             wall_time_s=float(summary.wall_time_s) if self._log.wall_times else 0.0,
+            pursuer_still_steps=np.asarray(summary.pursuer_still_steps, np.int64).tolist(),
+            evader_still_steps=np.asarray(summary.evader_still_steps, np.int64).tolist(),
+            collisions=int(summary.collisions),
+            agent_collisions=int(summary.agent_collisions),
+            background_unjams=int(summary.background_unjams),
+            sumo_warnings=int(summary.sumo_warnings),
         )
         self._log._write("/episode/summary", msg, last)
         self._done = True

@@ -88,8 +88,7 @@ def test_reward_eq14_hand_computed():
     )
     # group of evader 0 (pursuers 0 and 1) both get V; pursuer 2: -0.02*10 + 5*(30-20);
     # pursuer 3 has no target: the time term only
-    assert r.tolist() == pytest.approx([400.0, 400.0, 49.8, -0.2])
-    assert r.dtype == np.float32
+    assert r == pytest.approx([400.0, 400.0, 49.8, -0.2])
 
 
 def test_reward_moving_away_is_punished():
@@ -104,3 +103,19 @@ def test_reward_moving_away_is_punished():
         distance_gain=5.0,
     )
     assert r[0] == pytest.approx(-0.02 - 10.0)
+
+
+def test_reward_capture_of_another_group_and_step_zero():
+    """Only the group whose own target is captured gets V; at t = 0 the time term is 0."""
+    r = pursuit_rewards(
+        step=0,
+        targets=[1, 0],
+        captured_now=[True, False],
+        d_prev=[7.0, 3.0],
+        d_now=[4.0, 3.5],
+        capture_reward=400.0,
+        time_penalty=0.02,
+        distance_gain=5.0,
+    )
+    # pursuer 0 (target 1, free): 5 * (7 - 4); pursuer 1 (target 0, captured now): V
+    assert r == [15.0, 400.0]

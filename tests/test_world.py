@@ -165,3 +165,102 @@ def test_reset_waits_past_30_s_for_a_gap_at_a_busy_corner():
     assert frame.sim_time - warmup > 30
     assert frame.pursuer_lane.shape == (6,) and (frame.pursuer_lane >= 0).all()
     world.close()
+
+
+def test_world_rewards_are_eq14_by_the_one_reward_function(tiny, monkeypatch):
+    """Every frame's reward is eq. 14 recomputed by hand from the frames themselves
+    (V = 400 to the group whose target was captured, else -0.02 t + 5 (d_{t-1} - d_t)),
+    and the world gets it from ``sim.reward.pursuit_rewards``: no copy of its own."""
+    from pepcrl_tools.sim import reward
+
+    calls = []
+    real = reward.pursuit_rewards
+
+    def spy(**kwargs):
+        calls.append(kwargs["step"])
+        return real(**kwargs)
+
+    monkeypatch.setattr(reward, "pursuit_rewards", spy)
+    net, n_bg = tiny
+    sc = Scenario.parse("P3-E1")
+    world = PursuitWorld(net, sc, SimConfig(max_steps=300), n_background=n_bg)
+    frames = []
+    try:
+        run_episode(
+            world, make_heuristic("greedy", net, sc), 5, on_step=lambda f, d: frames.append(f)
+        )
+    finally:
+        world.close()
+    assert calls == list(range(1, len(frames)))
+    captured_any = False
+    for prev, f in zip(frames, frames[1:], strict=False):
+        caught = {c.evader for c in f.captures}
+        for n in range(sc.n_pursuers):
+            t = int(f.pursuer_target[n])
+            if t >= 0 and t in caught:
+                expected = 400.0
+                captured_any = True
+            else:
+                dp = np.linalg.norm(prev.pursuer_xy[n].astype(float) - prev.evader_xy[t])
+                dn = np.linalg.norm(f.pursuer_xy[n].astype(float) - f.evader_xy[t])
+                expected = -0.02 * f.step + 5.0 * (dp - dn)
+            assert f.pursuer_reward[n] == pytest.approx(expected, abs=1e-3), (f.step, n)
+    assert captured_any
+
+
+def test_summary_counts_stand_still_steps(tiny):
+    net, n_bg = tiny
+    sc = Scenario.parse("P3-E1")
+    world = PursuitWorld(net, sc, SimConfig(max_steps=200), n_background=n_bg)
+    frames = []
+    try:
+        s = run_episode(
+            world, make_heuristic("greedy", net, sc), 3, on_step=lambda f, d: frames.append(f)
+        )
+    finally:
+        world.close()
+    later = frames[1:]
+    p_still = np.sum([f.pursuer_speed < 0.1 for f in later], axis=0)
+    e_still = np.sum(
+        [(f.evader_speed < 0.1) & ~p.evader_captured for p, f in zip(frames, later, strict=False)],
+        axis=0,
+    )
+    assert s.pursuer_still_steps.tolist() == p_still.tolist()
+    assert s.evader_still_steps.tolist() == e_still.tolist()
+    assert p_still.sum() > 0  # they start at rest and accelerate at 0.5 m/s^2
+    assert s.collisions == 0 and s.agent_collisions == 0
+
+
+def test_sumo_warnings_are_kept_per_episode_and_counted(tiny, tmp_path):
+    """A teleport fuse of 3 s on a crowded tiny map makes SUMO warn; the world keeps its
+    log per episode seed, and the summary counts the warning lines."""
+    net, _ = tiny
+    sc = Scenario.parse("P3-E1")
+    cfg = SimConfig(time_to_teleport=3, background_jam_time=0, max_steps=40, detail="agents")
+    world = PursuitWorld(net, sc, cfg, n_background=60, warnings_dir=tmp_path / "w")
+    try:
+        s = run_episode(world, make_heuristic("random", net, sc), 1)
+    finally:
+        world.close()
+    log = tmp_path / "w" / "seed-1.log"
+    lines = [ln for ln in log.read_text().splitlines() if ln.startswith("Warning:")]
+    assert s.sumo_warnings == len(lines) > 0
+    assert any("Teleporting vehicle" in ln for ln in lines)
+
+
+def test_background_jam_time_takes_background_out_of_jams(tiny):
+    """With a 5 s fuse on a crowded map the world moves background vehicles out of jams
+    (and counts them); with 0 it never does."""
+    net, _ = tiny
+    sc = Scenario.parse("P3-E1")
+    counts = []
+    for jam in (5.0, 0.0):
+        cfg = SimConfig(background_jam_time=jam, max_steps=60, detail="agents")
+        world = PursuitWorld(net, sc, cfg, n_background=60)
+        try:
+            counts.append(
+                run_episode(world, make_heuristic("random", net, sc), 1).background_unjams
+            )
+        finally:
+            world.close()
+    assert counts[0] > 0 and counts[1] == 0

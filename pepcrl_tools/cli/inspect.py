@@ -17,6 +17,7 @@ import typer
 from rich.table import Table
 
 from pepcrl_tools.cli.common import cli_errors, console
+from pepcrl_tools.sim.sumo_log import WARNINGS_DIR, count_warnings
 
 
 def describe(path: Path) -> dict[str, Any]:
@@ -56,11 +57,24 @@ def describe(path: Path) -> dict[str, Any]:
                 else None,
                 "captures": len(e.captures),
                 "teleports": e.teleports,
+                "pursuer_still_steps": e.pursuer_still_steps.tolist(),
+                "evader_still_steps": e.evader_still_steps.tolist(),
+                "collisions": e.collisions,
+                "agent_collisions": e.agent_collisions,
+                "background_unjams": e.background_unjams,
+                "sumo_warnings": e.sumo_warnings,
             }
         )
+    run_dir = path if path.is_dir() else path.parent
+    warnings, warning_files = count_warnings(run_dir)
     return {
         "path": str(path),
         "schema_version": run.schema_version,
+        "sumo_warnings": {
+            "warnings": warnings,
+            "files": warning_files,
+            "folder": str(run_dir / WARNINGS_DIR),
+        },
         "run_id": run.manifest.get("run_id", run.files[0].run_id if run.files else ""),
         "files": [
             {
@@ -125,14 +139,18 @@ def inspect(
         "steps",
         "success",
         "mean reward",
+        "still",
+        "collisions",
     ):
-        eps.add_column(
-            col, justify="right" if col in ("id", "epoch", "steps", "mean reward") else "left"
-        )
+        left = col in ("file", "kind", "algo", "scenario", "success")
+        eps.add_column(col, justify="left" if left else "right")
     for e in info["episodes"]:
+        agent_steps = e["steps"] * (len(e["pursuer_still_steps"]) + len(e["evader_still_steps"]))
+        still = sum(e["pursuer_still_steps"]) + sum(e["evader_still_steps"])
         eps.add_row(
             e["file"], str(e["episode_id"]), e["kind"], str(e["epoch"]), e["algo"], e["scenario"],
             str(e["steps"]), "yes" if e["success"] else "no", _fmt(e["reward_mean"], ".3f"),
+            _fmt(still / agent_steps if agent_steps else None, ".2f"), str(e["collisions"]),
         )  # fmt: skip
     console.print(eps)
     chans = Table(title="channels")
@@ -143,6 +161,14 @@ def inspect(
             topic, f"{c['messages']:,}", f"{c['bytes']:,}", _fmt(c["bytes_per_step"], ",.1f")
         )
     console.print(chans)
+    sw = info["sumo_warnings"]
+    console.print(
+        f"SUMO warnings: {sw['warnings']:,} in {sw['files']} episode log(s) under {sw['folder']}"
+        if sw["files"]
+        else "SUMO warnings: none kept",
+        highlight=False,
+        soft_wrap=True,
+    )
     if info["problems"]:
         console.print(f"[yellow]dropped or damaged ({len(info['problems'])}):[/]")
         for p in info["problems"]:

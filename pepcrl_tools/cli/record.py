@@ -16,6 +16,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from pepcrl_tools.cli.common import UserError, cli_errors, console
 from pepcrl_tools.sim.config import CaptureRule, Detail, Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
+from pepcrl_tools.sim.sumo_log import WARNINGS_DIR
 
 if TYPE_CHECKING:
     from pepcrl_tools.sim.world import PursuitWorld
@@ -73,11 +74,19 @@ class RecordSetup:
     """Background vehicles kept on the map."""
     seed: int
     """The run seed; episode seeds derive from it."""
+    warnings_dir: Path | None = None
+    """Where the worlds keep SUMO's warnings (RUN/sumo-warnings); None: not kept."""
 
     def make_world(self) -> PursuitWorld:
         from pepcrl_tools.sim.world import PursuitWorld
 
-        return PursuitWorld(self.network, self.scenario, self.sim, n_background=self.n_background)
+        return PursuitWorld(
+            self.network,
+            self.scenario,
+            self.sim,
+            n_background=self.n_background,
+            warnings_dir=self.warnings_dir,
+        )
 
     def manifest(self, algo: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """The run folder's manifest: configs, seed, versions, map hash, git revision."""
@@ -184,6 +193,7 @@ def record(
         sim=sim,
         n_background=n_bg,
         seed=seed,
+        warnings_dir=out / WARNINGS_DIR,
     )
     setup.make_world()  # checks corners, start slots and the background count: nothing written yet
 
@@ -270,6 +280,7 @@ def record_episodes(
                 sim=setup.sim,
                 n_background=setup.n_background,
                 policy_factory=factory,
+                warnings_dir=str(setup.warnings_dir) if setup.warnings_dir else None,
             )
             for result in run_parallel(spec, jobs, workers):
                 ep = writer.begin_episode(meta(result.episode_id, result.seed))

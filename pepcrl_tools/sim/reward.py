@@ -1,4 +1,4 @@
-"""The pursuers' reward, paper eq. 14.
+"""The pursuers' reward, paper eq. 14: the one function the world calls every step.
 
     r_t^n = V                                  if the group of n captured its target at t
             -c * t + sigma * (d_{t-1} - d_t)   otherwise
@@ -10,39 +10,41 @@ changed at t, d_{t-1} is the distance to the *new* target at t-1, so switching i
 neither rewarded nor punished by itself. (The authors' code starts d_{-1} at a
 constant 100 m; here d_{t-1} is always the true distance.) A pursuer with no
 target left gets only the time term.
+
+Plain Python over a handful of pursuers: on the per-step path numpy's call overhead
+costs more than the arithmetic (float64 throughout; the world stores float32).
 """
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Sequence
 
 
 def pursuit_rewards(
     *,
     step: int,
-    targets: np.ndarray,
-    captured_now: np.ndarray,
-    d_prev: np.ndarray,
-    d_now: np.ndarray,
+    targets: Sequence[int],
+    captured_now: Sequence[bool],
+    d_prev: Sequence[float],
+    d_now: Sequence[float],
     capture_reward: float,
     time_penalty: float,
     distance_gain: float,
-) -> np.ndarray:
-    """float32 (N,) rewards for one step.
+) -> list[float]:
+    """r_t^n for every pursuer n at step ``step``.
 
-    ``targets`` int (N,) evader index or -1; ``captured_now`` bool (M,) evaders captured
-    in this step; ``d_prev``/``d_now`` (N,) distances to each pursuer's target (ignored
-    where the target is -1).
+    ``targets`` (N,) evader index or -1; ``captured_now`` (M,) evaders captured in this
+    step; ``d_prev``/``d_now`` (N,) distances to each pursuer's target (ignored where
+    the target is -1).
     """
-    targets = np.asarray(targets, dtype=np.int64)
-    has_target = targets >= 0
-    dense = -time_penalty * float(step) + distance_gain * np.where(
-        has_target, np.asarray(d_prev, np.float64) - np.asarray(d_now, np.float64), 0.0
-    )
-    captured_now = np.asarray(captured_now, dtype=bool)
-    won = (
-        has_target & captured_now[np.clip(targets, 0, None)]
-        if captured_now.size
-        else has_target & False
-    )
-    return np.where(won, capture_reward, dense).astype(np.float32)
+    dense = -float(time_penalty) * float(step)
+    out = []
+    for t, dp, dn in zip(targets, d_prev, d_now, strict=True):
+        t = int(t)
+        if t >= 0 and bool(captured_now[t]):
+            out.append(float(capture_reward))
+        elif t >= 0:
+            out.append(dense + float(distance_gain) * (float(dp) - float(dn)))
+        else:
+            out.append(dense)
+    return out

@@ -99,3 +99,15 @@ class EpisodeSummary:
     agent_teleports: int = 0
     wall_time_s: float = 0.0
     """Wall-clock seconds the episode took, warm-up and reset included."""
+    pursuer_still_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    """int32 (N,): steps after reset at which each pursuer stood still (below 0.1 m/s)."""
+    evader_still_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    """int32 (M,): the same for each evader, until it is captured."""
+    collisions: int = 0
+    """Collisions SUMO reported during the episode (any vehicles)."""
+    agent_collisions: int = 0
+    """Of those, collisions that involve a pursuer or an evader."""
+    background_unjams: int = 0
+    """Background vehicles taken out of a jam by the world (``background_jam_time``)."""
+    sumo_warnings: int = 0
+    """Warnings SUMO wrote during the episode, where the world keeps them (else 0)."""

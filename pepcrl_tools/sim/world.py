@@ -41,6 +41,17 @@ Rules, documented where the paper is silent:
   are converted to Python dicts.
 * **Teleports** (SUMO's jam resolution) are counted per step; those of
   pursuers or evaders are counted separately.
+* **Gridlock policy.** SUMO's ``--time-to-teleport`` applies to every vehicle
+  alike (``SimConfig.time_to_teleport``, 300 s), and a jam that holds pursuers or
+  evaders that long decides an episode by chance. So background vehicles get a
+  shorter fuse: one that has stood still for ``SimConfig.background_jam_time``
+  (120 s, longer than any red phase of the standard maps' lights) is taken out and
+  re-inserted at a random free place at once, which dissolves the jam from its
+  front; pursuers and evaders are never moved by the world. The episode summary
+  counts these (``background_unjams``) beside SUMO's teleports.
+* **Jams and collisions** are counted per episode: the steps each pursuer and
+  evader stood still (below 0.1 m/s, SUMO's halting threshold) and the collisions
+  SUMO reports (``--collision.action warn``: counted, nobody removed).
 """
 
 from __future__ import annotations
@@ -50,12 +61,14 @@ import itertools
 import logging
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import libsumo
 import numpy as np
 from libsumo import constants as tc
 
+from pepcrl_tools.sim import reward
 from pepcrl_tools.sim.capture import capture_matrix
 from pepcrl_tools.sim.config import ConfigError, Scenario, SimConfig
 from pepcrl_tools.sim.network import STRAIGHT, NetworkError, RoadNetwork
@@ -77,6 +90,8 @@ _AGENT_VARS = (
 _LOOKAHEAD = 2
 _REROUTE_EVERY = 5
 _INT16_MAX = 32767
+_STILL_SPEED = 0.1
+"""m/s below which a vehicle stands still (SUMO's own halting threshold)."""
 
 _active_world: PursuitWorld | None = None
 
@@ -91,25 +106,6 @@ def _target_distances(
         dx, dy = px - ex, py - ey
         out.append(math.sqrt(dx * dx + dy * dy))
     return out
-
-
-def _pursuit_rewards(
-    step: int,
-    targets: list[int],
-    captured_now: list[bool],
-    d_prev: list[float],
-    d_now: list[float],
-    c: SimConfig,
-) -> list[float]:
-    """Eq. 14 exactly as :func:`pepcrl_tools.sim.reward.pursuit_rewards` computes it (same
-    float64 operations), in plain Python for the per-step path."""
-    dense = -c.time_penalty * float(step)
-    return [
-        c.capture_reward
-        if t >= 0 and captured_now[t]
-        else dense + c.distance_gain * (dp - dn if t >= 0 else 0.0)
-        for t, dp, dn in zip(targets, d_prev, d_now, strict=True)
-    ]
 
 
 def sumo_binary() -> str:
@@ -132,8 +128,12 @@ class PursuitWorld:
         config: SimConfig | None = None,
         *,
         n_background: int | None = None,
+        warnings_dir: str | Path | None = None,
     ) -> None:
         self.network = network
+        self.warnings_dir = Path(warnings_dir) if warnings_dir is not None else None
+        """Where SUMO's warnings go, one file per episode (None: SUMO is told to be quiet)."""
+        self._warnings_file: Path | None = None
         self.scenario = scenario
         self.config = config or SimConfig()
         b = n_background if n_background is not None else self.config.n_background
@@ -193,6 +193,10 @@ class PursuitWorld:
     # ---------------------------------------------------------------- SUMO
     def _sumo_args(self, sumo_seed: int) -> list[str]:
         c = self.config
+        if self._warnings_file is not None:
+            quiet = ["--error-log", str(self._warnings_file)]
+        else:
+            quiet = ["--no-warnings", "true"]
         return [
             "-n",
             str(self.network.path),
@@ -202,8 +206,7 @@ class PursuitWorld:
             str(sumo_seed),
             "--no-step-log",
             "true",
-            "--no-warnings",
-            "true",
+            *quiet,
             "--duration-log.disable",
             "true",
             "--xml-validation",
@@ -240,11 +243,38 @@ class PursuitWorld:
         libsumo.vehicletype.setLength(AGENT_TYPE, c.vehicle_length)
         libsumo.vehicletype.setMinGap(AGENT_TYPE, c.min_gap)
 
+    def _drop_empty_warnings(self) -> None:
+        """SUMO writes its log when it closes or reloads: an empty one is removed."""
+        path = self._warnings_file
+        if path is not None and path.is_file() and path.stat().st_size == 0:
+            path.unlink()
+            try:  # and the folder, while it holds nothing
+                path.parent.rmdir()
+            except OSError:
+                pass
+
+    def _finish_warnings(self) -> None:
+        """At an episode's end SUMO is closed, which writes its warnings out (it buffers
+        them until then), and they are counted; the next reset starts SUMO afresh."""
+        global _active_world
+        if self._started and libsumo.isLoaded():
+            libsumo.close()
+        self._started = False
+        if _active_world is self:
+            _active_world = None
+        path = self._warnings_file
+        self._sumo_warnings = 0
+        if path is not None and path.is_file():
+            with path.open(encoding="utf-8", errors="replace") as fh:
+                self._sumo_warnings = sum(1 for line in fh if line.startswith("Warning:"))
+        self._drop_empty_warnings()
+
     def close(self) -> None:
         global _active_world
         if self._started and libsumo.isLoaded():
             libsumo.close()
         self._started = False
+        self._drop_empty_warnings()
         if _active_world is self:
             _active_world = None
 
@@ -259,7 +289,14 @@ class PursuitWorld:
         """Start a new episode; every random choice derives from ``seed``."""
         t0 = time.perf_counter()
         self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EED]))
+        previous = self._warnings_file
+        if self.warnings_dir is not None:
+            self.warnings_dir.mkdir(parents=True, exist_ok=True)
+            self._warnings_file = self.warnings_dir / f"seed-{int(seed)}.log"
         self._load(int(self._rng.integers(0, 2**31 - 1)))
+        if previous is not None and previous != self._warnings_file:
+            if previous.is_file() and previous.stat().st_size == 0:
+                previous.unlink()  # (its folder holds this episode's log now)
         net, sc, c = self.network, self.scenario, self.config
         n_main = len(self._main_edges)
         k = max(1, round(c.congested_fraction * n_main)) if c.congested_fraction > 0 else 0
@@ -337,6 +374,12 @@ class PursuitWorld:
         self._step = 0
         self._step_time = float(libsumo.simulation.getTime())
         self._captures: list[Capture] = []
+        self._p_still = [0] * sc.n_pursuers
+        self._e_still = [0] * sc.n_evaders
+        self._collisions = 0
+        self._agent_collisions = 0
+        self._bg_unjams = 0  # the episode counts from step 0, not from the warm-up
+        self._sumo_warnings = 0
         self._reward_sum = np.zeros(sc.n_pursuers, dtype=np.float64)
         self._t_start = t0
         frame = self._observe(
@@ -600,6 +643,11 @@ class PursuitWorld:
         self._teleports += len(teleporting)
         agent_tp = sum(1 for v in teleporting if v in self._agent_index)
         self._agent_teleports += agent_tp
+        if libsumo.simulation.getCollidingVehiclesNumber():
+            agents = self._agent_index
+            for col in libsumo.simulation.getCollisions():
+                self._collisions += 1
+                self._agent_collisions += col.collider in agents or col.victim in agents
 
         frame = self._observe(
             res,
@@ -642,7 +690,17 @@ class PursuitWorld:
         d_prev = _target_distances(p_prev, e_prev, safe_t)
         d_now = _target_distances(p_now, e_now, safe_t)
         rewards = np.array(
-            _pursuit_rewards(self._step, tgt_list, captured_now, d_prev, d_now, c), np.float32
+            reward.pursuit_rewards(
+                step=self._step,
+                targets=tgt_list,
+                captured_now=captured_now,
+                d_prev=d_prev,
+                d_now=d_now,
+                capture_reward=c.capture_reward,
+                time_penalty=c.time_penalty,
+                distance_gain=c.distance_gain,
+            ),
+            np.float32,
         )
         for m in (m for m, now in enumerate(captured_now) if now):
             self._captured[m] = True
@@ -663,9 +721,17 @@ class PursuitWorld:
         frame.captures = captures
         frame.teleports = len(teleporting)
         frame.agent_teleports = agent_tp
+        for n, v in enumerate(frame.pursuer_speed.tolist()):
+            if v < _STILL_SPEED:
+                self._p_still[n] += 1
+        for m, v in enumerate(frame.evader_speed.tolist()):
+            if v < _STILL_SPEED and not captured[m]:
+                self._e_still[m] += 1
         frame.terminated = all(was or now for was, now in zip(captured, captured_now, strict=True))
         frame.truncated = (not frame.terminated) and self._step >= c.max_steps
         self._frame = frame
+        if (frame.terminated or frame.truncated) and self._warnings_file is not None:
+            self._finish_warnings()
         return frame
 
     def _observe(
@@ -770,4 +836,10 @@ class PursuitWorld:
             teleports=self._teleports,
             agent_teleports=self._agent_teleports,
             wall_time_s=time.perf_counter() - self._t_start,
+            pursuer_still_steps=np.array(self._p_still, np.int32),
+            evader_still_steps=np.array(self._e_still, np.int32),
+            collisions=self._collisions,
+            agent_collisions=self._agent_collisions,
+            background_unjams=self._bg_unjams,
+            sumo_warnings=self._sumo_warnings,
         )
