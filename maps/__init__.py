@@ -26,15 +26,18 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from pepcrl_tools.sim.network import NetworkError
+from pepcrl_tools.sim.network import NetworkError, RoadNetwork
 
 __all__ = [
+    "BACKGROUND_PER_LANE_KM",
     "MAP_NAMES",
     "MAPS_DIR",
     "MapBuildError",
     "MapSpec",
     "build",
+    "default_background",
     "get_spec",
+    "lane_km",
     "net_path",
     "resolve",
     "sumo_binary",
@@ -114,6 +117,22 @@ def _load_recipes() -> tuple[str, dict[str, MapSpec]]:
 SUMO_VERSION, _SPECS = _load_recipes()
 MAP_NAMES: tuple[str, ...] = tuple(_SPECS)
 """Names of the standard maps, in recipe order."""
+
+
+BACKGROUND_PER_LANE_KM = 12.0
+"""Background vehicles per km of lane that a user network (--net) gets by default: the
+standard maps' density (grid3x3 10.3, grid4x5 13.2, city 12.3; 12.2 over all three)."""
+
+
+def lane_km(network: RoadNetwork) -> float:
+    """Kilometres of lane on the network's main component (where background drives)."""
+    return sum(ln.length for ln in network.lanes if network.main_component[ln.edge]) / 1000.0
+
+
+def default_background(network: RoadNetwork) -> int:
+    """Background vehicles for a network without a recipe: :data:`BACKGROUND_PER_LANE_KM`
+    times its lane length."""
+    return round(BACKGROUND_PER_LANE_KM * lane_km(network))
 
 
 def get_spec(name: str) -> MapSpec:

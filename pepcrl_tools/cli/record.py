@@ -26,8 +26,22 @@ LEARNING_ALGOS = ("pepcrl", "a-mvp", "b-mvp")
 BASELINE_ALGOS = ("dqn", "ddpg", "maddpg", "td3-dmap", "ppo", "t3omvp")
 
 
-def _progress() -> Progress:
-    return Progress(
+class _HeadedProgress(Progress):
+    """A progress bar that prints a few header lines when it starts: after the run folder
+    is open, so bad input still fails in one line."""
+
+    def __init__(self, *columns: Any, header: list[str], **kwargs: Any) -> None:
+        super().__init__(*columns, **kwargs)
+        self._header = header
+
+    def start(self) -> None:
+        for line in self._header:
+            self.console.print(line, highlight=False)
+        super().start()
+
+
+def _progress(header: list[str] | None = None) -> Progress:
+    return _HeadedProgress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
@@ -35,6 +49,7 @@ def _progress() -> Progress:
         TimeElapsedColumn(),
         console=console,
         transient=False,
+        header=header or [],
     )
 
 
@@ -76,6 +91,9 @@ class RecordSetup:
     """The run seed; episode seeds derive from it."""
     warnings_dir: Path | None = None
     """Where the worlds keep SUMO's warnings (RUN/sumo-warnings); None: not kept."""
+    background_rule: str = "given"
+    """How n_background was chosen: 'given' (--background), 'map' (the recipe's count)
+    or 'density' (a user network's default, per lane-km)."""
 
     def make_world(self) -> PursuitWorld:
         from pepcrl_tools.sim.world import PursuitWorld
@@ -101,6 +119,10 @@ class RecordSetup:
             "n_pursuers": self.scenario.n_pursuers,
             "n_evaders": self.scenario.n_evaders,
             "n_background": self.n_background,
+            "background_rule": self.background_rule,
+            "starts": self.network.start_junctions(
+                self.sim.pursuer_start, self.sim.evader_start
+            ).to_dict(),
             "seed": self.seed,
             "sim_config": self.sim.to_dict(),
             "versions": {**package_versions(), "python": platform.python_version()},
@@ -149,6 +171,14 @@ def record(
         int | None, typer.Option(help="Background vehicles (default: the map's own count).")
     ] = None,
     max_steps: Annotated[int, typer.Option(help="Step limit st (Table I: 800).")] = 800,
+    pursuer_start: Annotated[
+        str | None,
+        typer.Option(help="Junction id where the pursuers start (default: the corner at min x+y)."),
+    ] = None,
+    evader_start: Annotated[
+        str | None,
+        typer.Option(help="Junction id where the evaders start (default: the corner at max x+y)."),
+    ] = None,
     resume: Annotated[bool, typer.Option(help="Continue an interrupted training run.")] = False,
     episodes_per_epoch: Annotated[
         int, typer.Option(min=1, help="Training: Algorithm 2 episodes per epoch (they feed G).")
@@ -181,10 +211,22 @@ def record(
     sc = Scenario.parse(scenario)
     net_path, map_bg, name = resolve_map(map_name, net)
     network = RoadNetwork.from_file(net_path)
-    n_bg = background if background is not None else (map_bg if map_bg is not None else 0)
+    import maps
+
+    rule = "given" if background is not None else ("map" if map_bg is not None else "density")
+    n_bg = background if background is not None else map_bg
+    if n_bg is None:
+        n_bg = maps.default_background(network)
     cap_rule: CaptureRule = "point" if capture == "point" else "swept"
     det: Detail = "agents" if detail == "agents" else "full"
-    sim = SimConfig(capture_rule=cap_rule, detail=det, max_steps=max_steps, n_background=n_bg)
+    sim = SimConfig(
+        capture_rule=cap_rule,
+        detail=det,
+        max_steps=max_steps,
+        n_background=n_bg,
+        pursuer_start=pursuer_start,
+        evader_start=evader_start,
+    )
     setup = RecordSetup(
         network=network,
         map_name=name,
@@ -194,8 +236,9 @@ def record(
         n_background=n_bg,
         seed=seed,
         warnings_dir=out / WARNINGS_DIR,
+        background_rule=rule,
     )
-    setup.make_world()  # checks corners, start slots and the background count: nothing written yet
+    starts = setup.make_world().starts  # checks starts, slots, background: nothing written yet
 
     if algo in LEARNING_ALGOS and checkpoint is None:
         from pepcrl_tools.cli.train_cmd import record_training
@@ -206,7 +249,7 @@ def record(
             algo=algo,
             epochs=epochs or 1,
             resume=resume,
-            progress=_progress(),
+            progress=_progress(_setup_lines(setup, starts)),
             episodes_per_epoch=episodes_per_epoch,
             max_cap=max_cap,
             updates_per_epoch=updates_per_epoch,
@@ -238,6 +281,7 @@ def record(
         episodes=n_episodes,
         workers=workers,
         manifest_extra={"checkpoint": str(checkpoint) if checkpoint else None},
+        header=_setup_lines(setup, starts),
     )
 
 
@@ -251,6 +295,7 @@ def record_episodes(
     workers: int,
     manifest_extra: dict[str, Any] | None = None,
     kind: str = "eval",
+    header: list[str] | None = None,
 ) -> Path:
     """Record ``episodes`` evaluation episodes of a policy into a new run folder."""
     from pepcrl_tools.runner import WorldSpec, episode_seed, run_episode, run_parallel, write_result
@@ -269,7 +314,7 @@ def record_episodes(
     successes = 0
     with (
         RunWriter(out, manifest=manifest, net_xml=setup.net_path) as writer,
-        _progress() as progress,
+        _progress(header) as progress,
     ):
         _install_sigterm()
         task = progress.add_task(f"{algo} {setup.map_name} {sc.name}", total=episodes, status="")
@@ -304,6 +349,33 @@ def record_episodes(
                 world.close()
     console.print(f"recorded {episodes} episodes to {out} (SR {successes / episodes:.2f})")
     return out
+
+
+def _setup_lines(setup: RecordSetup, starts: Any) -> list[str]:
+    """Where the agents start (and how far a corner moved) and the background count."""
+    import maps
+
+    lines = []
+    for role, j, corner, moved in (
+        ("pursuers", starts.pursuer, starts.pursuer_corner, starts.pursuer_moved_m),
+        ("evaders", starts.evader, starts.evader_corner, starts.evader_moved_m),
+    ):
+        where = (
+            f"junction {j!r} (moved {moved:.0f} m from the corner {corner!r}, which is off "
+            "the main component)"
+            if corner != j
+            else f"junction {j!r}"
+        )
+        lines.append(f"{role} start at {where}")
+    if setup.background_rule == "density":
+        lines.append(
+            f"background: {setup.n_background} vehicles, the standard maps' density "
+            f"({maps.BACKGROUND_PER_LANE_KM:g} per lane-km over "
+            f"{maps.lane_km(setup.network):.1f} lane-km); --background N to change"
+        )
+    else:
+        lines.append(f"background: {setup.n_background} vehicles")
+    return lines
 
 
 def _install_sigterm() -> None:

@@ -103,6 +103,10 @@ class SimConfig:
     background_jam_time: float = 120.0
     """Seconds a background vehicle may stand still before the world takes it out of a jam
     and re-inserts it elsewhere (pursuers and evaders are never moved); 0 disables."""
+    pursuer_start: str | None = None
+    """Junction id where the pursuers start; None: the corner at minimal x + y."""
+    evader_start: str | None = None
+    """Junction id where the evaders start; None: the corner at maximal x + y."""
     detail: Detail = "full"
     """'full' also reports background vehicle positions each step; 'agents' omits them."""
 

@@ -69,6 +69,38 @@ class Edge:
     """float64 (P, 2): the centre polyline of the edge (its first lane's shape)."""
 
 
+@dataclass(frozen=True, kw_only=True)
+class Starts:
+    """Where pursuers and evaders start, and how far a default corner was moved."""
+
+    pursuer: str
+    """Junction the pursuers start at."""
+    evader: str
+    """Junction the evaders start at."""
+    pursuer_corner: str
+    """The pursuers' geometric corner (or the given junction)."""
+    evader_corner: str
+    """The evaders' geometric corner (or the given junction)."""
+    pursuer_moved_m: float = 0.0
+    """Metres from the geometric corner to the pursuers' junction (0 where not moved)."""
+    evader_moved_m: float = 0.0
+    """The same for the evaders."""
+    given: tuple[bool, bool] = (False, False)
+    """Whether each start was given by the user (--pursuer-start, --evader-start)."""
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "pursuer": self.pursuer,
+            "evader": self.evader,
+            "pursuer_corner": self.pursuer_corner,
+            "evader_corner": self.evader_corner,
+            "pursuer_moved_m": round(self.pursuer_moved_m, 1),
+            "evader_moved_m": round(self.evader_moved_m, 1),
+            "pursuer_given": self.given[0],
+            "evader_given": self.given[1],
+        }
+
+
 @dataclass
 class RoadNetwork:
     path: Path
@@ -244,20 +276,35 @@ class RoadNetwork:
         ]
 
     def check_corners_connected(self) -> tuple[str, str]:
-        """The junctions where pursuers and evaders start.
+        """The junctions where pursuers and evaders start by default (see
+        :meth:`start_junctions`)."""
+        s = self.start_junctions()
+        return s.pursuer, s.evader
 
-        Each geometric corner of :meth:`start_corners` is used as it is when it lies on
-        the main component. A corner on a dead-end spur or one-way stub that is still
-        joined to the main component (as OSM imports often have) is moved to the
-        main-component junction nearest to it. A corner cut off from the main component
-        altogether means there is no route between the start corners: NetworkError."""
+    def start_junctions(self, pursuer: str | None = None, evader: str | None = None) -> Starts:
+        """Where pursuers and evaders start: the given junction ids, or by default the
+        geometric corners of :meth:`start_corners`.
+
+        A default corner on the main component is used as it is. One on a dead-end spur
+        or one-way stub that is still joined to the main component (as OSM imports often
+        have) is moved to the main-component junction nearest to it, and the move is
+        reported (:class:`Starts`). A corner cut off from the main component altogether
+        means there is no route between the start corners: NetworkError. A given id that
+        is not a junction, or has no edge on the main component leaving it, is a
+        NetworkError naming valid junctions nearby."""
         on_main = {self.edges[i].from_node for i in np.flatnonzero(self.main_component)}
         joined = self._weakly_joined(on_main)
         main_j = [i for i, j in enumerate(self.junctions) if j in on_main]
-        out = []
-        for name, j in zip(("pursuer", "evader"), self.start_corners(), strict=True):
+        out: list[tuple[str, str, float]] = []
+        for name, given, j in zip(
+            ("pursuer", "evader"), (pursuer, evader), self.start_corners(), strict=True
+        ):
+            if given is not None:
+                self._check_given_start(name, given, j, on_main, main_j)
+                out.append((given, given, 0.0))
+                continue
             if j in on_main:
-                out.append(j)
+                out.append((j, j, 0.0))
                 continue
             if j not in joined or not main_j:
                 raise NetworkError(
@@ -266,10 +313,41 @@ class RoadNetwork:
                 )
             xy = self.junction_xy[self.junctions.index(j)]
             d = np.linalg.norm(self.junction_xy[main_j] - xy, axis=1)
-            out.append(self.junctions[main_j[int(np.argmin(d))]])
-        if out[0] == out[1]:
-            raise NetworkError(f"{self.path.name}: both start corners fall on junction {out[0]!r}")
-        return out[0], out[1]
+            k = int(np.argmin(d))
+            out.append((self.junctions[main_j[k]], j, float(d[k])))
+        (p, p_corner, p_moved), (e, e_corner, e_moved) = out
+        if p == e:
+            raise NetworkError(f"{self.path.name}: both start corners fall on junction {p!r}")
+        return Starts(
+            pursuer=p,
+            evader=e,
+            pursuer_corner=p_corner,
+            evader_corner=e_corner,
+            pursuer_moved_m=p_moved,
+            evader_moved_m=e_moved,
+            given=(pursuer is not None, evader is not None),
+        )
+
+    def _check_given_start(
+        self, role: str, given: str, corner: str, on_main: set[str], main_j: list[int]
+    ) -> None:
+        if given in on_main:
+            return
+        known = given in self.junctions
+        ref = given if known else corner
+        xy = self.junction_xy[self.junctions.index(ref)]
+        d = np.linalg.norm(self.junction_xy[main_j] - xy, axis=1)
+        near = [self.junctions[main_j[int(k)]] for k in np.argsort(d, kind="stable")[:4]]
+        why = (
+            "has no edge leaving it on the network's main connected component"
+            if known
+            else "is not a junction of the network"
+        )
+        where = "it" if known else f"the default {role} corner {corner!r}"
+        raise NetworkError(
+            f"{self.path.name}: {role} start {given!r} {why}; valid junctions near {where}: "
+            + ", ".join(repr(j) for j in near)
+        )
 
     def _weakly_joined(self, seeds: set[str]) -> set[str]:
         """Junctions joined to ``seeds`` by edges taken in either direction."""

@@ -60,6 +60,8 @@ import bisect
 import itertools
 import logging
 import math
+import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -90,6 +92,8 @@ _AGENT_VARS = (
 _LOOKAHEAD = 2
 _REROUTE_EVERY = 5
 _INT16_MAX = 32767
+_START_DEPTH = 3
+"""Rings of junctions around a crowded start whose leaving edges take its vehicles."""
 _STILL_SPEED = 0.1
 """m/s below which a vehicle stands still (SUMO's own halting threshold)."""
 
@@ -134,6 +138,10 @@ class PursuitWorld:
         self.warnings_dir = Path(warnings_dir) if warnings_dir is not None else None
         """Where SUMO's warnings go, one file per episode (None: SUMO is told to be quiet)."""
         self._warnings_file: Path | None = None
+        self._stderr: tuple[int, int] | None = None
+        if self.warnings_dir is not None:
+            sys.stderr.flush()
+            self._stderr = (os.dup(2), os.open(os.devnull, os.O_WRONLY))
         self.scenario = scenario
         self.config = config or SimConfig()
         b = n_background if n_background is not None else self.config.n_background
@@ -157,10 +165,12 @@ class PursuitWorld:
 
     # --------------------------------------------------------------- checks
     def _validate(self) -> None:
-        net, sc = self.network, self.scenario
-        p_corner, e_corner = net.check_corners_connected()
-        self._p_start = self._start_slots(p_corner, sc.n_pursuers, "pursuer")
-        self._e_start = self._start_slots(e_corner, sc.n_evaders, "evader")
+        net, sc, c = self.network, self.scenario, self.config
+        self.starts = net.start_junctions(c.pursuer_start, c.evader_start)
+        """Where pursuers and evaders start, and how far a default corner moved."""
+        self._p_start = self._start_slots(self.starts.pursuer, sc.n_pursuers, "pursuer", set())
+        taken = {(e, lane) for e, lane, _ in self._p_start}
+        self._e_start = self._start_slots(self.starts.evader, sc.n_evaders, "evader", taken)
         cap = net.capacity()
         if self.n_background > cap:
             raise ConfigError(
@@ -168,13 +178,17 @@ class PursuitWorld:
                 f"(about {cap} vehicles bumper to bumper)"
             )
 
-    def _start_slots(self, corner: str, count: int, role: str) -> list[tuple[int, float]]:
-        """(edge, front position) for each vehicle starting at ``corner``: spread over the
-        corner's outgoing edges, 8 m apart, the first one farthest ahead."""
+    def _start_slots(
+        self, corner: str, count: int, role: str, taken: set[tuple[int, int | None]]
+    ) -> list[tuple[int, int | None, float]]:
+        """(edge, lane or None for SUMO's first, front position) for each vehicle starting
+        at ``corner``: spread over the corner's outgoing edges, 8 m apart, the first one
+        farthest ahead. Where those edges cannot hold them so (short edges at an imported
+        network's border), see :meth:`_crowded_slots`."""
         outs = self.network.edges_leaving(corner)
         space = self.config.vehicle_length + self.config.min_gap + 0.5
         per_edge = [len(range(i, count, len(outs))) for i in range(len(outs))]
-        result: list[tuple[int, float]] = []
+        result: list[tuple[int, int | None, float]] = []
         filled = [0] * len(outs)
         for k in range(count):
             i = k % len(outs)
@@ -183,12 +197,46 @@ class PursuitWorld:
             filled[i] += 1
             pos = self.config.vehicle_length + 1.0 + space * (per_edge[i] - 1 - j)
             if pos > self.network.edges[e].length - 1.0:
-                raise NetworkError(
-                    f"{self.network.path.name}: the {role} start corner {corner!r} cannot hold "
-                    f"{count} vehicles"
-                )
-            result.append((e, pos))
+                return self._crowded_slots(corner, count, role, taken)
+            result.append((e, None, pos))
         return result
+
+    def _crowded_slots(
+        self, corner: str, count: int, role: str, taken: set[tuple[int, int | None]]
+    ) -> list[tuple[int, int | None, float]]:
+        """Slots for a crowded start: every lane of the edges leaving the corner, then of
+        the edges leaving the junctions those lead to, and so on (breadth first, up to
+        ``_START_DEPTH`` junctions away), each lane filled from its front 8 m apart and
+        the lanes of one ring taken in turn; lanes the other side starts on are skipped."""
+        net, c = self.network, self.config
+        space = c.vehicle_length + c.min_gap + 0.5
+        ring, seen = [corner], {corner}
+        slots: list[tuple[int, int | None, float]] = []
+        for _ in range(_START_DEPTH):
+            lanes: list[tuple[int, int, list[float]]] = []
+            for j in ring:
+                for e in net.edges_leaving(j):
+                    edge = net.edges[e]
+                    for li in edge.lanes:
+                        sumo_lane = int(net.lanes[li].id.rsplit("_", 1)[1])
+                        if (e, sumo_lane) in taken or (sumo_lane == 0 and (e, None) in taken):
+                            continue
+                        front = net.lanes[li].length - 1.0
+                        n = int((front - c.vehicle_length - 0.5) // space) + 1
+                        lanes.append((e, sumo_lane, [front - space * k for k in range(max(n, 0))]))
+            for k in range(max((len(p) for _, _, p in lanes), default=0)):
+                slots += [(e, ln, p[k]) for e, ln, p in lanes if k < len(p)]
+            if len(slots) >= count:
+                return slots[:count]
+            ring = sorted({net.edges[e].to_node for j in ring for e in net.edges_leaving(j)} - seen)
+            seen.update(ring)
+            if not ring:
+                break
+        raise NetworkError(
+            f"{net.path.name}: the {role} start {corner!r} cannot hold {count} vehicles, even "
+            f"over the lanes of the edges leaving it and its neighbours "
+            f"(--{role}-start picks another junction)"
+        )
 
     # ---------------------------------------------------------------- SUMO
     def _sumo_args(self, sumo_seed: int) -> list[str]:
@@ -242,6 +290,20 @@ class PursuitWorld:
         libsumo.vehicletype.setImperfection(AGENT_TYPE, c.driver_imperfection)
         libsumo.vehicletype.setLength(AGENT_TYPE, c.vehicle_length)
         libsumo.vehicletype.setMinGap(AGENT_TYPE, c.min_gap)
+
+    def _sim_step(self) -> None:
+        """One SUMO step. Where SUMO's warnings go to a file, the copy SUMO also prints to
+        the console is dropped (stderr points at /dev/null during the C++ call only), so
+        a 300-vehicle episode does not scroll over the progress bar."""
+        if self._stderr is None:
+            libsumo.simulationStep()
+            return
+        saved, null = self._stderr
+        os.dup2(null, 2)
+        try:
+            libsumo.simulationStep()
+        finally:
+            os.dup2(saved, 2)
 
     def _drop_empty_warnings(self) -> None:
         """SUMO writes its log when it closes or reloads: an empty one is removed."""
@@ -318,7 +380,7 @@ class PursuitWorld:
         self._agent_teleports = 0
         self._bv_raw = np.zeros(net.n_lanes, np.int64)
         for _ in range(c.warmup_steps):
-            libsumo.simulationStep()
+            self._sim_step()
             self._step += 1
             self._count_lanes()
             self._maintain_background()
@@ -334,7 +396,7 @@ class PursuitWorld:
         self._agent_index = {v: i for i, v in enumerate(agent_ids)}
         self._agent_reinserted = 0
         self._captured = np.zeros(sc.n_evaders, dtype=bool)
-        for i, (vid, (e, pos)) in enumerate(
+        for i, (vid, (e, lane, pos)) in enumerate(
             zip(agent_ids, self._p_start + self._e_start, strict=True)
         ):
             self._cur_edge[i] = e
@@ -351,14 +413,14 @@ class PursuitWorld:
                 depart="now",
                 departPos=f"{pos:.2f}",
                 departSpeed="0",
-                departLane="first",
+                departLane="first" if lane is None else str(lane),
             )
             libsumo.vehicle.subscribe(vid, _AGENT_VARS)
         self._on_internal = [False] * len(agent_ids)
         # an insertion waits for a gap in the corner's traffic: usually 1-2 s, rarely
         # more than 30 s on a busy map (it happened about once in 150 grid3x3 resets)
         for _ in range(INSERT_WAIT_STEPS):
-            libsumo.simulationStep()
+            self._sim_step()
             self._step += 1
             self._count_lanes()
             self._maintain_background()
@@ -633,7 +695,7 @@ class PursuitWorld:
                     plan = self._random_walk(cur)
                 self._set_route(i, vid, plan)
         prev = self._frame
-        libsumo.simulationStep()
+        self._sim_step()
         self._step += 1
         self._step_time += c.step_length
         self._count_lanes()
