@@ -1,9 +1,14 @@
-"""``pepcrl-tools bench heuristics``: SR, mean steps and teleports of the heuristics.
+"""``pepcrl-tools bench heuristics``: SR, mean steps, jams and teleports of the heuristics.
 
-Each (policy, capture rule) pair plays the same seeded episodes (episode k of seed S
-uses ``episode_seed(S, k)``, as ``record`` does), in worker processes, and the table
-prints success rate with its Wilson 95 % interval, mean steps (a failure counts at the
-step limit), and the teleports SUMO needed (all vehicles / pursuers and evaders).
+Each (map, scenario) cell and each (policy, capture rule) pair plays the same seeded
+episodes (episode k of seed S uses ``episode_seed(S, k)``, as ``record`` does), in
+worker processes, with the map's default background. The table prints success rate
+with its Wilson 95 % interval, mean steps (a failure counts at the step limit), the
+share of agent steps spent standing still (pursuers and evaders, below 0.1 m/s), the
+background vehicles the world took out of jams, collisions, and the teleports SUMO
+needed (all vehicles / pursuers and evaders).
+
+    pepcrl-tools bench heuristics --map grid3x3,grid4x5,city --scenario P6-E3,P7-E4,P8-E5
 """
 
 from __future__ import annotations
@@ -21,11 +26,18 @@ from pepcrl_tools.cli.common import cli_errors, console
 
 @dataclass
 class HeuristicResult:
+    map_name: str
+    scenario: str
     policy: str
     capture: str
     episodes: int
     successes: int
     mean_steps: float
+    still_share: float
+    """Share of agent steps (pursuers, and evaders until captured) spent standing still."""
+    pursuer_still_share: float
+    unjams: int
+    collisions: int
     teleports: int
     agent_teleports: int
     seconds: float
@@ -53,12 +65,16 @@ def run(
 ) -> list[HeuristicResult]:
     import time
 
+    import numpy as np
+
     import maps
     from pepcrl_tools.agents.heuristics import make_heuristic
     from pepcrl_tools.runner import WorldSpec, episode_seed, run_parallel
-    from pepcrl_tools.sim import Scenario, SimConfig
+    from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig
 
     path, n_bg, _ = maps.resolve(map_name)
+    if n_bg is None:
+        n_bg = maps.default_background(RoadNetwork.from_file(path))
     sc = Scenario.parse(scenario)
     jobs = [(k, episode_seed(seed, k)) for k in range(episodes)]
     out = []
@@ -68,22 +84,35 @@ def run(
                 net_path=str(path),
                 scenario=sc,
                 sim=SimConfig(capture_rule=capture, detail="agents"),  # type: ignore[arg-type]
-                n_background=n_bg or 0,
+                n_background=n_bg,
                 policy_factory=functools.partial(make_heuristic, policy),
             )
             t0 = time.perf_counter()
-            results = list(run_parallel(spec, jobs, workers))
+            results = [r.summary for r in run_parallel(spec, jobs, workers)]
             limit = spec.sim.max_steps
+            p_still = sum(int(np.sum(s.pursuer_still_steps)) for s in results)
+            still = p_still + sum(int(np.sum(s.evader_still_steps)) for s in results)
+            p_steps = sum(s.steps * sc.n_pursuers for s in results)
+            # evaders count until their capture (or the episode's end)
+            e_steps = 0
+            for s in results:
+                caught = {c.evader: c.step for c in s.captures}
+                e_steps += sum(caught.get(m, s.steps) for m in range(sc.n_evaders))
             out.append(
                 HeuristicResult(
+                    map_name=map_name,
+                    scenario=sc.name,
                     policy=policy,
                     capture=capture,
                     episodes=episodes,
-                    successes=sum(r.summary.success for r in results),
-                    mean_steps=sum(r.summary.steps if r.summary.success else limit for r in results)
-                    / episodes,
-                    teleports=sum(r.summary.teleports for r in results),
-                    agent_teleports=sum(r.summary.agent_teleports for r in results),
+                    successes=sum(s.success for s in results),
+                    mean_steps=sum(s.steps if s.success else limit for s in results) / episodes,
+                    still_share=still / max(1, p_steps + e_steps),
+                    pursuer_still_share=p_still / max(1, p_steps),
+                    unjams=sum(s.background_unjams for s in results),
+                    collisions=sum(s.collisions for s in results),
+                    teleports=sum(s.teleports for s in results),
+                    agent_teleports=sum(s.agent_teleports for s in results),
                     seconds=time.perf_counter() - t0,
                 )
             )
@@ -92,28 +121,32 @@ def run(
 
 @cli_errors
 def bench_heuristics(
-    map_name: Annotated[str, typer.Option("--map")] = "grid3x3",
-    scenario: Annotated[str, typer.Option()] = "P6-E3",
-    episodes: Annotated[int, typer.Option()] = 30,
+    map_name: Annotated[
+        str, typer.Option("--map", help="Map name(s), comma-separated, or a .net.xml file.")
+    ] = "grid3x3",
+    scenario: Annotated[str, typer.Option(help="Scenario(s), comma-separated.")] = "P6-E3",
+    episodes: Annotated[int, typer.Option(min=1)] = 30,
     seed: Annotated[int, typer.Option()] = 0,
     workers: Annotated[int, typer.Option(min=1)] = 2,
 ) -> None:
-    """SR, mean steps and teleports of greedy and random under both capture rules."""
-    rows = run(map_name=map_name, scenario=scenario, episodes=episodes, seed=seed, workers=workers)
-    table = Table(
-        title=f"bench heuristics: {map_name} {scenario}, {episodes} episodes, seed {seed}"
-    )
-    for col in ("policy", "capture", "SR", "95% CI", "mean steps", "teleports (all/agents)", "s"):
-        table.add_column(col, justify="right")
-    for r in rows:
-        lo, hi = r.wilson()
-        table.add_row(
-            r.policy,
-            r.capture,
-            f"{r.sr:.2f}",
-            f"{lo:.2f}-{hi:.2f}",
-            f"{r.mean_steps:.1f}",
-            f"{r.teleports}/{r.agent_teleports}",
-            f"{r.seconds:.0f}",
-        )
+    """SR, mean steps, stand-still share and teleports of greedy and random, both capture
+    rules, for every map x scenario cell."""
+    cells = [(m, s) for m in map_name.split(",") for s in scenario.split(",")]
+    table = Table(title=f"bench heuristics: {episodes} episodes a cell, seed {seed}")
+    columns = (
+        "map", "scenario", "policy", "capture", "SR", "95% CI", "mean steps", "still",
+        "pursuers still", "unjams", "collisions", "teleports (all/agents)", "s",
+    )  # fmt: skip
+    for col in columns:
+        table.add_column(col, justify="left" if col in ("map", "scenario") else "right")
+    for m, s in cells:
+        rows = run(map_name=m, scenario=s, episodes=episodes, seed=seed, workers=workers)
+        for r in rows:
+            lo, hi = r.wilson()
+            table.add_row(
+                r.map_name, r.scenario, r.policy, r.capture, f"{r.sr:.2f}", f"{lo:.2f}-{hi:.2f}",
+                f"{r.mean_steps:.1f}", f"{r.still_share:.2f}", f"{r.pursuer_still_share:.2f}",
+                str(r.unjams), str(r.collisions), f"{r.teleports}/{r.agent_teleports}",
+                f"{r.seconds:.0f}",
+            )  # fmt: skip
     console.print(table)
