@@ -143,10 +143,13 @@ def bench_heuristics(
         rows = run(map_name=m, scenario=s, episodes=episodes, seed=seed, workers=workers)
         for r in rows:
             lo, hi = r.wilson()
-            table.add_row(
+            cells_ = (
                 r.map_name, r.scenario, r.policy, r.capture, f"{r.sr:.2f}", f"{lo:.2f}-{hi:.2f}",
                 f"{r.mean_steps:.1f}", f"{r.still_share:.2f}", f"{r.pursuer_still_share:.2f}",
                 str(r.unjams), str(r.collisions), f"{r.teleports}/{r.agent_teleports}",
                 f"{r.seconds:.0f}",
             )  # fmt: skip
+            table.add_row(*cells_)
+            if len(cells) > 1:  # a long sweep: each row as it is done
+                console.print("  ".join(cells_), highlight=False)
     console.print(table)
