@@ -3,7 +3,10 @@
 :func:`load_episodes` turns run folders and ``.mcap`` files into one lazy episode
 table: the reader's ``episodes_frame`` columns plus ``step_limit`` (the episode's own
 ``SimConfig.max_steps`` from its recorded sim config, else the run manifest's
-``max_steps``, else 800).
+``max_steps``, else 800), and what makes results comparable: ``map_sha256`` (the
+network's content hash), ``n_background``, ``capture_rule`` and ``sim_setting`` (the
+episode's other SimConfig fields as canonical JSON, without ``detail``, which changes
+only what is logged).
 
 Cache
 -----
@@ -22,6 +25,7 @@ column selections reach the Parquet reader and nothing is loaded until collected
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import os
 from collections.abc import Callable, Iterable, Iterator
@@ -36,7 +40,7 @@ from recorders.schema import SCHEMA_VERSION
 
 log = logging.getLogger(__name__)
 
-CACHE_FORMAT = "1"
+CACHE_FORMAT = "2"
 """Bumped whenever the cached table's columns or their meaning change."""
 _EDGE = 1 << 20
 DEFAULT_STEP_LIMIT = 800
@@ -114,13 +118,41 @@ def _file_table(path: Path) -> tuple[pl.DataFrame | None, list[str]]:
         e.episode_id: _find_max_steps(e.sim_config) or manifest_limit or DEFAULT_STEP_LIMIT
         for e in run.episodes
     }
+    keys = {e.episode_id: _comparable(e, run.manifest) for e in run.episodes}
     rows = episodes_frame([path]).collect()
+    ids = pl.col("episode_id")
     rows = rows.with_columns(
-        step_limit=pl.col("episode_id").replace_strict(limits, default=DEFAULT_STEP_LIMIT,
-                                                       return_dtype=pl.Int64),
+        step_limit=ids.replace_strict(limits, default=DEFAULT_STEP_LIMIT, return_dtype=pl.Int64),
         file=pl.lit(str(path)),
+        **{
+            name: ids.replace_strict(
+                {k: v[i] for k, v in keys.items()}, default=None, return_dtype=dtype
+            )
+            for i, (name, dtype) in enumerate(COMPARABLE.items())
+        },
     )
     return rows, list(run.problems)
+
+
+COMPARABLE = {
+    "map_sha256": pl.String,
+    "n_background": pl.Int64,
+    "capture_rule": pl.String,
+    "sim_setting": pl.String,
+}
+"""Columns that key the report's rows besides algo and scenario (module doc)."""
+_NOT_A_SETTING = frozenset({"n_background", "capture_rule", "detail"})
+
+
+def _comparable(ep: Any, manifest: dict[str, Any]) -> tuple[str, int | None, str, str]:
+    """(map hash, background count, capture rule, other SimConfig fields as JSON)."""
+    sim = dict(ep.sim_config or {})
+    bg = sim.get("n_background")
+    if bg is None:
+        bg = manifest.get("n_background")
+    rule = str(sim.get("capture_rule") or "swept")
+    rest = {k: v for k, v in sim.items() if k not in _NOT_A_SETTING}
+    return ep.map_sha256, None if bg is None else int(bg), rule, json.dumps(rest, sort_keys=True)
 
 
 def load_episodes(
@@ -173,6 +205,10 @@ def load_episodes(
     if parts:
         frame = pl.concat(parts, how="vertical_relaxed")
     else:
-        frame = episodes_frame([]).with_columns(step_limit=pl.lit(None, dtype=pl.Int64))
+        frame = episodes_frame([]).with_columns(
+            step_limit=pl.lit(None, dtype=pl.Int64),
+            file=pl.lit(None, dtype=pl.String),
+            **{name: pl.lit(None, dtype=dtype) for name, dtype in COMPARABLE.items()},
+        )
     log.debug("%d log files, %d from cache", len(files), hits)
     return Loaded(episodes=frame, problems=problems, files=files, cache_hits=hits)

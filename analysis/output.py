@@ -17,11 +17,12 @@ from rich.table import Table
 
 Format = Literal["table", "md", "csv", "parquet"]
 DECIMALS = 4
-COLUMNS = ("algo", "map_name", "scenario", "metric", "value", "ci_low", "ci_high", "n")
+COLUMNS = ("algo", "map_name", "scenario", "setting", "metric", "value", "ci_low", "ci_high", "n")
 HEADERS = {
     "algo": "algo",
     "map_name": "map",
     "scenario": "scenario",
+    "setting": "setting",
     "metric": "metric",
     "value": "ours",
     "ci_low": "95% CI low",

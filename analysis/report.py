@@ -7,10 +7,18 @@ rows: the report then stops with a one-line reason that lists the kinds it did f
 and ``kind='test'`` (CLI ``--kind test``) reports those instead. Training curves
 (Fig. 4) always use the ``test`` episodes that carry an epoch, or the ``train``
 ones where a run has no tests.
+
+Rows are keyed by what makes results comparable, not by file names: besides algorithm
+and scenario, the map's *content* (its sha256; where two different networks share a
+name, the row shows ``name [hash8]``), the background count, the capture rule and any
+other SimConfig field that differs between the reported episodes. The ``setting``
+column spells the key out (``bg 300, swept`` plus ``field=value`` for each differing
+field), and :attr:`Report.notes` names the fields that differ.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -21,7 +29,7 @@ import polars as pl
 
 from analysis import plots
 from analysis.load import Loaded, load_episodes
-from analysis.metrics import learning_windows, metric_table
+from analysis.metrics import GROUP, learning_windows, metric_table
 from analysis.paper import with_paper
 from pepcrl_tools.sim.network import RoadNetwork
 from recorders import LogError, open_run
@@ -59,8 +67,11 @@ def build(
     with ``learning=K`` the first-and-last-K-epochs table instead
     (:func:`analysis.metrics.learning_windows`)."""
     loaded = load_episodes(paths, cache_dir=cache_dir, use_cache=use_cache, on_file=on_file)
-    chosen = loaded.episodes.filter(pl.col("kind") == kind)
-    table = metric_table(chosen) if learning is None else learning_windows(chosen, learning)
+    chosen, notes = keyed(loaded.episodes.filter(pl.col("kind") == kind))
+    by = (*GROUP, "setting")
+    table = (
+        metric_table(chosen, by) if learning is None else learning_windows(chosen, learning, by)
+    )
     if paper:
         table = with_paper(table)
     out = table.collect()
@@ -74,7 +85,57 @@ def build(
         raise NoEpisodes(
             f"no complete '{kind}' episodes in {names} (episodes found: {found}){hint}"
         )
-    return Report(table=out, loaded=loaded, kind=kind)
+    return Report(table=out, loaded=loaded, kind=kind, notes=notes)
+
+
+def keyed(episodes: pl.LazyFrame) -> tuple[pl.LazyFrame, list[str]]:
+    """The episodes with ``map_name`` told apart by content and a ``setting`` column
+    (module doc), and notes naming what differs between them."""
+    eps = episodes.collect()
+    notes: list[str] = []
+    if eps.is_empty():
+        return eps.lazy().with_columns(setting=pl.lit("", dtype=pl.String)), notes
+    hashes = eps.group_by("map_name").agg(pl.col("map_sha256").n_unique().alias("k"))
+    clashing = set(hashes.filter(pl.col("k") > 1)["map_name"].to_list())
+    if clashing:
+        eps = eps.with_columns(
+            map_name=pl.when(pl.col("map_name").is_in(sorted(clashing)))
+            .then(pl.format("{} [{}]", pl.col("map_name"), pl.col("map_sha256").str.slice(0, 8)))
+            .otherwise(pl.col("map_name"))
+        )
+        notes.append(
+            "different networks share a name (told apart by content hash): "
+            + ", ".join(sorted(clashing))
+        )
+    settings = {s: json.loads(s) for s in eps["sim_setting"].unique().to_list() if s}
+    fields = sorted({k for d in settings.values() for k in d})
+    differing = [
+        k
+        for k in fields
+        if len({json.dumps(d.get(k), sort_keys=True) for d in settings.values()}) > 1
+    ]
+    labels = {
+        s: "".join(f", {k}={_value(d.get(k))}" for k in differing) for s, d in settings.items()
+    }
+    for name in ("n_background", "capture_rule"):
+        if eps[name].n_unique() > 1:
+            differing.insert(0, name)
+    if differing:
+        notes.append("rows differ in: " + ", ".join(differing))
+    bg = pl.col("n_background").cast(pl.String).fill_null("?")
+    eps = eps.with_columns(
+        setting=pl.format(
+            "bg {}, {}{}",
+            bg,
+            pl.col("capture_rule").fill_null("?"),
+            pl.col("sim_setting").replace_strict(labels, default="", return_dtype=pl.String),
+        )
+    )
+    return eps.lazy(), notes
+
+
+def _value(v: object) -> str:
+    return json.dumps(v) if isinstance(v, (list, dict)) else str(v)
 
 
 def _pick_episode(episodes: pl.DataFrame, choice: str | None) -> dict[str, object]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +49,8 @@ class SyntheticRun:
     """PN updates written per epoch (for Fig. 5)."""
     rotate_bytes: int = 64 * 1024 * 1024
     """Rotate files past this size."""
+    sim_fields: tuple[tuple[str, Any], ...] = ()
+    """Other SimConfig fields to store, as (name, value) pairs (e.g. n_background)."""
 
 
 def write_run(run_dir: Path, net_xml: Path | bytes, spec: SyntheticRun) -> Path:
@@ -55,7 +58,7 @@ def write_run(run_dir: Path, net_xml: Path | bytes, spec: SyntheticRun) -> Path:
     data = net_xml if isinstance(net_xml, bytes) else Path(net_xml).read_bytes()
     net = RoadNetwork.from_bytes(data)
     sc = Scenario.parse(spec.scenario)
-    cfg = SimConfig(max_steps=spec.max_steps)
+    cfg = SimConfig(max_steps=spec.max_steps, **dict(spec.sim_fields))
     rng = np.random.default_rng(spec.seed)
     manifest = {
         "run_id": run_dir.name,

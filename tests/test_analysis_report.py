@@ -51,7 +51,7 @@ def test_report_table_shows_five_metrics_with_ci_and_counts(runs, tmp_path) -> N
     assert "95% CI" in res.output
     res = cli(runs["all"], "--format", "csv", "--cache", tmp_path)
     table = pl.read_csv(res.output.encode())
-    assert table.columns == ["algo", "map_name", "scenario", "metric", "value", "ci_low",
+    assert table.columns == ["algo", "map_name", "scenario", "setting", "metric", "value", "ci_low",
                              "ci_high", "n"]
     assert table.height == 10
     assert table.filter(pl.col("algo") == "pepcrl")["n"].to_list() == [8] * 5
@@ -234,3 +234,62 @@ def test_training_curves_average_runs_not_test_episodes() -> None:
     row = training_curve_frame(eps).collect().row(0, named=True)
     assert row["seeds"] == 2
     assert (row["mean"], row["low"], row["high"]) == (8.5, 2.0, 15.0)
+
+
+TINY = Path(__file__).resolve().parents[1] / "maps" / "tiny.net.xml"
+
+
+def _rows(table: pl.DataFrame) -> list[tuple[str, str]]:
+    sr = table.filter(pl.col("metric") == "SR").sort("map_name", "setting")
+    return list(zip(sr["map_name"].to_list(), sr["setting"].to_list(), strict=True))
+
+
+def test_two_networks_with_one_name_give_two_rows(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from analysis import report as rep
+    from pepcrl_tools.sim import RoadNetwork
+
+    for name, net in (("a", GRID), ("b", TINY)):
+        write_run(tmp_path / "runs" / name, net, SyntheticRun(map_name="realmap", episodes=3))
+    result = rep.build([tmp_path / "runs"], cache_dir=tmp_path / "cache")
+    hashes = sorted(RoadNetwork.from_file(p).sha256[:8] for p in (GRID, TINY))
+    assert [m for m, _ in _rows(result.table)] == [f"realmap [{h}]" for h in hashes]
+    assert result.table.filter(pl.col("metric") == "SR")["n"].to_list() == [3, 3]
+    assert any("share a name" in n and "realmap" in n for n in result.notes)
+
+
+def test_two_background_counts_give_two_rows_and_say_so(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    for bg in (0, 300):
+        spec = SyntheticRun(map_name="grid3x3", episodes=2, sim_fields=(("n_background", bg),))
+        write_run(tmp_path / "runs" / f"bg{bg}", GRID, spec)
+    res = cli(tmp_path / "runs", "--format", "csv", "--cache", tmp_path / "cache")
+    assert res.exit_code == 0, res.output
+    assert "note: rows differ in: n_background" in res.output
+    csv = "\n".join(ln for ln in res.output.splitlines() if not ln.startswith("note:"))
+    table = pl.read_csv(csv.encode())
+    assert _rows(table) == [("grid3x3", "bg 0, swept"), ("grid3x3", "bg 300, swept")]
+
+
+def test_any_other_differing_sim_field_is_named_in_the_rows(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from analysis import report as rep
+
+    write_run(tmp_path / "runs" / "a", GRID, SyntheticRun(map_name="grid3x3", max_steps=40))
+    write_run(tmp_path / "runs" / "b", GRID, SyntheticRun(
+        map_name="grid3x3", max_steps=60, sim_fields=(("capture_rule", "point"),)))  # fmt: skip
+    result = rep.build([tmp_path / "runs"], cache_dir=tmp_path / "cache")
+    assert _rows(result.table) == [
+        ("grid3x3", "bg ?, point, max_steps=60"),
+        ("grid3x3", "bg ?, swept, max_steps=40"),
+    ]
+    assert "rows differ in: capture_rule, max_steps" in result.notes
+
+
+def test_same_settings_pool_into_one_row(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from analysis import report as rep
+
+    for name in ("a", "b"):
+        write_run(tmp_path / "runs" / name, GRID, SyntheticRun(map_name="grid3x3", episodes=2,
+                                                               seed=ord(name)))
+    result = rep.build([tmp_path / "runs"], cache_dir=tmp_path / "cache")
+    assert _rows(result.table) == [("grid3x3", "bg ?, swept")]
+    assert result.table.filter(pl.col("metric") == "SR")["n"].to_list() == [4]
+    assert not any("differ" in n for n in result.notes)

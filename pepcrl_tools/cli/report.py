@@ -90,6 +90,9 @@ def report(
         err_console.print(f"[yellow]warning:[/] {problem}", highlight=False, markup=True,
                           soft_wrap=True)
     table = result.table
+    for note in result.notes:  # what tells the rows apart (map contents, settings)
+        err_console.print(f"note: {note}", highlight=False, soft_wrap=True)
+    table_notes = len(result.notes)
     if format == "table":
         title = (
             f"first and last {learning} epochs ({kind} episodes)"
@@ -115,7 +118,7 @@ def report(
                                       congestion_episodes=congestion_episodes)
         except rep.NoEpisodes as exc:
             raise UserError(str(exc)) from None
-        for note in result.notes:
+        for note in result.notes[table_notes:]:
             err_console.print(f"note: {note}", highlight=False, soft_wrap=True)
         for path in written:
             console.print(f"wrote {path}", highlight=False)
