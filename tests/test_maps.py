@@ -159,11 +159,13 @@ def test_cli_maps_list() -> None:
     for name in maps.MAP_NAMES:
         assert name in result.output
     rows = {line.split()[0]: line.split() for line in result.output.splitlines() if line.split()}
-    # map, junctions, edges, lanes, m/s, block m, background, junction types...
-    assert rows["grid3x3"][:8] == ["grid3x3", "16", "48", "48", "20", "500", "240", "16"]
-    assert rows["grid4x5"][:8] == ["grid4x5", "30", "98", "98", "20", "400", "500", "30"]
-    assert rows["city"][1] == "46"
-    assert rows["city"][5:7] == ["-", "300"]
+    # map, junctions, dead ends, edges, lanes, m/s, block m, background, junction types...
+    assert rows["grid3x3"][:8] == ["grid3x3", "16", "0", "48", "48", "20", "500", "240"]
+    assert rows["grid4x5"][:8] == ["grid4x5", "30", "0", "98", "98", "20", "400", "500"]
+    city = RoadNetwork.from_file(maps.net_path("city"))
+    assert rows["city"][1:4] == ["46", str(len(city.dead_ends())), str(city.n_edges)]
+    assert int(rows["city"][2]) >= 8 and 100 <= int(rows["city"][3]) <= 115
+    assert rows["city"][6:8] == ["-", "300"]
 
 
 def test_cli_maps_build_out_and_check(tmp_path: Path) -> None:
