@@ -63,12 +63,13 @@ def test_city_size_and_mix() -> None:
     assert min(speeds) == pytest.approx(13.89) and max(speeds) == pytest.approx(27.78)
     assert len(set(speeds)) >= 3
     assert maps.get_spec("city").block_length is None
-    # a closed downtown: no dead ends, mostly two-way streets with a few one-way ones
-    neighbours: dict[str, set[str]] = {j: set() for j in net.junctions}
-    for e in net.edges:
-        neighbours[e.from_node].add(e.to_node)
-        neighbours[e.to_node].add(e.from_node)
-    assert min(len(nb) for nb in neighbours.values()) >= 2
+    # a downtown: dead ends (turnarounds there and only there), mostly two-way streets
+    # with a few one-way ones, traffic lights and priority junctions
+    dead = set(net.dead_ends())
+    assert len(dead) >= 8
+    assert types["traffic_light"] >= 5 and types["priority"] >= 20
+    turn_at = {net.edges[e].to_node for e, s in enumerate(net.edge_succ) if "t" in s.values()}
+    assert turn_at == dead
     assert 1 <= int((net.reverse_edge < 0).sum()) <= 10
     # one speed limit per street
     for i, e in enumerate(net.edges):
@@ -158,11 +159,13 @@ def test_cli_maps_list() -> None:
     for name in maps.MAP_NAMES:
         assert name in result.output
     rows = {line.split()[0]: line.split() for line in result.output.splitlines() if line.split()}
-    # map, junctions, edges, lanes, m/s, block m, background, junction types...
-    assert rows["grid3x3"][:8] == ["grid3x3", "16", "48", "48", "20", "500", "240", "16"]
-    assert rows["grid4x5"][:8] == ["grid4x5", "30", "98", "98", "20", "400", "500", "30"]
-    assert rows["city"][1] == "46"
-    assert rows["city"][5:7] == ["-", "300"]
+    # map, junctions, dead ends, edges, lanes, m/s, block m, background, junction types...
+    assert rows["grid3x3"][:8] == ["grid3x3", "16", "0", "48", "48", "20", "500", "240"]
+    assert rows["grid4x5"][:8] == ["grid4x5", "30", "0", "98", "98", "20", "400", "500"]
+    city = RoadNetwork.from_file(maps.net_path("city"))
+    assert rows["city"][1:4] == ["46", str(len(city.dead_ends())), str(city.n_edges)]
+    assert int(rows["city"][2]) >= 8 and 100 <= int(rows["city"][3]) <= 115
+    assert rows["city"][6:8] == ["-", "300"]
 
 
 def test_cli_maps_build_out_and_check(tmp_path: Path) -> None:

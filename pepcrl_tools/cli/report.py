@@ -95,9 +95,9 @@ def report(
         try:
             result = rep.build(
                 runs,
-                kind=kind,
+                kind=kind,  # type: ignore[arg-type]
                 paper=paper,
-                cache_dir=cache,  # type: ignore[arg-type]
+                cache_dir=cache,
                 use_cache=not no_cache,
                 learning=learning,
                 on_file=lambda done, total: bar.update(task, completed=done, total=total),
@@ -116,6 +116,9 @@ def report(
             f"[yellow]warning:[/] {warning}", highlight=False, markup=True, soft_wrap=True
         )
     table = result.table
+    for note in result.notes:  # what tells the rows apart (map contents, settings)
+        err_console.print(f"note: {note}", highlight=False, soft_wrap=True)
+    table_notes = len(result.notes)
     if format == "table":
         title = (
             f"first and last {learning} epochs ({kind} episodes)"
@@ -143,7 +146,7 @@ def report(
             )
         except rep.NoEpisodes as exc:
             raise UserError(str(exc)) from None
-        for note in result.notes:
+        for note in result.notes[table_notes:]:
             err_console.print(f"note: {note}", highlight=False, soft_wrap=True)
         for path in written:
             console.print(f"wrote {path}", highlight=False)

@@ -41,6 +41,17 @@ Rules, documented where the paper is silent:
   are converted to Python dicts.
 * **Teleports** (SUMO's jam resolution) are counted per step; those of
   pursuers or evaders are counted separately.
+* **Gridlock policy.** SUMO's ``--time-to-teleport`` applies to every vehicle
+  alike (``SimConfig.time_to_teleport``, 300 s), and a jam that holds pursuers or
+  evaders that long decides an episode by chance. So background vehicles get a
+  shorter fuse: one that has stood still for ``SimConfig.background_jam_time``
+  (120 s, longer than any red phase of the standard maps' lights) is taken out and
+  re-inserted at a random free place at once, which dissolves the jam from its
+  front; pursuers and evaders are never moved by the world. The episode summary
+  counts these (``background_unjams``) beside SUMO's teleports.
+* **Jams and collisions** are counted per episode: the steps each pursuer and
+  evader stood still (below 0.1 m/s, SUMO's halting threshold) and the collisions
+  SUMO reports (``--collision.action warn``: counted, nobody removed).
 """
 
 from __future__ import annotations
@@ -49,13 +60,17 @@ import bisect
 import itertools
 import logging
 import math
+import os
+import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import libsumo
 import numpy as np
 from libsumo import constants as tc
 
+from pepcrl_tools.sim import reward
 from pepcrl_tools.sim.capture import capture_matrix
 from pepcrl_tools.sim.config import ConfigError, Scenario, SimConfig
 from pepcrl_tools.sim.network import STRAIGHT, NetworkError, RoadNetwork
@@ -77,6 +92,10 @@ _AGENT_VARS = (
 _LOOKAHEAD = 2
 _REROUTE_EVERY = 5
 _INT16_MAX = 32767
+_START_DEPTH = 3
+"""Rings of junctions around a crowded start whose leaving edges take its vehicles."""
+_STILL_SPEED = 0.1
+"""m/s below which a vehicle stands still (SUMO's own halting threshold)."""
 
 _active_world: PursuitWorld | None = None
 
@@ -91,25 +110,6 @@ def _target_distances(
         dx, dy = px - ex, py - ey
         out.append(math.sqrt(dx * dx + dy * dy))
     return out
-
-
-def _pursuit_rewards(
-    step: int,
-    targets: list[int],
-    captured_now: list[bool],
-    d_prev: list[float],
-    d_now: list[float],
-    c: SimConfig,
-) -> list[float]:
-    """Eq. 14 exactly as :func:`pepcrl_tools.sim.reward.pursuit_rewards` computes it (same
-    float64 operations), in plain Python for the per-step path."""
-    dense = -c.time_penalty * float(step)
-    return [
-        c.capture_reward
-        if t >= 0 and captured_now[t]
-        else dense + c.distance_gain * (dp - dn if t >= 0 else 0.0)
-        for t, dp, dn in zip(targets, d_prev, d_now, strict=True)
-    ]
 
 
 def sumo_binary() -> str:
@@ -132,8 +132,16 @@ class PursuitWorld:
         config: SimConfig | None = None,
         *,
         n_background: int | None = None,
+        warnings_dir: str | Path | None = None,
     ) -> None:
         self.network = network
+        self.warnings_dir = Path(warnings_dir) if warnings_dir is not None else None
+        """Where SUMO's warnings go, one file per episode (None: SUMO is told to be quiet)."""
+        self._warnings_file: Path | None = None
+        self._stderr: tuple[int, int] | None = None
+        if self.warnings_dir is not None:
+            sys.stderr.flush()
+            self._stderr = (os.dup(2), os.open(os.devnull, os.O_WRONLY))
         self.scenario = scenario
         self.config = config or SimConfig()
         b = n_background if n_background is not None else self.config.n_background
@@ -157,10 +165,12 @@ class PursuitWorld:
 
     # --------------------------------------------------------------- checks
     def _validate(self) -> None:
-        net, sc = self.network, self.scenario
-        p_corner, e_corner = net.check_corners_connected()
-        self._p_start = self._start_slots(p_corner, sc.n_pursuers, "pursuer")
-        self._e_start = self._start_slots(e_corner, sc.n_evaders, "evader")
+        net, sc, c = self.network, self.scenario, self.config
+        self.starts = net.start_junctions(c.pursuer_start, c.evader_start)
+        """Where pursuers and evaders start, and how far a default corner moved."""
+        self._p_start = self._start_slots(self.starts.pursuer, sc.n_pursuers, "pursuer", set())
+        taken = {(e, lane) for e, lane, _ in self._p_start}
+        self._e_start = self._start_slots(self.starts.evader, sc.n_evaders, "evader", taken)
         cap = net.capacity()
         if self.n_background > cap:
             raise ConfigError(
@@ -168,13 +178,17 @@ class PursuitWorld:
                 f"(about {cap} vehicles bumper to bumper)"
             )
 
-    def _start_slots(self, corner: str, count: int, role: str) -> list[tuple[int, float]]:
-        """(edge, front position) for each vehicle starting at ``corner``: spread over the
-        corner's outgoing edges, 8 m apart, the first one farthest ahead."""
+    def _start_slots(
+        self, corner: str, count: int, role: str, taken: set[tuple[int, int | None]]
+    ) -> list[tuple[int, int | None, float]]:
+        """(edge, lane or None for SUMO's first, front position) for each vehicle starting
+        at ``corner``: spread over the corner's outgoing edges, 8 m apart, the first one
+        farthest ahead. Where those edges cannot hold them so (short edges at an imported
+        network's border), see :meth:`_crowded_slots`."""
         outs = self.network.edges_leaving(corner)
         space = self.config.vehicle_length + self.config.min_gap + 0.5
         per_edge = [len(range(i, count, len(outs))) for i in range(len(outs))]
-        result: list[tuple[int, float]] = []
+        result: list[tuple[int, int | None, float]] = []
         filled = [0] * len(outs)
         for k in range(count):
             i = k % len(outs)
@@ -183,16 +197,54 @@ class PursuitWorld:
             filled[i] += 1
             pos = self.config.vehicle_length + 1.0 + space * (per_edge[i] - 1 - j)
             if pos > self.network.edges[e].length - 1.0:
-                raise NetworkError(
-                    f"{self.network.path.name}: the {role} start corner {corner!r} cannot hold "
-                    f"{count} vehicles"
-                )
-            result.append((e, pos))
+                return self._crowded_slots(corner, count, role, taken)
+            result.append((e, None, pos))
         return result
+
+    def _crowded_slots(
+        self, corner: str, count: int, role: str, taken: set[tuple[int, int | None]]
+    ) -> list[tuple[int, int | None, float]]:
+        """Slots for a crowded start: every lane of the edges leaving the corner, then of
+        the edges leaving the junctions those lead to, and so on (breadth first, up to
+        ``_START_DEPTH`` junctions away), each lane filled from its front 8 m apart and
+        the lanes of one ring taken in turn; lanes the other side starts on are skipped."""
+        net, c = self.network, self.config
+        space = c.vehicle_length + c.min_gap + 0.5
+        ring, seen = [corner], {corner}
+        slots: list[tuple[int, int | None, float]] = []
+        for _ in range(_START_DEPTH):
+            lanes: list[tuple[int, int, list[float]]] = []
+            for j in ring:
+                for e in net.edges_leaving(j):
+                    edge = net.edges[e]
+                    for li in edge.lanes:
+                        sumo_lane = int(net.lanes[li].id.rsplit("_", 1)[1])
+                        if (e, sumo_lane) in taken or (sumo_lane == 0 and (e, None) in taken):
+                            continue
+                        front = net.lanes[li].length - 1.0
+                        n = int((front - c.vehicle_length - 0.5) // space) + 1
+                        lanes.append((e, sumo_lane, [front - space * k for k in range(max(n, 0))]))
+            for k in range(max((len(p) for _, _, p in lanes), default=0)):
+                slots += [(e, ln, p[k]) for e, ln, p in lanes if k < len(p)]
+            if len(slots) >= count:
+                return slots[:count]
+            ring = sorted({net.edges[e].to_node for j in ring for e in net.edges_leaving(j)} - seen)
+            seen.update(ring)
+            if not ring:
+                break
+        raise NetworkError(
+            f"{net.path.name}: the {role} start {corner!r} cannot hold {count} vehicles, even "
+            f"over the lanes of the edges leaving it and its neighbours "
+            f"(--{role}-start picks another junction)"
+        )
 
     # ---------------------------------------------------------------- SUMO
     def _sumo_args(self, sumo_seed: int) -> list[str]:
         c = self.config
+        if self._warnings_file is not None:
+            quiet = ["--error-log", str(self._warnings_file)]
+        else:
+            quiet = ["--no-warnings", "true"]
         return [
             "-n",
             str(self.network.path),
@@ -202,8 +254,7 @@ class PursuitWorld:
             str(sumo_seed),
             "--no-step-log",
             "true",
-            "--no-warnings",
-            "true",
+            *quiet,
             "--duration-log.disable",
             "true",
             "--xml-validation",
@@ -240,11 +291,52 @@ class PursuitWorld:
         libsumo.vehicletype.setLength(AGENT_TYPE, c.vehicle_length)
         libsumo.vehicletype.setMinGap(AGENT_TYPE, c.min_gap)
 
+    def _sim_step(self) -> None:
+        """One SUMO step. Where SUMO's warnings go to a file, the copy SUMO also prints to
+        the console is dropped (stderr points at /dev/null during the C++ call only), so
+        a 300-vehicle episode does not scroll over the progress bar."""
+        if self._stderr is None:
+            libsumo.simulationStep()
+            return
+        saved, null = self._stderr
+        os.dup2(null, 2)
+        try:
+            libsumo.simulationStep()
+        finally:
+            os.dup2(saved, 2)
+
+    def _drop_empty_warnings(self) -> None:
+        """SUMO writes its log when it closes or reloads: an empty one is removed."""
+        path = self._warnings_file
+        if path is not None and path.is_file() and path.stat().st_size == 0:
+            path.unlink()
+            try:  # and the folder, while it holds nothing
+                path.parent.rmdir()
+            except OSError:
+                pass
+
+    def _finish_warnings(self) -> None:
+        """At an episode's end SUMO is closed, which writes its warnings out (it buffers
+        them until then), and they are counted; the next reset starts SUMO afresh."""
+        global _active_world
+        if self._started and libsumo.isLoaded():
+            libsumo.close()
+        self._started = False
+        if _active_world is self:
+            _active_world = None
+        path = self._warnings_file
+        self._sumo_warnings = 0
+        if path is not None and path.is_file():
+            with path.open(encoding="utf-8", errors="replace") as fh:
+                self._sumo_warnings = sum(1 for line in fh if line.startswith("Warning:"))
+        self._drop_empty_warnings()
+
     def close(self) -> None:
         global _active_world
         if self._started and libsumo.isLoaded():
             libsumo.close()
         self._started = False
+        self._drop_empty_warnings()
         if _active_world is self:
             _active_world = None
 
@@ -259,7 +351,14 @@ class PursuitWorld:
         """Start a new episode; every random choice derives from ``seed``."""
         t0 = time.perf_counter()
         self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EED]))
+        previous = self._warnings_file
+        if self.warnings_dir is not None:
+            self.warnings_dir.mkdir(parents=True, exist_ok=True)
+            self._warnings_file = self.warnings_dir / f"seed-{int(seed)}.log"
         self._load(int(self._rng.integers(0, 2**31 - 1)))
+        if previous is not None and previous != self._warnings_file:
+            if previous.is_file() and previous.stat().st_size == 0:
+                previous.unlink()  # (its folder holds this episode's log now)
         net, sc, c = self.network, self.scenario, self.config
         n_main = len(self._main_edges)
         k = max(1, round(c.congested_fraction * n_main)) if c.congested_fraction > 0 else 0
@@ -267,6 +366,8 @@ class PursuitWorld:
         self._bg_ids: list[str] = [f"bg{i}" for i in range(self.n_background)]
         self._bg_route_len: dict[str, int] = {}
         self._bg_serial = 0
+        self._bg_pending: set[str] = set()
+        self._bg_unjams = 0
         for vid in self._bg_ids:
             self._insert_background(vid, depart_pos="random_free")
         self._bg_set = set(self._bg_ids)
@@ -279,7 +380,7 @@ class PursuitWorld:
         self._agent_teleports = 0
         self._bv_raw = np.zeros(net.n_lanes, np.int64)
         for _ in range(c.warmup_steps):
-            libsumo.simulationStep()
+            self._sim_step()
             self._step += 1
             self._count_lanes()
             self._maintain_background()
@@ -295,7 +396,7 @@ class PursuitWorld:
         self._agent_index = {v: i for i, v in enumerate(agent_ids)}
         self._agent_reinserted = 0
         self._captured = np.zeros(sc.n_evaders, dtype=bool)
-        for i, (vid, (e, pos)) in enumerate(
+        for i, (vid, (e, lane, pos)) in enumerate(
             zip(agent_ids, self._p_start + self._e_start, strict=True)
         ):
             self._cur_edge[i] = e
@@ -312,14 +413,14 @@ class PursuitWorld:
                 depart="now",
                 departPos=f"{pos:.2f}",
                 departSpeed="0",
-                departLane="first",
+                departLane="first" if lane is None else str(lane),
             )
             libsumo.vehicle.subscribe(vid, _AGENT_VARS)
         self._on_internal = [False] * len(agent_ids)
         # an insertion waits for a gap in the corner's traffic: usually 1-2 s, rarely
         # more than 30 s on a busy map (it happened about once in 150 grid3x3 resets)
         for _ in range(INSERT_WAIT_STEPS):
-            libsumo.simulationStep()
+            self._sim_step()
             self._step += 1
             self._count_lanes()
             self._maintain_background()
@@ -335,6 +436,12 @@ class PursuitWorld:
         self._step = 0
         self._step_time = float(libsumo.simulation.getTime())
         self._captures: list[Capture] = []
+        self._p_still = [0] * sc.n_pursuers
+        self._e_still = [0] * sc.n_evaders
+        self._collisions = 0
+        self._agent_collisions = 0
+        self._bg_unjams = 0  # the episode counts from step 0, not from the warm-up
+        self._sumo_warnings = 0
         self._reward_sum = np.zeros(sc.n_pursuers, dtype=np.float64)
         self._t_start = t0
         frame = self._observe(
@@ -401,12 +508,24 @@ class PursuitWorld:
         self._bg_route_len[vid] = len(route)
 
     def _maintain_background(self) -> None:
-        """Re-route background vehicles near their route's end; re-insert any that left.
+        """Re-route background vehicles near their route's end; re-insert any that left;
+        take background vehicles out of jams.
 
         Route indices are polled every ``_REROUTE_EVERY`` steps, and a vehicle is given a
         new destination once it is on its last two edges, so it rarely arrives between
-        polls; one that does is re-inserted at once."""
+        polls; one that does is re-inserted at once. At the same polls, a background
+        vehicle that has stood still for ``SimConfig.background_jam_time`` seconds or more
+        is removed and re-inserted at once at a random free place (counted in
+        ``background_unjams``): the gridlock policy, which keeps a jam from deciding an
+        episode without ever moving a pursuer or an evader."""
         arrived = libsumo.simulation.getArrivedIDList()
+        pending = self._bg_pending
+        if pending:
+            gone = set(arrived)
+            for vid in sorted(pending):
+                if vid not in gone:
+                    self._insert_background(vid, depart_pos="random_free")
+            pending.clear()
         if self._step % _REROUTE_EVERY == 0:
             # vehicles that arrived in this step are gone from SUMO until re-inserted below
             gone = set(arrived)
@@ -426,11 +545,36 @@ class PursuitWorld:
                     route_len[vid] = len(libsumo.vehicle.getRoute(vid))
                 except libsumo.TraCIException:
                     continue
+            jam = self.config.background_jam_time
+            if jam > 0:
+                try:
+                    waits = list(map(libsumo.vehicle.getWaitingTime, ids))
+                except libsumo.TraCIException:
+                    waits = [self._waiting_time(v) for v in ids]
+                for vid, wait in zip(ids, waits, strict=True):
+                    if wait >= jam:
+                        try:
+                            libsumo.vehicle.remove(vid)
+                        except libsumo.TraCIException:
+                            continue
+                        self._bg_unjams += 1
+                        try:
+                            self._insert_background(vid, depart_pos="random_free")
+                        except libsumo.TraCIException:
+                            pending.add(vid)
         for vid in arrived:
             if vid in self._bg_set:
                 self._insert_background(vid, depart_pos="random_free")
             elif vid in self._agent_index:
                 self._reinsert_agent(vid)
+
+    @staticmethod
+    def _waiting_time(vid: str) -> float:
+        """Seconds the vehicle has stood still; 0 while it is not driving (or unknown)."""
+        try:
+            return libsumo.vehicle.getWaitingTime(vid)
+        except libsumo.TraCIException:
+            return 0.0
 
     @staticmethod
     def _route_index(vid: str) -> int:
@@ -551,7 +695,7 @@ class PursuitWorld:
                     plan = self._random_walk(cur)
                 self._set_route(i, vid, plan)
         prev = self._frame
-        libsumo.simulationStep()
+        self._sim_step()
         self._step += 1
         self._step_time += c.step_length
         self._count_lanes()
@@ -561,6 +705,11 @@ class PursuitWorld:
         self._teleports += len(teleporting)
         agent_tp = sum(1 for v in teleporting if v in self._agent_index)
         self._agent_teleports += agent_tp
+        if libsumo.simulation.getCollidingVehiclesNumber():
+            agents = self._agent_index
+            for col in libsumo.simulation.getCollisions():
+                self._collisions += 1
+                self._agent_collisions += col.collider in agents or col.victim in agents
 
         frame = self._observe(
             res,
@@ -603,7 +752,17 @@ class PursuitWorld:
         d_prev = _target_distances(p_prev, e_prev, safe_t)
         d_now = _target_distances(p_now, e_now, safe_t)
         rewards = np.array(
-            _pursuit_rewards(self._step, tgt_list, captured_now, d_prev, d_now, c), np.float32
+            reward.pursuit_rewards(
+                step=self._step,
+                targets=tgt_list,
+                captured_now=captured_now,
+                d_prev=d_prev,
+                d_now=d_now,
+                capture_reward=c.capture_reward,
+                time_penalty=c.time_penalty,
+                distance_gain=c.distance_gain,
+            ),
+            np.float32,
         )
         for m in (m for m, now in enumerate(captured_now) if now):
             self._captured[m] = True
@@ -624,9 +783,17 @@ class PursuitWorld:
         frame.captures = captures
         frame.teleports = len(teleporting)
         frame.agent_teleports = agent_tp
+        for n, v in enumerate(frame.pursuer_speed.tolist()):
+            if v < _STILL_SPEED:
+                self._p_still[n] += 1
+        for m, v in enumerate(frame.evader_speed.tolist()):
+            if v < _STILL_SPEED and not captured[m]:
+                self._e_still[m] += 1
         frame.terminated = all(was or now for was, now in zip(captured, captured_now, strict=True))
         frame.truncated = (not frame.terminated) and self._step >= c.max_steps
         self._frame = frame
+        if (frame.terminated or frame.truncated) and self._warnings_file is not None:
+            self._finish_warnings()
         return frame
 
     def _observe(
@@ -731,4 +898,10 @@ class PursuitWorld:
             teleports=self._teleports,
             agent_teleports=self._agent_teleports,
             wall_time_s=time.perf_counter() - self._t_start,
+            pursuer_still_steps=np.array(self._p_still, np.int32),
+            evader_still_steps=np.array(self._e_still, np.int32),
+            collisions=self._collisions,
+            agent_collisions=self._agent_collisions,
+            background_unjams=self._bg_unjams,
+            sumo_warnings=self._sumo_warnings,
         )
