@@ -9,17 +9,30 @@ Workers: each worker process builds its own world (one libsumo per process) and
 returns whole episodes (frames + summary) to the parent, which writes them in
 episode order. A worker's episodes in flight are lost if the parent is killed;
 finished ones are already on disk.
+
+Interrupts: there is one path. SIGINT (a terminal's Ctrl-C reaches the parent and its
+workers) and SIGTERM raise :class:`Interrupted` in the parent only
+(:func:`interrupt_handlers`); workers ignore SIGINT. :func:`run_parallel` stops every
+worker on the way out, whatever ended it, and workers exit on their own within a
+second of a parent that was killed outright.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import multiprocessing as mp
+import multiprocessing.connection as mp_connection
+import os
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NoReturn, Protocol
 
 import numpy as np
 
@@ -167,13 +180,253 @@ def _worker_run(job: tuple[int, int]) -> EpisodeResult:
     )
 
 
+class WorkerError(RuntimeError):
+    """A worker process failed or died; the message names the episode and the cause."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM reached the parent: every worker is stopped, finished episodes
+    stay on disk. ``signum`` gives the exit code (128 + signum)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def interrupt_handlers() -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread (SIGTERM would
+    otherwise kill the process without closing its files). Once one has arrived, later
+    ones are ignored, so the clean-up it starts (closing files, stopping workers, all
+    bounded by timeouts) is not cut short. Outside the main thread this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    seen: list[int] = []
+
+    def handler(signum: int, _frame: object) -> None:
+        if seen:
+            return
+        seen.append(signum)
+        raise Interrupted(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this worker exit as soon as its parent does, even after a SIGKILL: Linux's
+    PR_SET_PDEATHSIG where available, and a thread watching the parent pid everywhere
+    (it also covers a parent that died before the prctl call)."""
+    import ctypes
+    import ctypes.util
+
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _worker_main(conn: Connection, spec: WorldSpec, parent_pid: int) -> None:
+    """A worker process: build the world once, then run the jobs the parent sends until
+    it sends None or goes away. Ctrl-C is the parent's to handle: the terminal sends it
+    to the whole process group, and a worker that raised KeyboardInterrupt mid-episode
+    would only print a traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _die_with_parent(parent_pid)
+    try:
+        _worker_init(spec)
+    except Exception as exc:
+        _send_error(conn, -1, exc)
+        return
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        try:
+            result = _worker_run(job)
+        except Exception as exc:
+            _send_error(conn, int(job[0]), exc)
+            return
+        try:
+            conn.send(("ok", result))
+        except (BrokenPipeError, OSError):
+            return
+
+
+def _send_error(conn: Connection, episode_id: int, exc: Exception) -> None:
+    import pickle
+    import traceback
+
+    text = "".join(traceback.format_exception(exc))
+    try:
+        pickle.dumps(exc)
+        payload: Any = exc
+    except Exception:
+        payload = None
+    with contextlib.suppress(BrokenPipeError, OSError):
+        conn.send(("error", (episode_id, payload, text)))
+
+
+@dataclass
+class _Worker:
+    process: Any
+    conn: Connection
+    jobs: list[tuple[int, int]]
+    """Jobs sent and not yet answered, oldest first."""
+
+
+def max_workers() -> int:
+    """The most ``--workers`` a machine takes: one libsumo process per CPU core (at
+    least 1). More only queue behind each other and multiply memory."""
+    return max(1, os.cpu_count() or 1)
+
+
 def run_parallel(
-    spec: WorldSpec, jobs: Iterable[tuple[int, int]], workers: int
+    spec: WorldSpec, jobs: Iterable[tuple[int, int]], workers: int, *, depth: int = 2
 ) -> Iterator[EpisodeResult]:
-    """Run (episode_id, seed) jobs in ``workers`` processes; yield results in job order."""
+    """Run (episode_id, seed) jobs in ``workers`` processes; yield results in job order.
+
+    Each worker gets up to ``depth`` jobs at a time over its own pipe (no queues, so no
+    semaphores and no feeder threads to leak). However the generator ends (exhausted,
+    closed, an error, Ctrl-C or SIGTERM in the parent), every worker is stopped before
+    it returns: asked to exit, then SIGTERM, then SIGKILL, each after a short wait.
+    Workers ignore SIGINT (the parent owns the interrupt) and die with the parent."""
+    pending = list(jobs)
+    if not pending:
+        return
     ctx = mp.get_context("spawn")
-    with ctx.Pool(workers, initializer=_worker_init, initargs=(spec,)) as pool:
-        yield from pool.imap(_worker_run, list(jobs))
+    n = max(1, min(int(workers), len(pending)))
+    pool: list[_Worker] = []
+    try:
+        # Workers inherit a blocked SIGINT, so a Ctrl-C while they start up (importing
+        # for a second or two, before their own handler is set) never reaches them.
+        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            for _ in range(n):
+                parent_end, child_end = ctx.Pipe(duplex=True)
+                proc = ctx.Process(
+                    target=_worker_main,
+                    args=(child_end, spec, os.getpid()),
+                    name="pepcrl-worker",
+                    daemon=True,
+                )
+                proc.start()
+                child_end.close()
+                pool.append(_Worker(process=proc, conn=parent_end, jobs=[]))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        yield from _drive(pool, pending, depth)
+    finally:
+        _stop(pool)
+
+
+def _drive(
+    pool: list[_Worker], pending: list[tuple[int, int]], depth: int
+) -> Iterator[EpisodeResult]:
+    order = [job[0] for job in pending]
+    queue = list(reversed(pending))
+    done: dict[int, EpisodeResult] = {}
+    next_i = 0
+
+    def feed(w: _Worker) -> None:
+        while queue and len(w.jobs) < depth:
+            job = queue.pop()
+            w.jobs.append(job)
+            try:
+                w.conn.send(job)
+            except (BrokenPipeError, OSError):
+                _worker_died(w)
+
+    for w in pool:
+        feed(w)
+    while next_i < len(order):
+        while next_i < len(order) and order[next_i] in done:
+            yield done.pop(order[next_i])
+            next_i += 1
+        if next_i >= len(order):
+            break
+        busy = {w.conn: w for w in pool if w.jobs}
+        sentinels = {w.process.sentinel: w for w in pool if w.jobs}
+        ready = mp_connection.wait([*busy, *sentinels], timeout=1.0)
+        for obj in ready:
+            if obj in busy:
+                w = busy[obj]
+                try:
+                    kind, payload = w.conn.recv()
+                except (EOFError, OSError):
+                    _worker_died(w)
+                if kind == "error":
+                    episode_id, exc, text = payload
+                    where = "starting" if episode_id < 0 else f"on episode {episode_id}"
+                    if exc is None:
+                        raise WorkerError(f"a worker process failed {where}:\n{text}")
+                    # the worker's own exception, so bad input stays a one-line error
+                    exc.add_note(f"(in a worker process, {where})\n{text}")
+                    raise exc
+                result: EpisodeResult = payload
+                w.jobs.pop(0)
+                done[result.episode_id] = result
+                feed(w)
+            elif obj in sentinels and not sentinels[obj].conn.poll():
+                _worker_died(sentinels[obj])
+
+
+def _worker_died(w: _Worker) -> NoReturn:
+    # A worker killed by a signal sent to the whole group (SIGTERM, say) dies at the same
+    # moment as the parent gets its own: give the parent's handler a moment to run.
+    time.sleep(0.2)
+    w.process.join(0.5)
+    code = w.process.exitcode
+    how = (
+        f"killed by {signal.Signals(-code).name}"
+        if code is not None and code < 0
+        else (f"exited with code {code}")
+    )
+    episode = w.jobs[0][0] if w.jobs else "?"
+    raise WorkerError(f"a worker process {how} while running episode {episode}")
+
+
+def _stop(pool: list[_Worker], grace_s: float = 2.0) -> None:
+    """Ask every worker to exit, then terminate, then kill what is left; close pipes."""
+    for w in pool:
+        with contextlib.suppress(OSError, ValueError):
+            w.conn.send(None)
+    deadline = time.monotonic() + grace_s
+    for w in pool:
+        if not w.jobs:  # idle: it exits at once on None
+            w.process.join(max(0.0, deadline - time.monotonic()))
+    for w in pool:
+        if w.process.is_alive():
+            w.process.terminate()
+    deadline = time.monotonic() + grace_s
+    for w in pool:
+        w.process.join(max(0.0, deadline - time.monotonic()))
+        if w.process.is_alive():
+            w.process.kill()
+            w.process.join(grace_s)
+        with contextlib.suppress(OSError):
+            w.conn.close()
+        with contextlib.suppress(ValueError, AttributeError):
+            w.process.close()
 
 
 def write_result(sink: StepSink, result: EpisodeResult) -> None:

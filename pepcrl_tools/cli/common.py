@@ -54,11 +54,20 @@ def user_errors() -> Iterator[None]:
 
 
 def cli_errors(func: F) -> F:
-    """Decorator form of :func:`user_errors` for typer commands."""
+    """Decorator form of :func:`user_errors` for typer commands. It also installs the one
+    interrupt path (:func:`pepcrl_tools.runner.interrupt_handlers`): Ctrl-C and SIGTERM
+    end the command with one line, exit code 128 + the signal (130 for Ctrl-C), after
+    the command's ``with`` blocks have closed their files and stopped their workers."""
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        with user_errors():
-            return func(*args, **kwargs)
+        from pepcrl_tools.runner import Interrupted, interrupt_handlers
+
+        try:
+            with interrupt_handlers(), user_errors():
+                return func(*args, **kwargs)
+        except Interrupted as exc:
+            err_console.print(f"interrupted ({exc})", highlight=False, soft_wrap=True)
+            raise typer.Exit(code=128 + exc.signum) from None
 
     return wrapper  # type: ignore[return-value]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import functools
 import platform
-import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +12,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from pepcrl_tools.cli.common import UserError, cli_errors, console
+from pepcrl_tools.cli.common import UserError, cli_errors, console, err_console
 from pepcrl_tools.sim.config import CaptureRule, Detail, Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 
@@ -257,51 +256,49 @@ def record_episodes(
         )
 
     successes = 0
-    with (
-        RunWriter(out, manifest=manifest, net_xml=setup.net_path) as writer,
-        _progress() as progress,
-    ):
-        _install_sigterm()
-        task = progress.add_task(f"{algo} {setup.map_name} {sc.name}", total=episodes, status="")
-        if workers > 1:
-            spec = WorldSpec(
-                net_path=str(setup.net_path),
-                scenario=sc,
-                sim=setup.sim,
-                n_background=setup.n_background,
-                policy_factory=factory,
+    done = 0
+    try:
+        with (
+            RunWriter(out, manifest=manifest, net_xml=setup.net_path) as writer,
+            _progress() as progress,
+        ):
+            task = progress.add_task(
+                f"{algo} {setup.map_name} {sc.name}", total=episodes, status=""
             )
-            for result in run_parallel(spec, jobs, workers):
-                ep = writer.begin_episode(meta(result.episode_id, result.seed))
-                write_result(ep, result)
-                ep.end(result.summary)
-                successes += result.summary.success
-                progress.update(
-                    task, advance=1, status=f"SR {successes / (result.episode_id + 1):.2f}"
+            if workers > 1:
+                spec = WorldSpec(
+                    net_path=str(setup.net_path),
+                    scenario=sc,
+                    sim=setup.sim,
+                    n_background=setup.n_background,
+                    policy_factory=factory,
                 )
-        else:
-            world = setup.make_world()
-            policy = factory(setup.network, sc)
-            try:
-                for k, s in jobs:
-                    ep = writer.begin_episode(meta(k, s))
-                    summary = run_episode(world, policy, s, sink=ep)
-                    ep.end(summary)
-                    successes += summary.success
-                    progress.update(task, advance=1, status=f"SR {successes / (k + 1):.2f}")
-            finally:
-                world.close()
+                for result in run_parallel(spec, jobs, workers):
+                    ep = writer.begin_episode(meta(result.episode_id, result.seed))
+                    write_result(ep, result)
+                    ep.end(result.summary)
+                    successes += result.summary.success
+                    done += 1
+                    progress.update(
+                        task, advance=1, status=f"SR {successes / (result.episode_id + 1):.2f}"
+                    )
+            else:
+                world = setup.make_world()
+                policy = factory(setup.network, sc)
+                try:
+                    for k, s in jobs:
+                        ep = writer.begin_episode(meta(k, s))
+                        summary = run_episode(world, policy, s, sink=ep)
+                        ep.end(summary)
+                        successes += summary.success
+                        done += 1
+                        progress.update(task, advance=1, status=f"SR {successes / (k + 1):.2f}")
+                finally:
+                    world.close()
+    except KeyboardInterrupt:
+        err_console.print(
+            f"stopped: {done} of {episodes} episodes finished and kept in {out}", soft_wrap=True
+        )
+        raise
     console.print(f"recorded {episodes} episodes to {out} (SR {successes / episodes:.2f})")
     return out
-
-
-def _install_sigterm() -> None:
-    """SIGTERM behaves like Ctrl-C: the writer closes its files cleanly."""
-
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread (e.g. under a test runner)
-        pass
