@@ -6,15 +6,21 @@ file. It lists the *complete* episodes (meta and summary both on disk) and says 
 
 The file walker here reads MCAP records itself rather than through ``mcap.reader``, so
 it can tell a file that merely ends early (a crash: every record before the cut is
-kept) from one that is damaged (a chunk CRC or decompression failure, bad magic, a
-record that does not parse). Opened alone, a damaged file, a file from a newer schema
-major, or a file that is not MCAP raises a one-line :class:`LogError` naming it; in a
-run folder the file goes into ``problems`` and the other files' episodes are kept.
+kept) from one that is damaged, and recover from damage one chunk at a time. A chunk
+that fails its CRC or decompression, or a record that does not parse, is skipped up to
+the next chunk found after it: only the episodes with a message in the skipped range
+are dropped, and ``FileInfo.damaged`` and ``problems`` name them with the byte range.
+Damage that costs no message is reported too: a message index that does not match its
+chunk, an attachment (the map) or a summary section that fails its CRC. Opened alone,
+a file that is not MCAP, not ours, or from a newer schema major raises a one-line
+:class:`LogError` naming it; in a run folder the file goes into ``problems`` and the
+other files' episodes are kept.
 """
 
 from __future__ import annotations
 
 import bisect
+import contextlib
 import json
 import struct
 import zlib
@@ -35,12 +41,13 @@ from recorders.schema import (
     NET_ATTACHMENT,
     SCHEMA_MAJOR,
     SCHEMA_VERSION,
+    TOPICS,
     parse_version,
 )
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_FOOTER, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x04, 0x05, 0x06
-_OP_ATTACHMENT, _OP_METADATA, _OP_DATA_END = 0x09, 0x0C, 0x0F
+_OP_MESSAGE_INDEX, _OP_ATTACHMENT, _OP_METADATA, _OP_DATA_END = 0x07, 0x09, 0x0C, 0x0F
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK = struct.Struct("<QQQI")
@@ -84,6 +91,10 @@ class EpisodeRef:
     clock_start: int = 0
     """Run step clock of its first record (log_time / 1e9)."""
     clock_end: int = 0
+    byte_start: int = 0
+    """Offset in its file of the chunk holding its meta."""
+    byte_end: int = 0
+    """End offset of the chunk holding its summary: its messages lie in between."""
 
 
 @dataclass(kw_only=True, eq=False)
@@ -235,6 +246,8 @@ class FileInfo:
     """Largest run clock of any message read (-1: none)."""
     collected: list[tuple[EpisodeRef, Any]] = field(default_factory=list)
     """What ``scan_file(..., collect=)`` built for each complete episode."""
+    damaged: list[Damage] = field(default_factory=list)
+    """Damaged byte ranges, in file order, with the episodes each one cost."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -247,6 +260,8 @@ class _Corrupt(Exception):
 def _str(buf: bytes | memoryview, off: int) -> tuple[str, int]:
     (n,) = struct.unpack_from("<I", buf, off)
     off += 4
+    if off + n > len(buf):
+        raise _Corrupt(f"string at byte {off} runs past its record")
     return bytes(buf[off : off + n]).decode("utf-8"), off + n
 
 
@@ -267,6 +282,33 @@ Visitor = Callable[[str, int, int, memoryview], None]
 
 
 @dataclass
+class Damage:
+    """A damaged byte range of a log file, and the episodes it cost."""
+
+    start: int
+    """First damaged byte (the start of the record that failed)."""
+    end: int
+    """One past the last byte skipped (where reading resumed, or the end of the data)."""
+    reason: str
+    episodes: list[int] = field(default_factory=list)
+    """Ids of the episodes dropped because a message of theirs was in the range."""
+    what: str = "chunk"
+    """chunk (messages lost), index, attachment, summary, header or metadata (no
+    message lost: only what other tools use to seek, or the attached map)."""
+
+    def describe(self, path: Path) -> str:
+        if self.what == "chunk":
+            lost = (
+                "episodes " + ", ".join(map(str, sorted(set(self.episodes)))) + " dropped"
+                if self.episodes
+                else "no complete episode lost"
+            )
+        else:
+            lost = f"the {self.what} only, no message lost"
+        return f"{path}: bytes {self.start}-{self.end} damaged ({self.reason}); {lost}"
+
+
+@dataclass
 class _Walk:
     """Everything outside messages that a walk collects."""
 
@@ -277,6 +319,84 @@ class _Walk:
     cut_at: int | None = None
     only: frozenset[str] | None = None
     """Topics whose messages are delivered (None: all)."""
+    damaged: list[Damage] = field(default_factory=list)
+    on_damage: Callable[[Damage], None] | None = None
+    """Called when a damaged range is met, in file order among the messages."""
+    chunk_at: tuple[int, int] = (0, 0)
+    """Byte range of the chunk whose messages are being delivered."""
+    verify: bool = False
+    """Check message indexes, the attachment CRC and the summary CRC too (a scan)."""
+    data_end: bool = False
+    """The data-end record was read: what follows is the summary section."""
+    _index: dict[int, list[tuple[int, int]]] | None = None
+    _index_left: set[int] = field(default_factory=set)
+
+    def damage(self, start: int, end: int, reason: str, what: str = "chunk") -> None:
+        last = self.damaged[-1] if self.damaged else None
+        if last is not None and last.what == what and last.end >= start:
+            last.end = max(last.end, end)
+            return
+        d = Damage(start=start, end=end, reason=reason, what=what)
+        self.damaged.append(d)
+        if self.on_damage is not None:
+            self.on_damage(d)
+
+
+_CHUNK_SIGNATURES = (b"\x04\x00\x00\x00zstd", b"\x03\x00\x00\x00lz4")
+_CHUNK_HEAD = 1 + 8 + _CHUNK.size  # opcode, length, start/end time, size, crc
+_MAX_CHUNK_BYTES = 1 << 30
+"""A chunk claiming more uncompressed bytes than this is damaged (the writer makes 1 MiB
+chunks); the bound keeps a flipped size field from asking for terabytes."""
+
+
+def _resync(data: bytes, start: int) -> int | None:
+    """Offset of the next plausible chunk record at or after ``start``: its compression
+    string is found, and its opcode sits where that string says it should. The caller
+    then reads it as any record, so a false match is damage like any other."""
+    best: int | None = None
+    for sig in _CHUNK_SIGNATURES:
+        at = start + _CHUNK_HEAD
+        while True:
+            hit = data.find(sig, at)
+            if hit < 0 or (best is not None and hit - _CHUNK_HEAD >= best):
+                break
+            cand = hit - _CHUNK_HEAD
+            if data[cand] == _OP_CHUNK:
+                best = cand
+                break
+            at = hit + 1
+    return best
+
+
+def _footer(data: bytes) -> tuple[int, int, int] | None:
+    """(footer offset, summary start, summary CRC) of a file that ends with a well-formed
+    footer and the closing magic; None otherwise."""
+    at = len(data) - 8 - 29
+    if at < 8 or data[-8:] != MAGIC or data[at] != _OP_FOOTER:
+        return None
+    length, summary_start, _offsets, crc = struct.unpack_from("<QQQI", data, at + 1)
+    if length != 20 or summary_start > at:
+        return None
+    return at, summary_start, crc
+
+
+def _summary_channels(w: _Walk, data: bytes) -> None:
+    """The channel records of the summary section, for a file whose first chunk (which
+    holds them in the data section) is damaged."""
+    foot = _footer(data)
+    if foot is None or not foot[1]:
+        return
+    buf = memoryview(data)
+    off = foot[1]
+    with contextlib.suppress(struct.error, UnicodeDecodeError, _Corrupt):
+        while off + 9 <= foot[0]:
+            op, length = _REC.unpack_from(buf, off)
+            end = off + 9 + length
+            if end > foot[0]:
+                break
+            if op == _OP_CHANNEL:
+                _channel(w, buf[off + 9 : end])
+            off = end
 
 
 def _walk(
@@ -284,98 +404,216 @@ def _walk(
     data: bytes,
     on_message: Visitor,
     *,
-    clock_range: tuple[int, int] | None = None,
+    byte_range: tuple[int, int] | None = None,
     stop_after_header: bool = False,
     only: Iterable[str] | None = None,
+    w: _Walk | None = None,
 ) -> _Walk:
     """Walk the top-level records of an MCAP file held in ``data``.
 
-    Messages go to ``on_message``; chunks outside ``clock_range`` (inclusive, in run
-    clock units) are skipped undecompressed. A record that runs past the end of the data
-    sets ``cut_at``; anything malformed raises :class:`_Corrupt`. ``only`` limits the
-    messages delivered to those topics.
+    Messages go to ``on_message``; chunks that start outside ``byte_range`` (inclusive)
+    are skipped undecompressed. A record that runs past the end of an unclosed file sets
+    ``cut_at`` (a crash). Damage (a chunk failing its CRC or decompression, a record that
+    does not parse, an unknown opcode) is recorded in ``w.damaged`` and skipped: reading
+    goes on at the next chunk found after the damaged record, so one bad chunk costs only
+    the messages in it. Only a file whose first bytes are not MCAP raises :class:`LogError`.
     """
-    w = _Walk(only=None if only is None else frozenset(only))
-    if data[:8] != MAGIC:
-        raise LogError(f"{path}: not an MCAP file (bad magic)")
+    if w is None:
+        w = _Walk()
+    w.only = None if only is None else frozenset(only)
+    head = data[:8]
+    if head != MAGIC:
+        # a flip in the magic alone leaves the rest of the file readable; anything that
+        # is not close to the MCAP magic is another kind of file
+        same = sum(a == b for a, b in zip(head, MAGIC, strict=False))
+        if same < 5 or len(data) < 9 or data[8] != 0x01:
+            raise LogError(f"{path}: not an MCAP file (bad magic)")
+        w.damage(0, 8, "bad leading magic", what="header")
     buf = memoryview(data)
     size = len(data)
     off = 8
     # A file that ends with the closing magic was finished: a record running past its
     # end is damage, not a crash.
     closed = size >= 16 and data[-8:] == MAGIC
-    lo = hi = 0
-    if clock_range is not None:
-        lo, hi = clock_range[0] * _NS, clock_range[1] * _NS
-    try:
-        while True:
-            if off + 9 > size:
+    lo, hi = byte_range if byte_range is not None else (0, size)
+    while True:
+        if off + 9 > size:
+            w.cut_at = off
+            break
+        op, length = _REC.unpack_from(buf, off)
+        body_start = off + 9
+        end = body_start + length
+        reason = None
+        if end > size:
+            if not closed:
                 w.cut_at = off
                 break
-            op, length = _REC.unpack_from(buf, off)
-            body_start = off + 9
-            end = body_start + length
-            if end > size:
-                if closed:
-                    raise _Corrupt(f"record at byte {off} runs past the end of a closed file")
-                w.cut_at = off
-                break
-            if not 0x01 <= op <= 0x0F:
-                raise _Corrupt(f"unknown record opcode {op:#x} at byte {off}")
-            if op == _OP_CHUNK:
-                if stop_after_header:
+            reason = f"record at byte {off} runs past the end of a closed file"
+        elif not 0x01 <= op <= 0x0F:
+            reason = f"unknown record opcode {op:#x} at byte {off}"
+        else:
+            try:
+                if op != _OP_MESSAGE_INDEX:
+                    _index_done(w, path)
+                if op == _OP_CHUNK:
+                    if stop_after_header:
+                        break
+                    # the first chunk also holds the channel records: never skip it
+                    if not w.topics or lo <= off <= hi:
+                        _chunk(w, buf, off, end, on_message)
+                elif op == _OP_MESSAGE_INDEX:
+                    if w.verify:
+                        _check_index(w, buf, off, end)
+                elif op == _OP_CHANNEL:
+                    _channel(w, buf[body_start:end])
+                elif op == _OP_MESSAGE:
+                    w.chunk_at = (off, end)
+                    _message(w, buf[body_start:end], on_message)
+                elif op == _OP_METADATA:
+                    try:
+                        name, p = _str(buf, body_start)
+                        w.metadata[name], _ = _map(buf, p)
+                    except (_Corrupt, struct.error, UnicodeDecodeError):
+                        w.damage(off, end, "metadata record does not parse", what="metadata")
+                elif op == _OP_ATTACHMENT:
+                    _attachment(w, buf, off, end)
+                    if stop_after_header and w.net_xml is not None:
+                        break
+                elif op == _OP_DATA_END:
+                    w.data_end = True
+                elif op == _OP_FOOTER:
+                    if bytes(buf[end : end + 8]) != MAGIC:
+                        raise _Corrupt("footer is not followed by the closing magic")
+                    w.complete = True
+                    if w.verify:
+                        _check_summary(w, data, off)
                     break
-                t0, t1, usize, crc = _CHUNK.unpack_from(buf, body_start)
-                p = body_start + _CHUNK.size
-                compression, p = _str(buf, p)
-                (rlen,) = struct.unpack_from("<Q", buf, p)
-                p += 8
-                if p + rlen > end:
-                    raise _Corrupt(f"chunk at byte {off} overruns its record")
-                # the first chunk also holds the channel records: never skip it
-                if clock_range is None or not w.topics or not (t1 < lo or t0 > hi):
-                    _chunk(w, buf[p : p + rlen], compression, usize, crc, off, on_message)
-            elif op == _OP_CHANNEL:
-                _channel(w, buf[body_start:end])
-            elif op == _OP_MESSAGE:
-                _message(w, buf[body_start:end], on_message)
-            elif op == _OP_METADATA:
-                name, p = _str(buf, body_start)
-                w.metadata[name], _ = _map(buf, p)
-            elif op == _OP_ATTACHMENT:
-                p = body_start + 16
-                name, p = _str(buf, p)
-                _media, p = _str(buf, p)
-                (dlen,) = struct.unpack_from("<Q", buf, p)
-                p += 8
-                if name == NET_ATTACHMENT and w.net_xml is None:
-                    w.net_xml = bytes(buf[p : p + dlen])
-                if stop_after_header and w.net_xml is not None:
-                    break
-            elif op == _OP_FOOTER:
-                w.complete = True
-                if bytes(buf[end : end + 8]) != MAGIC:
-                    raise _Corrupt("footer is not followed by the closing magic")
-                break
-            off = end
-    except (struct.error, UnicodeDecodeError, IndexError) as exc:
-        raise _Corrupt(f"malformed record at byte {off}: {exc}") from None
+                off = end
+                continue
+            except _Corrupt as exc:
+                reason = str(exc)
+            except LogError:
+                raise
+            except (struct.error, UnicodeDecodeError, IndexError, ValueError) as exc:
+                reason = f"malformed record at byte {off}: {exc}"
+        # damage: skip to the next chunk; without one, to the summary section
+        nxt = _resync(data, off + 1)
+        if nxt is None:
+            foot = _footer(data)
+            if foot is not None and foot[1] > off:
+                nxt = foot[1]
+            elif foot is not None and foot[0] > off:
+                nxt = foot[0]
+        w.damage(off, size if nxt is None else nxt, reason, what=_what(w, op, off))
+        if not w.topics:  # the first chunk, with the channel records, is gone
+            _summary_channels(w, data)
+            if not w.topics:  # our writer registers the channels in TOPICS order
+                w.topics = {i + 1: t for i, t in enumerate(TOPICS)}
+        if nxt is None:
+            break
+        off = nxt
+    _index_done(w, path)
     return w
 
 
-def _chunk(
-    w: _Walk,
-    raw: memoryview,
-    compression: str,
-    usize: int,
-    crc: int,
-    at: int,
-    on_message: Visitor,
-) -> None:
+def _what(w: _Walk, op: int, off: int) -> str:
+    """What a damaged record was, as far as its opcode can be believed."""
+    if w.data_end:
+        return "summary"
+    if op in (_OP_CHUNK, _OP_MESSAGE):
+        return "chunk"
+    if op == _OP_MESSAGE_INDEX:
+        return "index"
+    if op == _OP_ATTACHMENT:
+        return "attachment"
+    if op in (_OP_FOOTER, _OP_DATA_END) or op in (0x03, 0x08, 0x0A, 0x0B, 0x0D, 0x0E):
+        return "summary"
+    return "chunk"
+
+
+def _attachment(w: _Walk, buf: memoryview, off: int, end: int) -> None:
+    p = off + 9 + 16
+    name, p = _str(buf, p)
+    _media, p = _str(buf, p)
+    (dlen,) = struct.unpack_from("<Q", buf, p)
+    p += 8
+    if p + dlen + 4 != end:
+        raise _Corrupt(f"attachment at byte {off} does not fill its record")
+    (crc,) = struct.unpack_from("<I", buf, end - 4)
+    if crc != 0 and zlib.crc32(buf[off + 9 : end - 4]) != crc:
+        w.damage(off, end, f"attachment {name!r} fails its CRC check", what="attachment")
+        return
+    if name == NET_ATTACHMENT and w.net_xml is None:
+        w.net_xml = bytes(buf[p : p + dlen])
+
+
+def _check_summary(w: _Walk, data: bytes, footer_at: int) -> None:
+    foot = _footer(data)
+    if foot is None:
+        w.damage(footer_at, len(data), "malformed footer", what="summary")
+        return
+    at, start, crc = foot
+    if start and crc != 0 and zlib.crc32(data[start : at + 25]) != crc:
+        w.damage(start, len(data), "summary section fails its CRC check", what="summary")
+
+
+def _index_done(w: _Walk, path: Path) -> None:
+    """After a chunk's message indexes: every channel of the chunk must have had one."""
+    del path
+    if w._index is not None and w._index_left and w._index_left != set(w._index):
+        a, b = w.chunk_at
+        w.damage(b, b, f"message index of the chunk at byte {a} is missing", what="index")
+    w._index = None
+    w._index_left = set()
+
+
+def _check_index(w: _Walk, buf: memoryview, off: int, end: int) -> None:
+    """A message index record must list exactly the chunk's messages of its channel."""
+    index = w._index
+    if index is None:
+        return
+    cid, nbytes = struct.unpack_from("<HI", buf, off + 9)
+    pairs = np.frombuffer(buf, dtype="<u8", count=(end - off - 15) // 8, offset=off + 15)
+    want = index.get(cid)
+    ok = (
+        nbytes == end - off - 15
+        and want is not None
+        and cid in w._index_left
+        and pairs.shape[0] == 2 * len(want)
+        and np.array_equal(pairs, np.asarray(want, dtype=np.uint64).ravel())
+    )
+    w._index_left.discard(cid)
+    if not ok:
+        a, _ = w.chunk_at
+        w.damage(off, end, f"message index of the chunk at byte {a} does not match it", "index")
+
+
+def _chunk(w: _Walk, buf: memoryview, at: int, end: int, on_message: Visitor) -> None:
+    body_start = at + 9
+    t0, t1, usize, crc = _CHUNK.unpack_from(buf, body_start)
+    del t0, t1  # chunks are chosen by byte range: a flipped time field costs nothing
+    p = body_start + _CHUNK.size
+    compression, p = _str(buf, p)
+    (rlen,) = struct.unpack_from("<Q", buf, p)
+    p += 8
+    if p + rlen != end:
+        raise _Corrupt(f"chunk at byte {at} does not fill its record")
+    if usize > _MAX_CHUNK_BYTES:
+        raise _Corrupt(f"chunk at byte {at} claims {usize} bytes")
+    raw = buf[p : p + rlen]
     if compression == "zstd":
         try:
+            if zstandard.frame_content_size(raw) not in (usize, -1):
+                raise _Corrupt(f"chunk at byte {at} does not decompress to its size")
             data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
-        except zstandard.ZstdError as exc:
+        except (zstandard.ZstdError, MemoryError) as exc:
+            raise _Corrupt(f"chunk at byte {at} does not decompress: {exc}") from None
+    elif compression == "lz4":
+        try:
+            import lz4.frame  # type: ignore[import-not-found]
+
+            data = lz4.frame.decompress(bytes(raw))
+        except Exception as exc:
             raise _Corrupt(f"chunk at byte {at} does not decompress: {exc}") from None
     elif compression == "":
         data = bytes(raw)
@@ -383,25 +621,34 @@ def _chunk(
         raise _Corrupt(f"chunk at byte {at} uses unsupported compression {compression!r}")
     if len(data) != usize or (crc != 0 and zlib.crc32(data) != crc):
         raise _Corrupt(f"chunk at byte {at} fails its CRC check")
-    buf = memoryview(data)
+    cbuf = memoryview(data)
     off, size = 0, len(data)
+    index: dict[int, list[tuple[int, int]]] | None = {} if w.verify else None
+    w.chunk_at = (at, end)
+    w._index = index
     topics, only = w.topics, w.only
     rec, msg, msg_size = _REC.unpack_from, _MSG.unpack_from, _MSG.size
-    while off < size:
-        op, length = rec(buf, off)
-        s, e = off + 9, off + 9 + length
-        if e > size:
-            raise _Corrupt(f"record overruns the chunk at byte {at}")
-        if op == _OP_MESSAGE:
-            cid, seq, log_time, _pub = msg(buf, s)
-            topic = topics.get(cid)
-            if topic is None:
-                raise _Corrupt(f"message on unknown channel {cid}")
-            if only is None or topic in only:
-                on_message(topic, log_time, seq, buf[s + msg_size : e])
-        elif op == _OP_CHANNEL:
-            _channel(w, buf[s:e])
-        off = e
+    try:
+        while off < size:
+            op, length = rec(cbuf, off)
+            s, e = off + 9, off + 9 + length
+            if e > size:
+                raise _Corrupt(f"record overruns the chunk at byte {at}")
+            if op == _OP_MESSAGE:
+                cid, seq, log_time, _pub = msg(cbuf, s)
+                topic = topics.get(cid)
+                if topic is None:
+                    raise _Corrupt(f"message on unknown channel {cid} in the chunk at byte {at}")
+                if index is not None:
+                    index.setdefault(cid, []).append((log_time, off))
+                if only is None or topic in only:
+                    on_message(topic, log_time, seq, cbuf[s + msg_size : e])
+            elif op == _OP_CHANNEL:
+                _channel(w, cbuf[s:e])
+            off = e
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise _Corrupt(f"malformed record in the chunk at byte {at}: {exc}") from None
+    w._index_left = set(index) if index is not None else set()
 
 
 def _channel(w: _Walk, body: memoryview) -> None:
@@ -412,6 +659,7 @@ def _channel(w: _Walk, body: memoryview) -> None:
 
 def _message(w: _Walk, body: memoryview, on_message: Visitor) -> None:
     cid, seq, log_time, _pub = _MSG.unpack_from(body, 0)
+    w._index = None
     topic = w.topics.get(cid)
     if topic is None:
         raise _Corrupt(f"message on unknown channel {cid}")
@@ -453,8 +701,10 @@ def _captures(msgs: Iterable[Any]) -> tuple[Capture, ...]:
 def scan_file(
     path: str | Path, *, collect: Callable[[EpisodeRef, _Parts], Any] | None = None
 ) -> FileInfo:
-    """Scan one log file. Raises :class:`LogError` if it is not MCAP, not ours, damaged,
-    or from a newer schema major; a file that merely ends early is not an error.
+    """Scan one log file. Raises :class:`LogError` if it is not MCAP, not ours, or from a
+    newer schema major. A file that merely ends early is not an error, and neither is a
+    damaged chunk: the episodes with a message in it are dropped and named, with the byte
+    range, in ``problems`` and ``damaged``; every other episode is kept.
 
     With ``collect``, the step messages of each episode are gathered in the same pass and
     ``collect(ref, parts)`` of every complete episode lands in ``FileInfo.collected``."""
@@ -464,11 +714,28 @@ def scan_file(
     data = _read_bytes(path)
     info = FileInfo(path=path, size=len(data))
     open_ep: dict[str, Any] = {}
+    after: list[Damage] = []
+    """The damage met since the last episode began (its messages may be orphans)."""
+    versions: list[str] = []
     meta_cls, sum_cls, abort_cls = (
         MESSAGES["EpisodeMeta"],
         MESSAGES["EpisodeSummary"],
         MESSAGES["EpisodeAborted"],
     )
+    w = _Walk(verify=True)
+
+    def on_damage(d: Damage) -> None:
+        if d.what != "chunk":
+            return
+        if open_ep:
+            open_ep["damage"] = d
+            d.episodes.append(int(open_ep["meta"].episode_id))
+        after[:] = [d]
+
+    def orphan(episode_id: int) -> None:
+        """A message of an episode whose meta was in a damaged chunk."""
+        if after and episode_id not in after[0].episodes:
+            after[0].episodes.append(episode_id)
 
     def on_message(topic: str, log_time: int, _seq: int, body: memoryview) -> None:
         if log_time > last[0]:
@@ -482,55 +749,87 @@ def scan_file(
             info.step_frames += 1
             if open_ep:
                 open_ep["frames"] += 1
-                if collect is not None:
+                open_ep["bytes_end"] = w.chunk_at[1]
+                if collect is not None and "damage" not in open_ep:
                     raw = bytes(body)
                     msg = step_cls.FromString(raw)
                     if msg.episode_id == open_ep["meta"].episode_id:
                         open_ep["parts"].steps.append(msg)
                         open_ep["parts"].bodies.append(raw)
+            elif after:
+                orphan(int(step_cls.FromString(bytes(body)).episode_id))
         elif topic == "/episode/meta":
             meta = meta_cls.FromString(bytes(body))
             _check_version(path, meta.schema_version, f"episode {meta.episode_id}")
-            if open_ep:
+            versions.append(meta.schema_version)
+            if open_ep and "damage" not in open_ep:
                 info.problems.append(
                     f"{path}: episode {open_ep['meta'].episode_id} dropped: "
                     f"no summary before episode {meta.episode_id} began"
                 )
             open_ep.clear()
-            open_ep.update(meta=meta, frames=0, clock0=log_time // _NS, parts=_Parts())
+            after.clear()
+            open_ep.update(
+                meta=meta,
+                frames=0,
+                clock0=log_time // _NS,
+                parts=_Parts(),
+                bytes_start=w.chunk_at[0],
+                bytes_end=w.chunk_at[1],
+            )
         elif topic == "/episode/summary":
             summ = sum_cls.FromString(bytes(body))
             if not open_ep or open_ep["meta"].episode_id != summ.episode_id:
-                info.problems.append(f"{path}: summary of episode {summ.episode_id} without meta")
+                if after:
+                    orphan(int(summ.episode_id))
+                else:
+                    info.problems.append(
+                        f"{path}: summary of episode {summ.episode_id} without meta"
+                    )
                 return
-            ref = _ref(path, open_ep, summ, log_time // _NS)
-            info.episodes.append(ref)
-            if collect is not None:
-                info.collected.append((ref, collect(ref, open_ep["parts"])))
+            if "damage" not in open_ep:
+                open_ep["bytes_end"] = w.chunk_at[1]
+                ref = _ref(path, open_ep, summ, log_time // _NS)
+                info.episodes.append(ref)
+                if collect is not None:
+                    info.collected.append((ref, collect(ref, open_ep["parts"])))
             open_ep.clear()
         elif topic == "/episode/aborted":
             ab = abort_cls.FromString(bytes(body))
             if open_ep and open_ep["meta"].episode_id == ab.episode_id:
                 m = open_ep["meta"]
-                info.problems.append(
-                    f"{path}: partial episode {ab.episode_id} ({m.kind}, {m.algo}) dropped: "
-                    f"{ab.reason} after {open_ep['frames']} frames"
-                )
+                if "damage" not in open_ep:
+                    info.problems.append(
+                        f"{path}: partial episode {ab.episode_id} ({m.kind}, {m.algo}) dropped: "
+                        f"{ab.reason} after {open_ep['frames']} frames"
+                    )
                 open_ep.clear()
+            elif after:
+                orphan(int(ab.episode_id))
 
+    w.on_damage = on_damage
     try:
-        w = _walk(path, data, on_message)
-    except _Corrupt as exc:
-        raise LogError(f"{path}: corrupt MCAP file: {exc}") from None
-    except Exception as exc:  # a protobuf payload that does not parse, for one
-        if isinstance(exc, LogError):
-            raise
+        _walk(path, data, on_message, w=w)
+    except LogError:
+        raise
+    except Exception as exc:  # a protobuf payload that does not parse in a sound chunk
         raise LogError(f"{path}: corrupt log: {type(exc).__name__}: {exc}") from None
+    info.damaged = w.damaged
     meta = w.metadata.get(METADATA_NAME)
     if meta is None:
         if w.cut_at is not None and w.cut_at <= 4096 and not info.channels:
             raise LogError(f"{path}: log file cut off before its header was complete")
-        raise LogError(f"{path}: an MCAP file, but not a pepcrl log (no {METADATA_NAME} metadata)")
+        if not versions:
+            raise LogError(
+                f"{path}: an MCAP file, but not a pepcrl log (no {METADATA_NAME} metadata)"
+            )
+        # the file's metadata record is damaged: the episodes name their own version
+        meta = {"schema_version": versions[0], "run_id": info.episodes[0].run_id
+                if info.episodes else ""}  # fmt: skip
+        if not any(d.what == "metadata" for d in w.damaged):
+            w.damaged.append(
+                Damage(start=8, end=8, reason=f"no {METADATA_NAME} metadata", what="metadata")
+            )
     info.schema_version = meta.get("schema_version", "")
     _check_version(path, info.schema_version, "file")
     info.run_id = meta.get("run_id", "")
@@ -538,13 +837,14 @@ def scan_file(
     info.complete = w.complete
     info.cut_at = w.cut_at
     info.last_clock = last[0] // _NS if last[0] >= 0 else -1
-    if open_ep:
+    if open_ep and "damage" not in open_ep:
         m = open_ep["meta"]
         why = "the file ends before its summary" if not w.complete else "no summary"
         info.problems.append(
             f"{path}: partial episode {m.episode_id} ({m.kind}, {m.algo}) dropped: "
             f"{why}, {open_ep['frames']} of its frames on disk"
         )
+    info.problems.extend(d.describe(path) for d in w.damaged)
     if not w.complete:
         cut = w.cut_at if w.cut_at is not None else info.size
         where = (
@@ -588,6 +888,8 @@ def _ref(path: Path, ep: dict[str, Any], summ: Any, clock_end: int) -> EpisodeRe
         frames=int(ep["frames"]),
         clock_start=int(ep["clock0"]),
         clock_end=int(clock_end),
+        byte_start=int(ep.get("bytes_start", 0)),
+        byte_end=int(ep.get("bytes_end", 0)),
     )
 
 
@@ -828,12 +1130,10 @@ class Run:
             by_file.setdefault(r.file, []).append(r)
         for path, rs in by_file.items():
             col = _EpisodeCollector(rs, build, background=background, policy=policy)
-            lo = min(r.clock_start for r in rs)
-            hi = max(r.clock_end for r in rs)
-            try:
-                _walk(path, _read_bytes(path), col, clock_range=(lo, hi), only=col.topics)
-            except _Corrupt as exc:
-                raise LogError(f"{path}: corrupt MCAP file: {exc}") from None
+            window = None
+            if all(r.byte_end for r in rs):
+                window = (min(r.byte_start for r in rs), max(r.byte_end for r in rs))
+            _walk(path, _read_bytes(path), col, byte_range=window, only=col.topics)
             built = {id(r): out for r, out in col.finish()}
             for r in rs:
                 yield r, built[id(r)]
@@ -882,10 +1182,7 @@ class Run:
                 if t == topic:
                     _out.append(make(_f, log_time // _NS, cls.FromString(bytes(body))))
 
-            try:
-                _walk(f.path, _read_bytes(f.path), visit)
-            except _Corrupt as exc:
-                raise LogError(f"{f.path}: corrupt MCAP file: {exc}") from None
+            _walk(f.path, _read_bytes(f.path), visit)
             yield from out
 
     def updates(self) -> Iterator[UpdateRecord]:
@@ -1116,6 +1413,7 @@ def steps_frame(paths: str | Path | Iterable[str | Path]) -> pl.LazyFrame:
 
 __all__ = [
     "ChannelStats",
+    "Damage",
     "CheckpointRecord",
     "EpisodeData",
     "EpisodeRef",

@@ -130,8 +130,9 @@ def test_plots_are_written(runs, tmp_path) -> None:  # type: ignore[no-untyped-d
 
 
 def _damaged(data: bytes, how: str) -> bytes:
-    """Damage that the reader calls corrupt: bad magic, or zeroed bytes inside a chunk
-    (the first offset, in 1 KiB steps from the middle, at which ``scan_file`` objects)."""
+    """Damage that the reader reports: bad magic (the whole file), or zeroed bytes inside a
+    chunk (the first offset, in 1 KiB steps from the middle, at which ``scan_file`` finds
+    a damaged chunk that cost an episode)."""
     if how == "magic":
         return b"\0" * 8 + data[8:]
     probe = Path(tempfile.mkdtemp()) / "probe.mcap"
@@ -140,10 +141,12 @@ def _damaged(data: bytes, how: str) -> bytes:
         bad[mid : mid + 64] = bytes(64)
         probe.write_bytes(bytes(bad))
         try:
-            scan_file(probe)
+            info = scan_file(probe)
         except LogError:
+            continue
+        if any(d.episodes for d in info.damaged):
             return bytes(bad)
-    raise AssertionError("no damage found that the reader rejects")
+    raise AssertionError("no damage found that the reader reports")
 
 
 @pytest.mark.parametrize("how", ["magic", "chunk"])
@@ -161,6 +164,10 @@ def test_corrupt_file_is_named_and_good_episodes_still_reported(tmp_path, how) -
     bad.write_bytes(_damaged(bad.read_bytes(), how))
     good = sum(len(open_run(f).episodes) for f in files if f != bad)
     assert good == 6
+    if how == "chunk":  # one damaged chunk costs its episode, not the file
+        kept = len(open_run(bad).episodes)
+        assert 1 <= kept < 3
+        good += kept
     res = cli(run, "--format", "csv", "--cache", tmp_path / "cache")
     assert res.exit_code == 0, res.output
     warning = next(line for line in res.output.splitlines() if line.startswith("warning:"))

@@ -319,21 +319,30 @@ def _one_line(exc: pytest.ExceptionInfo, name: str) -> str:
     return msg
 
 
-def test_corrupt_chunk_is_a_one_line_error(tmp_path: Path) -> None:
+def test_corrupt_chunk_costs_only_its_episode(tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
-    record_run(tmp_path / "r", episodes=2)
+    written = record_run(tmp_path / "r", episodes=2)
     src = tmp_path / "r" / "part-00000.mcap"
     with open(src, "rb") as fh:
-        chunk = make_reader(fh).get_summary().chunk_indexes[1]
+        chunk = make_reader(fh).get_summary().chunk_indexes[1]  # episode 0's frames
     data = bytearray(src.read_bytes())
     at = chunk.chunk_start_offset + chunk.chunk_length - 40
     data[at] ^= 0xFF
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    with pytest.raises(LogError) as exc:
-        open_run(bad)
-    assert "corrupt" in _one_line(exc, "bad.mcap")
+    run = open_run(bad)
+    assert [e.episode_id for e in run.episodes] == [1]
+    (d,) = run.files[0].damaged
+    assert d.start == chunk.chunk_start_offset and d.episodes == [0]
+    assert d.end > at
+    line = next(p for p in run.problems if "damaged" in p)
+    assert f"bytes {d.start}-{d.end}" in line and "episodes 0 dropped" in line
+    frames, _extras, _summary = written[1]
+    data1 = run.load_episode(run.episodes[0])
+    assert data1.n_frames == len(frames)
+    for t, f in enumerate(frames):
+        assert_frames_equal(f, data1.frame(t))
 
 
 def test_not_mcap_is_a_one_line_error(tmp_path: Path) -> None:

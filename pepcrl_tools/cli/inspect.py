@@ -71,6 +71,16 @@ def describe(path: Path) -> dict[str, Any]:
                 "episodes": len(f.episodes),
                 "step_frames": f.step_frames,
                 "has_network": f.has_net,
+                "damaged": [
+                    {
+                        "start": d.start,
+                        "end": d.end,
+                        "what": d.what,
+                        "reason": d.reason,
+                        "episodes": sorted(set(d.episodes)),
+                    }
+                    for d in f.damaged
+                ],  # fmt: skip
             }
             for f in run.files
         ],
