@@ -1235,6 +1235,46 @@ class Run:
         )
 
 
+_MANIFEST_TYPES: dict[str, tuple[type, ...]] = {
+    "algo": (str,), "run_id": (str,), "map_name": (str,), "map_sha256": (str,),
+    "scenario": (str,), "kind": (str,), "schema_version": (str,), "format": (str,),
+    "net_file": (str,), "seed": (int,), "n_pursuers": (int,), "n_evaders": (int,),
+    "n_background": (int,), "epochs": (int,), "episodes": (int,), "workers": (int,),
+    "sim_config": (dict,), "train_config": (dict,), "dqn_config": (dict,),
+    "pn_config": (dict,), "cognition_config": (dict,), "offline_config": (dict,),
+}  # fmt: skip
+"""The manifest fields that code reads, and their JSON types (null is allowed)."""
+
+
+def read_manifest(path: str | Path) -> tuple[dict[str, Any], list[str]]:
+    """A run's ``manifest.json`` as a dict, and what is wrong with it: unreadable, not a
+    JSON object, or a known field of the wrong type (such fields are left out, so the
+    rest can still be used). Never raises for a bad manifest."""
+    path = Path(path)
+    try:
+        raw = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        return {}, [f"{path}: unreadable manifest: {exc}"]
+    if not isinstance(raw, dict):
+        return {}, [f"{path}: the manifest is a JSON {type(raw).__name__}, not an object"]
+    problems = []
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        want = _MANIFEST_TYPES.get(key)
+        bad = want is not None and value is not None and (
+            not isinstance(value, want) or (isinstance(value, bool) and bool not in want)
+        )
+        if bad and want is not None:
+            names = {str: "a string", int: "an integer", dict: "an object"}
+            problems.append(
+                f"{path}: field {key!r} is {type(value).__name__} {json.dumps(value)[:40]}, "
+                f"expected {names.get(want[0], want[0].__name__)}"
+            )
+            continue
+        out[key] = value
+    return out, problems
+
+
 def open_run(
     path: str | Path, *, collect: Callable[[EpisodeRef, _Parts], Any] | None = None
 ) -> Run:
@@ -1248,20 +1288,15 @@ def open_run(
         manifest: dict[str, Any] = {}
         side = path.parent / "manifest.json"
         if side.is_file():
-            try:
-                manifest = json.loads(side.read_text())
-            except (OSError, ValueError):
-                manifest = {}
+            manifest, _ignored = read_manifest(side)
         return Run(path, manifest, [info], list(info.problems))
     problems: list[str] = []
     manifest = {}
     mpath = path / "manifest.json"
     files = sorted(path.glob("*.mcap"))
     if mpath.is_file():
-        try:
-            manifest = json.loads(mpath.read_text())
-        except (OSError, ValueError) as exc:
-            problems.append(f"{mpath}: unreadable manifest: {exc}")
+        manifest, bad = read_manifest(mpath)
+        problems.extend(bad)
         if "schema_version" in manifest:
             _check_version(mpath, str(manifest["schema_version"]), "manifest")
     elif not files:
@@ -1423,6 +1458,7 @@ __all__ = [
     "UpdateRecord",
     "episodes_frame",
     "open_run",
+    "read_manifest",
     "scan_file",
     "steps_frame",
 ]

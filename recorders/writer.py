@@ -54,11 +54,13 @@ file open when it is written.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import logging
 import os
+import struct
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
@@ -601,8 +603,121 @@ class EpisodeWriter:
         self._log.flush()
 
 
+def sealed(data: bytes, cut_at: int) -> bytes:
+    """The records of a file cut short at byte ``cut_at`` (the reader's ``cut_at``: every
+    record before it is whole), closed with a data-end record and a footer without a
+    summary section: a valid MCAP file holding exactly what was on disk before the cut.
+    ``--resume`` puts it in place of a cut file it keeps (the original goes to
+    ``superseded/``), so the run reads as closed."""
+    from recorders.mcap_writer import MAGIC as _MAGIC
+    from recorders.mcap_writer import OP_DATA_END, OP_FOOTER, _record
+
+    if data[:8] != _MAGIC or not 8 <= cut_at <= len(data):
+        raise LogError("cannot seal: not the start of an MCAP file")
+    footer = _record(OP_FOOTER, struct.pack("<QQI", 0, 0, 0))
+    return data[:cut_at] + _record(OP_DATA_END, struct.pack("<I", 0)) + footer + _MAGIC
+
+
 def map_sha256(net_xml: bytes) -> str:
     return hashlib.sha256(net_xml).hexdigest()
+
+
+LOCK_NAME = ".lock"
+_HELD: dict[Path, list[Any]] = {}
+"""Run folders this process holds the lock of: resolved path -> [fd, holders]."""
+
+
+def lock_run(run_dir: str | Path) -> None:
+    """Take the run folder's lock (``RUN/.lock``, an exclusive ``flock``), or raise a
+    one-line :class:`LogError` if another process holds it: two ``--resume`` of one run
+    at once would number their files alike. Reentrant within a process; the kernel
+    drops the lock when the process dies, so a crash never leaves a stale lock."""
+    key = Path(run_dir).resolve()
+    held = _HELD.get(key)
+    if held is not None:
+        held[1] += 1
+        return
+    path = key / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise LogError(f"{run_dir}: cannot lock the run folder ({exc.strerror})") from None
+    try:
+        import fcntl
+
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        try:
+            other = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+        finally:
+            os.close(fd)
+        raise LogError(
+            f"{run_dir}: another pepcrl-tools process (pid {other}) is recording into this "
+            "run; wait for it to end"
+        ) from None
+    except ImportError:  # no flock on this platform: no lock
+        pass
+    with contextlib.suppress(OSError):
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+    _HELD[key] = [fd, 1]
+
+
+def unlock_run(run_dir: str | Path) -> None:
+    """Release one hold of :func:`lock_run` (the last one closes the lock)."""
+    key = Path(run_dir).resolve()
+    held = _HELD.get(key)
+    if held is None:
+        return
+    held[1] -= 1
+    if held[1] <= 0:
+        del _HELD[key]
+        with contextlib.suppress(OSError):
+            os.close(held[0])
+
+
+class _GuardedFile:
+    """A log file that turns a failed write (a full disk, say) into one-line
+    :class:`LogError` naming the file, and refuses every write after the first failure,
+    so what is on disk stays a clean prefix the reader recovers."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._fh = open(path, "xb")  # noqa: SIM115 - closed in close()
+        self.failed: str | None = None
+
+    def _fail(self, exc: OSError) -> LogError:
+        self.failed = exc.strerror or str(exc)
+        return LogError(
+            f"{self.path}: cannot write ({self.failed}); the episodes finished before it "
+            "are kept"
+        )
+
+    def write(self, data: bytes) -> int:
+        if self.failed is not None:
+            raise LogError(f"{self.path}: not written after an earlier error ({self.failed})")
+        try:
+            return self._fh.write(data)
+        except OSError as exc:
+            raise self._fail(exc) from None
+
+    def flush(self) -> None:
+        if self.failed is not None:
+            return
+        try:
+            self._fh.flush()
+        except OSError as exc:
+            raise self._fail(exc) from None
+
+    def tell(self) -> int:
+        return self._fh.tell()
+
+    def fileno(self) -> int:
+        return self._fh.fileno()
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self._fh.close()
 
 
 class RunWriter:
@@ -634,7 +749,6 @@ class RunWriter:
                 raise LogError(f"{self.run_dir}: exists and is not a folder")
             if (self.run_dir / "manifest.json").exists() or any(self.run_dir.glob("*.mcap")):
                 raise LogError(f"{self.run_dir}: already holds a recorded run; pick a new folder")
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         net = _net_bytes(net_xml)
         manifest = dict(manifest)
         manifest.setdefault("format", "pepcrl-log")
@@ -642,13 +756,38 @@ class RunWriter:
         if net is not None:
             manifest.setdefault("map_sha256", map_sha256(net))
         manifest.setdefault("run_id", str(manifest.get("run_id") or self.run_dir.name))
+        try:
+            text = json.dumps(
+                manifest, indent=2, sort_keys=True, default=_json_default, allow_nan=False
+            )
+        except ValueError as exc:  # NaN or infinity somewhere in the configs
+            raise LogError(f"{self.run_dir}: the manifest would hold {exc}") from None
+        made_dir = not self.run_dir.exists()
+        try:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise LogError(
+                f"{self.run_dir}: cannot create the run folder ({exc.strerror or exc})"
+            ) from None
+        lock_run(self.run_dir)
         tmp = self.run_dir / "manifest.json.tmp"
-        tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=_json_default))
-        os.replace(tmp, self.run_dir / "manifest.json")
+        try:
+            tmp.write_text(text)
+            os.replace(tmp, self.run_dir / "manifest.json")
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            self._made_dir = made_dir
+            self._undo_start()
+            raise LogError(
+                f"{self.run_dir}: cannot write the manifest ({exc.strerror or exc})"
+            ) from None
         self._configure(
             manifest, net, rotate_bytes=rotate_bytes, rotate_on_epoch=rotate_on_epoch,
             chunk_size=chunk_size, fsync=fsync, wall_times=wall_times,
         )  # fmt: skip
+        self._new_run = True
+        self._made_dir = made_dir
 
     def _configure(
         self,
@@ -673,12 +812,16 @@ class RunWriter:
         self._fsync = fsync
         self._wall_times = wall_times
         self._part = part
-        self._file: IO[bytes] | None = None
+        self._file: _GuardedFile | None = None
         self._log: LogWriter | None = None
         self._clock = clock
         self._counters = counters
         self.files: list[Path] = []
         self._closed = False
+        self._new_run = False
+        self._made_dir = False
+        self._recorded = False
+        """A finished episode or a learner record went to one of this writer's files."""
 
     @classmethod
     def reopen(
@@ -702,7 +845,12 @@ class RunWriter:
         run_dir = Path(run_dir)
         if not (run_dir / "manifest.json").is_file():
             raise LogError(f"{run_dir}: no recorded run to reopen (no manifest.json)")
-        run = open_run(run_dir)
+        lock_run(run_dir)
+        try:
+            run = open_run(run_dir)
+        except BaseException:
+            unlock_run(run_dir)
+            raise
         parts = [int(p.stem.split("-")[-1]) for p in run_dir.glob("part-*.mcap")
                  if p.stem.split("-")[-1].isdigit()]  # fmt: skip
         clock = max((f.last_clock for f in run.files), default=-1) + 1
@@ -729,10 +877,13 @@ class RunWriter:
         self._close_file("rotated")
         self._part += 1
         path = self.run_dir / f"part-{self._part:05d}.mcap"
-        self._file = open(path, "xb")  # noqa: SIM115 - closed in _close_file
+        try:
+            self._file = _GuardedFile(path)
+        except OSError as exc:
+            raise LogError(f"{path}: cannot create the log file ({exc.strerror})") from None
         self.files.append(path)
         self._log = LogWriter(
-            self._file,
+            self._file,  # type: ignore[arg-type]
             net_xml=self._net,
             run_id=self.run_id,
             part=self._part,
@@ -747,13 +898,19 @@ class RunWriter:
         return self._log
 
     def _close_file(self, reason: str) -> None:
-        if self._log is not None:
-            self._log.close(reason)
-            self._clock = self._log.clock
+        try:
+            if self._log is not None:
+                self._recorded = self._recorded or self._log.has_records
+                if self._file is not None and self._file.failed is not None:
+                    pass  # a file that failed a write gets nothing more: it stays a prefix
+                else:
+                    self._log.close(reason)
+                self._clock = self._log.clock
+        finally:
             self._log = None
-        if self._file is not None:
-            self._file.close()
-            self._file = None
+            if self._file is not None:
+                self._file.close()
+                self._file = None
 
     def _current(self) -> LogWriter:
         if self._closed:
@@ -793,12 +950,34 @@ class RunWriter:
         if self._log is not None:
             self._log.flush()
 
-    def close(self, reason: str = "closed") -> None:
-        """Abort an open episode with ``reason`` and finish the current file."""
+    def close(self, reason: str = "closed", *, failed: bool = False) -> None:
+        """Abort an open episode with ``reason`` and finish the current file.
+
+        ``failed`` (an exception ends the ``with`` block): a new run in which nothing was
+        recorded yet (no finished episode, no learner record) is removed again, so the
+        folder does not block a retry; anything recorded is kept, always."""
         if self._closed:
             return
-        self._close_file(reason)
         self._closed = True
+        try:
+            self._close_file(reason)
+        finally:
+            if failed and self._new_run and not self._recorded:
+                self._undo_start()
+            unlock_run(self.run_dir)
+
+    def _undo_start(self) -> None:
+        """Remove what a start that recorded nothing made: its empty log files, the
+        manifest, the lock, and the folder if this writer created it and it is empty."""
+        made = [*getattr(self, "files", []), self.run_dir / "manifest.json"]
+        for path in [*made, self.run_dir / LOCK_NAME]:
+            with contextlib.suppress(OSError):
+                path.unlink()
+        unlock_run(self.run_dir)
+        if getattr(self, "_made_dir", False):
+            with contextlib.suppress(OSError):
+                self.run_dir.rmdir()
+        log.info("nothing was recorded: removed the run folder's start in %s", self.run_dir)
 
     def __enter__(self) -> RunWriter:
         return self
@@ -809,10 +988,14 @@ class RunWriter:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self.close("closed" if exc_type is None else f"interrupted: {exc_type.__name__}")
+        if exc_type is None:
+            self.close("closed")
+        else:
+            self.close(f"interrupted: {exc_type.__name__}", failed=True)
 
 
 __all__ = [
+    "LOCK_NAME",
     "Capture",
     "EpisodeKind",
     "EpisodeMeta",
@@ -820,5 +1003,8 @@ __all__ = [
     "LogWriter",
     "RunWriter",
     "coerce_meta",
+    "lock_run",
     "map_sha256",
+    "sealed",
+    "unlock_run",
 ]

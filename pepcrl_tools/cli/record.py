@@ -54,6 +54,18 @@ def check_algo(algo: str) -> str:
     raise UserError(f"unknown algorithm {algo!r}; known: {known}")
 
 
+def check_workers(workers: int) -> int:
+    """``--workers`` between 1 and the machine's cores (:func:`runner.max_workers`)."""
+    from pepcrl_tools.runner import max_workers
+
+    limit = max_workers()
+    if not 1 <= workers <= limit:
+        raise UserError(
+            f"--workers {workers}: expected 1 to {limit} (one libsumo process per CPU core)"
+        )
+    return workers
+
+
 @dataclass(frozen=True, kw_only=True)
 class RecordSetup:
     """What every recording of one ``record`` call shares: its world and its seed."""
@@ -122,30 +134,36 @@ def record(
     ] = None,
     scenario: Annotated[str, typer.Option(help="P{N}-E{M} with N > M >= 1.")] = "P6-E3",
     algo: Annotated[str, typer.Option(help="random, greedy, pepcrl, a-mvp or b-mvp.")] = "greedy",
-    episodes: Annotated[int | None, typer.Option(help="Evaluation episodes to record.")] = None,
+    episodes: Annotated[
+        int | None, typer.Option(min=1, help="Evaluation episodes to record.")
+    ] = None,
     epochs: Annotated[
-        int | None, typer.Option(help="Training epochs (learning algorithms).")
+        int | None, typer.Option(min=1, help="Training epochs (learning algorithms).")
     ] = None,
     checkpoint: Annotated[
-        Path | None, typer.Option(help="Evaluate a trained run's checkpoint: RUN or RUN/epoch-K.")
+        Path | None,
+        typer.Option(help="Evaluate a checkpoint: RUN (its last epoch) or RUN/epoch-K."),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Run seed; episode k uses a seed derived from it.")] = 0,
+    seed: Annotated[
+        int, typer.Option(min=0, help="Run seed (>= 0); episode k uses a seed derived from it.")
+    ] = 0,
     workers: Annotated[int, typer.Option(min=1, help="Local processes, one libsumo each.")] = 1,
     capture: Annotated[str, typer.Option(help="Capture rule: swept (default) or point.")] = "swept",
     detail: Annotated[
         str, typer.Option(help="full, or agents (no background positions).")
     ] = "full",
     background: Annotated[
-        int | None, typer.Option(help="Background vehicles (default: the map's own count).")
+        int | None,
+        typer.Option(min=0, help="Background vehicles (default: the map's own count)."),
     ] = None,
-    max_steps: Annotated[int, typer.Option(help="Step limit st (Table I: 800).")] = 800,
+    max_steps: Annotated[int, typer.Option(min=1, help="Step limit st (Table I: 800).")] = 800,
     resume: Annotated[bool, typer.Option(help="Continue an interrupted training run.")] = False,
     episodes_per_epoch: Annotated[
         int, typer.Option(min=1, help="Training: Algorithm 2 episodes per epoch (they feed G).")
     ] = 2,
     max_cap: Annotated[
         int | None,
-        typer.Option(help="Training: capacity of G in entries (default N x episodes/epoch)."),
+        typer.Option(min=1, help="Training: capacity of G in entries (default N x eps/epoch)."),
     ] = None,
     updates_per_epoch: Annotated[
         int, typer.Option(min=1, help="Training: gradient steps per agent per Algorithm 1 call.")
@@ -164,6 +182,11 @@ def record(
 ) -> None:
     """Run episodes and record them to a run folder of MCAP files."""
     algo = check_algo(algo)
+    check_workers(workers)
+    learning = algo in LEARNING_ALGOS and checkpoint is None
+    if epochs is not None and not learning:
+        why = "--checkpoint evaluates a trained run" if checkpoint else f"{algo} does not learn"
+        raise UserError(f"--epochs trains a learning algorithm (pepcrl, a-mvp, b-mvp); {why}")
     if capture not in ("swept", "point"):
         raise UserError(f"capture rule {capture!r}: expected swept or point")
     if detail not in ("full", "agents"):

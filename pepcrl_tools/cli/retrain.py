@@ -18,6 +18,7 @@ bad input.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -178,6 +179,28 @@ def _fit_pn(
     return pn.state_dict(), fit
 
 
+def _plain(obj: Any) -> Any:
+    """numpy scalars and arrays as JSON values."""
+    if hasattr(obj, "tolist"):
+        return _finite(obj.tolist())
+    return _finite(float(obj))
+
+
+def _finite(obj: Any) -> Any:
+    """``obj`` with every NaN or infinite float replaced by None."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if hasattr(obj, "item") and hasattr(obj, "dtype") and getattr(obj, "ndim", 1) == 0:
+        return _finite(obj.item())
+    return obj
+
+
 def _run_offline(
     runs: list[Path], *, out: Path, sampling: Sampling, capacity: int, episodes_per_update: int,
     passes: int, gradient_steps: int | None, checkpoint_every: int, kinds: list[str] | None,
@@ -202,7 +225,12 @@ def _run_offline(
     manifest = dict(base_src.manifest)
     manifest.setdefault("n_pursuers", first.refs[0].n_pursuers)
     manifest.setdefault("n_evaders", first.refs[0].n_evaders)
-    base = learner_spec(manifest)
+    try:
+        base = learner_spec(manifest)
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise UserError(
+            f"{base_src.path}: manifest.json holds a config that does not load: {exc}"
+        ) from None
     n_episodes = sum(len(s.refs) for s in sources)
     cfg = OfflineConfig(
         sampling=sampling, capacity=capacity, episodes_per_update=episodes_per_update,
@@ -280,7 +308,11 @@ def _run_offline(
         "buffer_peak_bytes": result.buffer_peak_bytes, "sampling": sampling,
         "checkpoints": [e for e, _ in result.checkpoints],
     })  # fmt: skip
-    (out / "retrain.json").write_text(json.dumps(summary, indent=2, default=float))
+    # strict JSON: a figure that is not finite (no held-out PN updates, say) is null
+    text = json.dumps(_finite(summary), indent=2, default=_plain, allow_nan=False)
+    tmp = out / "retrain.json.tmp"
+    tmp.write_text(text)
+    os.replace(tmp, out / "retrain.json")  # written last: it marks a finished retrain
     console.print(
         f"trained {spec.n_pursuers} DQN agents offline ({sampling} sampling): "
         f"{result.updates} updates over {result.episodes_read} logged episodes, G capacity "

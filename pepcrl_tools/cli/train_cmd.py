@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -181,6 +182,27 @@ def _parse_value(raw: str, current: Any, key: str) -> Any:
     return text
 
 
+_UNIT = ("lam", "eps_start", "eps_end")
+"""Fractions the configs do not check themselves (gamma, tau and beta0 they do)."""
+
+
+def _check_value(key: str, raw: str, name: str, value: Any, default: Any) -> None:
+    """What every numeric ``--set`` must satisfy before a config sees it: finite; not
+    negative where the default is not; learning rates > 0; fractions in [0, 1]."""
+    import math
+
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if not math.isfinite(value):
+        raise UserError(f"--set {key}={raw}: expected a finite number")
+    if (name == "lr" or name.endswith("_lr")) and value <= 0:
+        raise UserError(f"--set {key}={raw}: a learning rate must be > 0")
+    if name in _UNIT and not 0 <= value <= 1:
+        raise UserError(f"--set {key}={raw}: expected a value in [0, 1]")
+    if isinstance(default, (int, float)) and default >= 0 and value < 0:
+        raise UserError(f"--set {key}={raw}: must be >= 0")
+
+
 def apply_overrides(cfgs: dict[str, Any], sets: list[str] | None) -> dict[str, Any]:
     """``--set SECTION.FIELD=VALUE`` (repeatable) on the training configs: SECTION is
     train, dqn, pn or cognition; FIELD any field of that config (see ``agents.config``)."""
@@ -202,6 +224,7 @@ def apply_overrides(cfgs: dict[str, Any], sets: list[str] | None) -> dict[str, A
                 f"--set {key}: {section} has no field {name!r} ({', '.join(sorted(fields))})"
             )
         value = _parse_value(raw, getattr(out[section], name), key)
+        _check_value(key, raw, name, value, getattr(cfgs[section], name))
         try:
             out[section] = dataclasses.replace(out[section], **{name: value})
         except (ConfigError, TypeError, ValueError) as exc:
@@ -240,6 +263,7 @@ def record_training(
 ) -> None:
     from pepcrl_tools.agents.train import train
     from recorders import RunWriter
+    from recorders.writer import lock_run, unlock_run
 
     sc = setup.scenario
     cfgs = training_configs(
@@ -265,9 +289,16 @@ def record_training(
     net_path = setup.net_path
     state = None
     if resume:
-        state, cfgs = _prepare_resume(out, manifest, cfgs)
-        epochs = cfgs["train"].epochs
-        writer = RunWriter.reopen(out, net_xml=net_path, rotate_on_epoch=True)
+        if not out.is_dir():
+            raise UserError(f"{out}: no training run to resume (no such folder)")
+        # one process at a time: a second --resume would number its log files alike
+        lock_run(out)
+        try:
+            state, cfgs = _prepare_resume(out, manifest, cfgs)
+            epochs = cfgs["train"].epochs
+            writer = RunWriter.reopen(out, net_xml=net_path, rotate_on_epoch=True)
+        finally:
+            unlock_run(out)  # the writer holds its own
     else:
         writer = RunWriter(out, manifest=manifest, net_xml=net_path, rotate_on_epoch=True)
     first = 0 if state is None else state.epoch + 1
@@ -309,10 +340,15 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
     import torch
 
     from recorders import open_run
+    from recorders.reader import read_manifest
 
     if not (out / "manifest.json").is_file():
         raise UserError(f"{out}: no training run to resume (no manifest.json)")
-    old = json.loads((out / "manifest.json").read_text())
+    old, problems = read_manifest(out / "manifest.json")
+    if problems:
+        raise UserError(problems[0])
+    if old.get("kind") not in (None, "training"):
+        raise UserError(f"{out}: a {old.get('kind')} run, not a training run to resume")
     for key in ("algo", "map_sha256", "scenario", "seed", "sim_config", "n_background"):
         if key in old and json.dumps(old[key], sort_keys=True) != json.dumps(
             manifest.get(key), sort_keys=True
@@ -326,7 +362,12 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
         "pn": PNConfig,
         "cognition": CognitionConfig,
     }
-    cfgs = {k: classes[k].from_dict(old[f"{k}_config"]) for k in classes if f"{k}_config" in old}
+    try:
+        cfgs = {
+            k: classes[k].from_dict(old[f"{k}_config"]) for k in classes if f"{k}_config" in old
+        }
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise UserError(f"{out}/manifest.json: a config that does not load: {exc}") from None
     run = open_run(out)
     logged: dict[int, dict[int, str]] = {}
     files_of: dict[int, set[Path]] = {}
@@ -349,16 +390,51 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
             f"{out}: resume state of epoch {epoch} does not match its logged checkpoints"
         )
     # episodes and records of later epochs are set aside, never deleted
+    dest = out / SUPERSEDED
+    dest.mkdir(exist_ok=True)
     moved = []
     for ref_file in _files_after(out, max(files_of[epoch])):
-        dest = out / SUPERSEDED
-        dest.mkdir(exist_ok=True)
-        shutil.move(str(ref_file), dest / ref_file.name)
+        shutil.move(str(ref_file), _free(dest / ref_file.name))
         moved.append(ref_file.name)
     if moved:
         console.print(f"resume: moved {', '.join(moved)} (epochs after {epoch}) to {SUPERSEDED}/")
+    _seal_kept(run, max(files_of[epoch]), dest)
     console.print(f"resume: continuing after epoch {epoch}")
     return state, cfgs
+
+
+def _free(path: Path) -> Path:
+    """``path``, or ``path.1``, ``path.2``... if a file of that name was set aside before."""
+    k, out = 0, path
+    while out.exists():
+        k += 1
+        out = path.with_name(f"{path.name}.{k}")
+    return out
+
+
+def _seal_kept(run: Any, kept: Path, superseded: Path) -> None:
+    """A kept log part that a crash left without its footer (the crash came after its
+    last checkpoint, before the next epoch began) is closed: its original goes to
+    ``superseded/`` and a copy of its whole records, closed with a footer, takes its
+    place, so the continued run no longer reads as cut short."""
+    from recorders.writer import sealed
+
+    info = next((f for f in run.files if f.path == kept), None)
+    if info is None or info.complete or info.cut_at is None:
+        return
+    data = kept.read_bytes()
+    original = _free(superseded / kept.name)
+    shutil.copy2(kept, original)
+    tmp = kept.with_suffix(".mcap.tmp")
+    tmp.write_bytes(sealed(data, info.cut_at))
+    with open(tmp, "rb") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, kept)
+    console.print(
+        f"resume: closed {kept.name}, cut at byte {info.cut_at} by the crash "
+        f"(its original is in {SUPERSEDED}/)",
+        soft_wrap=True,
+    )
 
 
 def _files_after(run_dir: Path, last_kept: Path) -> list[Path]:
@@ -397,18 +473,100 @@ def _algo_of(path: Path) -> str:
     return str(meta.get("spec", {}).get("train", {}).get("algo", "pepcrl"))
 
 
+_EPOCH_NAME = re.compile(r"^epoch[-_]?0*(\d+)$")
+
+
+def _epoch_of(name: str) -> int | None:
+    """K of ``epoch-K``, ``epoch_K``, ``epoch_0000K`` or ``epochK``; None otherwise."""
+    m = _EPOCH_NAME.match(name)
+    return int(m.group(1)) if m else None
+
+
+def _run_of(p: Path) -> Path:
+    """The run folder above a checkpoints/ folder or an epoch folder."""
+    if _epoch_of(p.name) is not None:
+        p = p.parent
+    return p.parent if p.name == CHECKPOINTS else p
+
+
+def _existing(run: Path) -> list[tuple[int, Path]]:
+    """(epoch, folder) of every checkpoint set on disk under ``run``, by epoch."""
+    found = []
+    for base in (run / CHECKPOINTS, run):
+        for d in base.glob("epoch*"):
+            k = _epoch_of(d.name)
+            if k is not None and d.is_dir() and (d / "cognition.ckpt").is_file():
+                found.append((k, d))
+    return sorted(found)
+
+
+def _listing(found: list[tuple[int, Path]]) -> str:
+    if not found:
+        return "there are no checkpoints"
+    names = [f"epoch-{k}" for k, _ in found]
+    shown = names if len(names) <= 6 else [*names[:3], "...", *names[-2:]]
+    return "checkpoints: " + ", ".join(shown)
+
+
 def _checkpoint_dir(checkpoint: Path) -> Path:
-    """RUN, RUN/checkpoints, or RUN/checkpoints/epoch_K (or any epoch_* folder)."""
+    """The checkpoint set that ``--checkpoint`` names: RUN (its last epoch),
+    RUN/checkpoints, or one epoch as RUN/epoch-K, RUN/epoch_K, RUN/checkpoints/epoch_K
+    or the folder on disk, RUN/checkpoints/epoch_0000K. The set must be complete: a
+    retrain that did not finish, or an epoch whose files do not match the hashes in the
+    run's log, is refused."""
     p = Path(checkpoint)
-    if not p.exists():
-        raise UserError(f"{p}: checkpoint not found")
     if (p / "cognition.ckpt").is_file():
-        return p
-    for base in (p / CHECKPOINTS, p):
-        epochs = sorted(base.glob("epoch_*"))
-        if epochs:
-            return epochs[-1]
-    raise UserError(f"{p}: no checkpoint set (expected RUN, RUN/checkpoints or an epoch_* folder)")
+        return _check_complete(p, _run_of(p))
+    k = _epoch_of(p.name)
+    run = _run_of(p)
+    if not run.exists():
+        raise UserError(f"{checkpoint}: checkpoint not found ({run} does not exist)")
+    found = _existing(run)
+    if k is not None:
+        for epoch, folder in found:
+            if epoch == k:
+                return _check_complete(folder, run)
+        raise UserError(f"{checkpoint}: no checkpoint of epoch {k} in {run}; {_listing(found)}")
+    if not p.exists():
+        raise UserError(f"{checkpoint}: checkpoint not found; {_listing(found)} in {run}")
+    if not found:
+        raise UserError(f"{p}: no checkpoint set (expected RUN, RUN/checkpoints or RUN/epoch-K)")
+    return _check_complete(found[-1][1], run)
+
+
+def _check_complete(folder: Path, run: Path) -> Path:
+    import hashlib
+
+    from recorders import LogError, open_run
+    from recorders.reader import read_manifest
+
+    has_manifest = (run / "manifest.json").is_file()
+    manifest = read_manifest(run / "manifest.json")[0] if has_manifest else {}
+    if manifest.get("kind") == "retrain" and not (run / "retrain.json").is_file():
+        raise UserError(
+            f"{run}: the retrain did not finish (no retrain.json); its checkpoints may be "
+            "partial: run retrain again"
+        )
+    if not manifest or not any(run.glob("*.mcap")):
+        return folder  # a checkpoint folder on its own: nothing to check it against
+    try:
+        logged = {Path(c.path).name: c.sha256 for c in open_run(run).checkpoints()
+                  if Path(c.path).parent.name == folder.name}  # fmt: skip
+    except LogError:
+        return folder
+    files = sorted(folder.glob("*.ckpt"))
+    if not logged:
+        raise UserError(
+            f"{folder}: not in the run's log; the run stopped while writing it. "
+            f"{_listing([e for e in _existing(run) if e[1] != folder])}"
+        )
+    for f in files:
+        if logged.get(f.name) not in (None, hashlib.sha256(f.read_bytes()).hexdigest()):
+            raise UserError(f"{f}: does not match the sha256 in the run's log")
+    missing = sorted(set(logged) - {f.name for f in files})
+    if missing:
+        raise UserError(f"{folder}: missing {', '.join(missing)}")
+    return folder
 
 
 class _CheckpointPolicy:

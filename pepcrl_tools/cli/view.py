@@ -67,14 +67,24 @@ def view(
         if out.resolve() == path.resolve():
             raise UserError(f"--save {out}: would overwrite the log itself")
 
+    if sink == "spawn":
+        _check_spawn()
     with console.status(f"reading {path} and building the recording…"):
-        result = view_run(
-            path,
-            episode=episode,
-            sink=sink,
-            out=out,
-            detail=cast(Literal["full", "agents"], detail),
-        )
+        try:
+            result = view_run(
+                path,
+                episode=episode,
+                sink=sink,
+                out=out,
+                detail=cast(Literal["full", "agents"], detail),
+            )
+        except RuntimeError as exc:
+            if sink != "spawn":
+                raise
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else "no answer"
+            raise UserError(
+                f"--spawn: no Rerun viewer reachable ({first}); use --save FILE.rrd or --serve"
+            ) from None
     info, stats = result.info, result.stats
     for problem in result.problems:
         console.print(f"[yellow]note:[/] {problem}", highlight=False)
@@ -104,6 +114,26 @@ def view(
                 time.sleep(1.0)
         except KeyboardInterrupt:
             console.print("stopped")
+
+
+def _check_spawn() -> None:
+    """--spawn starts a native viewer: it needs the ``rerun`` executable and a display."""
+    import os
+    import shutil
+    import sys
+
+    here = Path(sys.executable).parent / "rerun"
+    if shutil.which("rerun") is None and not here.exists():
+        raise UserError(
+            "--spawn: the `rerun` viewer is not on PATH; use --save FILE.rrd or --serve"
+        )
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise UserError(
+            "--spawn: no display (DISPLAY and WAYLAND_DISPLAY are unset) to open a viewer "
+            "on; use --save FILE.rrd, or --serve for a browser"
+        )
 
 
 def _default_name(path: Path, episode: int) -> str:
