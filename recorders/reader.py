@@ -445,10 +445,12 @@ def _walk(
         end = body_start + length
         reason = None
         if end > size:
-            if not closed:
+            # the end of a file that was never closed: a crash cut the last record, unless
+            # whole chunks follow (then the length field itself is damaged)
+            if not closed and _resync(data, off + 1) is None:
                 w.cut_at = off
                 break
-            reason = f"record at byte {off} runs past the end of a closed file"
+            reason = f"record at byte {off} runs past the end of the file"
         elif not 0x01 <= op <= 0x0F:
             reason = f"unknown record opcode {op:#x} at byte {off}"
         else:
@@ -1261,8 +1263,10 @@ def read_manifest(path: str | Path) -> tuple[dict[str, Any], list[str]]:
     out: dict[str, Any] = {}
     for key, value in raw.items():
         want = _MANIFEST_TYPES.get(key)
-        bad = want is not None and value is not None and (
-            not isinstance(value, want) or (isinstance(value, bool) and bool not in want)
+        bad = (
+            want is not None
+            and value is not None
+            and (not isinstance(value, want) or (isinstance(value, bool) and bool not in want))
         )
         if bad and want is not None:
             names = {str: "a string", int: "an integer", dict: "an object"}
@@ -1298,7 +1302,14 @@ def open_run(
         manifest, bad = read_manifest(mpath)
         problems.extend(bad)
         if "schema_version" in manifest:
-            _check_version(mpath, str(manifest["schema_version"]), "manifest")
+            try:
+                parse_version(str(manifest["schema_version"]))
+            except ValueError:
+                problems.append(
+                    f"{mpath}: unreadable schema version {manifest['schema_version']!r}"
+                )
+            else:  # a newer major refuses the run
+                _check_version(mpath, str(manifest["schema_version"]), "manifest")
     elif not files:
         raise LogError(f"{path}: not a run folder (no manifest.json and no .mcap files)")
     else:

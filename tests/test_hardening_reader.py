@@ -164,3 +164,22 @@ def test_good_files_report_no_damage_and_pass_rerun_check(ten: Path) -> None:
     out = subprocess.run([str(rerun), "mcap", "check", str(part)], capture_output=True,
                          text=True, timeout=120)  # fmt: skip
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_a_flipped_length_in_a_cut_file_is_damage_not_the_cut(ten: Path, tmp_path: Path) -> None:
+    """Found by the fuzz suite: the attachment's length field flipped in a file without
+    footer read as a crash at byte 135, losing every episode after it."""
+    from mcap.reader import make_reader
+
+    part = ten / "part-00000.mcap"
+    with open(part, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    att = summary.attachment_indexes[0].offset
+    data = bytearray(part.read_bytes()[: _chunks(part)[-1][1]])  # no summary, no footer
+    data[att + 4] ^= 0x01  # the record length grows by 2**24: past the end of the file
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    info = scan_file(bad)
+    assert len(info.episodes) == 10 and not info.has_net
+    assert [d.what for d in info.damaged] == ["attachment"]

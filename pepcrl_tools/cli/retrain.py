@@ -336,21 +336,21 @@ def retrain(
     sampling: Annotated[
         str, typer.Option(help="pn: PN-prioritized with annealing and IS; uniform.")
     ] = "pn",
-    capacity: Annotated[int, typer.Option(help="Capacity of G, in experiences.")] = 120,
+    capacity: Annotated[int, typer.Option(min=1, help="Capacity of G, in experiences.")] = 120,
     episodes_per_update: Annotated[
-        int, typer.Option(help="Logged episodes added to G between two Algorithm 1 updates.")
+        int, typer.Option(min=1, help="Logged episodes added to G between two Algorithm 1 updates.")
     ] = 2,
-    passes: Annotated[int, typer.Option(help="Passes over the logs.")] = 1,
+    passes: Annotated[int, typer.Option(min=1, help="Passes over the logs.")] = 1,
     gradient_steps: Annotated[
-        int | None, typer.Option(help="Gradient steps per update (default: the run's).")
+        int | None, typer.Option(min=1, help="Gradient steps per update (default: the run's).")
     ] = None,
-    checkpoint_every: Annotated[int, typer.Option(help="Checkpoint every K updates.")] = 10,
+    checkpoint_every: Annotated[int, typer.Option(min=1, help="Checkpoint every K updates.")] = 10,
     kind: Annotated[
         list[str] | None,
         typer.Option(help="Episode kinds to learn from (train, test, eval; default all)."),
     ] = None,
-    pn_epochs: Annotated[int, typer.Option(help="Passes of the offline PN trainer.")] = 50,
-    seed: Annotated[int, typer.Option(help="Seed of the offline learner.")] = 0,
+    pn_epochs: Annotated[int, typer.Option(min=0, help="Passes of the offline PN trainer.")] = 50,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the offline learner (>= 0).")] = 0,
 ) -> None:
     """Rebuild G from logs and train the PN and N DQN agents offline, or --replay a run."""
     if not runs:

@@ -362,10 +362,11 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
         "pn": PNConfig,
         "cognition": CognitionConfig,
     }
+    lacking = [f"{k}_config" for k in classes if not isinstance(old.get(f"{k}_config"), dict)]
+    if lacking:
+        raise UserError(f"{out}/manifest.json: no {lacking[0]}; not a training run's manifest")
     try:
-        cfgs = {
-            k: classes[k].from_dict(old[f"{k}_config"]) for k in classes if f"{k}_config" in old
-        }
+        cfgs = {k: classes[k].from_dict(old[f"{k}_config"]) for k in classes}
     except (TypeError, ValueError, AttributeError) as exc:
         raise UserError(f"{out}/manifest.json: a config that does not load: {exc}") from None
     run = open_run(out)
