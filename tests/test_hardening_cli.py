@@ -259,3 +259,41 @@ def test_retrain_json_is_strict_json(tmp_path) -> None:
     data = {"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": np.float32("nan")}, "e": 2}
     text = json.dumps(_finite(data), allow_nan=False)
     assert json.loads(text) == {"a": None, "b": [1.0, None], "c": {"d": None}, "e": 2}
+
+
+# --- 80 columns ------------------------------------------------------------------------
+def _fits(text: str) -> None:
+    for line in text.splitlines():
+        assert len(line) <= 80, line
+        assert "…" not in line, line
+    assert "..." not in text.split("Commands:")[-1] if "Commands:" in text else True
+
+
+@pytest.mark.parametrize(
+    "args", [[], ["record"], ["inspect"], ["retrain"], ["report"], ["view"], ["maps"],
+             ["maps", "list"], ["bench"], ["bench", "record"]],
+)  # fmt: skip
+def test_help_fits_80_columns(monkeypatch, args) -> None:  # type: ignore[no-untyped-def]
+    from typer.testing import CliRunner
+
+    from pepcrl_tools.cli.main import app
+
+    monkeypatch.setenv("COLUMNS", "80")
+    res = CliRunner().invoke(app, [*args, "--help"], terminal_width=80)
+    assert res.exit_code == 0, res.output
+    _fits(res.output)
+    if args == ["record"]:
+        assert "--episodes-per-epoch" in res.output and "--updates-per-epoch" in res.output
+
+
+def test_inspect_and_maps_list_fit_80_columns(capsys, trained, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    monkeypatch.setenv("COLUMNS", "80")
+    code, out, _ = cli(capsys, "maps", "list")
+    assert code == 0
+    _fits(out)
+    assert "32 prio, 14 TL" in out  # the city's junction types on one line
+    code, out, _ = cli(capsys, "inspect", trained)
+    assert code == 0
+    table = out[out.index("files") : out.index("reward: ")]
+    _fits(table)
+    assert table.count("part-00000.mcap") == 4 and "part-00001.mcap" in table

@@ -10,10 +10,22 @@ from rich.table import Table
 
 from pepcrl_tools.cli.common import cli_errors, console
 
-app = typer.Typer(help="Benchmarks: each prints its figures.", no_args_is_help=True)
+_SHORT = {
+    "heuristics": "SR, mean steps and teleports of greedy and random.",
+    "record": "Recording overhead, bytes per step, reader throughput.",
+    "decide": "Per-step decision cost of N PEPCRL agents, batched or not.",
+    "view": "Time to build the Rerun view of one episode.",
+    "report": "Report time over many episodes, from the logs and cached.",
+    "retrain": "Peak memory and time of `retrain` per run.",
+}
+"""One line per benchmark for the command list (whole phrases at 80 columns)."""
+
+app = typer.Typer(
+    help="Benchmarks: each prints its figures.", no_args_is_help=True, rich_markup_mode=None
+)
 
 
-@app.command("env")
+@app.command("env", short_help="World steps/s against bare SUMO steps/s, per map.")
 @cli_errors
 def bench_env(
     maps_: Annotated[list[str] | None, typer.Argument(metavar="[MAP]...")] = None,
@@ -76,4 +88,4 @@ for _module, _func, _name in (
         if _exc.name != _module:
             raise
         continue
-    app.command(_name)(getattr(_mod, _func))
+    app.command(_name, short_help=_SHORT.get(_name))(getattr(_mod, _func))

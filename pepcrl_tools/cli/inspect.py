@@ -14,6 +14,7 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
+from rich import box
 from rich.table import Table
 
 from pepcrl_tools.cli.common import cli_errors, console
@@ -114,40 +115,42 @@ def inspect(
         f"{_fmt(info['file_bytes_per_step'], ',.0f')} bytes/step on disk",
         highlight=False,
     )
-    files = Table(title="files")
+    # compact tables: one line per row at 80 columns, file names never cut
+    files = Table(title="files", box=box.SIMPLE_HEAD, padding=(0, 1))
     for col in ("file", "bytes", "closed", "episodes", "frames", "net.xml"):
-        files.add_column(col, justify="right" if col in ("bytes", "episodes", "frames") else "left")
+        right = col in ("bytes", "episodes", "frames")
+        files.add_column(col, justify="right" if right else "left", no_wrap=col != "closed")
     for f in info["files"]:
         closed = "yes" if f["complete"] else f"[red]no footer, cut at {f['truncated_at']:,}[/]"
+        if f["damaged"]:
+            closed += f", [red]{len(f['damaged'])} damaged range(s)[/]"
         files.add_row(
             f["file"], f"{f['bytes']:,}", closed, str(f["episodes"]), str(f["step_frames"]),
             "yes" if f["has_network"] else "no",
         )  # fmt: skip
     console.print(files)
-    eps = Table(title=f"complete episodes ({len(info['episodes'])})")
-    for col in (
-        "file",
-        "id",
-        "kind",
-        "epoch",
-        "algo",
-        "scenario",
-        "steps",
-        "success",
-        "mean reward",
-    ):
-        eps.add_column(
-            col, justify="right" if col in ("id", "epoch", "steps", "mean reward") else "left"
-        )
+    eps = Table(
+        title=f"complete episodes ({len(info['episodes'])})",
+        box=box.SIMPLE_HEAD,
+        padding=(0, 1),
+        pad_edge=False,
+    )
+    many = len(info["files"]) > 1  # the file column only where there is a choice
+    cols = ("file",) * many + ("id", "kind", "epoch", "algo", "scenario", "steps", "ok", "reward")
+    for col in cols:
+        right = col in ("id", "epoch", "steps", "reward")
+        eps.add_column(col, justify="right" if right else "left", no_wrap=True)
     for e in info["episodes"]:
         eps.add_row(
-            e["file"], str(e["episode_id"]), e["kind"], str(e["epoch"]), e["algo"], e["scenario"],
-            str(e["steps"]), "yes" if e["success"] else "no", _fmt(e["reward_mean"], ".3f"),
+            *(e["file"],) * many, str(e["episode_id"]), e["kind"], str(e["epoch"]), e["algo"],
+            e["scenario"], str(e["steps"]), "yes" if e["success"] else "no",
+            _fmt(e["reward_mean"], ".3f"),
         )  # fmt: skip
     console.print(eps)
-    chans = Table(title="channels")
+    console.print("reward: mean reward per pursuer and step; ok: every evader captured")
+    chans = Table(title="channels", box=box.SIMPLE_HEAD, padding=(0, 1))
     for col in ("topic", "messages", "bytes", "bytes/step"):
-        chans.add_column(col, justify="left" if col == "topic" else "right")
+        chans.add_column(col, justify="left" if col == "topic" else "right", no_wrap=True)
     for topic, c in info["channels"].items():
         chans.add_row(
             topic, f"{c['messages']:,}", f"{c['bytes']:,}", _fmt(c["bytes_per_step"], ",.1f")

@@ -21,6 +21,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # plain help: option names are never cut and text wraps between words at 80 columns
+    rich_markup_mode=None,
 )
 
 # (module, attribute, name): sub-apps are typer.Typer objects, commands are functions.
@@ -35,6 +37,18 @@ _VERBS = [
 ]
 
 
+_SHORT = {
+    "maps": "List the standard maps, or rebuild them from their recipe.",
+    "record": "Run a policy (or train one) and record every episode to MCAP.",
+    "inspect": "Show a log's episodes, channels and anything dropped.",
+    "retrain": "Train the PN and DQN agents offline from logs, or --replay a run.",
+    "report": "Table III metrics, training curves and plots from runs.",
+    "view": "Turn an episode into a Rerun recording (save, spawn or serve).",
+    "bench": "Benchmarks: each prints its figures.",
+}
+"""One line per verb for the command list: whole phrases that fit 80 columns."""
+
+
 def _register() -> None:
     for module_name, attr, name in _VERBS:
         try:
@@ -45,9 +59,9 @@ def _register() -> None:
             raise
         obj = getattr(module, attr)
         if isinstance(obj, typer.Typer):
-            app.add_typer(obj, name=name)
+            app.add_typer(obj, name=name, short_help=_SHORT.get(name))
         else:
-            app.command(name=name)(obj)
+            app.command(name=name, short_help=_SHORT.get(name))(obj)
 
 
 _register()

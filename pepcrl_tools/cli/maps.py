@@ -19,6 +19,7 @@ from pepcrl_tools.sim.network import RoadNetwork
 app = typer.Typer(
     help="The standard maps: list them, or rebuild them with SUMO's netgenerate.",
     no_args_is_help=True,
+    rich_markup_mode=None,
 )
 
 _TYPE_SHORT = {"traffic_light": "TL", "priority": "prio", "dead_end": "dead end"}
@@ -36,7 +37,7 @@ def _speed_summary(net: RoadNetwork) -> str:
     return f"{speeds[0]:.3g}-{speeds[-1]:.3g}"
 
 
-@app.command("list")
+@app.command("list", short_help="Size, speeds, junction types and traffic of each map.")
 @cli_errors
 def list_maps() -> None:
     """Print each standard map's size, speeds, junction types and background traffic."""
@@ -44,12 +45,13 @@ def list_maps() -> None:
         title="standard maps",
         box=box.SIMPLE_HEAD,
         padding=(0, 1),
-        caption="edges: directed normal edges; block: block length (m); "
+        caption="junct.: junctions; edges: directed normal edges; block: block length (m); "
         "bg: background vehicles kept on the map",
     )
-    for column in ("map", "junctions", "edges", "lanes", "m/s", "block", "bg"):
+    for column in ("map", "junct.", "edges", "lanes", "m/s", "block", "bg"):
         table.add_column(column, justify="left" if column == "map" else "right", no_wrap=True)
-    table.add_column("junction types", overflow="fold")
+    # one line per map at 80 columns: the cells are short, never wrapped
+    table.add_column("junction types", no_wrap=True)
     notes = []
     for name in standard_maps.MAP_NAMES:
         spec = standard_maps.get_spec(name)
@@ -70,7 +72,7 @@ def list_maps() -> None:
         console.print(note, highlight=False)
 
 
-@app.command("build")
+@app.command("build", short_help="Regenerate maps from maps/recipes.toml with netgenerate.")
 @cli_errors
 def build_maps(
     names: Annotated[

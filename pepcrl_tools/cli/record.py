@@ -147,7 +147,9 @@ def record(
     seed: Annotated[
         int, typer.Option(min=0, help="Run seed (>= 0); episode k uses a seed derived from it.")
     ] = 0,
-    workers: Annotated[int, typer.Option(min=1, help="Local processes, one libsumo each.")] = 1,
+    workers: Annotated[
+        int, typer.Option(min=1, help="Local processes, one libsumo each (at most the CPU count).")
+    ] = 1,
     capture: Annotated[str, typer.Option(help="Capture rule: swept (default) or point.")] = "swept",
     detail: Annotated[
         str, typer.Option(help="full, or agents (no background positions).")
