@@ -297,3 +297,30 @@ def test_inspect_and_maps_list_fit_80_columns(capsys, trained, monkeypatch) -> N
     table = out[out.index("files") : out.index("reward: ")]
     _fits(table)
     assert table.count("part-00000.mcap") == 4 and "part-00001.mcap" in table
+
+
+def test_readme_lists_every_verb_and_benchmark() -> None:
+    import re
+
+    import typer
+
+    from pepcrl_tools.cli import bench
+    from pepcrl_tools.cli.main import app
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split("## The command line", 1)[1].split("```")[1]
+    listed = set(re.findall(r"^pepcrl-tools (\w+)", block, re.M))
+    verbs = {c.name for c in app.registered_commands} | {
+        g.name for g in app.registered_groups if isinstance(g.typer_instance, typer.Typer)
+    }
+    assert listed == verbs
+    benches = re.search(r"^pepcrl-tools bench ([\w|]+)", block, re.M)
+    assert benches is not None
+    assert set(benches.group(1).split("|")) == {c.name for c in bench.app.registered_commands}
+    # the evaluation example reports only runs that it records
+    example = readme.split("## Training, evaluation, resuming", 1)[1].split("```")[1]
+    made = set(re.findall(r"--out (\S+)", example))
+    for line in example.splitlines():
+        if line.startswith("pepcrl-tools report"):
+            runs = [w for w in line.split()[2:] if w.startswith("runs/")]
+            assert runs and set(runs) <= made, line
