@@ -10,14 +10,29 @@ way, e.g. from a learned attention). Observations are flat float32 vectors:
      BV_t (L background counts), captured flags (M)]
 
 RT (L x L) is static and given once in the reset infos (``infos[agent]["rt"]``) and as
-``env.rt``, never per step. The env imports no torch. One libsumo simulation runs per
-process, so only one env can be live in a process at a time.
+``env.rt``, never per step. The env imports no torch.
+
+One libsumo simulation runs per process. ``world_process`` says where an env's world
+runs: ``"inline"`` in this process, ``"worker"`` in a process of its own (a spawned
+child that exits with the env, or with this process), ``"auto"`` (the default) inline
+unless another env or world already holds this process's simulation. So several envs
+live side by side in one process (PettingZoo's ``parallel_seed_test``, an evaluation env
+beside a training one, vector wrappers), and a worker world gives exactly the frames an
+inline one gives for the same seed.
 """
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable
-from typing import Any
+from multiprocessing.connection import Connection
+from typing import Any, Literal
 
 import numpy as np
 from gymnasium import spaces
@@ -26,7 +41,117 @@ from pettingzoo import ParallelEnv
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.targets import nearest_targets
-from pepcrl_tools.sim.types import StepFrame
+from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
+
+WorldProcess = Literal["auto", "inline", "worker"]
+_inline_envs: set[int] = set()
+"""ids of the live envs whose world runs in this process."""
+
+
+def _world_main(conn: Connection, args: tuple[Any, ...], parent: int) -> None:
+    """A worker process holding one world: it answers (method, args) calls over ``conn``
+    until told to close or its parent goes away."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+            import ctypes.util
+
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+    from pepcrl_tools.sim.world import PursuitWorld
+
+    try:
+        world = PursuitWorld(*args[:3], n_background=args[3])
+    except Exception as exc:
+        conn.send(("error", exc))
+        return
+    conn.send(("ok", None))
+    while True:
+        try:
+            method, call_args = conn.recv()
+        except (EOFError, OSError):
+            break
+        try:
+            out = getattr(world, method)(*call_args)
+        except Exception as exc:
+            conn.send(("error", exc))
+            continue
+        conn.send(("ok", out))
+        if method == "close":
+            break
+    world.close()
+
+
+class _RemoteWorld:
+    """The part of :class:`PursuitWorld` the env uses, run in a worker process."""
+
+    def __init__(
+        self, network: RoadNetwork, scenario: Scenario, config: SimConfig | None,
+        n_background: int | None,
+    ) -> None:  # fmt: skip
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_world_main,
+            args=(child, (network, scenario, config, n_background), os.getpid()),
+            name="pepcrl-env-world",
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+        self._closed = False
+        self._answer()  # the world is built (or its error raised here)
+
+    def _answer(self) -> Any:
+        try:
+            kind, value = self._conn.recv()
+        except (EOFError, OSError):
+            self._proc.join(1.0)
+            raise RuntimeError(
+                f"the env's world process ended (exit code {self._proc.exitcode})"
+            ) from None
+        if kind == "error":
+            raise value
+        return value
+
+    def _call(self, method: str, *args: Any) -> Any:
+        if self._closed:
+            raise RuntimeError("the env is closed")
+        self._conn.send((method, args))
+        return self._answer()
+
+    def reset(self, seed: int) -> StepFrame:
+        return self._call("reset", seed)
+
+    def step(self, actions: np.ndarray, targets: np.ndarray) -> StepFrame:
+        return self._call("step", actions, targets)
+
+    def summary(self) -> EpisodeSummary:
+        return self._call("summary")
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        with contextlib.suppress(Exception):
+            self._call("close")
+        self._closed = True
+        self._conn.close()
+        self._proc.join(5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(1.0)
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):
+            self.close()
 
 
 class PursuitParallelEnv(ParallelEnv):
@@ -41,10 +166,25 @@ class PursuitParallelEnv(ParallelEnv):
         n_background: int | None = None,
         target_fn: Callable[[StepFrame], np.ndarray] = nearest_targets,
         seed: int | None = None,
+        world_process: WorldProcess = "auto",
     ) -> None:
-        from pepcrl_tools.sim.world import PursuitWorld
+        from pepcrl_tools.sim import world as world_mod
 
-        self.world = PursuitWorld(network, scenario, config, n_background=n_background)
+        if world_process not in ("auto", "inline", "worker"):
+            raise ValueError(f"world_process {world_process!r}: expected auto, inline or worker")
+        if world_process == "auto":
+            busy = bool(_inline_envs) or world_mod._active_world is not None
+            world_process = "worker" if busy else "inline"
+        self.world_process: WorldProcess = world_process
+        """Where this env's world runs: inline (this process) or worker."""
+        self.world: Any
+        if world_process == "worker":
+            self.world = _RemoteWorld(network, scenario, config, n_background)
+        else:
+            self.world = world_mod.PursuitWorld(
+                network, scenario, config, n_background=n_background
+            )
+            _inline_envs.add(id(self))
         self.network = network
         self.scenario = scenario
         self.target_fn = target_fn
@@ -136,3 +276,4 @@ class PursuitParallelEnv(ParallelEnv):
 
     def close(self) -> None:
         self.world.close()
+        _inline_envs.discard(id(self))
