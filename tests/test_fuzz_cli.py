@@ -56,11 +56,14 @@ def assert_one_line(result: tuple[int, str, str], what: object) -> None:
 
 # --- bad values ------------------------------------------------------------------------
 def _not_int(text: str) -> bool:
-    try:
-        int(text)
-    except ValueError:
-        return True
-    return False
+    """Not a number at all (typer takes "0.0" or "1e3" for an integer)."""
+    for parse in (int, float):
+        try:
+            parse(text)
+        except ValueError:
+            continue
+        return False
+    return True
 
 
 def _not_float(text: str) -> bool:
@@ -156,7 +159,7 @@ def test_report_bad_values(capsys, run_folder, bad) -> None:  # type: ignore[no-
         st.tuples(st.just("--capacity"), bad_count),
         st.tuples(st.just("--passes"), bad_count),
         st.tuples(st.just("--episodes-per-update"), bad_count),
-        st.tuples(st.just("--checkpoint-every"), bad_count),
+        st.tuples(st.just("--checkpoint-every"), st.one_of(negative, not_an_int)),
         st.tuples(st.just("--seed"), st.one_of(negative, not_an_int)),
     )
 )

@@ -56,17 +56,30 @@ def _start(out: Path) -> subprocess.Popen:
     )
 
 
-def _wait_for_episodes(proc: subprocess.Popen, out: Path, size: int = 30_000) -> list[int]:
-    """Wait until some episodes are on disk and both workers run; return the workers."""
+def _wait_for_episodes(proc: subprocess.Popen, out: Path, episodes: int = 3) -> list[int]:
+    """Wait until ``episodes`` are on disk and both workers run; return the workers."""
+    from recorders import LogError, scan_file
+
     deadline = time.time() + 120
     while True:
         assert proc.poll() is None, proc.communicate()
         assert time.time() < deadline, "no episode recorded within 120 s"
         part = out / "part-00000.mcap"
-        workers = [p for p in _group(proc.pid) if p != proc.pid]
-        if part.exists() and part.stat().st_size > size and len(workers) >= 2:
-            return workers
-        time.sleep(0.1)
+        workers = [p for p in _group(proc.pid) if p != proc.pid and _is_worker(p)]
+        if part.exists() and len(workers) >= 2:
+            try:
+                if len(scan_file(part).episodes) >= episodes:
+                    return workers
+            except LogError:  # the header is still being written
+                pass
+        time.sleep(0.2)
+
+
+def _is_worker(pid: int) -> bool:
+    try:
+        return b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
 
 
 def _finish(proc: subprocess.Popen, seconds: float = 10.0) -> tuple[str, str, float]:

@@ -344,7 +344,9 @@ def retrain(
     gradient_steps: Annotated[
         int | None, typer.Option(min=1, help="Gradient steps per update (default: the run's).")
     ] = None,
-    checkpoint_every: Annotated[int, typer.Option(min=1, help="Checkpoint every K updates.")] = 10,
+    checkpoint_every: Annotated[
+        int, typer.Option(min=0, help="Checkpoint every K updates (0: never).")
+    ] = 10,
     kind: Annotated[
         list[str] | None,
         typer.Option(help="Episode kinds to learn from (train, test, eval; default all)."),
