@@ -324,3 +324,28 @@ def test_readme_lists_every_verb_and_benchmark() -> None:
         if line.startswith("pepcrl-tools report"):
             runs = [w for w in line.split()[2:] if w.startswith("runs/")]
             assert runs and set(runs) <= made, line
+
+
+def test_progress_without_a_terminal_prints_lines_with_an_eta(capsys, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    code, out, _ = cli(capsys, "record", *TINY, "--episodes", "4", "--out", tmp_path / "r")
+    assert code == 0
+    lines = [ln for ln in out.splitlines() if ln.startswith("greedy tiny P2-E1: ")]
+    assert lines[0].startswith("greedy tiny P2-E1: 1/4 SR") and "ETA" in lines[0]
+    assert lines[-1].startswith("greedy tiny P2-E1: 4/4") and "ETA" not in lines[-1]
+
+
+def test_line_progress_paces_itself() -> None:
+    import io
+
+    from rich.console import Console
+
+    from pepcrl_tools.cli.common import LineProgress
+
+    buf = io.StringIO()
+    p = LineProgress(Console(file=buf, width=80), every_s=3600)
+    with p:
+        t = p.add_task("train", total=10, completed=2, status="")
+        for k in range(3, 11):
+            p.update(t, completed=k, status=f"r {k}")
+    lines = buf.getvalue().splitlines()
+    assert [ln.split(":")[1].split()[0] for ln in lines] == ["3/10", "10/10"]

@@ -71,3 +71,86 @@ def cli_errors(func: F) -> F:
             raise typer.Exit(code=128 + exc.signum) from None
 
     return wrapper  # type: ignore[return-value]
+
+
+class LineProgress:
+    """Progress for a console that is not a terminal (a log file, CI, a pipe): a plain
+    line at the first step, then at most every ``every_s`` seconds, and at the end, each
+    with the count, the task's status, the time so far and an ETA. It takes the calls of
+    :class:`rich.progress.Progress` that the commands make."""
+
+    def __init__(self, out: Console | None = None, *, every_s: float = 10.0) -> None:
+        self.out = out or console
+        self.every_s = every_s
+        self._tasks: dict[int, dict[str, Any]] = {}
+
+    def __enter__(self) -> LineProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for task_id, t in self._tasks.items():
+            if t["printed"] != t["completed"]:
+                self._print(task_id)
+
+    def add_task(
+        self, description: str, total: float | None = None, completed: float = 0, **fields: Any
+    ) -> int:
+        import time
+
+        task_id = len(self._tasks)
+        self._tasks[task_id] = {
+            "description": description, "total": total, "completed": completed,
+            "start": completed, "t0": time.monotonic(), "last": None, "printed": None,
+            "fields": dict(fields),
+        }  # fmt: skip
+        return task_id
+
+    def update(
+        self,
+        task_id: int,
+        *,
+        advance: float = 0,
+        completed: float | None = None,
+        total: float | None = None,
+        **fields: Any,
+    ) -> None:
+        import time
+
+        t = self._tasks[task_id]
+        if completed is not None:
+            t["completed"] = completed
+        t["completed"] += advance
+        if total is not None:
+            t["total"] = total
+        t["fields"].update(fields)
+        now = time.monotonic()
+        done = t["total"] is not None and t["completed"] >= t["total"]
+        if t["last"] is None or done or now - t["last"] >= self.every_s:
+            if t["completed"] != t["printed"]:
+                self._print(task_id)
+
+    def _print(self, task_id: int) -> None:
+        import time
+
+        t = self._tasks[task_id]
+        now = time.monotonic()
+        t["last"], t["printed"] = now, t["completed"]
+        elapsed = now - t["t0"]
+        made = t["completed"] - t["start"]
+        total = t["total"]
+        count = f"{t['completed']:g}" + (f"/{total:g}" if total is not None else "")
+        eta = ""
+        if total is not None and made > 0 and t["completed"] < total:
+            eta = f", ETA {_clock(elapsed / made * (total - t['completed']))}"
+        status = str(t["fields"].get("status") or "")
+        self.out.print(
+            f"{t['description']}: {count}{' ' + status if status else ''}, "
+            f"{_clock(elapsed)} elapsed{eta}",
+            highlight=False,
+            soft_wrap=True,
+        )
+
+
+def _clock(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"

@@ -10,9 +10,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 
-from pepcrl_tools.cli.common import UserError, cli_errors, console, err_console
+from pepcrl_tools.cli.common import LineProgress, UserError, cli_errors, console, err_console
 from pepcrl_tools.sim.config import CaptureRule, Detail, Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 
@@ -24,13 +31,19 @@ LEARNING_ALGOS = ("pepcrl", "a-mvp", "b-mvp")
 BASELINE_ALGOS = ("dqn", "ddpg", "maddpg", "td3-dmap", "ppo", "t3omvp")
 
 
-def _progress() -> Progress:
+def _progress() -> Any:
+    """A live bar with elapsed time and ETA on a terminal; elsewhere (a log file, CI) a
+    plain line now and then (:class:`LineProgress`), since a bar shows only at the end."""
+    if not console.is_terminal:
+        return LineProgress(console)
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn("{task.fields[status]}"),
         TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
         console=console,
         transient=False,
     )
