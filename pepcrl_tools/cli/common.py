@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import functools
 from collections.abc import Callable, Iterator
 from typing import Any, NoReturn, TypeVar
@@ -44,13 +45,23 @@ def user_error_types() -> tuple[type[BaseException], ...]:
     return tuple(types)
 
 
+_ENVIRONMENT_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES})
+"""OS errors that say the machine refuses (a full disk, no permission), not a bug."""
+
+
 @contextlib.contextmanager
 def user_errors() -> Iterator[None]:
-    """Turn bad-input exceptions raised inside the block into a one-line error, exit 2."""
+    """Turn bad-input exceptions raised inside the block into a one-line error, exit 2;
+    likewise a full disk or a refused write anywhere (a checkpoint, a plot, a cache)."""
     try:
         yield
     except user_error_types() as exc:
         fail(str(exc))
+    except OSError as exc:
+        if exc.errno not in _ENVIRONMENT_ERRNOS:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        fail(f"{where}{exc.strerror or exc}; files finished before it are kept")
 
 
 def cli_errors(func: F) -> F:
