@@ -212,8 +212,9 @@ def case_study(
     """Fig. 6 for one episode: (a) load map with routes, (b) per-lane load, (c) W_g."""
     load = lane_load(bv)
     congested = load > CONGESTED
-    fig = plt.figure(figsize=(15, 9.5))
-    grid = fig.add_gridspec(2, 2, width_ratios=[1.25, 1], height_ratios=[1, 1], hspace=0.35)
+    # constrained layout keeps the titles, the colour bars and the legend apart on any map
+    fig = plt.figure(figsize=(15, 9.5), layout="constrained")
+    grid = fig.add_gridspec(2, 2, width_ratios=[1.25, 1], height_ratios=[1, 1])
     ax_map = fig.add_subplot(grid[:, 0])
     ax_load = fig.add_subplot(grid[0, 1])
     ax_att = fig.add_subplot(grid[1, 1])
@@ -245,13 +246,13 @@ def case_study(
     for k in range(n):
         # pursuers often share roads: shift each route a little so all stay visible
         xy = pursuer_xy[:, k] + (k - (n - 1) / 2) * step
-        ax_map.plot(xy[:, 0], xy[:, 1], color=colors(k), linewidth=1.6, label=f"p{k + 1}", zorder=3)
+        ax_map.plot(xy[:, 0], xy[:, 1], color=colors(k), linewidth=1.6, label=f"P{k}", zorder=3)
         ax_map.plot(*xy[0], "o", color=colors(k), markersize=5, zorder=4)
     for m in range(evader_xy.shape[1]):
         xy = evader_xy[:, m]
         ax_map.plot(xy[:, 0], xy[:, 1], "--", color="black", linewidth=1.0, alpha=0.7,
                     label="evaders" if m == 0 else None, zorder=3)
-        ax_map.annotate(f"e{m + 1}", xy[-1], fontsize=8, zorder=5)
+        ax_map.annotate(f"E{m}", xy[-1], fontsize=8, zorder=5)
         if evader_captured is not None and evader_captured[-1, m]:
             first = int(np.argmax(evader_captured[:, m]))
             ax_map.plot(*evader_xy[first, m], "X", color="black", markersize=9, zorder=5,
@@ -262,8 +263,10 @@ def case_study(
     ax_map.autoscale()
     ax_map.set_xlabel("x (m)")
     ax_map.set_ylabel("y (m)")
-    ax_map.set_title("(a) background load and pursuer routes (dot: start; routes offset slightly)")
-    ax_map.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=5)
+    ax_map.set_title("(a) background load and pursuer routes\n(dot: start; routes offset slightly)")
+    # below the figure, clear of the x label (pursuers are P0.. as in the Rerun view)
+    handles, labels = ax_map.get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=min(10, len(labels)))
 
     # (b) per-lane load
     ax_load.bar(np.arange(load.size), load, color=np.where(congested, "tab:red", "tab:gray"))
@@ -286,7 +289,7 @@ def case_study(
         im = ax_att.imshow(img, aspect="auto", interpolation="nearest", cmap="viridis",
                            vmin=0.0, vmax=1.0, extent=(-0.5, t1 - 0.5, n_p * n_e - 0.5, -0.5))
         ax_att.set_yticks(np.arange(n_p * n_e),
-                          [f"p{p + 1}→e{e + 1}" for p in range(n_p) for e in range(n_e)],
+                          [f"P{p}→E{e}" for p in range(n_p) for e in range(n_e)],
                           fontsize=6 if n_p * n_e > 24 else 8)
         for p in range(1, n_p):
             ax_att.axhline(p * n_e - 0.5, color="white", linewidth=0.8)
