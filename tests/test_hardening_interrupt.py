@@ -56,7 +56,7 @@ def _start(out: Path) -> subprocess.Popen:
     )
 
 
-def _wait_for_episodes(proc: subprocess.Popen, out: Path, episodes: int = 3) -> list[int]:
+def _wait_for_episodes(proc: subprocess.Popen, out: Path, episodes: int = 2) -> list[int]:
     """Wait until ``episodes`` are on disk and both workers run; return the workers."""
     from recorders import LogError, scan_file
 
@@ -93,7 +93,10 @@ def _finish(proc: subprocess.Popen, seconds: float = 10.0) -> tuple[str, str, fl
     return stdout, stderr, time.time() - t0
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize(
+    "sig, code",
+    [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)],
+)
 def test_signal_to_the_group_stops_every_worker(tmp_path: Path, sig: int, code: int) -> None:
     out = tmp_path / "run"
     proc = _start(out)
@@ -120,6 +123,7 @@ def test_signal_to_the_group_stops_every_worker(tmp_path: Path, sig: int, code: 
     assert "greedy" in res.output
 
 
+@pytest.mark.slow
 def test_workers_die_with_a_sigkilled_parent(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = _start(out)
@@ -155,3 +159,30 @@ def test_a_worker_error_reaches_the_parent_as_itself(tmp_path: Path) -> None:
     with pytest.raises(NetworkError):
         list(run_parallel(spec, [(0, 1), (1, 2), (2, 3)], 2))
     assert time.time() - t0 < 30
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_training_then_resume_is_the_uninterrupted_run(tmp_path: Path) -> None:
+    args = ["record", "--map", "tiny", "--scenario", "P3-E1", "--algo", "pepcrl", "--epochs",
+            "4", "--seed", "4", "--max-steps", "150", "--updates-per-epoch", "20"]  # fmt: skip
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "pepcrl_tools.cli.main", *args, "--out",
+                             str(out)], start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.time() + 180
+    while not (out / "part-00002.mcap").exists():
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _stdout, stderr, _took = _finish(proc, 30)
+    assert proc.returncode == 130 and "Traceback" not in stderr, stderr
+    runner = CliRunner()
+    res = runner.invoke(app, [*args, "--out", str(out), "--resume"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, [*args, "--out", str(tmp_path / "fresh")])
+    assert res.exit_code == 0, res.output
+    a, b = open_run(out), open_run(tmp_path / "fresh")
+    key = lambda r: [(e.episode_id, e.epoch, e.kind, e.seed, e.steps) for e in r.episodes]  # noqa: E731
+    assert key(a) == key(b) and not a.problems
+    sha = lambda r: {(c.epoch, c.agent): c.sha256 for c in r.checkpoints()}  # noqa: E731
+    assert sha(a) == sha(b)
