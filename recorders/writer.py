@@ -605,17 +605,56 @@ class EpisodeWriter:
 
 def sealed(data: bytes, cut_at: int) -> bytes:
     """The records of a file cut short at byte ``cut_at`` (the reader's ``cut_at``: every
-    record before it is whole), closed with a data-end record and a footer without a
-    summary section: a valid MCAP file holding exactly what was on disk before the cut.
-    ``--resume`` puts it in place of a cut file it keeps (the original goes to
-    ``superseded/``), so the run reads as closed."""
-    from recorders.mcap_writer import MAGIC as _MAGIC
-    from recorders.mcap_writer import OP_DATA_END, OP_FOOTER, _record
+    record before it is whole), written again as a closed file with its summary section
+    and footer: the same header, metadata, attachments, schemas, channels and messages
+    in the same order, chunked where the original was. ``--resume`` puts it in place of a
+    cut file it keeps (the original goes to ``superseded/``), so the run reads as closed
+    and third-party checks (``rerun mcap check``) pass."""
+    import io
 
-    if data[:8] != _MAGIC or not 8 <= cut_at <= len(data):
+    from mcap.exceptions import McapError
+    from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    if data[:8] != b"\x89MCAP0\r\n" or not 8 <= cut_at <= len(data):
         raise LogError("cannot seal: not the start of an MCAP file")
-    footer = _record(OP_FOOTER, struct.pack("<QQI", 0, 0, 0))
-    return data[:cut_at] + _record(OP_DATA_END, struct.pack("<I", 0)) + footer + _MAGIC
+    out = io.BytesIO()
+    w = McapWriter(out)
+    schemas: dict[int, int] = {}
+    channels: dict[int, int] = {}
+
+    def copy(rec: Any) -> None:
+        if isinstance(rec, Header):
+            w.start(profile=rec.profile, library=rec.library)
+        elif isinstance(rec, Metadata):
+            w.add_metadata(rec.name, dict(rec.metadata))
+        elif isinstance(rec, Attachment):
+            w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
+        elif isinstance(rec, Schema) and rec.id not in schemas:
+            schemas[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+        elif isinstance(rec, Channel) and rec.id not in channels:
+            channels[rec.id] = w.register_channel(
+                rec.topic, rec.message_encoding, schemas.get(rec.schema_id, 0),
+                dict(rec.metadata),
+            )  # fmt: skip
+        elif isinstance(rec, Message):
+            w.add_message(
+                channels[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence
+            )
+
+    reader = StreamReader(io.BytesIO(data[:cut_at]), emit_chunks=True)
+    try:
+        for rec in reader.records:
+            if isinstance(rec, Chunk):
+                for inner in breakup_chunk(rec):
+                    copy(inner)
+                w.flush()
+            else:
+                copy(rec)
+    except (McapError, EOFError, struct.error):
+        pass  # the end of the whole records
+    w.finish()
+    return out.getvalue()
 
 
 def map_sha256(net_xml: bytes) -> str:

@@ -242,6 +242,19 @@ def test_resume_after_a_crash_between_epochs_leaves_no_flag(capsys, trained, tmp
     assert (run / "superseded" / "part-00001.mcap").read_bytes() == cut  # kept as it was
     ids = [e.episode_id for e in open_run(trained).episodes]
     assert [e.episode_id for e in after.episodes] == ids
+    # the closed copy holds every message of the original, and third-party tools agree
+    from mcap.reader import make_reader
+
+    def messages(path: Path) -> list[tuple[str, int, bytes]]:
+        with open(path, "rb") as fh:
+            return [(c.topic, m.log_time, m.data) for _s, c, m in make_reader(fh).iter_messages()]
+
+    assert messages(last) == messages(trained / "part-00001.mcap")
+    rerun = Path(sys.executable).parent / "rerun"
+    if rerun.exists():
+        check = subprocess.run([str(rerun), "mcap", "check", str(last)], capture_output=True,
+                               text=True, timeout=120)  # fmt: skip
+        assert check.returncode == 0, check.stdout + check.stderr
 
 
 def test_resume_always_makes_superseded(capsys, trained, tmp_path) -> None:  # type: ignore[no-untyped-def]
