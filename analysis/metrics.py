@@ -129,8 +129,11 @@ def reward_std(episodes: pl.LazyFrame, by: Sequence[str] = GROUP) -> pl.LazyFram
 def average_steps(
     episodes: pl.LazyFrame, by: Sequence[str] = GROUP, step_limit: int = DEFAULT_STEP_LIMIT
 ) -> pl.LazyFrame:
-    """ATS: mean episode length, failures at the step limit; t-interval."""
-    return _mean_metric(episodes, episode_steps(episodes, step_limit), "ATS", by)
+    """ATS: mean episode length, failures at the step limit; t-interval, cut at 0 (an
+    episode length is never negative)."""
+    return _mean_metric(episodes, episode_steps(episodes, step_limit), "ATS", by).with_columns(
+        pl.col("ci_low").clip(lower_bound=0.0)
+    )
 
 
 def steps_std(
@@ -149,7 +152,12 @@ def success_rate(episodes: pl.LazyFrame, by: Sequence[str] = GROUP) -> pl.LazyFr
     return _finish(
         episodes.group_by(list(by))
         .agg(pl.col("success").cast(pl.Float64).mean().alias("value"), pl.len().alias("n"))
-        .with_columns(ci_low=centre - half, ci_high=centre + half),
+        # the Wilson bounds lie in [0, 1], and are exactly 0 at p = 0 and 1 at p = 1
+        # (computed, they come out as 2.8e-17 or 0.9999999999999999)
+        .with_columns(
+            ci_low=pl.when(p == 0).then(0.0).otherwise((centre - half).clip(0.0, 1.0)),
+            ci_high=pl.when(p == 1).then(1.0).otherwise((centre + half).clip(0.0, 1.0)),
+        ),
         "SR",
         by,
     )
