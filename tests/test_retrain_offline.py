@@ -48,7 +48,10 @@ def test_retrain_greedy_and_pepcrl_gives_a_checkpoint_record_can_run(logs, tmp_p
                   "--pn-epochs", "5")  # fmt: skip
     assert res.exit_code == 0, res.output
     assert "offline PN: fitted on" in res.output and "mean-Δr predictor" in res.output
-    summary = json.loads((out / "retrain.json").read_text())
+    def strict(token: str) -> None:
+        raise AssertionError(f"retrain.json holds {token}, which JSON does not allow")
+
+    summary = json.loads((out / "retrain.json").read_text(), parse_constant=strict)
     n_eps = 6 + 9  # greedy episodes + the training run's 6 train and 3 test episodes
     assert summary["episodes_read"] == n_eps and summary["capacity"] == 9
     assert summary["updates"] == plan_updates(n_eps, 3, 9, OfflineConfig()) > 0
