@@ -296,8 +296,9 @@ class _Worker:
 
 def max_workers() -> int:
     """The most ``--workers`` a machine takes: one libsumo process per CPU core (at
-    least 1). More only queue behind each other and multiply memory."""
-    return max(1, os.cpu_count() or 1)
+    least 2, so a two-worker run works anywhere). More only queue behind each other and
+    multiply memory."""
+    return max(2, os.cpu_count() or 1)
 
 
 def run_parallel(

@@ -334,9 +334,12 @@ def record_episodes(
                 finally:
                     world.close()
     except KeyboardInterrupt:
-        err_console.print(
-            f"stopped: {done} of {episodes} episodes finished and kept in {out}", soft_wrap=True
+        kept = (
+            f"{done} of {episodes} episodes finished and kept in {out}"
+            if done
+            else "before any episode finished; nothing was recorded"
         )
+        err_console.print(f"stopped: {kept}", soft_wrap=True)
         raise
     console.print(f"recorded {episodes} episodes to {out} (SR {successes / episodes:.2f})")
     return out
