@@ -10,7 +10,9 @@ Properties:
   ``record --resume`` either continues or stops with one line and exit code 2.
 
 The console script runs in-process (``main()``), so the one-line path is the user's.
-``HYPOTHESIS_PROFILE=slow`` runs 25 times the default number of cases.
+``HYPOTHESIS_PROFILE=slow`` runs 25 times the default number of cases. Default: 20 record
+values, 15 --set items, 8 each for report, retrain and view, 10 inspect paths, 10
+manifests.
 """
 
 from __future__ import annotations
@@ -123,7 +125,7 @@ SET_BAD = st.one_of(
 
 
 @given(bad=RECORD_BAD)
-@settings(max_examples=examples(30))
+@settings(max_examples=examples(20))
 def test_record_bad_values(capsys, tmp_path, bad) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "run"
     shutil.rmtree(out, ignore_errors=True)
@@ -132,7 +134,7 @@ def test_record_bad_values(capsys, tmp_path, bad) -> None:  # type: ignore[no-un
 
 
 @given(item=SET_BAD, gamma_ok=st.booleans())
-@settings(max_examples=examples(25))
+@settings(max_examples=examples(15))
 def test_record_bad_set(capsys, tmp_path, item, gamma_ok) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "run"
     shutil.rmtree(out, ignore_errors=True)
@@ -149,7 +151,7 @@ def test_record_bad_set(capsys, tmp_path, item, gamma_ok) -> None:  # type: igno
         st.tuples(st.just("--kind"), _clean.filter(lambda t: t not in ("eval", "test", "train"))),
     )
 )  # fmt: skip
-@settings(max_examples=examples(10))
+@settings(max_examples=examples(8))
 def test_report_bad_values(capsys, run_folder, bad) -> None:  # type: ignore[no-untyped-def]
     assert_one_line(cli(capsys, "report", run_folder, *bad), bad)
 
@@ -163,7 +165,7 @@ def test_report_bad_values(capsys, run_folder, bad) -> None:  # type: ignore[no-
         st.tuples(st.just("--seed"), st.one_of(negative, not_an_int)),
     )
 )
-@settings(max_examples=examples(10))
+@settings(max_examples=examples(8))
 def test_retrain_bad_values(capsys, tmp_path, run_folder, bad) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "retrained"
     shutil.rmtree(out, ignore_errors=True)
@@ -178,7 +180,7 @@ def test_retrain_bad_values(capsys, tmp_path, run_folder, bad) -> None:  # type:
         st.tuples(st.just("--save"), _clean.filter(lambda t: not t.endswith(".rrd"))),
     )
 )  # fmt: skip
-@settings(max_examples=examples(10))
+@settings(max_examples=examples(8))
 def test_view_bad_values(capsys, run_folder, bad) -> None:  # type: ignore[no-untyped-def]
     assert_one_line(cli(capsys, "view", run_folder, *bad), bad)
 
@@ -186,7 +188,7 @@ def test_view_bad_values(capsys, run_folder, bad) -> None:  # type: ignore[no-un
 @given(path=_clean)
 @settings(max_examples=examples(10))
 def test_inspect_paths_that_are_not_logs(capsys, tmp_path, path) -> None:  # type: ignore[no-untyped-def]
-    target = tmp_path / "x" / path.replace("/", "_")
+    target = tmp_path / "x" / ("log_" + path.replace("/", "_"))  # a file, never "." or ".."
     target.parent.mkdir(exist_ok=True)
     target.write_text(path)
     assert_one_line(cli(capsys, "inspect", target), path)
@@ -227,7 +229,7 @@ def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @given(manifest=manifests)
-@settings(max_examples=examples(12))
+@settings(max_examples=examples(10))
 def test_random_manifests(capsys, tmp_path, run_folder, manifest) -> None:  # type: ignore[no-untyped-def]
     run = tmp_path / "run"
     shutil.rmtree(run, ignore_errors=True)

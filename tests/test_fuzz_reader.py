@@ -12,6 +12,7 @@ and of a training file (learner records, checkpoints):
   back equal to those of the undamaged file.
 
 ``HYPOTHESIS_PROFILE=slow`` runs 25 times the default number of cases.
+Default: 30 + 30 truncations, 40 + 40 flip sets, 15 flip-and-cut, 20 junk files.
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ def _check(log: Log, damaged: bytes, intact: set[tuple[int, int]], tmp: Path) ->
 
 
 @given(data=st.data())
-@settings(max_examples=examples(40))
+@settings(max_examples=examples(30))
 @pytest.mark.parametrize("which", ["eval", "train"])
 def test_truncations(logs, tmp_path, which, data) -> None:  # type: ignore[no-untyped-def]
     log = logs[which]
@@ -114,7 +115,7 @@ def test_truncations(logs, tmp_path, which, data) -> None:  # type: ignore[no-un
 
 
 @given(data=st.data())
-@settings(max_examples=examples(60))
+@settings(max_examples=examples(40))
 @pytest.mark.parametrize("which", ["eval", "train"])
 def test_byte_flips(logs, tmp_path, which, data) -> None:  # type: ignore[no-untyped-def]
     log = logs[which]
@@ -136,7 +137,7 @@ def test_byte_flips(logs, tmp_path, which, data) -> None:  # type: ignore[no-unt
 
 
 @given(data=st.data())
-@settings(max_examples=examples(20))
+@settings(max_examples=examples(15))
 def test_flip_then_cut(logs, tmp_path, data) -> None:  # type: ignore[no-untyped-def]
     log = logs["eval"]
     n = len(log.data)

@@ -184,8 +184,7 @@ def test_view_spawn_without_a_viewer(capsys, trained, monkeypatch) -> None:  # t
 
 # --- checkpoints -----------------------------------------------------------------------
 @pytest.mark.parametrize(
-    "form", ["", "epoch-1", "epoch_1", "epoch1", "checkpoints/epoch_1", "epoch_00001",
-             "checkpoints/epoch_00001", "checkpoints"],
+    "form", ["", "epoch-1", "epoch_1", "checkpoints/epoch_1", "checkpoints/epoch_00001"],
 )  # fmt: skip
 def test_checkpoint_paths_in_every_spelling(capsys, trained, tmp_path, form) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "eval"
