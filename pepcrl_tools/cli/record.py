@@ -4,16 +4,22 @@ from __future__ import annotations
 
 import functools
 import platform
-import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 
-from pepcrl_tools.cli.common import UserError, cli_errors, console
+from pepcrl_tools.cli.common import LineProgress, UserError, cli_errors, console, err_console
 from pepcrl_tools.sim.config import CaptureRule, Detail, Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.sumo_log import WARNINGS_DIR
@@ -26,30 +32,46 @@ LEARNING_ALGOS = ("pepcrl", "a-mvp", "b-mvp")
 BASELINE_ALGOS = ("dqn", "ddpg", "maddpg", "td3-dmap", "ppo", "t3omvp")
 
 
-class _HeadedProgress(Progress):
-    """A progress bar that prints a few header lines when it starts: after the run folder
-    is open, so bad input still fails in one line."""
+class _Headed:
+    """A progress display that prints a few header lines when it starts: after the run
+    folder is open, so bad input still fails in one line."""
 
-    def __init__(self, *columns: Any, header: list[str], **kwargs: Any) -> None:
-        super().__init__(*columns, **kwargs)
+    def __init__(self, inner: Any, header: list[str]) -> None:
+        self._inner = inner
         self._header = header
 
-    def start(self) -> None:
+    def __enter__(self) -> Any:
         for line in self._header:
-            self.console.print(line, highlight=False)
-        super().start()
+            console.print(line, highlight=False)
+        self._inner.__enter__()
+        return self
+
+    def __exit__(self, *exc: Any) -> Any:
+        return self._inner.__exit__(*exc)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
 
 
-def _progress(header: list[str] | None = None) -> Progress:
-    return _HeadedProgress(
+def _progress(header: list[str] | None = None) -> Any:
+    """A live bar with elapsed time and ETA on a terminal; elsewhere (a log file, CI) a
+    plain line now and then (:class:`LineProgress`), since a bar shows only at the end."""
+    return _Headed(_bar(), header or [])
+
+
+def _bar() -> Any:
+    if not console.is_terminal:
+        return LineProgress(console)
+    return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn("{task.fields[status]}"),
         TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
         console=console,
         transient=False,
-        header=header or [],
     )
 
 
@@ -69,6 +91,18 @@ def check_algo(algo: str) -> str:
         raise UserError(f"algorithm {algo!r} is a paper baseline that is not implemented yet")
     known = ", ".join(HEURISTIC_ALGOS + LEARNING_ALGOS)
     raise UserError(f"unknown algorithm {algo!r}; known: {known}")
+
+
+def check_workers(workers: int) -> int:
+    """``--workers`` between 1 and the machine's cores (:func:`runner.max_workers`)."""
+    from pepcrl_tools.runner import max_workers
+
+    limit = max_workers()
+    if not 1 <= workers <= limit:
+        raise UserError(
+            f"--workers {workers}: expected 1 to {limit} (one libsumo process per CPU core)"
+        )
+    return workers
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -154,23 +188,31 @@ def record(
     ] = None,
     scenario: Annotated[str, typer.Option(help="P{N}-E{M} with N > M >= 1.")] = "P6-E3",
     algo: Annotated[str, typer.Option(help="random, greedy, pepcrl, a-mvp or b-mvp.")] = "greedy",
-    episodes: Annotated[int | None, typer.Option(help="Evaluation episodes to record.")] = None,
+    episodes: Annotated[
+        int | None, typer.Option(min=1, help="Evaluation episodes to record.")
+    ] = None,
     epochs: Annotated[
-        int | None, typer.Option(help="Training epochs (learning algorithms).")
+        int | None, typer.Option(min=1, help="Training epochs (learning algorithms).")
     ] = None,
     checkpoint: Annotated[
-        Path | None, typer.Option(help="Evaluate a trained run's checkpoint: RUN or RUN/epoch-K.")
+        Path | None,
+        typer.Option(help="Evaluate a checkpoint: RUN (its last epoch) or RUN/epoch-K."),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Run seed; episode k uses a seed derived from it.")] = 0,
-    workers: Annotated[int, typer.Option(min=1, help="Local processes, one libsumo each.")] = 1,
+    seed: Annotated[
+        int, typer.Option(min=0, help="Run seed (>= 0); episode k uses a seed derived from it.")
+    ] = 0,
+    workers: Annotated[
+        int, typer.Option(min=1, help="Local processes, one libsumo each (at most the CPU count).")
+    ] = 1,
     capture: Annotated[str, typer.Option(help="Capture rule: swept (default) or point.")] = "swept",
     detail: Annotated[
         str, typer.Option(help="full, or agents (no background positions).")
     ] = "full",
     background: Annotated[
-        int | None, typer.Option(help="Background vehicles (default: the map's own count).")
+        int | None,
+        typer.Option(min=0, help="Background vehicles (default: the map's own count)."),
     ] = None,
-    max_steps: Annotated[int, typer.Option(help="Step limit st (Table I: 800).")] = 800,
+    max_steps: Annotated[int, typer.Option(min=1, help="Step limit st (Table I: 800).")] = 800,
     pursuer_start: Annotated[
         str | None,
         typer.Option(help="Junction id where the pursuers start (default: the corner at min x+y)."),
@@ -185,7 +227,7 @@ def record(
     ] = 2,
     max_cap: Annotated[
         int | None,
-        typer.Option(help="Training: capacity of G in entries (default N x episodes/epoch)."),
+        typer.Option(min=1, help="Training: capacity of G in entries (default N x eps/epoch)."),
     ] = None,
     updates_per_epoch: Annotated[
         int, typer.Option(min=1, help="Training: gradient steps per agent per Algorithm 1 call.")
@@ -204,6 +246,11 @@ def record(
 ) -> None:
     """Run episodes and record them to a run folder of MCAP files."""
     algo = check_algo(algo)
+    check_workers(workers)
+    learning = algo in LEARNING_ALGOS and checkpoint is None
+    if epochs is not None and not learning:
+        why = "--checkpoint evaluates a trained run" if checkpoint else f"{algo} does not learn"
+        raise UserError(f"--epochs trains a learning algorithm (pepcrl, a-mvp, b-mvp); {why}")
     if capture not in ("swept", "point"):
         raise UserError(f"capture rule {capture!r}: expected swept or point")
     if detail not in ("full", "agents"):
@@ -318,41 +365,54 @@ def record_episodes(
         )
 
     successes = 0
-    with (
-        RunWriter(out, manifest=manifest, net_xml=setup.net_path) as writer,
-        _progress(header) as progress,
-    ):
-        _install_sigterm()
-        task = progress.add_task(f"{algo} {setup.map_name} {sc.name}", total=episodes, status="")
-        if workers > 1:
-            spec = WorldSpec(
-                net_path=str(setup.net_path),
-                scenario=sc,
-                sim=setup.sim,
-                n_background=setup.n_background,
-                policy_factory=factory,
-                warnings_dir=str(setup.warnings_dir) if setup.warnings_dir else None,
+    done = 0
+    try:
+        with (
+            RunWriter(out, manifest=manifest, net_xml=setup.net_path) as writer,
+            _progress(header) as progress,
+        ):
+            task = progress.add_task(
+                f"{algo} {setup.map_name} {sc.name}", total=episodes, status=""
             )
-            for result in run_parallel(spec, jobs, workers):
-                ep = writer.begin_episode(meta(result.episode_id, result.seed))
-                write_result(ep, result)
-                ep.end(result.summary)
-                successes += result.summary.success
-                progress.update(
-                    task, advance=1, status=f"SR {successes / (result.episode_id + 1):.2f}"
+            if workers > 1:
+                spec = WorldSpec(
+                    net_path=str(setup.net_path),
+                    scenario=sc,
+                    sim=setup.sim,
+                    n_background=setup.n_background,
+                    policy_factory=factory,
+                    warnings_dir=str(setup.warnings_dir) if setup.warnings_dir else None,
                 )
-        else:
-            world = setup.make_world()
-            policy = factory(setup.network, sc)
-            try:
-                for k, s in jobs:
-                    ep = writer.begin_episode(meta(k, s))
-                    summary = run_episode(world, policy, s, sink=ep)
-                    ep.end(summary)
-                    successes += summary.success
-                    progress.update(task, advance=1, status=f"SR {successes / (k + 1):.2f}")
-            finally:
-                world.close()
+                for result in run_parallel(spec, jobs, workers):
+                    ep = writer.begin_episode(meta(result.episode_id, result.seed))
+                    write_result(ep, result)
+                    ep.end(result.summary)
+                    successes += result.summary.success
+                    done += 1
+                    progress.update(
+                        task, advance=1, status=f"SR {successes / (result.episode_id + 1):.2f}"
+                    )
+            else:
+                world = setup.make_world()
+                policy = factory(setup.network, sc)
+                try:
+                    for k, s in jobs:
+                        ep = writer.begin_episode(meta(k, s))
+                        summary = run_episode(world, policy, s, sink=ep)
+                        ep.end(summary)
+                        successes += summary.success
+                        done += 1
+                        progress.update(task, advance=1, status=f"SR {successes / (k + 1):.2f}")
+                finally:
+                    world.close()
+    except KeyboardInterrupt:
+        kept = (
+            f"{done} of {episodes} episodes finished and kept in {out}"
+            if done
+            else "before any episode finished; nothing was recorded"
+        )
+        err_console.print(f"stopped: {kept}", soft_wrap=True)
+        raise
     console.print(f"recorded {episodes} episodes to {out} (SR {successes / episodes:.2f})")
     return out
 
@@ -382,15 +442,3 @@ def _setup_lines(setup: RecordSetup, starts: Any) -> list[str]:
     else:
         lines.append(f"background: {setup.n_background} vehicles")
     return lines
-
-
-def _install_sigterm() -> None:
-    """SIGTERM behaves like Ctrl-C: the writer closes its files cleanly."""
-
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread (e.g. under a test runner)
-        pass

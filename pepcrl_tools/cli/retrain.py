@@ -18,6 +18,7 @@ bad input.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -178,6 +179,28 @@ def _fit_pn(
     return pn.state_dict(), fit
 
 
+def _plain(obj: Any) -> Any:
+    """numpy scalars and arrays as JSON values."""
+    if hasattr(obj, "tolist"):
+        return _finite(obj.tolist())
+    return _finite(float(obj))
+
+
+def _finite(obj: Any) -> Any:
+    """``obj`` with every NaN or infinite float replaced by None."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if hasattr(obj, "item") and hasattr(obj, "dtype") and getattr(obj, "ndim", 1) == 0:
+        return _finite(obj.item())
+    return obj
+
+
 def _run_offline(
     runs: list[Path], *, out: Path, sampling: Sampling, capacity: int, episodes_per_update: int,
     passes: int, gradient_steps: int | None, checkpoint_every: int, kinds: list[str] | None,
@@ -202,7 +225,12 @@ def _run_offline(
     manifest = dict(base_src.manifest)
     manifest.setdefault("n_pursuers", first.refs[0].n_pursuers)
     manifest.setdefault("n_evaders", first.refs[0].n_evaders)
-    base = learner_spec(manifest)
+    try:
+        base = learner_spec(manifest)
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise UserError(
+            f"{base_src.path}: manifest.json holds a config that does not load: {exc}"
+        ) from None
     n_episodes = sum(len(s.refs) for s in sources)
     cfg = OfflineConfig(
         sampling=sampling, capacity=capacity, episodes_per_update=episodes_per_update,
@@ -280,7 +308,11 @@ def _run_offline(
         "buffer_peak_bytes": result.buffer_peak_bytes, "sampling": sampling,
         "checkpoints": [e for e, _ in result.checkpoints],
     })  # fmt: skip
-    (out / "retrain.json").write_text(json.dumps(summary, indent=2, default=float))
+    # strict JSON: a figure that is not finite (no held-out PN updates, say) is null
+    text = json.dumps(_finite(summary), indent=2, default=_plain, allow_nan=False)
+    tmp = out / "retrain.json.tmp"
+    tmp.write_text(text)
+    os.replace(tmp, out / "retrain.json")  # written last: it marks a finished retrain
     console.print(
         f"trained {spec.n_pursuers} DQN agents offline ({sampling} sampling): "
         f"{result.updates} updates over {result.episodes_read} logged episodes, G capacity "
@@ -304,21 +336,23 @@ def retrain(
     sampling: Annotated[
         str, typer.Option(help="pn: PN-prioritized with annealing and IS; uniform.")
     ] = "pn",
-    capacity: Annotated[int, typer.Option(help="Capacity of G, in experiences.")] = 120,
+    capacity: Annotated[int, typer.Option(min=1, help="Capacity of G, in experiences.")] = 120,
     episodes_per_update: Annotated[
-        int, typer.Option(help="Logged episodes added to G between two Algorithm 1 updates.")
+        int, typer.Option(min=1, help="Logged episodes added to G between two Algorithm 1 updates.")
     ] = 2,
-    passes: Annotated[int, typer.Option(help="Passes over the logs.")] = 1,
+    passes: Annotated[int, typer.Option(min=1, help="Passes over the logs.")] = 1,
     gradient_steps: Annotated[
-        int | None, typer.Option(help="Gradient steps per update (default: the run's).")
+        int | None, typer.Option(min=1, help="Gradient steps per update (default: the run's).")
     ] = None,
-    checkpoint_every: Annotated[int, typer.Option(help="Checkpoint every K updates.")] = 10,
+    checkpoint_every: Annotated[
+        int, typer.Option(min=0, help="Checkpoint every K updates (0: never).")
+    ] = 10,
     kind: Annotated[
         list[str] | None,
         typer.Option(help="Episode kinds to learn from (train, test, eval; default all)."),
     ] = None,
-    pn_epochs: Annotated[int, typer.Option(help="Passes of the offline PN trainer.")] = 50,
-    seed: Annotated[int, typer.Option(help="Seed of the offline learner.")] = 0,
+    pn_epochs: Annotated[int, typer.Option(min=0, help="Passes of the offline PN trainer.")] = 50,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the offline learner (>= 0).")] = 0,
 ) -> None:
     """Rebuild G from logs and train the PN and N DQN agents offline, or --replay a run."""
     if not runs:
