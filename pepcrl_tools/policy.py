@@ -30,6 +30,10 @@ class Decision:
     """float32 (N, M): group attention W_g when the policy has it."""
     feature: np.ndarray | None = None
     """float32 (D,): the traffic feature F when the policy has it."""
+    action_probs: np.ndarray | None = None
+    """float32 (N, 3): an actor's action probabilities (the baselines with an actor)."""
+    values: np.ndarray | None = None
+    """float32 (N,): a critic's value estimate of each pursuer's state (the baselines)."""
 
     def __iter__(self):  # allows ``actions, targets = policy.act(frame)``
         yield self.actions

@@ -41,6 +41,8 @@ class StepSink(Protocol):
         q_values: np.ndarray | None = None,
         attention: np.ndarray | None = None,
         feature: np.ndarray | None = None,
+        action_probs: np.ndarray | None = None,
+        values: np.ndarray | None = None,
     ) -> None: ...
 
 
@@ -89,7 +91,19 @@ def _write(sink: StepSink, frame: StepFrame, decision: Decision | None) -> None:
             q_values=decision.q_values,
             attention=decision.attention,
             feature=decision.feature,
+            **_actor_outputs(decision.action_probs, decision.values),
         )
+
+
+def _actor_outputs(action_probs: Any, values: Any) -> dict[str, Any]:
+    """The 1.2 outputs as keyword arguments, only where a policy gives them (a sink
+    written before them takes none)."""
+    out = {}
+    if action_probs is not None:
+        out["action_probs"] = action_probs
+    if values is not None:
+        out["values"] = values
+    return out
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -104,7 +118,7 @@ class WorldSpec:
 
 
 _FRAME_FIELDS = tuple(f.name for f in dataclasses.fields(StepFrame))
-_OUTPUTS = ("q_values", "attention", "feature")
+_OUTPUTS = ("q_values", "attention", "feature", "action_probs", "values")
 
 
 @dataclass
@@ -123,7 +137,9 @@ class PackedFrames:
             values = [getattr(f, name) for f, _ in frames]
             stackable = name != "background_xy" and isinstance(values[0], np.ndarray)
             columns[name] = np.stack(values) if stackable else values
-        outputs = [None if d is None else tuple(getattr(d, k) for k in _OUTPUTS) for _, d in frames]
+        outputs = [
+            None if d is None else tuple(getattr(d, k, None) for k in _OUTPUTS) for _, d in frames
+        ]
         return cls(columns=columns, outputs=outputs)
 
     def __len__(self) -> int:
@@ -183,7 +199,10 @@ def write_result(sink: StepSink, result: EpisodeResult) -> None:
         if out is None:
             sink.write_step(packed.frame(t))
         else:
-            sink.write_step(packed.frame(t), q_values=out[0], attention=out[1], feature=out[2])
+            sink.write_step(
+                packed.frame(t), q_values=out[0], attention=out[1], feature=out[2],
+                **_actor_outputs(out[3], out[4]),
+            )  # fmt: skip
 
 
 def git_revision(path: Path) -> str | None:

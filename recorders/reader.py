@@ -126,6 +126,11 @@ class EpisodeData:
     """float32 (T1, N, M)."""
     feature: np.ndarray | None = None
     """float32 (T1, D)."""
+    action_probs: np.ndarray | None = None
+    """float32 (T1, N, A): an actor's action probabilities (schema 1.2; NaN rows for
+    frames without them)."""
+    values: np.ndarray | None = None
+    """float32 (T1, N): a critic's value estimate per pursuer (schema 1.2)."""
 
     @property
     def n_frames(self) -> int:
@@ -180,6 +185,12 @@ class UpdateRecord:
     epsilon: float
     target_loss: float = 0.0
     """The W_g target-selection loss (schema 1.1; 0 in older files)."""
+    actor_loss: float = 0.0
+    """A baseline's actor (policy) loss (schema 1.2; 0 in older files and for DQN)."""
+    entropy: float = 0.0
+    """A baseline's policy entropy over the update (schema 1.2)."""
+    losses: dict[str, float] = field(default_factory=dict)
+    """Further named figures of a baseline's update (schema 1.2; empty in older files)."""
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -779,6 +790,21 @@ def _build(ref: EpisodeRef, parts: _Parts) -> EpisodeData:
                 if p is not None and len(p.feature) == d:
                     f[i] = np.array(p.feature, np.float32)
             data.feature = f
+        pa = next(
+            (p.action_probs_columns for p in pols if p is not None and p.action_probs_columns), 0
+        )
+        if pa:
+            pr = np.full((t1, n, pa), np.nan, np.float32)
+            for i, p in enumerate(pols):
+                if p is not None and len(p.action_probs) == n * pa:
+                    pr[i] = np.array(p.action_probs, np.float32).reshape(n, pa)
+            data.action_probs = pr
+        if any(p is not None and len(p.values) for p in pols):
+            v = np.full((t1, n), np.nan, np.float32)
+            for i, p in enumerate(pols):
+                if p is not None and len(p.values) == n:
+                    v[i] = np.array(p.values, np.float32)
+            data.values = v
     return data
 
 
@@ -906,6 +932,9 @@ class Run:
                 dqn_loss=float(m.dqn_loss),
                 epsilon=float(m.epsilon),
                 target_loss=float(m.target_loss),
+                actor_loss=float(m.actor_loss),
+                entropy=float(m.entropy),
+                losses=dict(zip(m.loss_names, (float(x) for x in m.loss_values), strict=False)),
             ),
         )
 

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-SCHEMA_VERSION = "1.1"
+SCHEMA_VERSION = "1.2"
 """Version of the log format written by this package (major.minor)."""
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
 
@@ -114,6 +114,11 @@ _MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
         ("attention", "float", True),
         ("attention_columns", "uint32", False),
         ("feature", "float", True),
+        # 1.2: the baselines' per-step outputs: action probabilities (N x A, row-major)
+        # of an actor, and each pursuer's value estimate (N,) of a critic
+        ("action_probs", "float", True),
+        ("action_probs_columns", "uint32", False),
+        ("values", "float", True),
     ],
     "EpisodeSummary": [
         ("episode_id", "uint32", False),
@@ -143,6 +148,13 @@ _MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
         ("epsilon", "double", False),
         # 1.1: the W_g target-selection loss, mean over the update (0 when not trained)
         ("target_loss", "double", False),
+        # 1.2: the baselines' other losses: an actor's (policy) loss, the policy entropy,
+        # and any further named per-agent figures of the update (loss_names[i] is
+        # loss_values[i]'s name, e.g. 'clip_fraction', 'approx_kl', 'q_tot')
+        ("actor_loss", "double", False),
+        ("entropy", "double", False),
+        ("loss_names", "string", True),
+        ("loss_values", "float", True),
     ],
     "PNUpdate": [
         ("update", "uint64", False),

@@ -357,10 +357,15 @@ class LogWriter:
         epoch: int = -1,
         update: int | None = None,
         target_loss: float = 0.0,
+        actor_loss: float = 0.0,
+        entropy: float = 0.0,
+        losses: dict[str, float] | None = None,
     ) -> None:
         """One agent's prioritized-replay DQN update (Algorithm 2): the PN's scores over all
         of G (|G|,), the sampling probabilities (|G|,), the chosen experience ids (K,), β,
-        the IS weights (K,), the DQN (TD) loss, ε and the W_g target-selection loss.
+        the IS weights (K,), the DQN (TD) loss, ε and the W_g target-selection loss; for
+        the baselines also the actor loss, the policy entropy and ``losses``, further named
+        figures of the update (schema 1.2). The TD or critic loss goes in ``dqn_loss``.
         ``update`` defaults to one more than the
         last update number written."""
         if update is None:
@@ -375,6 +380,10 @@ class LogWriter:
             dqn_loss=float(dqn_loss),
             epsilon=float(epsilon),
             target_loss=float(target_loss),
+            actor_loss=float(actor_loss),
+            entropy=float(entropy),
+            loss_names=list(losses or {}),
+            loss_values=[float(v) for v in (losses or {}).values()],
         ).SerializeToString()
         # the |G|-long arrays go straight from numpy to wire bytes
         data = (
@@ -455,7 +464,7 @@ class EpisodeWriter:
         self._n = int(meta.n_pursuers)
         self._m = int(meta.n_evaders)
         self._id = int(meta.episode_id)
-        self._pending: list[tuple[StepFrame, Any, Any, Any]] = []
+        self._pending: list[tuple[StepFrame, Any, Any, Any, Any]] = []
 
     def write_step(
         self,
@@ -463,9 +472,12 @@ class EpisodeWriter:
         q_values: np.ndarray | None = None,
         attention: np.ndarray | None = None,
         feature: np.ndarray | None = None,
+        action_probs: np.ndarray | None = None,
+        values: np.ndarray | None = None,
     ) -> None:
         """Record one frame (step 0 is the reset state) and the policy's optional outputs:
-        ``q_values`` (N, 3), ``attention`` W_g (N, M), ``feature`` F (D,)."""
+        ``q_values`` (N, 3), ``attention`` W_g (N, M), ``feature`` F (D,), an actor's
+        ``action_probs`` (N, 3) and a critic's ``values`` (N,) (schema 1.2)."""
         if self._done:
             raise LogError(f"episode {self._id} has already ended")
         step = int(frame.step)
@@ -488,7 +500,16 @@ class EpisodeWriter:
                 raise LogError(f"episode {self._id}: attention shape {a.shape}, want {(n, m)}")
         if feature is not None:
             f = np.array(feature, np.float32).ravel()
-        self._pending.append((frame, q, a, f))
+        extra = None
+        if action_probs is not None or values is not None:
+            pr = None if action_probs is None else np.array(action_probs, np.float32)
+            v = None if values is None else np.array(values, np.float32).ravel()
+            if pr is not None and (pr.ndim != 2 or pr.shape[0] != n):
+                raise LogError(f"episode {self._id}: action_probs shape {pr.shape}, want ({n}, A)")
+            if v is not None and v.shape != (n,):
+                raise LogError(f"episode {self._id}: values shape {v.shape}, want ({n},)")
+            extra = (pr, v)
+        self._pending.append((frame, q, a, f, extra))
         self._last_step = step
         self.frames += 1
         self._log._now = self._clock0 + step
@@ -498,8 +519,8 @@ class EpisodeWriter:
     def _drain(self) -> None:
         """Encode the frames held since the last drain (in one warm loop)."""
         pending, self._pending = self._pending, []
-        for frame, q, a, f in pending:
-            self._encode(frame, q, a, f)
+        for frame, q, a, f, extra in pending:
+            self._encode(frame, q, a, f, extra)
 
     def _encode(
         self,
@@ -507,6 +528,7 @@ class EpisodeWriter:
         q: np.ndarray | None,
         a: np.ndarray | None,
         f: np.ndarray | None,
+        extra: tuple[np.ndarray | None, np.ndarray | None] | None = None,
     ) -> None:
         step = int(frame.step)
         # dicts for the submessages and one tolist per array: protobuf builds the nested
@@ -553,8 +575,15 @@ class EpisodeWriter:
         if frame.background_xy is not None:
             bg = encode_background(self._id, step, frame.background_xy)
             log._write_bytes("/episode/background", bg, clock)
-        if q is not None or a is not None or f is not None:
+        if q is not None or a is not None or f is not None or extra is not None:
             pol = MESSAGES["PolicyOutput"](episode_id=self._id, step=step)
+            if extra is not None:
+                pr, v = extra
+                if pr is not None:
+                    pol.action_probs.extend(pr.ravel().tolist())
+                    pol.action_probs_columns = pr.shape[1]
+                if v is not None:
+                    pol.values.extend(v.tolist())
             if q is not None:
                 pol.q_values.extend(q.ravel().tolist())
                 pol.q_columns = q.shape[1]

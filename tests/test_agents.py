@@ -406,7 +406,7 @@ def test_configs_round_trip_and_reject_unknown_algo():
     from pepcrl_tools.sim.config import ConfigError
 
     with pytest.raises(ConfigError):
-        TrainConfig(algo="maddpg")  # type: ignore[arg-type]
+        TrainConfig(algo="qmix")  # type: ignore[arg-type]
     assert Scenario(n_pursuers=3, n_evaders=2).name == "P3-E2"
 
 

@@ -17,10 +17,14 @@ from typing import Any, ClassVar, Literal, TypeVar
 
 from pepcrl_tools.sim.config import ConfigError
 
-Algo = Literal["pepcrl", "a-mvp", "b-mvp"]
+Algo = Literal[
+    "pepcrl", "a-mvp", "b-mvp", "dqn", "ppo", "ddpg", "maddpg", "td3-dmap", "t3omvp"
+]
 DecisionMode = Literal["junction", "lane", "step"]
 DECISION_MODES: tuple[DecisionMode, ...] = ("junction", "lane", "step")
 ALGOS: tuple[Algo, ...] = ("pepcrl", "a-mvp", "b-mvp")
+# the paper's baselines (issue 13): one module each, found through agents.registry
+BASELINE_ALGOS: tuple[Algo, ...] = ("dqn", "ppo", "ddpg", "maddpg", "td3-dmap", "t3omvp")
 
 _C = TypeVar("_C")
 
@@ -228,9 +232,10 @@ class TrainConfig(_Serializable):
     and extra threads on a loaded CPU cost far more than they give. None: leave as is."""
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
+        if self.algo not in ALGOS + BASELINE_ALGOS:
             raise ConfigError(
-                f"unknown algorithm {self.algo!r}: expected one of {', '.join(ALGOS)}"
+                f"unknown algorithm {self.algo!r}: expected one of "
+                f"{', '.join(ALGOS + BASELINE_ALGOS)}"
             )
         if self.epochs < 1 or self.episodes_per_epoch < 1:
             raise ConfigError("train: epochs and episodes_per_epoch must be >= 1")

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pepcrl_tools.agents import registry
 from pepcrl_tools.agents.buffer import EpisodeArrays
 from pepcrl_tools.agents.checkpoint import CheckpointEntry
 from pepcrl_tools.agents.encoding import MapEncoding
@@ -101,7 +102,7 @@ def replay_epochs(
     want = set(checkpoint_epochs)
     tc = spec.train
     with deterministic_torch(tc.deterministic, tc.torch_threads):
-        learner = PEPCRLLearner(spec, map_enc)
+        learner = registry.make_learner(spec, map_enc)  # PEPCRL's or a baseline's
         alg2 = Algorithm2(learner)
         for log in epochs:
             rec = alg2.begin_epoch(log.epoch)
@@ -148,7 +149,7 @@ def replay(
             out.checkpoints.append((ep.epoch, ep.checkpoint))
     if out is None:
         with deterministic_torch(spec.train.deterministic, spec.train.torch_threads):
-            out = ReplayResult(learner=PEPCRLLearner(spec, map_enc))
+            out = ReplayResult(learner=registry.make_learner(spec, map_enc))
     return out
 
 

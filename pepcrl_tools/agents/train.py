@@ -26,6 +26,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 import torch
 
+from pepcrl_tools.agents import registry
 from pepcrl_tools.agents.buffer import EpisodeArrays, EpisodeBuilder
 from pepcrl_tools.agents.checkpoint import CheckpointEntry
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
@@ -260,8 +261,12 @@ def train(
     on_epoch: Callable[[int], None] | None = None,
     on_epoch_end: Callable[[TrainState], None] | None = None,
     resume: TrainState | None = None,
+    algo_cfg: Any = None,
 ) -> TrainResult:
     """Run Algorithm 2 for ``train_cfg.epochs`` epochs (see the module docstring).
+
+    A baseline (``train_cfg.algo`` in :data:`~pepcrl_tools.agents.registry.BASELINES`)
+    runs the same loop with its own learner; ``algo_cfg`` is its config (default if None).
 
     ``resume`` continues from a :class:`TrainState` saved by ``on_epoch_end`` at the end
     of an epoch: the following epochs run exactly as they would have without the stop."""
@@ -276,6 +281,7 @@ def train(
         pn=pn_cfg or PNConfig(),
         train=tc,
     )
+    spec = registry.make_spec(spec, algo_cfg)  # a baseline's spec carries its own config
     if resume is not None and resume.learner.spec.to_dict() != spec.to_dict():
         raise ValueError("resume state was made with another learner configuration")
     try:
@@ -298,7 +304,7 @@ def _train(
     tc = spec.train
     map_enc = MapEncoding.from_network(env.network)
     with deterministic_torch(tc.deterministic, tc.torch_threads):
-        learner = resume.learner if resume is not None else PEPCRLLearner(spec, map_enc)
+        learner = resume.learner if resume is not None else registry.make_learner(spec, map_enc)
         alg2 = Algorithm2(learner)
         if resume is not None:
             alg2.history = list(resume.history)

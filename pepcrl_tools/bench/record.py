@@ -93,9 +93,11 @@ class _TimedSink:
         q_values: np.ndarray | None = None,
         attention: np.ndarray | None = None,
         feature: np.ndarray | None = None,
+        action_probs: np.ndarray | None = None,
+        values: np.ndarray | None = None,
     ) -> None:
         t = time.perf_counter()
-        self.ep.write_step(frame, q_values, attention, feature)
+        self.ep.write_step(frame, q_values, attention, feature, action_probs, values)
         self.seconds += time.perf_counter() - t
 
 

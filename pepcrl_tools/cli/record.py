@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from pepcrl_tools.agents.registry import BASELINES
 from pepcrl_tools.cli.common import UserError, cli_errors, console
 from pepcrl_tools.sim.config import CaptureRule, Detail, Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
@@ -21,8 +22,8 @@ if TYPE_CHECKING:
     from pepcrl_tools.sim.world import PursuitWorld
 
 HEURISTIC_ALGOS = ("random", "greedy")
-LEARNING_ALGOS = ("pepcrl", "a-mvp", "b-mvp")
-BASELINE_ALGOS = ("dqn", "ddpg", "maddpg", "td3-dmap", "ppo", "t3omvp")
+BASELINE_ALGOS = tuple(BASELINES)
+LEARNING_ALGOS = ("pepcrl", "a-mvp", "b-mvp", *BASELINE_ALGOS)
 
 
 def _progress() -> Progress:
@@ -49,8 +50,6 @@ def check_algo(algo: str) -> str:
     algo = algo.lower()
     if algo in HEURISTIC_ALGOS or algo in LEARNING_ALGOS:
         return algo
-    if algo in BASELINE_ALGOS:
-        raise UserError(f"algorithm {algo!r} is a paper baseline that is not implemented yet")
     known = ", ".join(HEURISTIC_ALGOS + LEARNING_ALGOS)
     raise UserError(f"unknown algorithm {algo!r}; known: {known}")
 
@@ -122,7 +121,13 @@ def record(
         Path | None, typer.Option("--net", help="Any SUMO .net.xml instead of a standard map.")
     ] = None,
     scenario: Annotated[str, typer.Option(help="P{N}-E{M} with N > M >= 1.")] = "P6-E3",
-    algo: Annotated[str, typer.Option(help="random, greedy, pepcrl, a-mvp or b-mvp.")] = "greedy",
+    algo: Annotated[
+        str,
+        typer.Option(
+            help="random, greedy, pepcrl, a-mvp, b-mvp, or a baseline: dqn, ddpg, maddpg, "
+            "td3-dmap, ppo, t3omvp."
+        ),
+    ] = "greedy",
     episodes: Annotated[int | None, typer.Option(help="Evaluation episodes to record.")] = None,
     epochs: Annotated[
         int | None, typer.Option(help="Training epochs (learning algorithms).")
@@ -159,7 +164,7 @@ def record(
         typer.Option(
             "--set",
             help="Training: override a config field, SECTION.FIELD=VALUE with SECTION train, "
-            "dqn, pn or cognition (repeatable), e.g. --set dqn.lr=1e-3.",
+            "dqn, pn, cognition or (a baseline's own) algo (repeatable), e.g. --set dqn.lr=1e-3.",
         ),
     ] = None,
 ) -> None:

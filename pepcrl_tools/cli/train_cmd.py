@@ -40,15 +40,15 @@ CHECKPOINTS = "checkpoints"
 RESUME = "resume"
 SUPERSEDED = "superseded"
 _KIND = {"train": "train", "eval": "test"}
-_SPECIAL_AGENTS = {"pn": -1, "cognition": -2}
 
 
 def checkpoint_agent_id(name: str) -> int:
     """The log's integer agent id of a checkpoint file: n for ``pursuer_n``, -1 for the
-    PN, -2 for the cognition module."""
-    if name.startswith("pursuer_"):
-        return int(name.split("_", 1)[1])
-    return _SPECIAL_AGENTS.get(name, -3)
+    PN, -2 for the cognition module, -3.. for a baseline's shared networks
+    (:data:`pepcrl_tools.agents.registry.CHECKPOINT_AGENT_IDS`)."""
+    from pepcrl_tools.agents.registry import checkpoint_agent_id as agent_id
+
+    return agent_id(name)
 
 
 class McapTrainingRecorder:
@@ -82,6 +82,7 @@ class McapTrainingRecorder:
             q_values=decision.q_values,
             attention=decision.attention,
             feature=decision.feature,
+            **_actor_outputs(decision),
         )
 
     def on_episode_end(self, summary: Any) -> None:
@@ -105,6 +106,7 @@ class McapTrainingRecorder:
                 dqn_loss=float(record.dqn_loss[n]),
                 epsilon=record.epsilon,
                 target_loss=float(record.target_loss[n]),
+                **_baseline_figures(record, n),
             )
 
     def on_pn_update(self, record: Any) -> None:
@@ -116,6 +118,27 @@ class McapTrainingRecorder:
         self.writer.write_checkpoint(
             epoch=epoch, agent=checkpoint_agent_id(agent), sha256=sha256, path=str(path)
         )
+
+
+def _actor_outputs(decision: Any) -> dict[str, Any]:
+    """A baseline's per-step action probabilities and values, where it has them."""
+    out = {}
+    for key in ("action_probs", "values"):
+        value = getattr(decision, key, None)
+        if value is not None:
+            out[key] = value
+    return out
+
+
+def _baseline_figures(record: Any, n: int) -> dict[str, Any]:
+    """A baseline update's actor loss, entropy and named figures for pursuer n."""
+    if not hasattr(record, "actor_loss"):
+        return {}
+    return {
+        "actor_loss": float(record.actor_loss[n]),
+        "entropy": float(record.entropy[n]),
+        "losses": {k: float(v[n]) for k, v in record.extra.items()},
+    }
 
 
 def _positions(entry_ids: np.ndarray, chosen_ids: np.ndarray) -> np.ndarray:
@@ -135,6 +158,7 @@ def training_configs(
     updates_per_epoch: int,
     test_episodes: int,
 ) -> dict[str, Any]:
+    from pepcrl_tools.agents import registry
     from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 
     cap = max_cap if max_cap is not None else scenario.n_pursuers * episodes_per_epoch
@@ -149,13 +173,17 @@ def training_configs(
         eval_episodes=test_episodes,
         checkpoint_every=1,
     )
-    return {
+    dqn_fields = {"eps_decay_epochs": max(1, epochs // 2), **registry.dqn_defaults(algo)}
+    cfgs: dict[str, Any] = {
         "train": train_cfg,
         # ε falls linearly over the first half of the run, then stays at eps_end
-        "dqn": DQNConfig(eps_decay_epochs=max(1, epochs // 2)),
+        "dqn": DQNConfig(**dqn_fields),
         "pn": PNConfig(),
         "cognition": CognitionConfig(),
     }
+    if registry.is_baseline(algo):
+        cfgs["algo"] = registry.config_class(algo)()  # the baseline's own settings
+    return cfgs
 
 
 def _parse_value(raw: str, current: Any, key: str) -> Any:
@@ -195,7 +223,7 @@ def apply_overrides(cfgs: dict[str, Any], sets: list[str] | None) -> dict[str, A
         if not sep or not dot:
             raise UserError(f"--set {item!r}: expected SECTION.FIELD=VALUE, e.g. dqn.lr=1e-3")
         if section not in out:
-            raise UserError(f"--set {key}: unknown section {section!r} (train, dqn, pn, cognition)")
+            raise UserError(f"--set {key}: unknown section {section!r} ({', '.join(out)})")
         fields = {f.name for f in dataclasses.fields(out[section])}
         if name not in fields:
             raise UserError(
@@ -292,6 +320,7 @@ def record_training(
             dqn_cfg=cfgs["dqn"],
             pn_cfg=cfgs["pn"],
             cognition_cfg=cfgs["cognition"],
+            algo_cfg=cfgs.get("algo"),
             recorder=rec,
             checkpoint_dir=ckpt_dir,
             on_epoch=on_epoch,
@@ -326,6 +355,10 @@ def _prepare_resume(out: Path, manifest: dict[str, Any], cfgs: dict[str, Any]) -
         "pn": PNConfig,
         "cognition": CognitionConfig,
     }
+    if "algo_config" in old:
+        from pepcrl_tools.agents import registry
+
+        classes["algo"] = registry.config_class(str(old["algo"]))
     cfgs = {k: classes[k].from_dict(old[f"{k}_config"]) for k in classes if f"{k}_config" in old}
     run = open_run(out)
     logged: dict[int, dict[int, str]] = {}
@@ -379,7 +412,7 @@ def checkpoint_policy_factory(checkpoint: Path, scenario: Scenario) -> tuple[Any
     import functools
 
     path = _checkpoint_dir(checkpoint)
-    from pepcrl_tools.agents.pepcrl import load_policy
+    from pepcrl_tools.agents.registry import load_policy
 
     policy = load_policy(path)
     if (policy.n_pursuers, policy.n_evaders) != (scenario.n_pursuers, scenario.n_evaders):
@@ -417,7 +450,7 @@ class _CheckpointPolicy:
     def __init__(self, path: str) -> None:
         import torch
 
-        from pepcrl_tools.agents.pepcrl import load_policy
+        from pepcrl_tools.agents.registry import load_policy
 
         torch.set_num_threads(1)
         self._policy = load_policy(Path(path))

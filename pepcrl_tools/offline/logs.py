@@ -29,6 +29,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from pepcrl_tools.agents import registry
 from pepcrl_tools.agents.buffer import EpisodeArrays, EpisodeBuilder
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding
@@ -140,7 +141,7 @@ def learner_spec(manifest: dict[str, Any], **train_overrides: Any) -> LearnerSpe
     if train_overrides:
         train = TrainConfig.from_dict({**train.to_dict(), **train_overrides})
     dqn, pn, cog = (manifest.get(k) for k in ("dqn_config", "pn_config", "cognition_config"))
-    return LearnerSpec(
+    spec = LearnerSpec(
         n_pursuers=n,
         n_evaders=m,
         cognition=CognitionConfig.from_dict(cog) if cog else CognitionConfig(),
@@ -148,6 +149,10 @@ def learner_spec(manifest: dict[str, Any], **train_overrides: Any) -> LearnerSpe
         pn=PNConfig.from_dict(pn) if pn else PNConfig(),
         train=train,
     )
+    if not registry.is_baseline(train.algo):
+        return spec
+    algo_cfg = registry.config_class(train.algo).from_dict(manifest.get("algo_config") or {})
+    return registry.make_spec(spec, algo_cfg)
 
 
 def stream_episodes(

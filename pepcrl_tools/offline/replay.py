@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from pepcrl_tools.agents import registry
+from pepcrl_tools.agents.baseline import BaselineUpdateRecord
 from pepcrl_tools.agents.checkpoint import CheckpointError, file_sha256, read_state_file
 from pepcrl_tools.agents.offline import EpochLog, EpochReplay, PNTriple, replay_epochs
 from pepcrl_tools.agents.pepcrl import LearnerSpec, UpdateRecord
@@ -48,19 +50,19 @@ CHECKPOINTS = "checkpoints"
 
 
 def agent_label(agent: int | str) -> str:
-    """'pursuer 2', 'cognition' or 'PN' for a log agent id or a checkpoint file name."""
+    """'pursuer 2', 'cognition', 'PN' or a baseline's 'actor', 'critic', 'mixer' for a log
+    agent id or a checkpoint file name."""
     if isinstance(agent, str):
         if agent.startswith("pursuer_"):
             return f"pursuer {agent.split('_', 1)[1]}"
         return "PN" if agent == "pn" else agent
-    return {-1: "PN", -2: "cognition"}.get(agent, f"pursuer {agent}")
+    return registry.agent_label(agent)
 
 
 def agent_id_of(name: str) -> int:
-    """The log's agent id of a checkpoint file: n for pursuer_n, -1 PN, -2 cognition."""
-    if name.startswith("pursuer_"):
-        return int(name.split("_", 1)[1])
-    return {"pn": -1, "cognition": -2}.get(name, -3)
+    """The log's agent id of a checkpoint file: n for pursuer_n, -1 PN, -2 cognition,
+    -3.. a baseline's shared networks."""
+    return registry.checkpoint_agent_id(name)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -177,6 +179,7 @@ def compare_update(rec: UpdateRecord, logged: list[LoggedUpdate]) -> Divergence 
             ("beta", float(rec.beta) == u.beta),
             ("epsilon", float(rec.epsilon) == u.epsilon),
             ("dqn_loss", float(rec.dqn_loss[n]) == u.dqn_loss),
+            *_baseline_checks(rec, n, u),
         )
         for name, ok in checks:
             if not ok:
@@ -188,6 +191,21 @@ def compare_update(rec: UpdateRecord, logged: list[LoggedUpdate]) -> Divergence 
         return Divergence(epoch=rec.epoch, stage="update", agent=f"pursuer {extra[0]}",
                           field="(logged, not replayed)")  # fmt: skip
     return None
+
+
+def _baseline_checks(rec: UpdateRecord, n: int, u: LoggedUpdate) -> list[tuple[str, bool]]:
+    """A baseline update's actor loss, entropy and named figures against the log."""
+    if not isinstance(rec, BaselineUpdateRecord):
+        return []
+    checks = [
+        ("actor_loss", float(rec.actor_loss[n]) == u.actor_loss),
+        ("entropy", float(rec.entropy[n]) == u.entropy),
+    ]
+    for name, values in rec.extra.items():
+        logged = u.losses.get(name)
+        same = logged is not None and float(np.float32(values[n])) == logged
+        checks.append((name, same))
+    return checks
 
 
 def _compare_pn(ep: EpochReplay, logged: list[PNUpdateRecord]) -> Divergence | None:

@@ -1,0 +1,143 @@
+"""DQN baseline: one independent Q-network per pursuer, uniform replay (Table III's DQN).
+
+PEPCRL's path planner without its two contributions: no attention (each pursuer
+targets its nearest uncaptured evader), no prioritization (uniform replay over the
+pursuer's own junction transitions in G). Per pursuer n and gradient step:
+
+    y = r·scale + γ (1 - terminated) max_a Q'_n(s', a)
+    L_n = mean_b ½ (y - Q_n(s, a))²
+
+Adam (``DQNConfig.lr``), per-agent gradient clipping, soft target update θ' <- τθ +
+(1-τ)θ' after every step, ε-greedy acting. The N networks are stacked
+(:class:`~pepcrl_tools.agents.networks.StackedQNet`) and run in one call, as PEPCRL's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from pepcrl_tools.agents.baseline import (
+    BaselineConfig,
+    BaselineLearner,
+    BaselinePolicy,
+    BaselineUpdateRecord,
+    JointBatch,
+    Obs,
+    epsilon_greedy,
+)
+from pepcrl_tools.agents.networks import StackedQNet, soft_update_, stacked_mlp
+
+DEFAULTS: dict[str, Any] = {}
+"""DQN keeps Table II's learning settings (α 1e-4, γ 0.9, τ 0.001, batch 64)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config(BaselineConfig):
+    """DQN's own settings (the learning ones are :class:`DQNConfig`'s)."""
+
+
+# ---------------------------------------------------------------------------- policy
+class Policy(BaselinePolicy):
+    def __init__(self, *, q_net: StackedQNet, **kw: Any) -> None:
+        super().__init__(**kw)
+        self.q_net = q_net
+        self._layers: Any = None
+        self._singles: list[torch.nn.Module] | None = None
+
+    def _refresh(self) -> None:
+        self._layers = None
+        self._singles = None
+
+    def _outputs(self, obs: Obs, epsilon: float, rngs: Sequence[np.random.Generator] | None):
+        if self._layers is None:
+            self._layers = self.q_net.frozen_layers()
+        s = torch.from_numpy(obs.states)
+        q = stacked_mlp(self._layers, s[:, None, :])[:, 0, :].numpy()
+        actions, explored = epsilon_greedy(q, epsilon, rngs)
+        return actions, q, None, q.max(axis=1), explored
+
+    def _outputs_per_agent(self, obs: Obs):
+        if self._singles is None:
+            self._singles = [self.q_net.agent_module(n).requires_grad_(False)
+                             for n in range(self.n_pursuers)]  # fmt: skip
+        s = torch.from_numpy(obs.states)
+        q = torch.stack([net(s[n : n + 1])[0] for n, net in enumerate(self._singles)]).numpy()
+        return q.argmax(axis=1), q, None, q.max(axis=1), np.zeros(self.n_pursuers, bool)
+
+
+# ---------------------------------------------------------------------------- learner
+class Learner(BaselineLearner):
+    def _build(self, gen: torch.Generator) -> None:
+        dqn = self.spec.dqn
+        self.q_net = StackedQNet(
+            n_agents=self.n, in_dim=self.s_dim, hidden=dqn.hidden, generator=gen
+        )
+        self.q_target = StackedQNet(n_agents=self.n, in_dim=self.s_dim, hidden=dqn.hidden,
+                                    generator=gen)  # fmt: skip
+        self.q_target.load_state_dict(self.q_net.state_dict())
+        self.q_target.requires_grad_(False)
+        self.opt = torch.optim.Adam(self.q_net.parameters(), lr=dqn.lr)
+        self.networks = {"online": self.q_net, "target": self.q_target}
+
+    def _make_policy(self) -> Policy:
+        return Policy(q_net=self.q_net, map_enc=self.map, n_pursuers=self.n, n_evaders=self.m,
+                      algo=self.algo, feature_net=self.feature_net,
+                      time_scale=self.cfg.time_scale)  # fmt: skip
+
+    def td_loss(self, jb: JointBatch, bsz: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(L (N,), δ (N, B)) on a batch whose row block n is pursuer n's."""
+        n, dqn = self.n, self.spec.dqn
+        with torch.no_grad():
+            s_next = self.own(self.states(jb, next_state=True, grad=False)["s"], jb)
+            q_next = self.q_target(s_next.view(n, bsz, -1)).max(dim=2).values
+            y = (self.rewards(jb).view(n, bsz)
+                 + dqn.gamma * self.not_terminated(jb).view(n, bsz) * q_next)  # fmt: skip
+        s = self.own(self.states(jb, next_state=False, grad=True)["s"], jb)
+        q = self.q_net(s.view(n, bsz, -1))
+        q_sa = q.gather(2, torch.from_numpy(jb.rows.action).view(n, bsz, 1)).squeeze(2)
+        delta = y - q_sa
+        return (0.5 * delta.pow(2)).mean(dim=1), delta.detach()
+
+    def _clip_per_agent(self) -> None:
+        clip = self.spec.dqn.grad_clip
+        if clip is None:
+            return
+        grads = [p.grad for p in self.q_net.parameters() if p.grad is not None]
+        sq = torch.stack([g.reshape(self.n, -1).pow(2).sum(1) for g in grads]).sum(0)
+        coef = (clip / (torch.sqrt(sq) + 1e-6)).clamp(max=1.0)
+        for g in grads:
+            g.mul_(coef.view(self.n, *([1] * (g.dim() - 1))))
+
+    def gradient_step(self, jb: JointBatch, bsz: int) -> tuple[np.ndarray, np.ndarray]:
+        loss_N, delta = self.td_loss(jb, bsz)
+        self.opt.zero_grad(set_to_none=True)
+        self.feature_opt.zero_grad(set_to_none=True)
+        loss_N.sum().backward()
+        self._clip_per_agent()
+        self.opt.step()
+        if self.spec.cognition.train_cognition:
+            if self.spec.dqn.grad_clip is not None:
+                torch.nn.utils.clip_grad_norm_(
+                    self.feature_net.parameters(), self.spec.dqn.grad_clip
+                )
+            self.feature_opt.step()
+        soft_update_(self.q_target, self.q_net, self.spec.dqn.tau)
+        return loss_N.detach().numpy(), delta.abs().mean(1).numpy()
+
+    def update(self, epoch: int, *, epsilon: float = 0.0) -> BaselineUpdateRecord:
+        steps, bsz = self.spec.train.updates_per_epoch, self.spec.dqn.batch_size
+        loss = np.zeros((max(1, steps), self.n), np.float32)
+        td = np.zeros_like(loss)
+        chosen = []
+        for it in range(steps):
+            pos, t = self.buffer.draw(self.rng, self.n, bsz)
+            chosen.append(pos)
+            loss[it], td[it] = self.gradient_step(self.buffer.sample_rows(pos, t), bsz)
+        self.policy.refresh()
+        return self.record(epoch, epsilon, np.concatenate(chosen, axis=1),
+                           {"critic": loss, "td_abs": td}, steps)  # fmt: skip

@@ -1,0 +1,187 @@
+"""The paper's baselines (issue 13) on hand-computed cases and a counting fake world."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from pepcrl_tools.agents import registry
+from pepcrl_tools.agents.buffer import EpisodeBuilder
+from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
+from pepcrl_tools.agents.encoding import MapEncoding
+from pepcrl_tools.agents.fake import CountingFakeWorld
+from pepcrl_tools.agents.offline import EpochLog, replay
+from pepcrl_tools.agents.pepcrl import LearnerSpec
+from pepcrl_tools.agents.train import NullRecorder, run_episode, train
+
+ALGOS = tuple(registry.BASELINES)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+SMALL_COG = CognitionConfig(conv_channels=(4,), feature_hidden=16, feature_dim=8)
+SMALL_DQN = DQNConfig(hidden=(16, 16), batch_size=8, eps_decay_epochs=4)
+
+
+def small_spec(algo: str, env: CountingFakeWorld, *, algo_cfg: Any = None, **train_kw: Any):
+    args: dict[str, Any] = dict(algo=algo, epochs=3, max_cap=6, updates_per_epoch=3, seed=3)
+    args.update(train_kw)
+    base = LearnerSpec(
+        n_pursuers=env.scenario.n_pursuers,
+        n_evaders=env.scenario.n_evaders,
+        cognition=SMALL_COG,
+        dqn=dataclasses.replace(SMALL_DQN, **registry.dqn_defaults(algo), batch_size=8),
+        pn=PNConfig(),
+        train=TrainConfig(**args),
+    )
+    return registry.make_spec(base, algo_cfg)
+
+
+def filled_learner(algo: str, *, episodes: int = 2, algo_cfg: Any = None, **train_kw: Any):
+    """A fresh learner on the fake world with ``episodes`` exploring episodes in G."""
+    env = CountingFakeWorld(max_steps=14)
+    spec = small_spec(algo, env, algo_cfg=algo_cfg, **train_kw)
+    learner = registry.make_learner(spec, MapEncoding.from_network(env.network))
+    for i in range(episodes):
+        res = run_episode(env, learner.policy, seed=i, epsilon=1.0, rngs=learner.explore_rngs(0, i))
+        learner.buffer.add_episode(res.arrays)
+    return learner, env
+
+
+class _Collect(NullRecorder):
+    """Keeps each training episode's arrays, built as run_episode builds them."""
+
+    def __init__(self, map_enc: MapEncoding) -> None:
+        self.map = map_enc
+        self.epochs: dict[int, list[Any]] = {}
+        self._builder: EpisodeBuilder | None = None
+        self._epoch = -1
+
+    def on_episode_start(self, meta) -> None:
+        self._builder = EpisodeBuilder(self.map) if meta.kind == "train" else None
+        self._epoch = meta.epoch
+
+    def on_step(self, frame, decision) -> None:
+        if self._builder is not None:
+            self._builder.add(frame, decision.actions, decision.targets)
+
+    def on_episode_end(self, summary) -> None:
+        if self._builder is not None:
+            self.epochs.setdefault(self._epoch, []).append(self._builder.finish())
+
+
+def _train(algo: str, tmp: Path):
+    env = CountingFakeWorld(max_steps=14)
+    spec = small_spec(
+        algo, env, eval_every=1, eval_episodes=1, episodes_per_epoch=2, checkpoint_every=1
+    )
+    rec = _Collect(MapEncoding.from_network(env.network))
+    res = train(
+        lambda: CountingFakeWorld(max_steps=14), train_cfg=spec.train, dqn_cfg=spec.dqn,
+        pn_cfg=spec.pn, cognition_cfg=spec.cognition, algo_cfg=spec.algo_cfg, recorder=rec,
+        checkpoint_dir=tmp,
+    )  # fmt: skip
+    return res, rec, spec, MapEncoding.from_network(env.network)
+
+
+# ------------------------------------------------------------------- every baseline
+@pytest.mark.parametrize("algo", ALGOS)
+def test_training_is_deterministic_and_replays_bit_for_bit(algo, tmp_path):
+    res, rec, spec, map_enc = _train(algo, tmp_path / "a")
+    res2, _, _, _ = _train(algo, tmp_path / "b")
+    hashes = [[e.sha256 for e in es] for _, es in res.checkpoints]
+    assert hashes == [[e.sha256 for e in es] for _, es in res2.checkpoints]
+    assert len(res.updates) == 2 and all(u.gradient_steps > 0 for u in res.updates)
+    assert all(np.isfinite(u.dqn_loss).all() for u in res.updates)
+    logs = [EpochLog(epoch=e, episodes=rec.epochs[e]) for e in sorted(rec.epochs)]
+    rep = replay(spec, map_enc, logs, checkpoint_dir=tmp_path / "r", checkpoint_epochs={0, 1, 2})
+    assert [[e.sha256 for e in es] for _, es in rep.checkpoints] == hashes
+    # and the weights did move: the last checkpoint differs from the first
+    assert hashes[0] != hashes[-1]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_checkpoint_reloads_the_same_greedy_policy(algo, tmp_path):
+    learner, env = filled_learner(algo)
+    learner.update(1, epsilon=0.1)
+    entries = learner.save_checkpoint(tmp_path, 1)
+    assert {e.agent for e in entries} >= {"cognition"}
+    policy = registry.load_policy(tmp_path / "epoch_00001")
+    frame = env.reset(5)
+    for _ in range(4):
+        a, b = learner.policy.act(frame), policy.act(frame)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        for key in ("q_values", "action_probs", "values"):
+            x, y = getattr(a, key), getattr(b, key)
+            assert (x is None) == (y is None)
+            if x is not None:
+                np.testing.assert_array_equal(x, y)
+        frame = env.step(a.actions, a.targets)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_batched_decision_equals_the_per_agent_loop(algo):
+    learner, env = filled_learner(algo, episodes=1)
+    frame = env.reset(2)
+    for _ in range(3):
+        frame = env.step(np.ones(3, np.int64), np.zeros(3, np.int64))
+    a, b = learner.policy.act(frame), learner.policy.act_per_agent(frame)
+    np.testing.assert_array_equal(a.actions, b.actions)
+    for key in ("q_values", "action_probs", "values"):
+        x, y = getattr(a, key), getattr(b, key)
+        assert (x is None) == (y is None)
+        if x is not None:
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
+    # some output beside the actions is always there for the log
+    assert a.q_values is not None or a.action_probs is not None
+
+
+# ------------------------------------------------------------------- hand-computed
+def _constant_head(net, agent: int | None, bias) -> None:
+    """Make the last layer of a StackedQNet output ``bias`` whatever the input."""
+    with torch.no_grad():
+        rows = slice(None) if agent is None else slice(agent, agent + 1)
+        net.weights[-1][rows] = 0.0
+        net.biases[-1][rows] = torch.tensor(bias, dtype=torch.float32)
+
+
+def test_dqn_td_target_uses_the_target_network_gamma_and_termination():
+    learner, _ = filled_learner("dqn")
+    _constant_head(learner.q_target, None, [1.0, 2.0, 3.0])
+    _constant_head(learner.q_net, None, [0.5, 0.25, 0.125])
+    pos, t = learner.buffer.draw(learner.rng, 3, 8)
+    jb = learner.buffer.sample_rows(pos, t)
+    jb.rows.terminated[0] = True  # row 0 (agent 0) does not bootstrap
+    loss_N, delta_NB = learner.td_loss(jb, 8)
+    gamma, scale = learner.spec.dqn.gamma, learner.spec.dqn.reward_scale
+    r = jb.rows.reward.astype(np.float64) * scale
+    y = r + gamma * 3.0 * (~jb.rows.terminated)
+    q_sa = np.array([0.5, 0.25, 0.125])[jb.rows.action]
+    np.testing.assert_allclose(delta_NB.numpy().ravel(), y - q_sa, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        loss_N.detach().numpy(), (0.5 * (y - q_sa) ** 2).reshape(3, 8).mean(1), rtol=1e-5
+    )
+    assert abs(delta_NB[0, 0].item() - (r[0] - q_sa[0])) < 1e-5  # no γ·3 on row 0
+
+
+def test_draw_is_uniform_over_each_pursuers_own_transitions():
+    learner, _ = filled_learner("dqn")
+    pos, t = learner.buffer.draw(np.random.default_rng(0), 3, 4000)
+    agents = learner.buffer.entry_agents()
+    lengths = learner.buffer.entry_lengths()
+    for n in range(3):
+        assert (agents[pos[n]] == n).all() and (t[n] < lengths[pos[n]]).all()
+        own = np.flatnonzero(agents == n)
+        share = np.array([(pos[n] == p).mean() for p in own])
+        np.testing.assert_allclose(share, lengths[own] / lengths[own].sum(), atol=0.03)

@@ -1,0 +1,83 @@
+"""`record --algo BASELINE --epochs 3` on the tiny map: the log holds the baseline's
+per-step outputs, learner updates, losses and checkpoint hashes; `retrain --replay`
+reproduces it bit for bit; `record --checkpoint` evaluates it (slow: SUMO, ~20 s each)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pepcrl_tools.agents import registry
+from pepcrl_tools.agents.checkpoint import file_sha256
+from pepcrl_tools.cli.main import app
+from recorders import open_run
+
+runner = CliRunner()
+
+# what each baseline writes per step: Q-values, action probabilities, values
+OUTPUTS = {
+    "dqn": ("q_values", "values"),
+    "ppo": ("action_probs", "values"),
+    "ddpg": ("q_values", "action_probs", "values"),
+    "maddpg": ("q_values", "action_probs", "values"),
+    "td3-dmap": ("q_values", "action_probs", "values"),
+    "t3omvp": ("q_values", "values"),
+}
+ACTORS = ("ppo", "ddpg", "maddpg", "td3-dmap")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", tuple(registry.BASELINES))
+def test_record_replay_and_evaluate(algo, tmp_path):
+    out = tmp_path / algo
+    res = runner.invoke(app, ["record", "--map", "tiny", "--scenario", "P3-E1", "--algo", algo,
+                              "--epochs", "3", "--seed", "1", "--max-steps", "60",
+                              "--updates-per-epoch", "5", "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    run = open_run(out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["train_config"]["algo"] == algo and "algo_config" in manifest
+    for ref in run.episodes:
+        data = run.load_episode(ref)
+        for key in OUTPUTS[algo]:
+            arr = getattr(data, key)
+            assert arr is not None, key
+            assert np.isfinite(arr[:-1]).all(), key  # every decided frame has it
+        if data.action_probs is not None:
+            np.testing.assert_allclose(data.action_probs[:-1].sum(axis=2), 1.0, atol=1e-5)
+    updates = list(run.updates())
+    assert {u.epoch for u in updates} == {1, 2} and {u.agent for u in updates} == {0, 1, 2}
+    for u in updates:
+        assert np.isfinite(u.dqn_loss) and u.dqn_loss >= 0.0
+        assert (u.actor_loss != 0.0) == (algo in ACTORS)
+    ckpts = list(run.checkpoints())
+    assert {c.epoch for c in ckpts} == {0, 1, 2}
+    for c in ckpts:
+        assert file_sha256(Path(c.path)) == c.sha256
+
+    rep = tmp_path / "replayed"
+    res = runner.invoke(app, ["retrain", str(out), "--replay", "--out", str(rep)])
+    assert res.exit_code == 0, res.output
+    report = json.loads((rep / "replay.json").read_text())
+    assert report["reproduced"] and report["checkpoint_files_checked"] == len(ckpts)
+    assert report["updates_checked"] == len(updates)
+    for d in sorted((out / "checkpoints").iterdir()):
+        for f in sorted(d.iterdir()):
+            assert (rep / "checkpoints" / d.name / f.name).read_bytes() == f.read_bytes()
+
+    ev = tmp_path / "eval"
+    res = runner.invoke(app, ["record", "--map", "tiny", "--scenario", "P3-E1", "--checkpoint",
+                              str(out), "--episodes", "2", "--seed", "7", "--max-steps", "60",
+                              "--out", str(ev)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    er = open_run(ev)
+    assert [r.algo for r in er.episodes] == [algo, algo] and {r.kind for r in er.episodes} == {
+        "eval"
+    }
+    data = er.load_episode(er.episodes[0])
+    for key in OUTPUTS[algo]:
+        assert getattr(data, key) is not None, key
