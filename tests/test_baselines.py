@@ -185,3 +185,46 @@ def test_draw_is_uniform_over_each_pursuers_own_transitions():
         own = np.flatnonzero(agents == n)
         share = np.array([(pos[n] == p).mean() for p in own])
         np.testing.assert_allclose(share, lengths[own] / lengths[own].sum(), atol=0.03)
+
+
+def test_ppo_gae_by_hand():
+    from pepcrl_tools.agents.ppo import gae
+
+    # two experiences: [k0, k1 (terminated)] and [k2 (truncated: bootstraps)]
+    r = np.array([1.0, 2.0, 0.5])
+    v = np.array([0.5, 1.0, 0.25])
+    v_next = np.array([1.0, 9.0, 2.0])  # V(s'_1) = 9 must be ignored: terminated
+    term = np.array([False, True, False])
+    last = np.array([False, True, True])
+    adv, ret = gae(r, v, v_next, term, last, gamma=0.9, lam=0.5)
+    d1 = 2.0 - 1.0  # r1 - V(s1), no bootstrap
+    d0 = 1.0 + 0.9 * 1.0 - 0.5
+    d2 = 0.5 + 0.9 * 2.0 - 0.25
+    np.testing.assert_allclose(adv, [d0 + 0.9 * 0.5 * d1, d1, d2], rtol=1e-6)
+    np.testing.assert_allclose(ret, adv + v, rtol=1e-6)
+
+
+def test_ppo_clipped_objective_by_hand():
+    from pepcrl_tools.agents.ppo import clipped_policy_loss
+
+    ratio = torch.tensor([1.5, 0.5, 0.5, 1.5, 1.1])
+    adv = torch.tensor([1.0, 1.0, -1.0, -1.0, 2.0])
+    loss = clipped_policy_loss(torch.log(ratio), torch.zeros(5), adv, 0.2)
+    # A>0: the gain is capped at 1+ε; A<0: the loss is never below -A(1-ε); inside: -Aρ
+    np.testing.assert_allclose(loss.numpy(), [-1.2, -0.5, 0.8, 1.5, -2.2], rtol=1e-6)
+
+
+def test_ppo_clears_its_buffer_after_each_update_and_learns_only_fresh_episodes():
+    learner, env = filled_learner("ppo")
+    assert learner.buffer.full and len(learner.buffer) == 3  # N x episodes_per_epoch
+    ids_before = set(learner.buffer.entry_ids().tolist())
+    rec = learner.update(1)
+    assert len(learner.buffer) == 0 and not learner.buffer.full
+    assert set(rec.chosen_ids.ravel().tolist()) == ids_before  # every transition once
+    assert rec.gradient_steps == learner.cfg.update_epochs * learner.cfg.minibatches
+    assert (rec.entropy > 0).all() and np.isfinite(rec.actor_loss).all()
+    assert set(rec.extra) == {"clip_fraction", "approx_kl"}
+    # the next epoch's episodes refill G with new entries only
+    res = run_episode(env, learner.policy, seed=9, epsilon=1.0, rngs=learner.explore_rngs(1, 0))
+    learner.buffer.add_episode(res.arrays)
+    assert not set(learner.buffer.entry_ids().tolist()) & ids_before

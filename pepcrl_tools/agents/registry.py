@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 PEPCRL_FAMILY: tuple[str, ...] = ("pepcrl", "a-mvp", "b-mvp")
 BASELINES: dict[str, str] = {
     "dqn": "pepcrl_tools.agents.dqn",
-    # "ppo": "pepcrl_tools.agents.ppo",
+    "ppo": "pepcrl_tools.agents.ppo",
     # "ddpg": "pepcrl_tools.agents.ddpg",
     # "maddpg": "pepcrl_tools.agents.maddpg",
     # "td3-dmap": "pepcrl_tools.agents.td3_dmap",
