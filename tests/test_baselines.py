@@ -228,3 +228,44 @@ def test_ppo_clears_its_buffer_after_each_update_and_learns_only_fresh_episodes(
     res = run_episode(env, learner.policy, seed=9, epsilon=1.0, rngs=learner.explore_rngs(1, 0))
     learner.buffer.add_episode(res.arrays)
     assert not set(learner.buffer.entry_ids().tolist()) & ids_before
+
+
+def _linear_in_action(net, s_dim: int, v, c: float, agents=slice(None)) -> None:
+    """Make a 3-layer StackedQNet critic Q(s, a) = c + v·a exactly, for a one-hot or
+    probability vector a appended to s (weights on the action inputs only, ReLU-safe
+    for v >= 0)."""
+    with torch.no_grad():
+        for w, b in zip(net.weights, net.biases, strict=True):
+            w[agents] = 0.0
+            b[agents] = 0.0
+        net.weights[0][agents, s_dim : s_dim + 3, 0] = torch.tensor(v, dtype=torch.float32)
+        net.weights[1][agents, 0, 0] = 1.0
+        net.weights[2][agents, 0, 0] = 1.0
+        net.biases[2][agents] = c
+
+
+def test_ddpg_critic_target_uses_the_target_actors_argmax_and_the_target_critic():
+    learner, _ = filled_learner("ddpg")
+    s_dim = learner.s_dim
+    _linear_in_action(learner.critic_target, s_dim, [1.0, 4.0, 2.0], c=0.5)
+    _linear_in_action(learner.critic, s_dim, [9.0, 9.0, 9.0], c=9.0)  # must not be used
+    _constant_head(learner.actor_target, None, [0.0, 0.0, 3.0])  # μ' picks turn 2
+    _constant_head(learner.actor, None, [5.0, 0.0, 0.0])  # μ would pick 0: not used
+    pos, t = learner.buffer.draw(learner.rng, 3, 8)
+    jb = learner.buffer.sample_rows(pos, t)
+    jb.rows.terminated[3] = True
+    y = learner.td_target(jb, 8).numpy().ravel()
+    r = jb.rows.reward.astype(np.float64) * learner.spec.dqn.reward_scale
+    expected = r + 0.9 * (0.5 + 2.0) * (~jb.rows.terminated)
+    np.testing.assert_allclose(y, expected, rtol=1e-5, atol=1e-6)
+    assert learner.spec.dqn.lr == 1e-3 and learner.spec.dqn.tau == 0.01
+
+
+def test_hard_gumbel_softmax_is_one_hot_with_the_soft_gradient():
+    from pepcrl_tools.agents.baseline import hard_gumbel_softmax
+
+    logits = torch.tensor([[0.0, 1.0, -1.0], [2.0, 0.0, 0.0]], requires_grad=True)
+    y = hard_gumbel_softmax(logits, torch.Generator().manual_seed(0))
+    assert ((y == 0) | (y == 1)).all() and (y.sum(1) == 1).all()
+    (y * torch.tensor([1.0, 2.0, 3.0])).sum().backward()
+    assert logits.grad is not None and logits.grad.abs().sum() > 0  # straight-through
