@@ -41,7 +41,7 @@ def small_spec(algo: str, env: CountingFakeWorld, *, algo_cfg: Any = None, **tra
         n_pursuers=env.scenario.n_pursuers,
         n_evaders=env.scenario.n_evaders,
         cognition=SMALL_COG,
-        dqn=dataclasses.replace(SMALL_DQN, **registry.dqn_defaults(algo), batch_size=8),
+        dqn=dataclasses.replace(SMALL_DQN, **{**registry.dqn_defaults(algo), "batch_size": 8}),
         pn=PNConfig(),
         train=TrainConfig(**args),
     )
@@ -269,3 +269,25 @@ def test_hard_gumbel_softmax_is_one_hot_with_the_soft_gradient():
     assert ((y == 0) | (y == 1)).all() and (y.sum(1) == 1).all()
     (y * torch.tensor([1.0, 2.0, 3.0])).sum().backward()
     assert logits.grad is not None and logits.grad.abs().sum() > 0  # straight-through
+
+
+def test_maddpg_centralised_critic_input_is_the_global_state_and_joint_turns():
+    learner, _ = filled_learner("maddpg")
+    pos, t = learner.buffer.draw(learner.rng, 3, 4)
+    jb = learner.buffer.sample_rows(pos, t)
+    x, _ = learner.critic_inputs(jb, grad=False)
+    r = jb.rows
+    f = learner.features(r.bv, grad=False).numpy()
+    d = learner.map.loc_dim
+    assert x.shape == (12, 1 + 3 * d + 2 * d + 2 + f.shape[1] + 3 * 3)
+    for i in range(12):
+        onehots = np.zeros((3, 3), np.float32)
+        onehots[np.arange(3), jb.joint_action[i]] = 1.0
+        parts = [[jb.t0[i] / 800.0], r.loc_p[i].ravel(), r.loc_e[i].ravel()]
+        want = np.concatenate([*parts, r.captured[i].astype(np.float32), f[i], onehots.ravel()])
+        np.testing.assert_allclose(x[i].numpy(), want, rtol=1e-6)
+        # the row's own turn is the one its transition took, on its first frame
+        assert jb.joint_action[i, r.agent[i]] == r.action[i]
+    # and the joint turns come from the other pursuers' logged actions at that frame
+    ep = learner.buffer._episodes[int(jb.episode[0])]
+    np.testing.assert_array_equal(jb.joint_action[0], ep.actions[jb.t0[0]])

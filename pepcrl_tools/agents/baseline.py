@@ -588,6 +588,13 @@ class BaselineLearner:
             self.feature_opt.step()
 
     # -------------------------------------------------------------- checkpoints
+    def _per_agent_networks(self) -> dict[str, nn.Module]:
+        """Networks stored per pursuer: those not in a shared file ('actor' holds
+        'actor' and 'actor_target')."""
+        shared = self.shared_files
+        return {k: v for k, v in self.networks.items()
+                if not any(k == f or k.startswith(f + "_") for f in shared)}  # fmt: skip
+
     def _meta(self, epoch: int, agent: str) -> dict[str, Any]:
         return {
             "format": CHECKPOINT_FORMAT,
@@ -602,7 +609,7 @@ class BaselineLearner:
         ``pursuer_<n>.ckpt`` per pursuer for per-agent networks, one file per shared one."""
         out_dir = Path(directory) / f"epoch_{epoch:05d}"
         entries: list[CheckpointEntry] = []
-        per_agent = {k: v for k, v in self.networks.items() if k not in self.shared_files}
+        per_agent = self._per_agent_networks()
         for n in range(self.n):
             if not per_agent:
                 break
@@ -642,7 +649,7 @@ class BaselineLearner:
         self.feature_net.load_state_dict(
             {k[4:]: v for k, v in cog_t.items() if k.startswith("net.")}
         )
-        per_agent = {k: v for k, v in self.networks.items() if k not in self.shared_files}
+        per_agent = self._per_agent_networks()
         states = {
             k: {n: t.clone() for n, t in v.state_dict().items()} for k, v in per_agent.items()
         }

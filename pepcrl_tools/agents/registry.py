@@ -27,7 +27,7 @@ BASELINES: dict[str, str] = {
     "dqn": "pepcrl_tools.agents.dqn",
     "ppo": "pepcrl_tools.agents.ppo",
     "ddpg": "pepcrl_tools.agents.ddpg",
-    # "maddpg": "pepcrl_tools.agents.maddpg",
+    "maddpg": "pepcrl_tools.agents.maddpg",
     # "td3-dmap": "pepcrl_tools.agents.td3_dmap",
     # "t3omvp": "pepcrl_tools.agents.t3omvp",
 }
