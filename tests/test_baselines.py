@@ -291,3 +291,55 @@ def test_maddpg_centralised_critic_input_is_the_global_state_and_joint_turns():
     # and the joint turns come from the other pursuers' logged actions at that frame
     ep = learner.buffer._episodes[int(jb.episode[0])]
     np.testing.assert_array_equal(jb.joint_action[0], ep.actions[jb.t0[0]])
+
+
+def test_td3_target_takes_the_smaller_twin_and_the_smoothed_target_policy():
+    learner, _ = filled_learner("td3-dmap")
+    s_dim = learner.s_dim
+    # Q1'(s', p) = 1 + 2·p, Q2'(s', p) = 0.5 + 1·p (per entry): Q2' is the smaller
+    _linear_in_action(learner.critic_target, s_dim, [2.0, 2.0, 2.0], c=1.0, agents=slice(0, 1))
+    _linear_in_action(learner.critic_target, s_dim, [1.0, 1.0, 1.0], c=0.5, agents=slice(1, 2))
+    pos, t = learner.buffer.draw(learner.rng, 3, 8)
+    jb = learner.buffer.sample_rows(pos, t)
+    y = learner.td_target(jb).numpy()
+    # p̃ sums to 1 whatever the noise, so min(Q1', Q2') = min(1 + 2, 0.5 + 1) = 1.5
+    team = jb.joint_reward.astype(np.float64).mean(1)
+    r = (jb.rows.reward + 0.5 * team) * learner.spec.dqn.reward_scale
+    np.testing.assert_allclose(y, r + 0.9 * 1.5 * (~jb.rows.terminated), rtol=1e-5, atol=1e-6)
+    from pepcrl_tools.agents.td3_dmap import clipped_double_q, smoothed_probs
+
+    assert clipped_double_q(torch.tensor([3.0, -1.0]), torch.tensor([2.0, 0.0])).tolist() == [
+        2.0,
+        -1.0,
+    ]
+    p = smoothed_probs(torch.tensor([[1.0, 0.0, 0.0]]), 10.0, 0.5, torch.Generator())
+    assert torch.allclose(p.sum(1), torch.ones(1)) and (p > 0).all()
+    assert (p[0] - torch.tensor([1.0, 0.0, 0.0])).abs().max() <= 1.0  # noise clipped
+
+
+def _changed(before, params) -> bool:
+    return any(not torch.equal(a, b) for a, b in zip(before, params, strict=True))
+
+
+def test_td3_actor_and_targets_move_only_every_second_critic_step():
+    learner, _ = filled_learner("td3-dmap")
+    assert learner.cfg.policy_delay == 2
+    changed = []
+    for _ in range(4):
+        nets = (learner.actor, learner.critic_target, learner.critic)
+        before = [[p.detach().clone() for p in net.parameters()] for net in nets]
+        pos, t = learner.buffer.draw(learner.rng, 3, 8)
+        learner.gradient_step(learner.buffer.sample_rows(pos, t))
+        moved, moved_t, moved_c = (
+            _changed(b, n.parameters()) for b, n in zip(before, nets, strict=True)
+        )
+        assert moved_c and moved == moved_t
+        changed.append(moved)
+    assert changed == [False, True, False, True]
+
+
+def test_td3_curriculum_falls_from_20_m_to_d_min():
+    learner, _ = filled_learner("td3-dmap", epochs=10)
+    d = [learner.capture_distance(e, 5.0) for e in range(10)]
+    assert d[0] == 20.0 and d[5] == 5.0 and d[9] == 5.0 and d[2] == pytest.approx(20 - 15 * 0.4)
+    assert all(a >= b for a, b in zip(d, d[1:], strict=False))

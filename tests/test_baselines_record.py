@@ -49,6 +49,9 @@ def test_record_replay_and_evaluate(algo, tmp_path):
             assert np.isfinite(arr[:-1]).all(), key  # every decided frame has it
         if data.action_probs is not None:
             np.testing.assert_allclose(data.action_probs[:-1].sum(axis=2), 1.0, atol=1e-5)
+    if algo == "td3-dmap":  # the curriculum: 20 m at epoch 0, down to 5 m half-way
+        d = {(r.epoch, r.kind): r.extra.get("capture_distance") for r in run.episodes}
+        assert d[(0, "train")] == 20.0 and d[(2, "train")] == 5.0 and d[(0, "test")] is None
     updates = list(run.updates())
     assert {u.epoch for u in updates} == {1, 2} and {u.agent for u in updates} == {0, 1, 2}
     for u in updates:

@@ -28,7 +28,7 @@ BASELINES: dict[str, str] = {
     "ppo": "pepcrl_tools.agents.ppo",
     "ddpg": "pepcrl_tools.agents.ddpg",
     "maddpg": "pepcrl_tools.agents.maddpg",
-    # "td3-dmap": "pepcrl_tools.agents.td3_dmap",
+    "td3-dmap": "pepcrl_tools.agents.td3_dmap",
     # "t3omvp": "pepcrl_tools.agents.t3omvp",
 }
 """Baseline name -> module (the order of issue 13)."""

@@ -77,6 +77,8 @@ class EpisodeMeta:
     """The seed passed to ``env.reset``."""
     algo: str
     epsilon: float
+    capture_distance: float | None = None
+    """A curriculum's capture distance for this episode (TD3-DMAP); None: the world's."""
 
 
 class Recorder(Protocol):
@@ -318,6 +320,7 @@ def _train(
                 rec.on_update(record)
                 result.updates.append(record)
             arrays = []
+            d_train = _curriculum(env, learner, epoch)  # None unless the learner has one
             for i in range(tc.episodes_per_epoch):
                 seed = episode_seed(tc.seed, "train", epoch, i)
                 rec.on_episode_start(
@@ -328,6 +331,7 @@ def _train(
                         seed=seed,
                         algo=tc.algo,
                         epsilon=eps,
+                        capture_distance=d_train,
                     )
                 )
                 episode_counter += 1
@@ -337,6 +341,8 @@ def _train(
                 )  # fmt: skip
                 arrays.append(res.arrays)
                 result.train_summaries.append(res.summary)
+            if d_train is not None:
+                env.set_capture_distance(None)  # type: ignore[attr-defined]
             r_n, pn_record = alg2.end_epoch(epoch, arrays)
             result.epoch_rewards[epoch] = r_n
             if pn_record is not None:
@@ -377,6 +383,19 @@ def _train(
                 on_epoch(epoch)
             log.debug("epoch %d: r=%s |G|=%d", epoch, np.round(r_n, 3), len(learner.buffer))
     return result
+
+
+def _curriculum(env: PursuitEnv, learner: Any, epoch: int) -> float | None:
+    """Set a learner's curriculum capture distance on the world for this epoch's
+    training episodes (TD3-DMAP); the world's own d_min stays in its config and returns
+    for the test episodes. None: no curriculum, or a world without the setting."""
+    schedule = getattr(learner, "capture_distance", None)
+    config = getattr(env, "config", None)
+    if schedule is None or config is None or not hasattr(env, "set_capture_distance"):
+        return None
+    d = float(schedule(epoch, config.capture_distance))
+    env.set_capture_distance(d)
+    return d
 
 
 def evaluate(

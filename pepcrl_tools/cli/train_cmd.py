@@ -72,7 +72,7 @@ class McapTrainingRecorder:
                 algo=meta.algo,
                 kind=_KIND.get(meta.kind, meta.kind),
                 epoch=meta.epoch,
-                extra={"epsilon": float(meta.epsilon)},
+                extra=_episode_extra(meta),
             )
         )
 
@@ -118,6 +118,15 @@ class McapTrainingRecorder:
         self.writer.write_checkpoint(
             epoch=epoch, agent=checkpoint_agent_id(agent), sha256=sha256, path=str(path)
         )
+
+
+def _episode_extra(meta: Any) -> dict[str, Any]:
+    """ε, and a curriculum's capture distance where the episode ran under one."""
+    extra: dict[str, Any] = {"epsilon": float(meta.epsilon)}
+    d = getattr(meta, "capture_distance", None)
+    if d is not None:
+        extra["capture_distance"] = float(d)
+    return extra
 
 
 def _actor_outputs(decision: Any) -> dict[str, Any]:

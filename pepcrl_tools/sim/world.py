@@ -136,6 +136,7 @@ class PursuitWorld:
         self.network = network
         self.scenario = scenario
         self.config = config or SimConfig()
+        self._capture_override: float | None = None
         b = n_background if n_background is not None else self.config.n_background
         self.n_background = int(b if b is not None else 0)
         self._validate()
@@ -255,6 +256,11 @@ class PursuitWorld:
         self.close()
 
     # ------------------------------------------------------------ episode
+    def set_capture_distance(self, d_min: float | None) -> None:
+        """Capture within ``d_min`` metres from the next step on (a training curriculum:
+        TD3-DMAP); None restores ``SimConfig.capture_distance``."""
+        self._capture_override = None if d_min is None else float(d_min)
+
     def reset(self, seed: int) -> StepFrame:
         """Start a new episode; every random choice derives from ``seed``."""
         t0 = time.perf_counter()
@@ -576,7 +582,7 @@ class PursuitWorld:
         self._xy_lists = (p_now, e_now)
         hit = capture_matrix(
             c.capture_rule,
-            d_min=c.capture_distance,
+            d_min=c.capture_distance if self._capture_override is None else self._capture_override,
             length=c.vehicle_length,
             p_prev=p_prev,
             p_ang_prev=prev.pursuer_angle,
