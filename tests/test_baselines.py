@@ -119,6 +119,8 @@ def test_checkpoint_reloads_the_same_greedy_policy(algo, tmp_path):
     assert {e.agent for e in entries} >= {"cognition"}
     policy = registry.load_policy(tmp_path / "epoch_00001")
     frame = env.reset(5)
+    learner.policy.reset(5)  # a new episode (T3OMVP's history starts again)
+    policy.reset(5)
     for _ in range(4):
         a, b = learner.policy.act(frame), policy.act(frame)
         np.testing.assert_array_equal(a.actions, b.actions)
@@ -134,6 +136,7 @@ def test_checkpoint_reloads_the_same_greedy_policy(algo, tmp_path):
 def test_batched_decision_equals_the_per_agent_loop(algo):
     learner, env = filled_learner(algo, episodes=1)
     frame = env.reset(2)
+    learner.policy.reset(2)
     for _ in range(3):
         frame = env.step(np.ones(3, np.int64), np.zeros(3, np.int64))
     a, b = learner.policy.act(frame), learner.policy.act_per_agent(frame)
@@ -343,3 +346,64 @@ def test_td3_curriculum_falls_from_20_m_to_d_min():
     d = [learner.capture_distance(e, 5.0) for e in range(10)]
     assert d[0] == 20.0 and d[5] == 5.0 and d[9] == 5.0 and d[2] == pytest.approx(20 - 15 * 0.4)
     assert all(a >= b for a, b in zip(d, d[1:], strict=False))
+
+
+def test_t3omvp_team_merges_an_observation_constrained_view_on_a_small_map():
+    from pepcrl_tools.agents.t3omvp import entity_frames, lane_of, reach_matrix, team_view
+
+    # a one-way chain of 6 lanes: 0 -> 1 -> 2 -> 3 -> 4 -> 5
+    rt = np.zeros((6, 6), np.float32)
+    for i in range(5):
+        rt[i, i + 1] = 1.0
+    reach = reach_matrix(rt, hops=1)
+    assert reach[2].tolist() == [False, True, True, True, False, False]  # behind, own, ahead
+    lane_p = np.array([0, 4])
+    lane_e = np.array([1, 3, 5, 2])
+    captured = np.array([False, False, False, True])
+    seen, merged = team_view(reach, lane_p, lane_e, captured)
+    # pursuer 0 (lane 0) sees the evader on lane 1; pursuer 1 (lane 4) those on 3 and 5;
+    # the captured one on lane 2 is nobody's; the team sees the union
+    assert seen.tolist() == [[True, False, False, False], [False, True, True, False]]
+    assert merged.tolist() == [True, True, True, False]
+    seen2, merged2 = team_view(reach, np.array([0, 0]), lane_e, np.zeros(4, bool))
+    assert merged2.tolist() == [True, False, False, False]  # both at lane 0: only lane 1
+    enc = MapEncoding.from_arrays(rt, np.full(6, 100.0, np.float32))
+    loc_e = enc.loc(lane_e, np.full(4, 50.0))
+    assert lane_of(loc_e, enc.codes.shape[1]).tolist() == lane_e.tolist()
+    p, e = entity_frames(enc.loc(np.array([0, 0]), np.zeros(2)), loc_e, merged2, np.zeros(4, bool))
+    np.testing.assert_array_equal(e[1:], 0.0)  # unseen evaders carry nothing
+    np.testing.assert_array_equal(e[0, :-2], loc_e[0])
+    assert e[0, -2] == 1.0 and (p[:, -2] == 1.0).all()
+
+
+def test_qmix_weights_are_never_negative_and_q_tot_is_monotonic():
+    from pepcrl_tools.agents.t3omvp import Config, QMixer
+
+    mixer = QMixer(n_agents=3, state_dim=5, cfg=Config(hyper_hidden=8, mix_embed=4),
+                   generator=torch.Generator().manual_seed(1))  # fmt: skip
+    g = torch.randn(64, 5, generator=torch.Generator().manual_seed(2)) * 3
+    w1, w2 = mixer.weights(g)
+    assert (w1 >= 0).all() and (w2 >= 0).all() and (w1 > 0).any()
+    q = torch.randn(64, 3, generator=torch.Generator().manual_seed(3), requires_grad=True)
+    mixer(q, g).sum().backward()
+    assert q.grad is not None and (q.grad >= 0).all()
+    with torch.no_grad():
+        base = mixer(q, g)
+        for i in range(3):
+            up = q.clone()
+            up[:, i] += 1.0
+            assert (mixer(up, g) >= base - 1e-6).all()
+    # by hand: hypernets that output constants. W1 = |[-1, 2, 0.5]|, b1 = 0.25, W2 = |-2|, V = 1
+    hand = QMixer(n_agents=3, state_dim=2, cfg=Config(hyper_hidden=2, mix_embed=1),
+                  generator=torch.Generator().manual_seed(0))  # fmt: skip
+    with torch.no_grad():
+        for p in hand.parameters():
+            p.zero_()
+        hand.hyper_w1[2].bias.copy_(torch.tensor([-1.0, 2.0, 0.5]))
+        hand.hyper_b1.bias.fill_(0.25)
+        hand.hyper_w2[2].bias.fill_(-2.0)
+        hand.value[2].bias.fill_(1.0)
+        out = hand(torch.tensor([[1.0, -2.0, 4.0], [1.0, 1.0, 1.0]]), torch.zeros(2, 2))
+    h = np.array([1 * 1 - 2 * 2 + 0.5 * 4 + 0.25, 1 + 2 + 0.5 + 0.25])
+    h = np.where(h > 0, h, np.expm1(h))  # elu
+    np.testing.assert_allclose(out.numpy(), 2.0 * h + 1.0, rtol=1e-6)

@@ -29,7 +29,7 @@ BASELINES: dict[str, str] = {
     "ddpg": "pepcrl_tools.agents.ddpg",
     "maddpg": "pepcrl_tools.agents.maddpg",
     "td3-dmap": "pepcrl_tools.agents.td3_dmap",
-    # "t3omvp": "pepcrl_tools.agents.t3omvp",
+    "t3omvp": "pepcrl_tools.agents.t3omvp",
 }
 """Baseline name -> module (the order of issue 13)."""
 
@@ -39,6 +39,7 @@ CHECKPOINT_AGENT_IDS: dict[str, int] = {
     "actor": -3,
     "critic": -4,
     "mixer": -5,
+    "agent": -6,
 }
 """The log's agent id of a checkpoint file that is not ``pursuer_<n>`` (n >= 0)."""
 
