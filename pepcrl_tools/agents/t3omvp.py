@@ -266,6 +266,10 @@ class Learner(BaselineLearner):
             return QMixer(n_agents=self.n, state_dim=self.g_dim, cfg=cfg, generator=gen)
 
         self.agent, self.agent_target = agent(), agent()
+        # eval mode changes nothing here (no dropout, no batch norm) but lets torch take
+        # its fused inference path for the per-step decisions, which run without grad
+        self.agent.eval()
+        self.agent_target.eval()
         self.mixer, self.mixer_target = mixer(), mixer()
         self._sync_targets()
         self.params = [*self.agent.parameters(), *self.mixer.parameters()]

@@ -139,6 +139,86 @@ def run(
     return out
 
 
+@dataclass(frozen=True, kw_only=True)
+class BaselineFigures:
+    algo: str
+    n_pursuers: int
+    n_evaders: int
+    batched_us: float
+    """Median µs per whole decision (observation, F, targets, networks, action choice)."""
+    per_agent_us: float
+    """The same decision with the networks run one pursuer at a time."""
+    net_batched_us: float
+    """Median µs of the network stage alone, batched, on one frozen observation."""
+    net_per_agent_us: float
+    """The network stage alone, one pursuer at a time, on the same observation."""
+
+    @property
+    def speedup(self) -> float:
+        return self.per_agent_us / self.batched_us
+
+    @property
+    def net_speedup(self) -> float:
+        return self.net_per_agent_us / self.net_batched_us
+
+
+def run_baselines(
+    algos: tuple[str, ...],
+    *,
+    pursuers: tuple[int, ...] = (8,),
+    n_lanes: int = 106,
+    repeats: int = 300,
+    threads: int | None = 1,
+    seed: int = 0,
+) -> list[BaselineFigures]:
+    """Each baseline's batched decision (:meth:`BaselinePolicy.act`, every network in
+    one call for all N) against its per-agent loop (:meth:`act_per_agent`: the same
+    networks called once per pursuer on the same frozen tensors), on the fake world."""
+    from pepcrl_tools.agents import registry
+
+    before = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    out = []
+    try:
+        for algo in algos:
+            for n in pursuers:
+                m = max(1, n - 3)
+                env = CountingFakeWorld(
+                    scenario=Scenario(n_pursuers=n, n_evaders=m), n_lanes=n_lanes
+                )
+                tc = TrainConfig(algo=algo, seed=seed)  # type: ignore[arg-type]
+                spec = registry.make_spec(LearnerSpec(n_pursuers=n, n_evaders=m, train=tc))
+                learner = registry.make_learner(spec, MapEncoding.from_network(env.network))
+                pol = learner.policy
+                frame = env.reset(seed)
+                for _ in range(5):
+                    frame = env.step(np.ones(n, np.int64), np.zeros(n, np.int64))
+                a, b = pol.act(frame), pol.act_per_agent(frame)
+                for key in ("q_values", "action_probs", "values"):
+                    x, y = getattr(a, key), getattr(b, key)
+                    if x is not None and not np.allclose(x, y, atol=1e-4):
+                        raise RuntimeError(f"{algo}: batched and per-agent {key} differ")
+                obs = pol.observe(frame)
+                whole = _median_us_pair(
+                    lambda pol=pol, f=frame: pol.act(f),
+                    lambda pol=pol, f=frame: pol.act_per_agent(f),
+                    repeats,
+                )
+                net = _median_us_pair(
+                    lambda pol=pol, o=obs: pol._outputs(o, 0.0, None),
+                    lambda pol=pol, o=obs: pol._outputs_per_agent(o),
+                    repeats,
+                )
+                fig = BaselineFigures(algo=algo, n_pursuers=n, n_evaders=m,
+                                      batched_us=whole[0], per_agent_us=whole[1],
+                                      net_batched_us=net[0], net_per_agent_us=net[1])  # fmt: skip
+                out.append(fig)
+    finally:
+        torch.set_num_threads(before)
+    return out
+
+
 def bench_decide(
     pursuers: Annotated[
         list[int] | None, typer.Option("--pursuers", "-n", help="N values to time (6 and 8).")
@@ -146,9 +226,46 @@ def bench_decide(
     lanes: Annotated[int, typer.Option(help="Lanes of the fake city-sized map.")] = 106,
     repeats: Annotated[int, typer.Option(help="Timed decisions per path.")] = 500,
     threads: Annotated[int, typer.Option(help="torch intra-op threads.")] = 1,
+    algo: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--algo",
+            help="Algorithms to time (repeatable): pepcrl and the baselines (default: all).",
+        ),
+    ] = None,
 ) -> None:
-    """Per-step decision cost of N PEPCRL agents: batched vs one network at a time."""
+    """Per-step decision cost of N agents: batched vs one network at a time."""
     from rich.console import Console
+    from rich.table import Table
+
+    from pepcrl_tools.agents import registry
+
+    algos = tuple(algo or ("pepcrl", *registry.BASELINES))
+    unknown = [a for a in algos if a != "pepcrl" and not registry.is_baseline(a)]
+    if unknown:
+        raise typer.BadParameter(f"unknown algorithm {unknown[0]!r}", param_hint="--algo")
+    console = Console(width=max(100, Console().width))
+    if "pepcrl" in algos:
+        _pepcrl_table(console, pursuers, lanes, repeats, threads)
+    rest = tuple(a for a in algos if a != "pepcrl")
+    if not rest:
+        return
+    figs_b = run_baselines(rest, pursuers=tuple(pursuers or (8,)), n_lanes=lanes,
+                           repeats=repeats, threads=threads)  # fmt: skip
+    table = Table(
+        title=f"baselines: decision cost per step (L={lanes}, {threads} thread(s), median µs)"
+    )
+    for col in ("algo", "scenario", "batched", "one at a time", "speedup", "nets batched",
+                "nets one at a time", "nets speedup"):  # fmt: skip
+        table.add_column(col, justify="right")
+    for f in figs_b:
+        table.add_row(f.algo, f"P{f.n_pursuers}-E{f.n_evaders}", f"{f.batched_us:.0f}",
+                      f"{f.per_agent_us:.0f}", f"{f.speedup:.2f}x", f"{f.net_batched_us:.0f}",
+                      f"{f.net_per_agent_us:.0f}", f"{f.net_speedup:.2f}x")  # fmt: skip
+    console.print(table)
+
+
+def _pepcrl_table(console, pursuers, lanes: int, repeats: int, threads: int) -> None:
     from rich.table import Table
 
     figs = run(pursuers=tuple(pursuers or (6, 8)), n_lanes=lanes, repeats=repeats, threads=threads)
@@ -175,4 +292,4 @@ def bench_decide(
             f"{f.q_per_agent_us:.0f}",
             f"{f.q_speedup:.2f}x",
         )
-    Console(width=max(100, Console().width)).print(table)
+    console.print(table)
