@@ -25,12 +25,15 @@ Entity layout (``P{n}`` pursuer n, ``E{m}`` evader m)::
     series/return                Scalars, cumulative reward per pursuer
     series/distance              Scalars, distance to target per pursuer
     series/q/P{n}                Scalars: Q(left), Q(straight), Q(right)   (when logged)
+    series/pi/P{n}               Scalars: a baseline actor's π(left), π(straight), π(right)
+    series/value                 Scalars: a baseline critic's value per pursuer
     series/captured              Scalars: evaders captured so far
     series/congested_lanes       Scalars: lanes above the congestion threshold
     training/P{n}/pn_scores      BarChart over G per learner update (timeline ``update``)
     training/P{n}/sampling_probs BarChart over G per learner update
     training/P{n}/chosen         BarChart: how often each experience of G was chosen
-    training/P{n}/beta|dqn_loss|epsilon  Scalars per update
+    training/P{n}/beta|dqn_loss|epsilon  Scalars per update (a baseline adds actor_loss,
+                                 entropy and its named figures)
 
 Training views live on their own ``update`` timeline (learner updates happen between
 episodes, not at a step); pick it in the time panel to scrub through them. The
@@ -193,6 +196,8 @@ class ViewStats:
     seconds: float = 0.0
     has_attention: bool = False
     has_q_values: bool = False
+    has_action_probs: bool = False
+    has_values: bool = False
     has_background: bool = False
     has_training: bool = False
 
@@ -607,6 +612,16 @@ class EpisodeLogger:
             self.stats.has_q_values = True
             for k in range(n):
                 self._scalars(f"series/q/P{k}", q[:, k, :], _ACTIONS[: q.shape[2]])
+        probs = getattr(ep, "action_probs", None)  # a baseline's actor (schema 1.2)
+        if probs is not None:
+            probs = np.asarray(probs, dtype=np.float64)
+            self.stats.has_action_probs = True
+            for k in range(n):
+                self._scalars(f"series/pi/P{k}", probs[:, k, :], _ACTIONS[: probs.shape[2]])
+        values = getattr(ep, "values", None)  # a baseline's critic (schema 1.2)
+        if values is not None:
+            self.stats.has_values = True
+            self._scalars("series/value", np.asarray(values, dtype=np.float64), names, colors)
         captured = np.asarray(ep.evader_captured, dtype=bool).sum(axis=1)
         self._scalars("series/captured", captured[:, None], ["captured"])
         jams = (np.asarray(ep.bv) > self.congested).sum(axis=1)
@@ -673,8 +688,14 @@ class EpisodeLogger:
                 )
                 self.stats.rows[path] = len(rows)
             index = [rr.TimeColumn("update", sequence=upd)]
-            for name in ("beta", "dqn_loss", "epsilon"):
-                vals = np.array([float(getattr(u, name, np.nan)) for u in records])
+            extra = sorted({k for u in records for k in getattr(u, "losses", {})})
+            for name in ("beta", "dqn_loss", "epsilon", "actor_loss", "entropy", *extra):
+                if name in extra:
+                    vals = np.array([float(u.losses.get(name, np.nan)) for u in records])
+                else:
+                    vals = np.array([float(getattr(u, name, np.nan)) for u in records])
+                if name in ("actor_loss", "entropy") and not np.any(vals):
+                    continue  # the PEPCRL family and DQN have no actor
                 if np.all(np.isnan(vals)):
                     continue
                 path = f"{base}/{name}"
@@ -740,6 +761,15 @@ def make_blueprint(
             if stats.has_q_values
             else []
         ),
+        *(
+            [
+                rrb.TimeSeriesView(name=f"π P{k}", origin=f"/series/pi/P{k}")
+                for k in range(n_pursuers)
+            ]
+            if stats.has_action_probs
+            else []
+        ),
+        *([rrb.TimeSeriesView(name="value", origin="/series/value")] if stats.has_values else []),
         rrb.TimeSeriesView(
             name="captures & congestion",
             contents=["+ /series/captured", "+ /series/congested_lanes"],
@@ -811,6 +841,8 @@ def plan_stats(ep: Any, updates: Sequence[Any] = (), *, detail: Detail = "full")
     return ViewStats(
         has_attention=getattr(ep, "attention", None) is not None,
         has_q_values=getattr(ep, "q_values", None) is not None,
+        has_action_probs=getattr(ep, "action_probs", None) is not None,
+        has_values=getattr(ep, "values", None) is not None,
         has_background=detail == "full" and getattr(ep, "background_xy", None) is not None,
         has_training=bool(updates),
     )

@@ -72,6 +72,22 @@ def test_record_replay_and_evaluate(algo, tmp_path):
         for f in sorted(d.iterdir()):
             assert (rep / "checkpoints" / d.name / f.name).read_bytes() == f.read_bytes()
 
+    # inspect and view show the baseline's outputs and update figures
+    res = runner.invoke(app, ["inspect", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    info = json.loads(res.output)
+    assert set(OUTPUTS[algo]) <= set(info["policy_outputs"])
+    assert [r["epoch"] for r in info["learner_updates"]] == [1, 2]
+    assert all((r["actor_loss"] != 0.0) == (algo in ACTORS) for r in info["learner_updates"])
+    res = runner.invoke(app, ["inspect", str(out)])
+    assert res.exit_code == 0 and "learner updates" in res.output and "per-step" in res.output
+    test_ep = next(r for r in run.episodes if r.kind == "test" and r.epoch == 1)
+    rrd = tmp_path / "ep.rrd"
+    res = runner.invoke(app, ["view", str(out), "--episode", str(test_ep.episode_id),
+                              "--save", str(rrd)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert rrd.stat().st_size > 0 and "learner updates" in res.output
+
     ev = tmp_path / "eval"
     res = runner.invoke(app, ["record", "--map", "tiny", "--scenario", "P3-E1", "--checkpoint",
                               str(out), "--episodes", "2", "--seed", "7", "--max-steps", "60",

@@ -576,3 +576,36 @@ def test_reopen_after_a_crash_keeps_the_cut_file(tmp_path: Path) -> None:
     run = open_run(tmp_path / "run")
     assert [e.episode_id for e in run.episodes] == [0, 1, 2]
     assert any("partial episode 2 " in p and "part-00000" in p for p in run.problems)
+
+
+def test_schema_1_2_baseline_fields_round_trip_and_default_when_absent(tmp_path: Path) -> None:
+    frames, _, summary = episode(3, steps=4, n=3, m=2)
+    probs = np.array([[0.5, 0.25, 0.25], [0.0, 1.0, 0.0], [0.2, 0.3, 0.5]], np.float32)
+    with RunWriter(tmp_path / "r", manifest={}, net_xml=NET, fsync=False) as w:
+        ep = w.begin_episode(meta(0, n=3, m=2))
+        for f in frames:
+            if f.step == 2:  # only this frame carries a baseline's outputs
+                ep.write_step(f, action_probs=probs, values=np.array([1.5, -2.0, 0.25]))
+            else:
+                ep.write_step(f, q_values=np.zeros((3, 3), np.float32))
+        ep.end(summary)
+        w.write_update(agent=0, epoch=1, pn_scores=[], sampling_probs=[], chosen_ids=[],
+                       beta=0.0, is_weights=[], dqn_loss=0.5, epsilon=0.0, actor_loss=-1.25,
+                       entropy=1.0, losses={"clip_fraction": 0.125, "approx_kl": 0.5})  # fmt: skip
+        w.write_update(agent=1, epoch=1, pn_scores=[], sampling_probs=[], chosen_ids=[],
+                       beta=0.0, is_weights=[], dqn_loss=0.5, epsilon=0.0)  # fmt: skip
+        with pytest.raises(LogError):
+            w.begin_episode(meta(1, n=3, m=2)).write_step(frames[0], values=np.zeros(2))
+    run = open_run(tmp_path / "r")
+    assert run.schema_version == "1.2"
+    data = run.load_episode(run.episodes[0])
+    assert data.action_probs is not None and data.values is not None
+    np.testing.assert_array_equal(data.action_probs[2], probs)
+    assert data.values[2].tolist() == [1.5, -2.0, 0.25]
+    assert np.isnan(data.action_probs[1]).all() and np.isnan(data.values[0]).all()
+    with_figures, without = run.updates()
+    assert (with_figures.actor_loss, with_figures.entropy) == (-1.25, 1.0)
+    assert with_figures.losses == {"clip_fraction": 0.125, "approx_kl": 0.5}
+    # a record (or a file from before 1.2) without them reads the defaults
+    assert (without.actor_loss, without.entropy, without.losses) == (0.0, 0.0, {})
+    assert open_run(tmp_path / "r").load_episode(run.episodes[0]).q_values is not None

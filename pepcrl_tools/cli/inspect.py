@@ -60,6 +60,8 @@ def describe(path: Path) -> dict[str, Any]:
         )
     return {
         "path": str(path),
+        "policy_outputs": _policy_outputs(run),
+        "learner_updates": _learner_updates(run),
         "schema_version": run.schema_version,
         "run_id": run.manifest.get("run_id", run.files[0].run_id if run.files else ""),
         "files": [
@@ -81,6 +83,46 @@ def describe(path: Path) -> dict[str, Any]:
         "file_bytes_per_step": size / frames if frames else None,
         "problems": list(run.problems),
     }
+
+
+_OUTPUTS = ("q_values", "action_probs", "values", "attention", "feature")
+
+
+def _policy_outputs(run: Any) -> dict[str, list[int]]:
+    """The per-step policy outputs the first episode carries, with their shapes
+    (Q-values, a baseline's action probabilities and values, W_g, F)."""
+    if not run.episodes:
+        return {}
+    data = run.load_episode(run.episodes[0])
+    out = {}
+    for name in _OUTPUTS:
+        arr = getattr(data, name, None)
+        if arr is not None:
+            out[name] = list(arr.shape)
+    return out
+
+
+def _learner_updates(run: Any) -> list[dict[str, Any]]:
+    """Per epoch: the learner update records, their mean TD/critic loss, actor loss,
+    entropy and any named figures a baseline logged (schema 1.2)."""
+    by_epoch: dict[int, list[Any]] = {}
+    for u in run.updates():
+        by_epoch.setdefault(u.epoch, []).append(u)
+    rows = []
+    for epoch, ups in sorted(by_epoch.items()):
+        names = sorted({k for u in ups for k in u.losses})
+        rows.append(
+            {
+                "epoch": epoch,
+                "records": len(ups),
+                "dqn_loss": float(np.mean([u.dqn_loss for u in ups])),
+                "actor_loss": float(np.mean([u.actor_loss for u in ups])),
+                "entropy": float(np.mean([u.entropy for u in ups])),
+                "target_loss": float(np.mean([u.target_loss for u in ups])),
+                **{k: float(np.mean([u.losses.get(k, np.nan) for u in ups])) for k in names},
+            }
+        )
+    return rows
 
 
 def _fmt(x: float | None, spec: str) -> str:
@@ -143,6 +185,20 @@ def inspect(
             topic, f"{c['messages']:,}", f"{c['bytes']:,}", _fmt(c["bytes_per_step"], ",.1f")
         )
     console.print(chans)
+    if info["policy_outputs"]:
+        shapes = ", ".join(f"{k} {tuple(v)}" for k, v in info["policy_outputs"].items())
+        console.print(f"per-step policy outputs (episode {info['episodes'][0]['episode_id']}): "
+                      f"{shapes}", highlight=False, soft_wrap=True)  # fmt: skip
+    if info["learner_updates"]:
+        ups = Table(title="learner updates (mean over the epoch's per-agent records)")
+        keys = [k for k in info["learner_updates"][0] if k not in ("epoch", "records")]
+        keys = [k for k in keys if any(r.get(k) for r in info["learner_updates"])]
+        for col in ("epoch", "records", *keys):
+            ups.add_column(col.replace("dqn_loss", "TD/critic loss"), justify="right")
+        for r in info["learner_updates"]:
+            ups.add_row(str(r["epoch"]), str(r["records"]),
+                        *(_fmt(r.get(k), ".4g") for k in keys))  # fmt: skip
+        console.print(ups)
     if info["problems"]:
         console.print(f"[yellow]dropped or damaged ({len(info['problems'])}):[/]")
         for p in info["problems"]:
