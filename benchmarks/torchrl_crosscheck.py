@@ -23,7 +23,7 @@ from pepcrl_tools.agents.ppo import gae
 
 rng = np.random.default_rng(0)
 worst = 0.0
-for trial in range(200):
+for _ in range(200):
     lengths = rng.integers(1, 12, size=rng.integers(1, 6))
     r_all, v_all, vn_all, term_all, last_all, theirs = [], [], [], [], [], []
     for k in lengths:

@@ -407,3 +407,30 @@ def test_qmix_weights_are_never_negative_and_q_tot_is_monotonic():
     h = np.array([1 * 1 - 2 * 2 + 0.5 * 4 + 0.25, 1 + 2 + 0.5 + 0.25])
     h = np.where(h > 0, h, np.expm1(h))  # elu
     np.testing.assert_allclose(out.numpy(), 2.0 * h + 1.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_resume_from_a_saved_state_continues_as_the_uninterrupted_run(algo, tmp_path):
+    import io
+
+    env = CountingFakeWorld(max_steps=14)
+    spec = small_spec(algo, env, episodes_per_epoch=2, checkpoint_every=1)
+    saved: dict[int, bytes] = {}
+
+    def keep(state) -> None:  # what `record` writes to RUN/resume/epoch_K.pt
+        buf = io.BytesIO()
+        torch.save(state, buf)
+        saved[state.epoch] = buf.getvalue()
+
+    def run(out, resume=None):
+        return train(
+            lambda: CountingFakeWorld(max_steps=14), train_cfg=spec.train, dqn_cfg=spec.dqn,
+            pn_cfg=spec.pn, cognition_cfg=spec.cognition, algo_cfg=spec.algo_cfg,
+            checkpoint_dir=out, on_epoch_end=keep, resume=resume,
+        )  # fmt: skip
+
+    full = run(tmp_path / "full")
+    state = torch.load(io.BytesIO(saved[1]), weights_only=False)
+    resumed = run(tmp_path / "resumed", resume=state)
+    want = [e.sha256 for e in full.checkpoints[-1][1]]
+    assert [e.sha256 for e in resumed.checkpoints[-1][1]] == want
