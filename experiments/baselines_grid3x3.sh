@@ -15,15 +15,21 @@ chain() {
   for algo in "$@"; do
     if [ "$algo" = random ]; then
       for rule in swept point; do
+        rm -rf "$OUT/eval-random-$rule"
         $BIN record --map grid3x3 --scenario P6-E3 --algo random --episodes "$EVAL" \
           --seed 7 --capture "$rule" --detail agents --out "$OUT/eval-random-$rule"
       done
       continue
     fi
-    $BIN record --map grid3x3 --scenario P6-E3 --algo "$algo" --epochs "$EPOCHS" --seed 1 \
-      --updates-per-epoch 50 --episodes-per-epoch 2 --test-episodes 1 --detail agents \
-      --out "$OUT/train-$algo"
+    # a finished training run is kept (the script can be rerun with other EVAL counts)
+    if [ ! -d "$OUT/train-$algo/checkpoints/epoch_$(printf %05d $((EPOCHS - 1)))" ]; then
+      rm -rf "$OUT/train-$algo"
+      $BIN record --map grid3x3 --scenario P6-E3 --algo "$algo" --epochs "$EPOCHS" --seed 1 \
+        --updates-per-epoch 50 --episodes-per-epoch 2 --test-episodes 1 --detail agents \
+        --out "$OUT/train-$algo"
+    fi
     for rule in swept point; do
+      rm -rf "$OUT/eval-$algo-$rule"
       $BIN record --map grid3x3 --scenario P6-E3 --checkpoint "$OUT/train-$algo" \
         --episodes "$EVAL" --seed 7 --capture "$rule" --detail agents \
         --out "$OUT/eval-$algo-$rule"
