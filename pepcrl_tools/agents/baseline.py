@@ -434,9 +434,17 @@ def epsilon_greedy(
     return actions, explored
 
 
-def frozen(net: nn.Module) -> tuple[tuple[torch.Tensor, torch.Tensor], ...]:
-    """A :class:`~pepcrl_tools.agents.networks.StackedQNet`'s detached layers."""
-    return net.frozen_layers()  # type: ignore[operator, no-any-return]
+def clip_stacked_(params: Sequence[nn.Parameter], n_agents: int, clip: float) -> None:
+    """Clip the gradient norm of each of ``n_agents`` stacked networks on its own (the
+    leading axis of every parameter is the agent), so independent agents stay
+    independent; ``n_agents`` = 1 is the usual global clip."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return
+    sq = torch.stack([g.reshape(n_agents, -1).pow(2).sum(1) for g in grads]).sum(0)
+    coef = (clip / (torch.sqrt(sq) + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(coef.view(n_agents, *([1] * (g.dim() - 1))))
 
 
 # ---------------------------------------------------------------------------- learner
@@ -572,15 +580,16 @@ class BaselineLearner:
         )  # fmt: skip
 
     def step_(self, loss: torch.Tensor, params: Sequence[nn.Parameter], opt: Any,
-              *, features: bool) -> None:  # fmt: skip
-        """zero_grad, backward, clip (``DQNConfig.grad_clip``) and step ``opt`` (and the
-        feature network's optimizer when ``features``)."""
+              *, features: bool, stacked: int = 1) -> None:  # fmt: skip
+        """zero_grad, backward, clip (``DQNConfig.grad_clip``, per network of ``stacked``
+        stacked ones) and step ``opt`` (and the feature network's optimizer when
+        ``features``)."""
         opt.zero_grad(set_to_none=True)
         self.feature_opt.zero_grad(set_to_none=True)
         loss.backward()
         clip = self.spec.dqn.grad_clip
         if clip is not None:
-            nn.utils.clip_grad_norm_(list(params), clip)
+            clip_stacked_(params, stacked, clip)
         opt.step()
         if features and self.spec.cognition.train_cognition:
             if clip is not None:

@@ -140,14 +140,16 @@ class Learner(BaselineLearner):
         a = one_hot(torch.from_numpy(jb.rows.action).view(n, bsz))
         q = self.critic(torch.cat([s, a], dim=2))[..., 0]
         critic_N = (0.5 * (y - q).pow(2)).mean(1)
-        self.step_(critic_N.sum(), list(self.critic.parameters()), self.critic_opt, features=True)
+        self.step_(critic_N.sum(), list(self.critic.parameters()), self.critic_opt,
+                   features=True, stacked=n)  # fmt: skip
         s_d = s.detach()
         logits = self.actor(s_d)
         sample = hard_gumbel_softmax(logits, self.torch_gen)
         actor_N = -self.critic(torch.cat([s_d, sample], dim=2))[..., 0].mean(1)
         if self.cfg.logit_l2 > 0.0:
             actor_N = actor_N + self.cfg.logit_l2 * logits.pow(2).mean(dim=(1, 2))
-        self.step_(actor_N.sum(), list(self.actor.parameters()), self.actor_opt, features=False)
+        self.step_(actor_N.sum(), list(self.actor.parameters()), self.actor_opt,
+                   features=False, stacked=n)  # fmt: skip
         tau = self.spec.dqn.tau
         soft_update_(self.actor_target, self.actor, tau)
         soft_update_(self.critic_target, self.critic, tau)

@@ -28,6 +28,7 @@ from pepcrl_tools.agents.baseline import (
     BaselineUpdateRecord,
     JointBatch,
     Obs,
+    clip_stacked_,
     epsilon_greedy,
 )
 from pepcrl_tools.agents.networks import StackedQNet, soft_update_, stacked_mlp
@@ -103,22 +104,13 @@ class Learner(BaselineLearner):
         delta = y - q_sa
         return (0.5 * delta.pow(2)).mean(dim=1), delta.detach()
 
-    def _clip_per_agent(self) -> None:
-        clip = self.spec.dqn.grad_clip
-        if clip is None:
-            return
-        grads = [p.grad for p in self.q_net.parameters() if p.grad is not None]
-        sq = torch.stack([g.reshape(self.n, -1).pow(2).sum(1) for g in grads]).sum(0)
-        coef = (clip / (torch.sqrt(sq) + 1e-6)).clamp(max=1.0)
-        for g in grads:
-            g.mul_(coef.view(self.n, *([1] * (g.dim() - 1))))
-
     def gradient_step(self, jb: JointBatch, bsz: int) -> tuple[np.ndarray, np.ndarray]:
         loss_N, delta = self.td_loss(jb, bsz)
         self.opt.zero_grad(set_to_none=True)
         self.feature_opt.zero_grad(set_to_none=True)
         loss_N.sum().backward()
-        self._clip_per_agent()
+        if self.spec.dqn.grad_clip is not None:
+            clip_stacked_(list(self.q_net.parameters()), self.n, self.spec.dqn.grad_clip)
         self.opt.step()
         if self.spec.cognition.train_cognition:
             if self.spec.dqn.grad_clip is not None:

@@ -153,7 +153,8 @@ class Learner(BaselineLearner):
         x, now = self.critic_inputs(jb, grad=True)
         q = self.critic(x.view(n, bsz, -1))[..., 0]
         critic_N = (0.5 * (y - q).pow(2)).mean(1)
-        self.step_(critic_N.sum(), list(self.critic.parameters()), self.critic_opt, features=True)
+        self.step_(critic_N.sum(), list(self.critic.parameters()), self.critic_opt,
+                   features=True, stacked=n)  # fmt: skip
         # actor: pursuer n's own turn replaced by a Gumbel sample of μ(s^n)
         s_own = self.own(now["s"], jb).detach()
         logits = self.actor(s_own[None])[0]
