@@ -434,3 +434,22 @@ def test_resume_from_a_saved_state_continues_as_the_uninterrupted_run(algo, tmp_
     resumed = run(tmp_path / "resumed", resume=state)
     want = [e.sha256 for e in full.checkpoints[-1][1]]
     assert [e.sha256 for e in resumed.checkpoints[-1][1]] == want
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_policy_builder_rebuilds_the_same_policy_after_pickling(algo):
+    import pickle
+
+    learner, env = filled_learner(algo)
+    learner.update(1)
+    policy = pickle.loads(pickle.dumps(learner.policy_builder()))()
+    frame = env.reset(4)
+    learner.policy.reset(4)
+    policy.reset(4)
+    for _ in range(3):
+        a, b = learner.policy.act(frame), policy.act(frame)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        for key in ("q_values", "action_probs", "values"):
+            if getattr(a, key) is not None:
+                np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+        frame = env.step(a.actions, a.targets)

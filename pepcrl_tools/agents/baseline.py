@@ -38,6 +38,7 @@ is pursuer n's); shared networks see all N blocks, per-agent networks their own.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -596,6 +597,19 @@ class BaselineLearner:
                 nn.utils.clip_grad_norm_(self.feature_net.parameters(), clip)
             self.feature_opt.step()
 
+    def policy_builder(self) -> Any:
+        """A picklable zero-argument callable that rebuilds the current policy in another
+        process (its weights copied now), for rollout workers."""
+        return functools.partial(
+            policy_from_weights,
+            self.spec.to_dict(),
+            self.map.rt,
+            self.map.lane_length,
+            {k: v.detach().clone() for k, v in self.feature_net.state_dict().items()},
+            {name: {k: v.detach().clone() for k, v in net.state_dict().items()}
+             for name, net in self.networks.items()},
+        )  # fmt: skip
+
     # -------------------------------------------------------------- checkpoints
     def _per_agent_networks(self) -> dict[str, nn.Module]:
         """Networks stored per pursuer: those not in a shared file ('actor' holds
@@ -686,6 +700,27 @@ class BaselineLearner:
                     net.load_state_dict({k[len(key) + 1 :]: v for k, v in t.items()
                                          if k.startswith(key + ".")})  # fmt: skip
         self.policy.refresh()
+
+
+def policy_from_weights(
+    spec: dict[str, Any],
+    rt: np.ndarray,
+    lane_length: np.ndarray,
+    feature_state: dict[str, torch.Tensor],
+    states: dict[str, dict[str, torch.Tensor]],
+) -> BaselinePolicy:
+    """A baseline's policy rebuilt from a spec, a map and its networks' weights
+    (:meth:`BaselineLearner.policy_builder`)."""
+    from pepcrl_tools.agents import registry
+
+    learner = registry.make_learner(
+        registry.spec_from_dict(spec), MapEncoding.from_arrays(rt, lane_length)
+    )
+    learner.feature_net.load_state_dict(feature_state)
+    for name, state in states.items():
+        learner.networks[name].load_state_dict(state)
+    learner.policy.refresh()
+    return learner.policy
 
 
 def seeded_init_all_(module: nn.Module, generator: torch.Generator) -> None:
