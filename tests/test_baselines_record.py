@@ -1,6 +1,7 @@
 """`record --algo BASELINE --epochs 3` on the tiny map: the log holds the baseline's
 per-step outputs, learner updates, losses and checkpoint hashes; `retrain --replay`
-reproduces it bit for bit; `record --checkpoint` evaluates it (slow: SUMO, ~20 s each)."""
+reproduces it bit for bit; `record --checkpoint` evaluates it; `inspect` and `view` show
+it (SUMO, 6 to 15 s each)."""
 
 from __future__ import annotations
 
@@ -30,8 +31,11 @@ OUTPUTS = {
 ACTORS = ("ppo", "ddpg", "maddpg", "td3-dmap")
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("algo", tuple(registry.BASELINES))
+# DQN runs in the default suite (~6 s); the other five are marked slow (`make test-all`)
+@pytest.mark.parametrize(
+    "algo",
+    [a if a == "dqn" else pytest.param(a, marks=pytest.mark.slow) for a in registry.BASELINES],
+)
 def test_record_replay_and_evaluate(algo, tmp_path):
     out = tmp_path / algo
     res = runner.invoke(app, ["record", "--map", "tiny", "--scenario", "P3-E1", "--algo", algo,
