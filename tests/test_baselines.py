@@ -22,6 +22,11 @@ from pepcrl_tools.agents.train import NullRecorder, run_episode, train
 ALGOS = tuple(registry.BASELINES)
 
 
+def only_in_default(keep: str) -> list:
+    """ALGOS with all but ``keep`` marked slow (a check whose cases cost seconds each)."""
+    return [a if a == keep else pytest.param(a, marks=pytest.mark.slow) for a in ALGOS]
+
+
 @pytest.fixture(autouse=True)
 def _one_thread():
     before = torch.get_num_threads()
@@ -409,7 +414,7 @@ def test_qmix_weights_are_never_negative_and_q_tot_is_monotonic():
     np.testing.assert_allclose(out.numpy(), 2.0 * h + 1.0, rtol=1e-6)
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("algo", only_in_default("ppo"))  # PPO: G is cleared between epochs
 def test_resume_from_a_saved_state_continues_as_the_uninterrupted_run(algo, tmp_path):
     import io
 
@@ -436,7 +441,7 @@ def test_resume_from_a_saved_state_continues_as_the_uninterrupted_run(algo, tmp_
     assert [e.sha256 for e in resumed.checkpoints[-1][1]] == want
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("algo", only_in_default("t3omvp"))  # T3OMVP: its frame history
 def test_policy_builder_rebuilds_the_same_policy_after_pickling(algo):
     import pickle
 
