@@ -40,6 +40,8 @@ class RolloutJob:
     epsilon: float = 0.0
     rngs: tuple[np.random.Generator, ...] | None = None
     """ε-greedy RNGs, one per pursuer (None for greedy episodes)."""
+    capture_distance: float | None = None
+    """A curriculum's capture distance for this episode (None: the world's own d_min)."""
 
 
 @dataclass(kw_only=True)
@@ -100,6 +102,9 @@ def play(
     on_step: Callable[[StepFrame, Any], None] | None = None,
 ) -> tuple[EpisodeArrays, EpisodeSummary]:
     """One episode of ``policy`` in ``env``; ``on_step(frame, decision)`` sees every frame."""
+    set_capture = getattr(env, "set_capture_distance", None)
+    if callable(set_capture):
+        set_capture(job.capture_distance)
     frame = env.reset(job.seed)
     policy.reset(job.seed)
     builder = EpisodeBuilder(policy.map)

@@ -26,6 +26,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 import torch
 
+from pepcrl_tools.agents import registry
 from pepcrl_tools.agents.buffer import EpisodeArrays
 from pepcrl_tools.agents.checkpoint import CheckpointEntry
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
@@ -77,6 +78,8 @@ class EpisodeMeta:
     """The seed passed to ``env.reset``."""
     algo: str
     epsilon: float
+    capture_distance: float | None = None
+    """A curriculum's capture distance for this episode (TD3-DMAP); None: the world's."""
 
 
 class Recorder(Protocol):
@@ -265,9 +268,13 @@ def train(
     on_epoch: Callable[[int], None] | None = None,
     on_epoch_end: Callable[[TrainState], None] | None = None,
     resume: TrainState | None = None,
+    algo_cfg: Any = None,
     workers: int = 1,
 ) -> TrainResult:
     """Run Algorithm 2 for ``train_cfg.epochs`` epochs (see the module docstring).
+
+    A baseline (``train_cfg.algo`` in :data:`~pepcrl_tools.agents.registry.BASELINES`)
+    runs the same loop with its own learner; ``algo_cfg`` is its config (default if None).
 
     ``resume`` continues from a :class:`TrainState` saved by ``on_epoch_end`` at the end
     of an epoch: the following epochs run exactly as they would have without the stop.
@@ -285,6 +292,7 @@ def train(
         pn=pn_cfg or PNConfig(),
         train=tc,
     )
+    spec = registry.make_spec(spec, algo_cfg)  # a baseline's spec carries its own config
     if resume is not None and resume.learner.spec.to_dict() != spec.to_dict():
         raise ValueError("resume state was made with another learner configuration")
     pool = RolloutPool(env_factory, workers) if workers > 1 else None
@@ -316,7 +324,7 @@ def _train(
     tc = spec.train
     map_enc = MapEncoding.from_network(env.network)
     with deterministic_torch(tc.deterministic, tc.torch_threads):
-        learner = resume.learner if resume is not None else PEPCRLLearner(spec, map_enc)
+        learner = resume.learner if resume is not None else registry.make_learner(spec, map_enc)
         alg2 = Algorithm2(learner)
         if resume is not None:
             alg2.history = list(resume.history)
@@ -329,6 +337,7 @@ def _train(
             if record is not None:
                 rec.on_update(record)
                 result.updates.append(record)
+            d_train = _curriculum(env, learner, epoch)  # None unless the learner has one
             testing = tc.eval_every > 0 and (epoch + 1) % tc.eval_every == 0
             n_test = tc.eval_episodes if testing else 0
             metas: list[EpisodeMeta] = []
@@ -342,10 +351,16 @@ def _train(
                             episode=episode_counter + len(metas), epoch=epoch,
                             kind=kind, seed=seed, algo=tc.algo,  # type: ignore[arg-type]
                             epsilon=eps if explore else 0.0,
+                            capture_distance=d_train if explore else None,
                         )
                     )  # fmt: skip
                     rngs = tuple(learner.explore_rngs(epoch, i)) if explore else None
-                    jobs.append(RolloutJob(seed=seed, epsilon=metas[-1].epsilon, rngs=rngs))
+                    jobs.append(
+                        RolloutJob(
+                            seed=seed, epsilon=metas[-1].epsilon, rngs=rngs,
+                            capture_distance=metas[-1].capture_distance,
+                        )
+                    )  # fmt: skip
             episode_counter += len(metas)
             played = _play_epoch(env, learner, rec, metas, jobs, pool, epoch)
             arrays = []
@@ -391,19 +406,32 @@ def _play_epoch(
 ) -> Iterator[tuple[EpisodeArrays, EpisodeSummary]]:
     """The epoch's episodes in job order, each recorded (hooks in order) as it is
     yielded: in this process, or on the pool's workers with the epoch's weights."""
-    if pool is None:
+    builder = getattr(learner, "policy_builder", None)
+    if pool is None or builder is None:  # in this process (a learner without a builder too)
         for meta, job in zip(metas, jobs, strict=True):
             rec.on_episode_start(meta)
             arrays, summary = play(env, learner.policy, job, on_step=rec.on_step)
             rec.on_episode_end(summary)
             yield arrays, summary
         return
-    for meta, packed in zip(metas, pool.run(epoch, learner.policy_builder(), jobs), strict=True):
+    for meta, packed in zip(metas, pool.run(epoch, builder(), jobs), strict=True):
         rec.on_episode_start(meta)
         for t in range(len(packed)):
             rec.on_step(*packed.step(t))
         rec.on_episode_end(packed.summary)
         yield packed.arrays, packed.summary
+
+
+def _curriculum(env: PursuitEnv, learner: Any, epoch: int) -> float | None:
+    """A learner's curriculum capture distance for this epoch's training episodes
+    (TD3-DMAP); :func:`~pepcrl_tools.agents.rollouts.play` sets it on the world for
+    those episodes only, and the world's own d_min holds for the test episodes. None: no
+    curriculum, or a world without the setting."""
+    schedule = getattr(learner, "capture_distance", None)
+    config = getattr(env, "config", None)
+    if schedule is None or config is None or not hasattr(env, "set_capture_distance"):
+        return None
+    return float(schedule(epoch, config.capture_distance))
 
 
 def evaluate(

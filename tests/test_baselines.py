@@ -1,0 +1,460 @@
+"""The paper's baselines (issue 13) on hand-computed cases and a counting fake world."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from pepcrl_tools.agents import registry
+from pepcrl_tools.agents.buffer import EpisodeBuilder
+from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
+from pepcrl_tools.agents.encoding import MapEncoding
+from pepcrl_tools.agents.fake import CountingFakeWorld
+from pepcrl_tools.agents.offline import EpochLog, replay
+from pepcrl_tools.agents.pepcrl import LearnerSpec
+from pepcrl_tools.agents.train import NullRecorder, run_episode, train
+
+ALGOS = tuple(registry.BASELINES)
+
+
+def only_in_default(keep: str) -> list:
+    """ALGOS with all but ``keep`` marked slow (a check whose cases cost seconds each)."""
+    return [a if a == keep else pytest.param(a, marks=pytest.mark.slow) for a in ALGOS]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+SMALL_COG = CognitionConfig(conv_channels=(4,), feature_hidden=16, feature_dim=8)
+SMALL_DQN = DQNConfig(hidden=(16, 16), batch_size=8, eps_decay_epochs=4)
+
+
+def small_spec(algo: str, env: CountingFakeWorld, *, algo_cfg: Any = None, **train_kw: Any):
+    args: dict[str, Any] = dict(algo=algo, epochs=3, max_cap=6, updates_per_epoch=3, seed=3)
+    args.update(train_kw)
+    base = LearnerSpec(
+        n_pursuers=env.scenario.n_pursuers,
+        n_evaders=env.scenario.n_evaders,
+        cognition=SMALL_COG,
+        dqn=dataclasses.replace(SMALL_DQN, **{**registry.dqn_defaults(algo), "batch_size": 8}),
+        pn=PNConfig(),
+        train=TrainConfig(**args),
+    )
+    return registry.make_spec(base, algo_cfg)
+
+
+def filled_learner(algo: str, *, episodes: int = 2, algo_cfg: Any = None, **train_kw: Any):
+    """A fresh learner on the fake world with ``episodes`` exploring episodes in G."""
+    env = CountingFakeWorld(max_steps=14)
+    spec = small_spec(algo, env, algo_cfg=algo_cfg, **train_kw)
+    learner = registry.make_learner(spec, MapEncoding.from_network(env.network))
+    for i in range(episodes):
+        res = run_episode(env, learner.policy, seed=i, epsilon=1.0, rngs=learner.explore_rngs(0, i))
+        learner.buffer.add_episode(res.arrays)
+    return learner, env
+
+
+class _Collect(NullRecorder):
+    """Keeps each training episode's arrays, built as run_episode builds them."""
+
+    def __init__(self, map_enc: MapEncoding) -> None:
+        self.map = map_enc
+        self.epochs: dict[int, list[Any]] = {}
+        self._builder: EpisodeBuilder | None = None
+        self._epoch = -1
+
+    def on_episode_start(self, meta) -> None:
+        self._builder = EpisodeBuilder(self.map) if meta.kind == "train" else None
+        self._epoch = meta.epoch
+
+    def on_step(self, frame, decision) -> None:
+        if self._builder is not None:
+            self._builder.add(frame, decision.actions, decision.targets)
+
+    def on_episode_end(self, summary) -> None:
+        if self._builder is not None:
+            self.epochs.setdefault(self._epoch, []).append(self._builder.finish())
+
+
+def _train(algo: str, tmp: Path):
+    env = CountingFakeWorld(max_steps=14)
+    spec = small_spec(
+        algo, env, eval_every=1, eval_episodes=1, episodes_per_epoch=2, checkpoint_every=1
+    )
+    rec = _Collect(MapEncoding.from_network(env.network))
+    res = train(
+        lambda: CountingFakeWorld(max_steps=14), train_cfg=spec.train, dqn_cfg=spec.dqn,
+        pn_cfg=spec.pn, cognition_cfg=spec.cognition, algo_cfg=spec.algo_cfg, recorder=rec,
+        checkpoint_dir=tmp,
+    )  # fmt: skip
+    return res, rec, spec, MapEncoding.from_network(env.network)
+
+
+# ------------------------------------------------------------------- every baseline
+@pytest.mark.parametrize("algo", ALGOS)
+def test_training_is_deterministic_and_replays_bit_for_bit(algo, tmp_path):
+    res, rec, spec, map_enc = _train(algo, tmp_path / "a")
+    res2, _, _, _ = _train(algo, tmp_path / "b")
+    hashes = [[e.sha256 for e in es] for _, es in res.checkpoints]
+    assert hashes == [[e.sha256 for e in es] for _, es in res2.checkpoints]
+    assert len(res.updates) == 2 and all(u.gradient_steps > 0 for u in res.updates)
+    assert all(np.isfinite(u.dqn_loss).all() for u in res.updates)
+    logs = [EpochLog(epoch=e, episodes=rec.epochs[e]) for e in sorted(rec.epochs)]
+    rep = replay(spec, map_enc, logs, checkpoint_dir=tmp_path / "r", checkpoint_epochs={0, 1, 2})
+    assert [[e.sha256 for e in es] for _, es in rep.checkpoints] == hashes
+    # and the weights did move: the last checkpoint differs from the first
+    assert hashes[0] != hashes[-1]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_checkpoint_reloads_the_same_greedy_policy(algo, tmp_path):
+    learner, env = filled_learner(algo)
+    learner.update(1, epsilon=0.1)
+    entries = learner.save_checkpoint(tmp_path, 1)
+    assert {e.agent for e in entries} >= {"cognition"}
+    policy = registry.load_policy(tmp_path / "epoch_00001")
+    frame = env.reset(5)
+    learner.policy.reset(5)  # a new episode (T3OMVP's history starts again)
+    policy.reset(5)
+    for _ in range(4):
+        a, b = learner.policy.act(frame), policy.act(frame)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        for key in ("q_values", "action_probs", "values"):
+            x, y = getattr(a, key), getattr(b, key)
+            assert (x is None) == (y is None)
+            if x is not None:
+                np.testing.assert_array_equal(x, y)
+        frame = env.step(a.actions, a.targets)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_batched_decision_equals_the_per_agent_loop(algo):
+    learner, env = filled_learner(algo, episodes=1)
+    frame = env.reset(2)
+    learner.policy.reset(2)
+    for _ in range(3):
+        frame = env.step(np.ones(3, np.int64), np.zeros(3, np.int64))
+    a, b = learner.policy.act(frame), learner.policy.act_per_agent(frame)
+    np.testing.assert_array_equal(a.actions, b.actions)
+    for key in ("q_values", "action_probs", "values"):
+        x, y = getattr(a, key), getattr(b, key)
+        assert (x is None) == (y is None)
+        if x is not None:
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
+    # some output beside the actions is always there for the log
+    assert a.q_values is not None or a.action_probs is not None
+
+
+# ------------------------------------------------------------------- hand-computed
+def _constant_head(net, agent: int | None, bias) -> None:
+    """Make the last layer of a StackedQNet output ``bias`` whatever the input."""
+    with torch.no_grad():
+        rows = slice(None) if agent is None else slice(agent, agent + 1)
+        net.weights[-1][rows] = 0.0
+        net.biases[-1][rows] = torch.tensor(bias, dtype=torch.float32)
+
+
+def test_dqn_td_target_uses_the_target_network_gamma_and_termination():
+    learner, _ = filled_learner("dqn")
+    _constant_head(learner.q_target, None, [1.0, 2.0, 3.0])
+    _constant_head(learner.q_net, None, [0.5, 0.25, 0.125])
+    pos, t = learner.buffer.draw(learner.rng, 3, 8)
+    jb = learner.buffer.sample_rows(pos, t)
+    jb.rows.terminated[0] = True  # row 0 (agent 0) does not bootstrap
+    loss_N, delta_NB = learner.td_loss(jb, 8)
+    gamma, scale = learner.spec.dqn.gamma, learner.spec.dqn.reward_scale
+    r = jb.rows.reward.astype(np.float64) * scale
+    y = r + gamma * 3.0 * (~jb.rows.terminated)
+    q_sa = np.array([0.5, 0.25, 0.125])[jb.rows.action]
+    np.testing.assert_allclose(delta_NB.numpy().ravel(), y - q_sa, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        loss_N.detach().numpy(), (0.5 * (y - q_sa) ** 2).reshape(3, 8).mean(1), rtol=1e-5
+    )
+    assert abs(delta_NB[0, 0].item() - (r[0] - q_sa[0])) < 1e-5  # no γ·3 on row 0
+
+
+def test_draw_is_uniform_over_each_pursuers_own_transitions():
+    learner, _ = filled_learner("dqn")
+    pos, t = learner.buffer.draw(np.random.default_rng(0), 3, 4000)
+    agents = learner.buffer.entry_agents()
+    lengths = learner.buffer.entry_lengths()
+    for n in range(3):
+        assert (agents[pos[n]] == n).all() and (t[n] < lengths[pos[n]]).all()
+        own = np.flatnonzero(agents == n)
+        share = np.array([(pos[n] == p).mean() for p in own])
+        np.testing.assert_allclose(share, lengths[own] / lengths[own].sum(), atol=0.03)
+
+
+def test_ppo_gae_by_hand():
+    from pepcrl_tools.agents.ppo import gae
+
+    # two experiences: [k0, k1 (terminated)] and [k2 (truncated: bootstraps)]
+    r = np.array([1.0, 2.0, 0.5])
+    v = np.array([0.5, 1.0, 0.25])
+    v_next = np.array([1.0, 9.0, 2.0])  # V(s'_1) = 9 must be ignored: terminated
+    term = np.array([False, True, False])
+    last = np.array([False, True, True])
+    adv, ret = gae(r, v, v_next, term, last, gamma=0.9, lam=0.5)
+    d1 = 2.0 - 1.0  # r1 - V(s1), no bootstrap
+    d0 = 1.0 + 0.9 * 1.0 - 0.5
+    d2 = 0.5 + 0.9 * 2.0 - 0.25
+    np.testing.assert_allclose(adv, [d0 + 0.9 * 0.5 * d1, d1, d2], rtol=1e-6)
+    np.testing.assert_allclose(ret, adv + v, rtol=1e-6)
+
+
+def test_ppo_clipped_objective_by_hand():
+    from pepcrl_tools.agents.ppo import clipped_policy_loss
+
+    ratio = torch.tensor([1.5, 0.5, 0.5, 1.5, 1.1])
+    adv = torch.tensor([1.0, 1.0, -1.0, -1.0, 2.0])
+    loss = clipped_policy_loss(torch.log(ratio), torch.zeros(5), adv, 0.2)
+    # A>0: the gain is capped at 1+ε; A<0: the loss is never below -A(1-ε); inside: -Aρ
+    np.testing.assert_allclose(loss.numpy(), [-1.2, -0.5, 0.8, 1.5, -2.2], rtol=1e-6)
+
+
+def test_ppo_clears_its_buffer_after_each_update_and_learns_only_fresh_episodes():
+    learner, env = filled_learner("ppo")
+    assert learner.buffer.full and len(learner.buffer) == 3  # N x episodes_per_epoch
+    ids_before = set(learner.buffer.entry_ids().tolist())
+    rec = learner.update(1)
+    assert len(learner.buffer) == 0 and not learner.buffer.full
+    assert set(rec.chosen_ids.ravel().tolist()) == ids_before  # every transition once
+    assert rec.gradient_steps == learner.cfg.update_epochs * learner.cfg.minibatches
+    assert (rec.entropy > 0).all() and np.isfinite(rec.actor_loss).all()
+    assert set(rec.extra) == {"clip_fraction", "approx_kl"}
+    # the next epoch's episodes refill G with new entries only
+    res = run_episode(env, learner.policy, seed=9, epsilon=1.0, rngs=learner.explore_rngs(1, 0))
+    learner.buffer.add_episode(res.arrays)
+    assert not set(learner.buffer.entry_ids().tolist()) & ids_before
+
+
+def _linear_in_action(net, s_dim: int, v, c: float, agents=slice(None)) -> None:
+    """Make a 3-layer StackedQNet critic Q(s, a) = c + v·a exactly, for a one-hot or
+    probability vector a appended to s (weights on the action inputs only, ReLU-safe
+    for v >= 0)."""
+    with torch.no_grad():
+        for w, b in zip(net.weights, net.biases, strict=True):
+            w[agents] = 0.0
+            b[agents] = 0.0
+        net.weights[0][agents, s_dim : s_dim + 3, 0] = torch.tensor(v, dtype=torch.float32)
+        net.weights[1][agents, 0, 0] = 1.0
+        net.weights[2][agents, 0, 0] = 1.0
+        net.biases[2][agents] = c
+
+
+def test_ddpg_critic_target_uses_the_target_actors_argmax_and_the_target_critic():
+    learner, _ = filled_learner("ddpg")
+    s_dim = learner.s_dim
+    _linear_in_action(learner.critic_target, s_dim, [1.0, 4.0, 2.0], c=0.5)
+    _linear_in_action(learner.critic, s_dim, [9.0, 9.0, 9.0], c=9.0)  # must not be used
+    _constant_head(learner.actor_target, None, [0.0, 0.0, 3.0])  # μ' picks turn 2
+    _constant_head(learner.actor, None, [5.0, 0.0, 0.0])  # μ would pick 0: not used
+    pos, t = learner.buffer.draw(learner.rng, 3, 8)
+    jb = learner.buffer.sample_rows(pos, t)
+    jb.rows.terminated[3] = True
+    y = learner.td_target(jb, 8).numpy().ravel()
+    r = jb.rows.reward.astype(np.float64) * learner.spec.dqn.reward_scale
+    expected = r + 0.9 * (0.5 + 2.0) * (~jb.rows.terminated)
+    np.testing.assert_allclose(y, expected, rtol=1e-5, atol=1e-6)
+    assert learner.spec.dqn.lr == 1e-3 and learner.spec.dqn.tau == 0.01
+
+
+def test_hard_gumbel_softmax_is_one_hot_with_the_soft_gradient():
+    from pepcrl_tools.agents.baseline import hard_gumbel_softmax
+
+    logits = torch.tensor([[0.0, 1.0, -1.0], [2.0, 0.0, 0.0]], requires_grad=True)
+    y = hard_gumbel_softmax(logits, torch.Generator().manual_seed(0))
+    assert ((y == 0) | (y == 1)).all() and (y.sum(1) == 1).all()
+    (y * torch.tensor([1.0, 2.0, 3.0])).sum().backward()
+    assert logits.grad is not None and logits.grad.abs().sum() > 0  # straight-through
+
+
+def test_maddpg_centralised_critic_input_is_the_global_state_and_joint_turns():
+    learner, _ = filled_learner("maddpg")
+    pos, t = learner.buffer.draw(learner.rng, 3, 4)
+    jb = learner.buffer.sample_rows(pos, t)
+    x, _ = learner.critic_inputs(jb, grad=False)
+    r = jb.rows
+    f = learner.features(r.bv, grad=False).numpy()
+    d = learner.map.loc_dim
+    assert x.shape == (12, 1 + 3 * d + 2 * d + 2 + f.shape[1] + 3 * 3)
+    for i in range(12):
+        onehots = np.zeros((3, 3), np.float32)
+        onehots[np.arange(3), jb.joint_action[i]] = 1.0
+        parts = [[jb.t0[i] / 800.0], r.loc_p[i].ravel(), r.loc_e[i].ravel()]
+        want = np.concatenate([*parts, r.captured[i].astype(np.float32), f[i], onehots.ravel()])
+        np.testing.assert_allclose(x[i].numpy(), want, rtol=1e-6)
+        # the row's own turn is the one its transition took, on its first frame
+        assert jb.joint_action[i, r.agent[i]] == r.action[i]
+    # and the joint turns come from the other pursuers' logged actions at that frame
+    ep = learner.buffer._episodes[int(jb.episode[0])]
+    np.testing.assert_array_equal(jb.joint_action[0], ep.actions[jb.t0[0]])
+
+
+def test_td3_target_takes_the_smaller_twin_and_the_smoothed_target_policy():
+    learner, _ = filled_learner("td3-dmap")
+    s_dim = learner.s_dim
+    # Q1'(s', p) = 1 + 2·p, Q2'(s', p) = 0.5 + 1·p (per entry): Q2' is the smaller
+    _linear_in_action(learner.critic_target, s_dim, [2.0, 2.0, 2.0], c=1.0, agents=slice(0, 1))
+    _linear_in_action(learner.critic_target, s_dim, [1.0, 1.0, 1.0], c=0.5, agents=slice(1, 2))
+    pos, t = learner.buffer.draw(learner.rng, 3, 8)
+    jb = learner.buffer.sample_rows(pos, t)
+    y = learner.td_target(jb).numpy()
+    # p̃ sums to 1 whatever the noise, so min(Q1', Q2') = min(1 + 2, 0.5 + 1) = 1.5
+    team = jb.joint_reward.astype(np.float64).mean(1)
+    r = (jb.rows.reward + 0.5 * team) * learner.spec.dqn.reward_scale
+    np.testing.assert_allclose(y, r + 0.9 * 1.5 * (~jb.rows.terminated), rtol=1e-5, atol=1e-6)
+    from pepcrl_tools.agents.td3_dmap import clipped_double_q, smoothed_probs
+
+    assert clipped_double_q(torch.tensor([3.0, -1.0]), torch.tensor([2.0, 0.0])).tolist() == [
+        2.0,
+        -1.0,
+    ]
+    p = smoothed_probs(torch.tensor([[1.0, 0.0, 0.0]]), 10.0, 0.5, torch.Generator())
+    assert torch.allclose(p.sum(1), torch.ones(1)) and (p > 0).all()
+    assert (p[0] - torch.tensor([1.0, 0.0, 0.0])).abs().max() <= 1.0  # noise clipped
+
+
+def _changed(before, params) -> bool:
+    return any(not torch.equal(a, b) for a, b in zip(before, params, strict=True))
+
+
+def test_td3_actor_and_targets_move_only_every_second_critic_step():
+    learner, _ = filled_learner("td3-dmap")
+    assert learner.cfg.policy_delay == 2
+    changed = []
+    for _ in range(4):
+        nets = (learner.actor, learner.critic_target, learner.critic)
+        before = [[p.detach().clone() for p in net.parameters()] for net in nets]
+        pos, t = learner.buffer.draw(learner.rng, 3, 8)
+        learner.gradient_step(learner.buffer.sample_rows(pos, t))
+        moved, moved_t, moved_c = (
+            _changed(b, n.parameters()) for b, n in zip(before, nets, strict=True)
+        )
+        assert moved_c and moved == moved_t
+        changed.append(moved)
+    assert changed == [False, True, False, True]
+
+
+def test_td3_curriculum_falls_from_20_m_to_d_min():
+    learner, _ = filled_learner("td3-dmap", epochs=10)
+    d = [learner.capture_distance(e, 5.0) for e in range(10)]
+    assert d[0] == 20.0 and d[5] == 5.0 and d[9] == 5.0 and d[2] == pytest.approx(20 - 15 * 0.4)
+    assert all(a >= b for a, b in zip(d, d[1:], strict=False))
+
+
+def test_t3omvp_team_merges_an_observation_constrained_view_on_a_small_map():
+    from pepcrl_tools.agents.t3omvp import entity_frames, lane_of, reach_matrix, team_view
+
+    # a one-way chain of 6 lanes: 0 -> 1 -> 2 -> 3 -> 4 -> 5
+    rt = np.zeros((6, 6), np.float32)
+    for i in range(5):
+        rt[i, i + 1] = 1.0
+    reach = reach_matrix(rt, hops=1)
+    assert reach[2].tolist() == [False, True, True, True, False, False]  # behind, own, ahead
+    lane_p = np.array([0, 4])
+    lane_e = np.array([1, 3, 5, 2])
+    captured = np.array([False, False, False, True])
+    seen, merged = team_view(reach, lane_p, lane_e, captured)
+    # pursuer 0 (lane 0) sees the evader on lane 1; pursuer 1 (lane 4) those on 3 and 5;
+    # the captured one on lane 2 is nobody's; the team sees the union
+    assert seen.tolist() == [[True, False, False, False], [False, True, True, False]]
+    assert merged.tolist() == [True, True, True, False]
+    seen2, merged2 = team_view(reach, np.array([0, 0]), lane_e, np.zeros(4, bool))
+    assert merged2.tolist() == [True, False, False, False]  # both at lane 0: only lane 1
+    enc = MapEncoding.from_arrays(rt, np.full(6, 100.0, np.float32))
+    loc_e = enc.loc(lane_e, np.full(4, 50.0))
+    assert lane_of(loc_e, enc.codes.shape[1]).tolist() == lane_e.tolist()
+    p, e = entity_frames(enc.loc(np.array([0, 0]), np.zeros(2)), loc_e, merged2, np.zeros(4, bool))
+    np.testing.assert_array_equal(e[1:], 0.0)  # unseen evaders carry nothing
+    np.testing.assert_array_equal(e[0, :-2], loc_e[0])
+    assert e[0, -2] == 1.0 and (p[:, -2] == 1.0).all()
+
+
+def test_qmix_weights_are_never_negative_and_q_tot_is_monotonic():
+    from pepcrl_tools.agents.t3omvp import Config, QMixer
+
+    mixer = QMixer(n_agents=3, state_dim=5, cfg=Config(hyper_hidden=8, mix_embed=4),
+                   generator=torch.Generator().manual_seed(1))  # fmt: skip
+    g = torch.randn(64, 5, generator=torch.Generator().manual_seed(2)) * 3
+    w1, w2 = mixer.weights(g)
+    assert (w1 >= 0).all() and (w2 >= 0).all() and (w1 > 0).any()
+    q = torch.randn(64, 3, generator=torch.Generator().manual_seed(3), requires_grad=True)
+    mixer(q, g).sum().backward()
+    assert q.grad is not None and (q.grad >= 0).all()
+    with torch.no_grad():
+        base = mixer(q, g)
+        for i in range(3):
+            up = q.clone()
+            up[:, i] += 1.0
+            assert (mixer(up, g) >= base - 1e-6).all()
+    # by hand: hypernets that output constants. W1 = |[-1, 2, 0.5]|, b1 = 0.25, W2 = |-2|, V = 1
+    hand = QMixer(n_agents=3, state_dim=2, cfg=Config(hyper_hidden=2, mix_embed=1),
+                  generator=torch.Generator().manual_seed(0))  # fmt: skip
+    with torch.no_grad():
+        for p in hand.parameters():
+            p.zero_()
+        hand.hyper_w1[2].bias.copy_(torch.tensor([-1.0, 2.0, 0.5]))
+        hand.hyper_b1.bias.fill_(0.25)
+        hand.hyper_w2[2].bias.fill_(-2.0)
+        hand.value[2].bias.fill_(1.0)
+        out = hand(torch.tensor([[1.0, -2.0, 4.0], [1.0, 1.0, 1.0]]), torch.zeros(2, 2))
+    h = np.array([1 * 1 - 2 * 2 + 0.5 * 4 + 0.25, 1 + 2 + 0.5 + 0.25])
+    h = np.where(h > 0, h, np.expm1(h))  # elu
+    np.testing.assert_allclose(out.numpy(), 2.0 * h + 1.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize("algo", only_in_default("ppo"))  # PPO: G is cleared between epochs
+def test_resume_from_a_saved_state_continues_as_the_uninterrupted_run(algo, tmp_path):
+    import io
+
+    env = CountingFakeWorld(max_steps=14)
+    spec = small_spec(algo, env, episodes_per_epoch=2, checkpoint_every=1)
+    saved: dict[int, bytes] = {}
+
+    def keep(state) -> None:  # what `record` writes to RUN/resume/epoch_K.pt
+        buf = io.BytesIO()
+        torch.save(state, buf)
+        saved[state.epoch] = buf.getvalue()
+
+    def run(out, resume=None):
+        return train(
+            lambda: CountingFakeWorld(max_steps=14), train_cfg=spec.train, dqn_cfg=spec.dqn,
+            pn_cfg=spec.pn, cognition_cfg=spec.cognition, algo_cfg=spec.algo_cfg,
+            checkpoint_dir=out, on_epoch_end=keep, resume=resume,
+        )  # fmt: skip
+
+    full = run(tmp_path / "full")
+    state = torch.load(io.BytesIO(saved[1]), weights_only=False)
+    resumed = run(tmp_path / "resumed", resume=state)
+    want = [e.sha256 for e in full.checkpoints[-1][1]]
+    assert [e.sha256 for e in resumed.checkpoints[-1][1]] == want
+
+
+@pytest.mark.parametrize("algo", only_in_default("t3omvp"))  # T3OMVP: its frame history
+def test_policy_builder_rebuilds_the_same_policy_after_pickling(algo):
+    import pickle
+
+    learner, env = filled_learner(algo)
+    learner.update(1)
+    policy = pickle.loads(pickle.dumps(learner.policy_builder()))()
+    frame = env.reset(4)
+    learner.policy.reset(4)
+    policy.reset(4)
+    for _ in range(3):
+        a, b = learner.policy.act(frame), policy.act(frame)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        for key in ("q_values", "action_probs", "values"):
+            if getattr(a, key) is not None:
+                np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+        frame = env.step(a.actions, a.targets)
