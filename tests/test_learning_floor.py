@@ -1,18 +1,19 @@
-"""A tested floor for learning: on the tiny map a short training run must beat its own
-untrained checkpoint over fixed evaluation seeds (issue 12). It trains with the
-defaults of ``record --epochs`` except for the run's size, so a change that stops the
-DQNs learning fails here, in the default suite."""
+"""A tested floor for learning: on the tiny map a short training run with the defaults
+of ``record --epochs`` must beat its own untrained checkpoint over fixed evaluation
+seeds (issue 12), so a change that stops the DQNs learning fails in the default suite."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import torch
 
 import maps
-from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner
 from pepcrl_tools.agents.train import run_episode, train
+from pepcrl_tools.cli.train_cmd import training_configs
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.world import PursuitWorld
@@ -38,21 +39,26 @@ def test_training_on_tiny_beats_the_untrained_checkpoint():
     def world() -> PursuitWorld:
         return PursuitWorld(net, sc, sim, n_background=n_bg)
 
-    train_cfg = TrainConfig(
-        algo="b-mvp", epochs=24, episodes_per_epoch=2, max_cap=30, updates_per_epoch=60, seed=2
-    )
-    dqn = DQNConfig(eps_decay_epochs=12)
-    cfgs = dict(train_cfg=train_cfg, dqn_cfg=dqn, pn_cfg=PNConfig(), cognition_cfg=CognitionConfig())
+    cfgs = training_configs(
+        algo="b-mvp", epochs=24, seed=2, scenario=sc, episodes_per_epoch=2, max_cap=30,
+        updates_per_epoch=60, test_episodes=0,
+    )  # fmt: skip
     spec = LearnerSpec(
-        n_pursuers=3, n_evaders=1, cognition=cfgs["cognition_cfg"], dqn=dqn, pn=cfgs["pn_cfg"],
-        train=train_cfg,
+        n_pursuers=3, n_evaders=1, cognition=cfgs["cognition"], dqn=cfgs["dqn"], pn=cfgs["pn"],
+        train=cfgs["train"],
     )  # fmt: skip
     untrained = PEPCRLLearner(spec, MapEncoding.from_network(net)).policy
-    result = train(world, **cfgs)
-    assert len(result.updates) == train_cfg.epochs - 5  # G (30 entries) is full after epoch 4
+    result = train(
+        world, train_cfg=cfgs["train"], dqn_cfg=cfgs["dqn"], pn_cfg=cfgs["pn"],
+        cognition_cfg=cfgs["cognition"],
+    )  # fmt: skip
+    assert len(result.updates) == 24 - 5  # G (30 entries) is full after epoch 4
+    assert dataclasses.asdict(result.learner.spec.pn)["personal_pool"] == "own"
     w = world()
     try:
         before, after = _mean_reward(w, untrained), _mean_reward(w, result.learner.policy)
     finally:
         w.close()
-    assert after > before + 1.0, (before, after)
+    print(f"tiny floor: untrained {before:.2f}, trained {after:.2f}")
+    # measured: 13.17 -> 23.53; with the DQN step cut to lr 1e-9, 13.17 -> 14.36
+    assert after > before + 5.0, (before, after)

@@ -24,7 +24,8 @@ torch.set_num_threads(1)
 def _record(out: Path, *extra: str) -> None:
     res = runner.invoke(app, ["record", "--map", "tiny", "--scenario", "P3-E1", "--algo", "pepcrl",
                               "--epochs", "3", "--seed", "1", "--max-steps", "60",
-                              "--updates-per-epoch", "5", "--out", str(out), *extra])  # fmt: skip
+                              "--updates-per-epoch", "5", "--max-cap", "6",
+                              "--out", str(out), *extra])  # fmt: skip
     assert res.exit_code == 0, res.output
 
 

@@ -34,6 +34,8 @@ def _train(out, algo="pepcrl", seed=1, epochs=3):
             "60",
             "--updates-per-epoch",
             "5",
+            "--max-cap",  # N x episodes per epoch: G full after epoch 0
+            "6",
             "--out",
             str(out),
         ],

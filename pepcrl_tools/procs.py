@@ -1,0 +1,43 @@
+"""Worker-process hygiene shared by every pool of the toolkit (episode recording and
+training rollouts): a worker ignores Ctrl-C, which the terminal sends to the whole
+process group and which is the parent's to handle, stops on SIGTERM, and exits as soon
+as its parent does, even after a SIGKILL. Imports nothing of ours."""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import os
+import signal
+import sys
+import threading
+import time
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Make this process exit as soon as ``parent_pid`` does: Linux's PR_SET_PDEATHSIG
+    where available, and a thread watching the parent pid everywhere (it also covers a
+    parent that died before the prctl call)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def quiet_worker(parent_pid: int) -> None:
+    """Call first in a worker process: SIGINT ignored, SIGTERM ends it, and it dies
+    with its parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    die_with_parent(parent_pid)
