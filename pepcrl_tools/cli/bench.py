@@ -17,8 +17,25 @@ _SHORT = {
     "view": "Time to build the Rerun view of one episode.",
     "report": "Report time over many episodes, from the logs and cached.",
     "retrain": "Peak memory and time of `retrain` per run.",
+    "train": "Training time per epoch, by worker count.",
 }
 """One line per benchmark for the command list (whole phrases at 80 columns)."""
+
+
+def _short(name: str, func: object) -> str | None:
+    """The command list's line for a benchmark: its entry above, else the start of its
+    docstring cut at a phrase boundary (never mid-phrase with an ellipsis)."""
+    if name in _SHORT:
+        return _SHORT[name]
+    doc = (getattr(func, "__doc__", None) or "").strip().splitlines()
+    if not doc:
+        return None
+    line = doc[0]
+    for stop in (". ", ": ", "; ", " (", ", "):
+        if len(line) <= 60:
+            break
+        line = line.split(stop, 1)[0]
+    return line if len(line) <= 60 else line[:60].rsplit(" ", 1)[0]
 
 app = typer.Typer(
     help="Benchmarks: each prints its figures.", no_args_is_help=True, rich_markup_mode=None
@@ -88,4 +105,5 @@ for _module, _func, _name in (
         if _exc.name != _module:
             raise
         continue
-    app.command(_name, short_help=_SHORT.get(_name))(getattr(_mod, _func))
+    _fn = getattr(_mod, _func)
+    app.command(_name, short_help=_short(_name, _fn))(_fn)
