@@ -300,10 +300,19 @@ def test_help_fits_80_columns(monkeypatch, args) -> None:  # type: ignore[no-unt
 
 def test_inspect_and_maps_list_fit_80_columns(capsys, trained, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     monkeypatch.setenv("COLUMNS", "80")
+    import maps
+
     code, out, _ = cli(capsys, "maps", "list")
     assert code == 0
     _fits(out)
-    assert "32 prio, 14 TL" in out  # the city's junction types on one line
+    lines = out.splitlines()
+    rule = next(i for i, ln in enumerate(lines) if ln.strip() and set(ln.strip()) == {"─"})
+    body = []
+    for ln in lines[rule + 1 :]:
+        if not ln.strip():
+            break
+        body.append(ln.split()[0])
+    assert body == list(maps.MAP_NAMES)  # one line per map, no wrapped cell
     code, out, _ = cli(capsys, "inspect", trained)
     assert code == 0
     table = out[out.index("files") : out.index("reward: ")]

@@ -67,6 +67,11 @@ def list_maps() -> None:
             _junction_summary(net.junction_types),
         )
         notes.append(f"[bold]{name}[/]: {spec.description}")
+    # one line per map at 80 columns, whatever columns are added: one space between
+    # columns, none at the edges, and the junction types under a short header
+    table.pad_edge = False
+    table.collapse_padding = True
+    table.columns[-1].header = "types"
     console.print(table)
     for note in notes:
         console.print(note, highlight=False)
