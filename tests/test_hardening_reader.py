@@ -4,6 +4,7 @@ message index or the summary section are reported, never accepted in silence."""
 
 from __future__ import annotations
 
+import io
 import json
 import shutil
 from pathlib import Path
@@ -90,9 +91,10 @@ def test_flipped_bytes_in_one_chunk_cost_only_its_episodes(
     assert res.exit_code == 0 and f"bytes {a}-" in res.output.replace("\n", "")
     res = runner.invoke(app, ["report", str(bad), "--format", "csv"])
     assert res.exit_code == 0, res.output
-    csv = res.output[res.output.index("algo,") :]
-    header, row = csv.strip().splitlines()[:2]
-    assert dict(zip(header.split(","), row.split(","), strict=True))["n"] == str(len(kept))
+    import csv
+
+    rows = list(csv.DictReader(io.StringIO(res.output[res.output.index("algo,") :])))
+    assert rows and {r["n"] for r in rows} == {str(len(kept))}
     # every kept episode reads back frame for frame as in the good file
     good, damaged = open_run(ten), open_run(bad)
     for ref in damaged.episodes:

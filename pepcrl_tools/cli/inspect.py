@@ -134,6 +134,7 @@ def inspect(
         box=box.SIMPLE_HEAD,
         padding=(0, 1),
         pad_edge=False,
+        collapse_padding=True,  # one space between columns: rows fit 80 columns
     )
     many = len(info["files"]) > 1  # the file column only where there is a choice
     cols = ("file",) * many + ("id", "kind", "epoch", "algo", "scenario", "steps", "ok", "reward")
