@@ -317,7 +317,8 @@ def test_inspect_and_maps_list_fit_80_columns(capsys, trained, monkeypatch) -> N
     assert code == 0
     table = out[out.index("files") : out.index("reward: ")]
     _fits(table)
-    assert table.count("part-00000.mcap") == 4 and "part-00001.mcap" in table
+    assert "part-00000.mcap" in table and "part-00001.mcap" in table  # the files, whole
+    assert " 00001 " in table  # the episodes' file, by its part number
 
 
 def test_readme_lists_every_verb_and_benchmark() -> None:
