@@ -98,7 +98,7 @@ def _fmt(x: float | None, spec: str) -> str:
     return "-" if x is None else format(x, spec)
 
 
-def _part(name: str) -> str:
+def _pn(name: str) -> str:
     """A log file in the episode table: the number of ``part-NNNNN.mcap`` (the files
     table above names it in full), so the rows fit 80 columns; other names as they are."""
     stem = name.removesuffix(".mcap")
@@ -150,7 +150,7 @@ def inspect(
         eps.add_column(col, justify="right" if right else "left", no_wrap=True)
     for e in info["episodes"]:
         eps.add_row(
-            *(_part(e["file"]),) * many, str(e["episode_id"]), e["kind"], str(e["epoch"]), e["algo"],
+            *(_pn(e["file"]),) * many, str(e["episode_id"]), e["kind"], str(e["epoch"]), e["algo"],
             e["scenario"], str(e["steps"]), "yes" if e["success"] else "no",
             _fmt(e["reward_mean"], ".3f"),
         )  # fmt: skip
