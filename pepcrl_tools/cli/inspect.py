@@ -154,6 +154,13 @@ def _fmt(x: float | None, spec: str) -> str:
     return "-" if x is None else format(x, spec)
 
 
+def _pn(name: str) -> str:
+    """A log file in the episode table: the number of ``part-NNNNN.mcap`` (the files
+    table above names it in full), so the rows fit 80 columns; other names as they are."""
+    stem = name.removesuffix(".mcap")
+    return stem[5:] if stem.startswith("part-") and stem[5:].isdigit() else name
+
+
 @cli_errors
 def inspect(
     path: Annotated[Path, typer.Argument(exists=True, help="A run folder or one .mcap log file.")],
@@ -190,6 +197,7 @@ def inspect(
         box=box.SIMPLE_HEAD,
         padding=(0, 1),
         pad_edge=False,
+        collapse_padding=True,  # one space between columns: rows fit 80 columns
     )
     many = len(info["files"]) > 1  # the file column only where there is a choice
     cols = ("file",) * many + (
@@ -202,7 +210,7 @@ def inspect(
         agent_steps = e["steps"] * (len(e["pursuer_still_steps"]) + len(e["evader_still_steps"]))
         still = sum(e["pursuer_still_steps"]) + sum(e["evader_still_steps"])
         eps.add_row(
-            *(e["file"],) * many, str(e["episode_id"]), e["kind"], str(e["epoch"]), e["algo"],
+            *(_pn(e["file"]),) * many, str(e["episode_id"]), e["kind"], str(e["epoch"]), e["algo"],
             e["scenario"], str(e["steps"]), "yes" if e["success"] else "no",
             _fmt(e["reward_mean"], ".3f"),
             _fmt(still / agent_steps if agent_steps else None, ".2f"), str(e["collisions"]),
