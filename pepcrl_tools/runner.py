@@ -25,7 +25,6 @@ import multiprocessing as mp
 import multiprocessing.connection as mp_connection
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -37,6 +36,7 @@ from typing import Any, NoReturn, Protocol
 import numpy as np
 
 from pepcrl_tools.policy import Decision, Policy
+from pepcrl_tools.procs import quiet_worker
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
@@ -236,37 +236,12 @@ def interrupt_handlers() -> Iterator[None]:
             signal.signal(s, h)
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """Make this worker exit as soon as its parent does, even after a SIGKILL: Linux's
-    PR_SET_PDEATHSIG where available, and a thread watching the parent pid everywhere
-    (it also covers a parent that died before the prctl call)."""
-    import ctypes
-    import ctypes.util
-
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-    if os.getppid() != parent_pid:
-        os._exit(1)
-
-    def watch() -> None:
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
-
-
 def _worker_main(conn: Connection, spec: WorldSpec, parent_pid: int) -> None:
     """A worker process: build the world once, then run the jobs the parent sends until
     it sends None or goes away. Ctrl-C is the parent's to handle: the terminal sends it
     to the whole process group, and a worker that raised KeyboardInterrupt mid-episode
     would only print a traceback."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    _die_with_parent(parent_pid)
+    quiet_worker(parent_pid)
     try:
         _worker_init(spec)
     except Exception as exc:

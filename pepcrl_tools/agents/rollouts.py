@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing as mp
+import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -22,6 +23,7 @@ import numpy as np
 import torch
 
 from pepcrl_tools.agents.buffer import EpisodeArrays, EpisodeBuilder
+from pepcrl_tools.procs import quiet_worker
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
 
 PolicyBuilder = Callable[[], Any]
@@ -123,7 +125,8 @@ def play(
 _worker: dict[str, Any] = {}
 
 
-def _init(env_factory: Callable[[], Any]) -> None:
+def _init(env_factory: Callable[[], Any], parent_pid: int) -> None:
+    quiet_worker(parent_pid)  # Ctrl-C is the parent's; die with it
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)
     _worker["env"] = env_factory()
@@ -150,7 +153,7 @@ class RolloutPool:
             raise ValueError("a RolloutPool needs at least 2 workers (1 runs in-process)")
         self.workers = workers
         ctx = mp.get_context("spawn")
-        self._pool = ctx.Pool(workers, initializer=_init, initargs=(env_factory,))
+        self._pool = ctx.Pool(workers, initializer=_init, initargs=(env_factory, os.getpid()))
 
     def run(
         self, key: Any, builder: PolicyBuilder, jobs: Sequence[RolloutJob]

@@ -232,11 +232,15 @@ def record(
     ] = 2,
     max_cap: Annotated[
         int | None,
-        typer.Option(min=1, help="Training: capacity of G in entries (default N x eps/epoch)."),
+        typer.Option(
+            min=1,
+            help="Training: capacity of G in entries (default 240 for pepcrl, a-mvp, b-mvp; "
+            "N x episodes/epoch for the baselines).",
+        ),
     ] = None,
     updates_per_epoch: Annotated[
         int, typer.Option(min=1, help="Training: gradient steps per agent per Algorithm 1 call.")
-    ] = 50,
+    ] = 100,
     test_episodes: Annotated[
         int, typer.Option(min=0, help="Training: greedy test episodes after each epoch (not in G).")
     ] = 1,

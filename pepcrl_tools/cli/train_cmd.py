@@ -160,6 +160,20 @@ def _positions(entry_ids: np.ndarray, chosen_ids: np.ndarray) -> np.ndarray:
     return np.vectorize(lambda e: index[int(e)], otypes=[np.int64])(chosen_ids)
 
 
+# Training defaults of `record --epochs` for pepcrl, a-mvp and b-mvp where they depart
+# from the configs' own defaults (Table II's values); README, "Training defaults".
+FAMILY_DQN: dict[str, Any] = {"lr": 1e-3, "tau": 0.01}
+"""α 1e-3 (Table II: 1e-4) and τ 0.01 (0.001): offline, 1800 steps at Table II's values
+left the TD loss at 181 and the greedy SR at 0.50; at these, SR 0.9."""
+FAMILY_COGNITION: dict[str, Any] = {"lr": 1e-3}
+FAMILY_PN: dict[str, Any] = {"personal_set_size": 40}
+"""Draws into each personalized set: as many as an agent's own entries in G (240 / 6)."""
+FAMILY_MAX_CAP = 240
+"""|G| in entries (one pursuer, one episode): 40 episodes at N = 6. The old default,
+N x episodes per epoch, replaced G wholesale every epoch."""
+DEFAULT_UPDATES_PER_EPOCH = 100
+
+
 def training_configs(
     *,
     algo: str,
@@ -174,7 +188,13 @@ def training_configs(
     from pepcrl_tools.agents import registry
     from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 
-    cap = max_cap if max_cap is not None else scenario.n_pursuers * episodes_per_epoch
+    family = not registry.is_baseline(algo)
+    if max_cap is not None:
+        cap = max_cap
+    elif family:
+        cap = FAMILY_MAX_CAP
+    else:
+        cap = scenario.n_pursuers * episodes_per_epoch
     train_cfg = TrainConfig(
         algo=algo,  # type: ignore[arg-type]
         epochs=epochs,
@@ -187,12 +207,14 @@ def training_configs(
         checkpoint_every=1,
     )
     dqn_fields = {"eps_decay_epochs": max(1, epochs // 2), **registry.dqn_defaults(algo)}
+    if family:
+        dqn_fields.update(FAMILY_DQN)
     cfgs: dict[str, Any] = {
         "train": train_cfg,
         # ε falls linearly over the first half of the run, then stays at eps_end
         "dqn": DQNConfig(**dqn_fields),
-        "pn": PNConfig(),
-        "cognition": CognitionConfig(),
+        "pn": PNConfig(**(FAMILY_PN if family else {})),
+        "cognition": CognitionConfig(**(FAMILY_COGNITION if family else {})),
     }
     if registry.is_baseline(algo):
         cfgs["algo"] = registry.config_class(algo)()  # the baseline's own settings
@@ -297,7 +319,7 @@ def record_training(
     progress: Progress,
     episodes_per_epoch: int = 2,
     max_cap: int | None = None,
-    updates_per_epoch: int = 50,
+    updates_per_epoch: int = DEFAULT_UPDATES_PER_EPOCH,
     test_episodes: int = 1,
     overrides: list[str] | None = None,
     workers: int = 1,
