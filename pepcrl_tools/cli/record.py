@@ -23,7 +23,7 @@ from pepcrl_tools.agents.registry import BASELINES
 from pepcrl_tools.cli.common import LineProgress, UserError, cli_errors, console, err_console
 from pepcrl_tools.sim.config import CaptureRule, Detail, Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
-from pepcrl_tools.sim.sumo_log import WARNINGS_DIR
+from pepcrl_tools.sim.sumo_log import WARNINGS_DIR, drop_empty_folder
 
 if TYPE_CHECKING:
     from pepcrl_tools.sim.world import PursuitWorld
@@ -313,6 +313,7 @@ def record(
             overrides=set_,
             workers=workers,
         )
+        drop_empty_folder(out)
         return
     if resume:
         raise UserError("--resume applies to training runs (--algo pepcrl|a-mvp|b-mvp --epochs E)")
@@ -345,6 +346,7 @@ def record(
         manifest_extra=extra,
         header=_setup_lines(setup, starts),
     )
+    drop_empty_folder(out)
 
 
 def record_episodes(

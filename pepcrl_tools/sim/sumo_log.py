@@ -25,3 +25,13 @@ def count_warnings(run_dir: str | Path) -> tuple[int, int]:
         with path.open(encoding="utf-8", errors="replace") as fh:
             lines += sum(1 for line in fh if line.startswith("Warning:"))
     return lines, len(files)
+
+
+def drop_empty_folder(run_dir: str | Path) -> None:
+    """Remove ``run_dir/sumo-warnings`` if it holds nothing: once every world of a run
+    is done (the worlds themselves never remove it; several processes share it)."""
+    folder = Path(run_dir) / WARNINGS_DIR
+    try:
+        folder.rmdir()
+    except OSError:
+        pass

@@ -307,14 +307,13 @@ class PursuitWorld:
             os.dup2(saved, 2)
 
     def _drop_empty_warnings(self) -> None:
-        """SUMO writes its log when it closes or reloads: an empty one is removed."""
+        """SUMO writes its log when it closes or reloads: an empty one is removed. The
+        folder stays: worlds in other processes (``--workers``) share it, and one that
+        removed it while empty broke another's SUMO start ("Could not build output
+        file")."""
         path = self._warnings_file
         if path is not None and path.is_file() and path.stat().st_size == 0:
-            path.unlink()
-            try:  # and the folder, while it holds nothing
-                path.parent.rmdir()
-            except OSError:
-                pass
+            path.unlink(missing_ok=True)
 
     def _finish_warnings(self) -> None:
         """At an episode's end SUMO is closed, which writes its warnings out (it buffers
