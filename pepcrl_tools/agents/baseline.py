@@ -498,7 +498,22 @@ class BaselineLearner:
         raise NotImplementedError
 
     def update(self, epoch: int, *, epsilon: float = 0.0) -> BaselineUpdateRecord:
-        raise NotImplementedError
+        """The off-policy update (DDPG, MADDPG): ``updates_per_epoch`` steps, each on a
+        fresh uniform draw from every pursuer's own transitions; the per-step figures
+        become the update record. Algorithms with another schedule override it. It calls
+        the subclass's ``gradient_step(joint batch, bsz) -> {name: (N,) figures}``."""
+        steps, bsz = self.spec.train.updates_per_epoch, self.spec.dqn.batch_size
+        figures: dict[str, list[np.ndarray]] = {}
+        chosen = []
+        for _ in range(steps):
+            pos, t = self.buffer.draw(self.rng, self.n, bsz)
+            chosen.append(pos)
+            rows = self.buffer.sample_rows(pos, t)
+            for key, val in self.gradient_step(rows, bsz).items():  # type: ignore[attr-defined]
+                figures.setdefault(key, []).append(val)
+        self.policy.refresh()
+        arrays = {k: np.stack(v) for k, v in figures.items()}
+        return self.record(epoch, epsilon, np.concatenate(chosen, axis=1), arrays, steps)
 
     # -------------------------------------------------------------- exploration RNGs
     def explore_rngs(self, epoch: int = 0, episode: int = 0) -> list[np.random.Generator]:

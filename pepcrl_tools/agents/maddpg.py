@@ -28,7 +28,6 @@ from pepcrl_tools.agents.baseline import (
     BaselineConfig,
     BaselineLearner,
     BaselinePolicy,
-    BaselineUpdateRecord,
     JointBatch,
     Obs,
     gumbel_max,
@@ -176,16 +175,3 @@ class Learner(BaselineLearner):
         td_abs = (y - q).abs().mean(1).detach().numpy()
         return {"critic": critic_N.detach().numpy(), "actor": actor_N.detach().numpy(),
                 "entropy": entropy_N.numpy(), "td_abs": td_abs}  # fmt: skip
-
-    def update(self, epoch: int, *, epsilon: float = 0.0) -> BaselineUpdateRecord:
-        steps, bsz = self.spec.train.updates_per_epoch, self.spec.dqn.batch_size
-        figures: dict[str, list[np.ndarray]] = {}
-        chosen = []
-        for _ in range(steps):
-            pos, t = self.buffer.draw(self.rng, self.n, bsz)
-            chosen.append(pos)
-            for key, val in self.gradient_step(self.buffer.sample_rows(pos, t), bsz).items():
-                figures.setdefault(key, []).append(val)
-        self.policy.refresh()
-        arrays = {k: np.stack(v) for k, v in figures.items()}
-        return self.record(epoch, epsilon, np.concatenate(chosen, axis=1), arrays, steps)
