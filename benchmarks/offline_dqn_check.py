@@ -46,6 +46,12 @@ def main() -> None:
     )  # fmt: skip
     ap.add_argument("--cache", default=None, help="pickle of the collected episodes (reused)")
     ap.add_argument("--seed", type=int, default=0, help="network and sampling seed")
+    ap.add_argument(
+        "--paired", type=int, default=0,
+        help="after training, evaluate the final, the untrained and the random policy on "
+        "this many episode seeds drawn as experiments/probe_learning.py draws them (--eval-seed)",
+    )  # fmt: skip
+    ap.add_argument("--eval-seed", type=int, default=7)
     args = ap.parse_args()
     torch.set_num_threads(1)
     path, n_bg, _ = maps.resolve("grid3x3")
@@ -61,6 +67,7 @@ def main() -> None:
         train=TrainConfig(algo=args.algo, max_cap=sc.n_pursuers * args.episodes, seed=args.seed),
     )
     learner = PEPCRLLearner(spec, MapEncoding.from_network(net))
+    untrained = PEPCRLLearner(spec, MapEncoding.from_network(net)).policy
     t0 = time.perf_counter()
     if args.cache and os.path.exists(args.cache):
         with open(args.cache, "rb") as fh:
@@ -103,6 +110,35 @@ def main() -> None:
         loss, _, _ = learner.gradient_step(batch, torch.ones(sc.n_pursuers, args.batch))
         if (it + 1) % max(1, args.steps // 5) == 0:
             print(f"step {it + 1}: TD loss {loss.mean():.2f}, {evaluate()}", flush=True)
+    if args.paired:
+        _paired(world, net, sc, learner.policy, untrained, args)
+
+
+def _paired(world, net, sc, final, untrained, args) -> None:  # type: ignore[no-untyped-def]
+    """AR of final, untrained and random on the probes' evaluation seeds, paired."""
+    from pepcrl_tools.agents.heuristics import RandomPolicy
+
+    seeds = np.random.default_rng(args.eval_seed).integers(0, 2**31 - 1, size=args.paired)
+    rnd = RandomPolicy(net, sc, seed=0)
+    ar: dict[str, list[float]] = {"final": [], "untrained": [], "random": []}
+    for s in seeds.tolist():
+        for name, pol in (("final", final), ("untrained", untrained), ("random", rnd)):
+            frame = world.reset(int(s))
+            pol.reset(int(s))
+            total, steps = 0.0, 0
+            while not (frame.terminated or frame.truncated):
+                d = pol.act(frame)
+                frame = world.step(d.actions, d.targets)
+                total += float(np.mean(frame.pursuer_reward))
+                steps += 1
+            ar[name].append(total / max(1, steps))
+    a = {k: np.array(v) for k, v in ar.items()}
+    for k, v in a.items():
+        print(f"paired {k:9s} AR {v.mean():7.2f}")
+    for other in ("untrained", "random"):
+        d = a["final"] - a[other]
+        half = 1.96 * d.std(ddof=1) / np.sqrt(len(d))
+        print(f"paired final-{other:9s} {d.mean():+7.2f} ± {half:5.2f} ({len(d)} episodes)")
 
 
 if __name__ == "__main__":
