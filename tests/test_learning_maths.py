@@ -282,3 +282,30 @@ def test_a_mvp_own_pool_is_uniform_over_each_agents_entries():
     ids = learner.buffer.entry_ids()
     for n in range(N):
         assert set(record.chosen_ids[n].tolist()) <= set(ids[agents == n].tolist())
+
+
+def test_priority_edge_cases_mutmut_left_open():
+    """Cases a mutation run showed no test held (benchmarks/mutmut_run.sh)."""
+    from pepcrl_tools.agents.priorities import anneal_beta, importance_weights, minmax_priorities
+
+    # one entry: its priority is ζ (no span), not an error
+    np.testing.assert_allclose(minmax_priorities(np.array([3.0]), zeta=0.25), [0.25])
+    with pytest.raises(ValueError):
+        minmax_priorities(np.zeros(0), zeta=0.1)
+    # β at one epoch is 1; over two epochs it runs from β0 to 1
+    assert anneal_beta(0, 1, 0.01) == 1.0
+    assert anneal_beta(0, 2, 0.01) == pytest.approx(0.01) and anneal_beta(1, 2, 0.01) == 1.0
+    # rows of P (one per agent) are normalised each on its own
+    p = np.array([[0.5, 0.25, 0.25], [0.25, 0.25, 0.5]])
+    w = importance_weights(p, capacity=3, lam=0.5, normalization="mean")
+    np.testing.assert_allclose((p * w).sum(axis=1), 1.0)
+    np.testing.assert_allclose(w[0], importance_weights(p[0], 3, 0.5, "mean"))
+
+
+def test_reward_inputs_must_line_up():
+    from pepcrl_tools.sim.reward import pursuit_rewards
+
+    with pytest.raises(ValueError):  # one distance short: no silent truncation
+        pursuit_rewards(step=3, targets=[0, 0], captured_now=[False], d_prev=[10.0, 9.0],
+                        d_now=[8.0], capture_reward=400.0, time_penalty=0.02,
+                        distance_gain=5.0)  # fmt: skip

@@ -36,7 +36,8 @@ def logs(tmp_path_factory) -> dict[str, Path]:
                   "--out", root / "greedy")  # fmt: skip
     assert res.exit_code == 0, res.output
     res = _invoke("record", *TINY, "--algo", "pepcrl", "--epochs", "3", "--max-steps", "60",
-                  "--updates-per-epoch", "5", "--max-cap", "6", "--out", root / "pepcrl")  # fmt: skip
+                  "--updates-per-epoch", "5", "--max-cap", "6",
+                  "--out", root / "pepcrl")  # fmt: skip
     assert res.exit_code == 0, res.output
     return {"greedy": root / "greedy", "pepcrl": root / "pepcrl"}
 
