@@ -325,11 +325,8 @@ def test_train_runs_algorithm_2_end_to_end(algo, tmp_path: Path):
         assert u.epsilon == pytest.approx(SMALL_DQN.epsilon(u.epoch))
         if algo == "a-mvp":
             assert np.isnan(u.pn_scores).all()
-            # uniform over each agent's own entries (PNConfig.personal_pool 'own')
-            own = u.entry_agents[None, :] == np.arange(n)[:, None]
-            np.testing.assert_allclose(u.probabilities[own], 1.0 / own[0].sum())
-            assert (u.probabilities[~own] == 0).all()
-            np.testing.assert_allclose(u.is_weights[own], 1.0)
+            np.testing.assert_allclose(u.probabilities, 1.0 / g)
+            np.testing.assert_allclose(u.is_weights, 1.0)
         else:
             assert np.isfinite(u.pn_scores).all()
             # eq. 10 normalised by the expected weight under P (PNConfig.is_normalization)

@@ -4,8 +4,6 @@ seeds (issue 12), so a change that stops the DQNs learning fails in the default 
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import torch
 
@@ -53,12 +51,12 @@ def test_training_on_tiny_beats_the_untrained_checkpoint():
         cognition_cfg=cfgs["cognition"],
     )  # fmt: skip
     assert len(result.updates) == 24 - 5  # G (30 entries) is full after epoch 4
-    assert dataclasses.asdict(result.learner.spec.pn)["personal_pool"] == "own"
     w = world()
     try:
         before, after = _mean_reward(w, untrained), _mean_reward(w, result.learner.policy)
     finally:
         w.close()
     print(f"tiny floor: untrained {before:.2f}, trained {after:.2f}")
-    # measured: 13.17 -> 23.53; with the DQN step cut to lr 1e-9, 13.17 -> 14.36
+    # measured: 13.17 -> 22.76; at Table II's α 1e-4 and τ 0.001 (or a DQN step cut to
+    # lr 1e-9), 13.17 -> 14.36
     assert after > before + 5.0, (before, after)

@@ -267,11 +267,15 @@ def test_eq10_mean_normalised_weights_hand_case():
 def test_old_pn_configs_read_as_max_normalised():
     cfg = PNConfig.from_dict({"beta0": 0.01})
     assert cfg.is_normalization == "max" and PNConfig().is_normalization == "mean"
+    assert cfg.personal_pool == "all" == PNConfig().personal_pool
 
 
 def test_a_mvp_own_pool_is_uniform_over_each_agents_entries():
     learner, env = _learner(
-        "a-mvp", pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=50)
+        "a-mvp",
+        pn=PNConfig(
+            hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=50, personal_pool="own"
+        ),
     )
     _filled(learner, env)
     record = learner.update(0)

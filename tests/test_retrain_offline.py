@@ -82,13 +82,7 @@ def test_uniform_sampling_is_a_mvp_with_unit_weights(logs, tmp_path):
     assert res.exit_code == 0, res.output
     ups = list(open_run(out).updates())
     assert ups and all(np.isnan(u.pn_scores).all() for u in ups)
-    # uniform over each pursuer's own 2 of the 6 entries (PNConfig.personal_pool 'own')
-    assert all(
-        np.allclose(u.sampling_probs[u.sampling_probs > 0], 1 / 2)
-        and (u.sampling_probs > 0).sum() == 2
-        and np.all(u.is_weights == 1)
-        for u in ups
-    )
+    assert all(np.allclose(u.sampling_probs, 1 / 6) and np.all(u.is_weights == 1) for u in ups)
     assert open_run(out).manifest["algo"] == "a-mvp"
 
 

@@ -18,9 +18,7 @@ from typing import Any, ClassVar, Literal, TypeVar
 from pepcrl_tools.agents.priorities import ISNormalization
 from pepcrl_tools.sim.config import ConfigError
 
-Algo = Literal[
-    "pepcrl", "a-mvp", "b-mvp", "dqn", "ppo", "ddpg", "maddpg", "td3-dmap", "t3omvp"
-]
+Algo = Literal["pepcrl", "a-mvp", "b-mvp", "dqn", "ppo", "ddpg", "maddpg", "td3-dmap", "t3omvp"]
 DecisionMode = Literal["junction", "lane", "step"]
 DECISION_MODES: tuple[DecisionMode, ...] = ("junction", "lane", "step")
 PersonalPool = Literal["all", "own"]
@@ -196,14 +194,13 @@ class PNConfig(_Serializable):
     """Rewards are multiplied by this in the PN's transition features."""
     target_scale: float = 1.0
     """Δr is multiplied by this before the regression of eq. 7 (and scores divided back)."""
-    personal_pool: PersonalPool = "own"
+    personal_pool: PersonalPool = "all"
     """The entries of G agent n's personalized set is drawn from, by P_n: 'all' (every
     entry of G, as Algorithm 1 reads) or 'own' (the experiences agent n collected; P_n
-    and the IS weights are taken over those, a departure). On the same 240 random
-    entries, 1800 DQN steps on each agent's own entries took greedy reward/step from
-    11.5 to 17.2 (SR 0.9), on every agent's entries to 13.4 (SR 0.7), with twice the TD
-    loss: the agents then learn one policy, and six pursuers that turn alike sweep the
-    map as one (``benchmarks/offline_dqn_check.py --sampling own|all``)."""
+    and the IS weights are taken over those). 'own' halved the offline TD loss on the
+    same 240 random entries (48 against 97 after 1800 steps) but bought no measurable
+    policy: on tiny 23.5 against 22.8 reward/step, on grid3x3 15.1 against 14.2 over 30
+    paired episodes (``experiments/probe-logs/``), so the paper's 'all' stays."""
     is_normalization: ISNormalization = "mean"
     """How eq. 10's IS weights are normalised: 'max' (ω / max ω, every weight <= 1, as
     in prioritized replay) or 'mean' (ω / E_P[ω], a sampled row's weight is 1 on
