@@ -8,18 +8,25 @@ evader head-on:
 * The meeting edge of evader m is the reverse of the edge it drives on (the edge
   leaving the junction it heads for, back towards it); where a one-way street has
   no reverse, it is the evader's own edge.
-* Cost c[n, m] is the road distance from pursuer n to the start of that meeting
-  edge, 0 if n is already on it in front of the evader.
+* Cost c[n, m] is the expected travel time of pursuer n to the start of that
+  meeting edge, 0 if n is already on it in front of the evader. An edge's travel
+  time is its free-flow time (length / speed limit) plus ``QUEUE_DELAY_S`` seconds
+  for each background vehicle per lane on it (BV_t, in the frame). On a congested
+  map (grid4x5: 500 background vehicles and traffic lights) pure road distance
+  sends every pursuer through the same jammed centre queues while the evader runs
+  free on the rim; pricing queues lets them go round.
 * Assignment: while some evader has no pursuer, the cheapest (pursuer, evader)
   pair among unassigned pursuers and uncovered evaders is fixed; the remaining
   pursuers take their cheapest evader. So every evader gets at least one pursuer
   while N >= M.
-* Each pursuer takes the turn whose edge lies on a shortest path to its meeting
-  edge. Targets and routes are recomputed every step, so when an evader turns, the
-  meeting edge moves to the next junction ahead of it.
+* Each pursuer takes the turn whose edge lies on a quickest path (same travel
+  times) to its meeting edge. Targets and routes are recomputed every step, so
+  when an evader turns, the meeting edge moves to the next junction ahead of it.
 """
 
 from __future__ import annotations
+
+import heapq
 
 import numpy as np
 
@@ -32,6 +39,10 @@ from pepcrl_tools.sim.types import NO_TARGET, StepFrame
 __all__ = ["HEURISTICS", "GreedyInterceptor", "RandomPolicy", "make_heuristic", "nearest_targets"]
 
 HEURISTICS = ("random", "greedy")
+
+QUEUE_DELAY_S = 2.0
+"""Seconds of expected delay per background vehicle per lane on an edge (about one
+queue discharge headway at a junction)."""
 
 
 class RandomPolicy:
@@ -61,6 +72,16 @@ class GreedyInterceptor:
         self.scenario = scenario
         self._lane_edge = np.array([ln.edge for ln in network.lanes], dtype=np.int64)
         self._edge_len = np.array([e.length for e in network.edges], dtype=np.float64)
+        self._free_time = np.array(
+            [e.length / max(e.speed, 0.1) for e in network.edges], dtype=np.float64
+        )
+        self._lane_count = np.array([len(e.lanes) for e in network.edges], dtype=np.float64)
+        self._pred: list[list[int]] = [[] for _ in network.edges]
+        for e, row in enumerate(network.turn_edge):
+            for x in sorted({int(x) for x in row if x >= 0}):
+                self._pred[x].append(e)
+        self._time = self._free_time.copy()
+        self._time_cache: dict[int, np.ndarray] = {}
 
     def reset(self, seed: int) -> None:  # deterministic: nothing to seed
         del seed
@@ -69,9 +90,42 @@ class GreedyInterceptor:
         rev = int(self.network.reverse_edge[evader_edge])
         return rev if rev >= 0 and self.network.main_component[rev] else evader_edge
 
+    def update_times(self, frame: StepFrame) -> None:
+        """Edge travel times for this frame: free-flow time plus the queue of BV_t."""
+        per_edge = np.bincount(
+            self._lane_edge, weights=np.asarray(frame.bv, np.float64), minlength=len(self._edge_len)
+        )
+        self._time = self._free_time + QUEUE_DELAY_S * per_edge / self._lane_count
+        self._time_cache = {}
+
+    def time_to(self, goal: int) -> np.ndarray:
+        """(E,) seconds from the end of each edge to the start of ``goal`` (inf: unreachable;
+        0 for the edges that lead straight into it). One backward Dijkstra per goal."""
+        cached = self._time_cache.get(goal)
+        if cached is not None:
+            return cached
+        pred, w = self._pred, self._time
+        dist = np.full(len(w), np.inf)
+        heap: list[tuple[float, int]] = []
+        for e in pred[goal]:
+            dist[e] = 0.0
+            heap.append((0.0, e))
+        heapq.heapify(heap)
+        while heap:
+            d, x = heapq.heappop(heap)
+            if d > dist[x]:
+                continue
+            nd = d + float(w[x])
+            for e in pred[x]:
+                if nd < dist[e]:
+                    dist[e] = nd
+                    heapq.heappush(heap, (nd, e))
+        self._time_cache[goal] = dist
+        return dist
+
     def costs(self, frame: StepFrame) -> tuple[np.ndarray, np.ndarray]:
-        """(N, M) meeting costs (inf for captured evaders) and the (M,) meeting edges."""
-        net = self.network
+        """(N, M) meeting costs in seconds (inf for captured evaders) and the (M,) meeting
+        edges. Uses the edge times of the last ``update_times``."""
         p_edge = self._lane_edge[frame.pursuer_lane]
         e_edge = self._lane_edge[frame.evader_lane]
         goals = np.array([self.meeting_edge(int(e)) for e in e_edge], dtype=np.int64)
@@ -79,8 +133,7 @@ class GreedyInterceptor:
         cost = np.full((n, m), np.inf)
         for i in range(n):
             pe, pos = int(p_edge[i]), float(frame.pursuer_pos[i])
-            rest = max(0.0, self._edge_len[pe] - pos)
-            dist = net.dist_from(pe)
+            rest = max(0.0, self._edge_len[pe] - pos) / self._edge_len[pe] * self._time[pe]
             for j in range(m):
                 if frame.evader_captured[j]:
                     continue
@@ -89,7 +142,7 @@ class GreedyInterceptor:
                 if pe == g and (g == e_edge[j] or pos <= ahead):
                     cost[i, j] = 0.0
                 else:
-                    cost[i, j] = rest + dist[g]
+                    cost[i, j] = rest + self.time_to(g)[pe]
         return cost, goals
 
     def assign(self, cost: np.ndarray) -> np.ndarray:
@@ -125,12 +178,13 @@ class GreedyInterceptor:
             x = int(net.turn_edge[edge, a])
             if x < 0:
                 continue
-            c = 0.0 if x == goal else self._edge_len[x] + net.dist_from(x)[goal]
+            c = 0.0 if x == goal else self._time[x] + self.time_to(goal)[x]
             if c < best_cost - 1e-9:
                 best, best_cost = a, c
         return best
 
     def act(self, frame: StepFrame) -> Decision:
+        self.update_times(frame)
         cost, goals = self.costs(frame)
         targets = self.assign(cost)
         p_edge = self._lane_edge[frame.pursuer_lane]
