@@ -69,3 +69,44 @@ def test_a_queue_on_the_shortest_route_sends_the_pursuer_round_it():
     # and once the queue is gone, it goes back to the first choice
     g.update_times(_bv(net, {}))
     assert int(net.turn_edge[e, g.next_action(e, goal)]) == chosen
+
+
+def _frame(net: RoadNetwork, p_edges: list[int], e_edge: int) -> SimpleNamespace:
+    lane = [net.edges[e].lanes[0] for e in p_edges]
+    return SimpleNamespace(
+        bv=np.zeros(net.n_lanes, np.int16),
+        pursuer_lane=np.array(lane, np.int32),
+        pursuer_pos=np.zeros(len(p_edges), np.float32),
+        evader_lane=np.array([net.edges[e_edge].lanes[0]], np.int32),
+        evader_pos=np.zeros(1, np.float32),
+        evader_captured=np.zeros(1, bool),
+    )
+
+
+def test_pursuers_of_one_evader_spread_over_its_next_edges():
+    net, g = _greedy()
+    # an evader edge whose head junction has at least two exits with reverse edges
+    ev = next(
+        e for e in range(net.n_edges)
+        if net.reverse_edge[e] >= 0
+        and sum(net.reverse_edge[x] >= 0 for x in net.successors(e)) >= 2
+    )  # fmt: skip
+    g0 = g.meeting_edge(ev)
+    cover = {g.meeting_edge(int(x)) for x in net.successors(ev)} - {g0}
+    # five pursuers, all far from the evader, all on edges other than the targets
+    far = [e for e in range(net.n_edges) if e not in cover | {g0, ev}][:5]
+    frame = _frame(net, far, ev)
+    g.update_times(frame)
+    cost, goals = g.costs(frame)
+    targets = g.assign(cost)
+    assert (targets == 0).all() and goals[0] == g0
+    dest = g.spread(frame, cost, goals, targets)
+    ranked = sorted(range(5), key=lambda i: (cost[i, 0], i))
+    assert dest[ranked[0]] == g0 and dest[ranked[1]] == g0  # two meet it head-on
+    covered = {int(d) for d in dest} - {g0}
+    assert covered and covered <= cover  # the others cover its exits, one each
+    assert len(covered) == sum(int(d) != g0 for d in dest)
+    # with only two pursuers, both go head-on
+    two = _frame(net, far[:2], ev)
+    cost2, goals2 = g.costs(two)
+    assert (g.spread(two, cost2, goals2, g.assign(cost2)) == g0).all()

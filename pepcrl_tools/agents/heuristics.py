@@ -19,8 +19,11 @@ evader head-on:
   pair among unassigned pursuers and uncovered evaders is fixed; the remaining
   pursuers take their cheapest evader. So every evader gets at least one pursuer
   while N >= M.
+* Spread: an evader's two cheapest pursuers drive to its meeting edge; from a
+  third on, its pursuers cover the edges the evader may turn into next (see
+  ``spread``), so that they do not all queue on one route behind each other.
 * Each pursuer takes the turn whose edge lies on a quickest path (same travel
-  times) to its meeting edge. Targets and routes are recomputed every step, so
+  times) to its destination edge. Targets and routes are recomputed every step, so
   when an evader turns, the meeting edge moves to the next junction ahead of it.
 """
 
@@ -188,11 +191,57 @@ class GreedyInterceptor:
         cost, goals = self.costs(frame)
         targets = self.assign(cost)
         p_edge = self._lane_edge[frame.pursuer_lane]
+        dest = self.spread(frame, cost, goals, targets)
         actions = np.full(len(targets), STRAIGHT, np.int64)
         for i, t in enumerate(targets):
             if t >= 0:
-                actions[i] = self.next_action(int(p_edge[i]), int(goals[t]))
+                actions[i] = self.next_action(int(p_edge[i]), int(dest[i]))
         return Decision(actions=actions, targets=targets)
+
+    def spread(
+        self, frame: StepFrame, cost: np.ndarray, goals: np.ndarray, targets: np.ndarray
+    ) -> np.ndarray:
+        """(N,) edge each pursuer drives to. An evader's two cheapest pursuers take its
+        meeting edge; any further ones cover the evader's possible next edges: for each
+        exit x of the junction it heads for, the meeting edge reverse(x), where a pursuer
+        meets it head-on if it turns into x. One pursuer per exit, cheapest pair first;
+        the rest take the meeting edge. A pursuer that reached its exit's reverse edge
+        heads for the meeting edge (one turn on from there). Without this, the last
+        evaders draw every pursuer onto one route, where they queue behind each other."""
+        net = self.network
+        p_edge = self._lane_edge[frame.pursuer_lane]
+        e_edge = self._lane_edge[frame.evader_lane]
+        dest = np.array([goals[t] if t >= 0 else -1 for t in targets], np.int64)
+        for j in np.unique(targets[targets >= 0]):
+            mine = [int(i) for i in np.flatnonzero(targets == j)]
+            g0, ev = int(goals[j]), int(e_edge[j])
+            if len(mine) < 3 or g0 == ev:
+                continue
+            others = sorted(mine, key=lambda i: (cost[i, j], i))[2:]
+            cover = []
+            for x in net.successors(ev):
+                c = self.meeting_edge(int(x))
+                if c != x and c != g0 and c not in cover:
+                    cover.append(c)
+            pairs = []
+            for i in others:
+                pe = int(p_edge[i])
+                rest = max(0.0, self._edge_len[pe] - float(frame.pursuer_pos[i]))
+                rest = rest / self._edge_len[pe] * self._time[pe]
+                for c in cover:
+                    t = 0.0 if pe == c else rest + float(self.time_to(c)[pe])
+                    if np.isfinite(t):
+                        pairs.append((t, i, c))
+            pairs.sort()
+            used_p: set[int] = set()
+            used_c: set[int] = set()
+            for _, i, c in pairs:
+                if i in used_p or c in used_c:
+                    continue
+                used_p.add(i)
+                used_c.add(c)
+                dest[i] = g0 if int(p_edge[i]) == c else c
+        return dest
 
 
 def make_heuristic(
