@@ -313,3 +313,14 @@ def test_reward_inputs_must_line_up():
         pursuit_rewards(step=3, targets=[0, 0], captured_now=[False], d_prev=[10.0, 9.0],
                         d_now=[8.0], capture_reward=400.0, time_penalty=0.02,
                         distance_gain=5.0)  # fmt: skip
+
+
+def test_priorities_and_max_weights_work_row_by_row_and_on_small_spans():
+    from pepcrl_tools.agents.priorities import importance_weights, minmax_priorities
+
+    s = np.array([[0.0, 0.5, 0.25], [4.0, 2.0, 3.0]])  # a span below 1, and one above
+    np.testing.assert_allclose(minmax_priorities(s, zeta=0.0), [[0.0, 1.0, 0.5], [1.0, 0.0, 0.5]])
+    p = np.array([[0.5, 0.25, 0.25], [0.1, 0.1, 0.8]])
+    w = importance_weights(p, capacity=3, lam=0.5, normalization="max")
+    np.testing.assert_allclose(w.max(axis=1), 1.0)
+    np.testing.assert_allclose(w[1], importance_weights(p[1], 3, 0.5, "max"))
