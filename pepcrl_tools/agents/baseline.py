@@ -54,6 +54,7 @@ from pepcrl_tools.agents.checkpoint import (
     CheckpointEntry,
     CheckpointError,
     read_state_file,
+    write_cognition_file,
     write_state_file,
 )
 from pepcrl_tools.agents.config import _Serializable
@@ -669,15 +670,12 @@ class BaselineLearner:
                     fname, write_state_file(path, tensors, self._meta(epoch, fname)), path
                 )
             )
-        cog: dict[str, Any] = {f"net.{k}": v for k, v in self.feature_net.state_dict().items()}
-        cog["map.rt"] = self.map.rt.astype(np.uint8)
-        cog["map.lane_length"] = self.map.lane_length
-        path = out_dir / "cognition.ckpt"
         entries.append(
-            CheckpointEntry(
-                "cognition", write_state_file(path, cog, self._meta(epoch, "cognition")), path
+            write_cognition_file(
+                out_dir, self.feature_net.state_dict(), self.map.rt, self.map.lane_length,
+                self._meta(epoch, "cognition"),
             )
-        )
+        )  # fmt: skip
         return entries
 
     def load_checkpoint(self, directory: Path) -> None:

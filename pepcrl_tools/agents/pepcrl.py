@@ -32,6 +32,7 @@ from pepcrl_tools.agents.checkpoint import (
     CheckpointEntry,
     CheckpointError,
     read_state_file,
+    write_cognition_file,
     write_state_file,
 )
 from pepcrl_tools.agents.config import (
@@ -765,15 +766,12 @@ class PEPCRLLearner:
                     name, write_state_file(path, tensors, self._meta(epoch, name)), path
                 )
             )
-        cog: dict[str, Any] = {f"net.{k}": v for k, v in self.cognition.state_dict().items()}
-        cog["map.rt"] = self.map.rt.astype(np.uint8)
-        cog["map.lane_length"] = self.map.lane_length
-        path = out_dir / "cognition.ckpt"
         entries.append(
-            CheckpointEntry(
-                "cognition", write_state_file(path, cog, self._meta(epoch, "cognition")), path
+            write_cognition_file(
+                out_dir, self.cognition.state_dict(), self.map.rt, self.map.lane_length,
+                self._meta(epoch, "cognition"),
             )
-        )
+        )  # fmt: skip
         if self.uses_pn:
             path = out_dir / "pn.ckpt"
             pn_state = {f"net.{k}": v for k, v in self.pn.state_dict().items()}
