@@ -167,7 +167,7 @@ FAMILY_DQN: dict[str, Any] = {"lr": 1e-3, "tau": 0.01}
 left the TD loss at 181 and the greedy SR at 0.50; at these, SR 0.9."""
 FAMILY_COGNITION: dict[str, Any] = {"lr": 1e-3}
 FAMILY_PN: dict[str, Any] = {"personal_set_size": 40}
-"""Draws into each personalized set: as many as an agent's own entries in G (240 / 6)."""
+"""Draws into each personalized set (PNConfig's 8 are a few dozen junction transitions)."""
 FAMILY_MAX_CAP = 240
 """|G| in entries (one pursuer, one episode): 40 episodes at N = 6. The old default,
 N x episodes per epoch, replaced G wholesale every epoch."""
