@@ -180,15 +180,22 @@ def metric_table(
     return pl.concat(parts, how="vertical").sort([*by, order])
 
 
+def _per_run(episodes: pl.LazyFrame) -> pl.LazyFrame:
+    """A training run's epoch episodes, each run its own group: with a ``run_id`` column,
+    ``algo`` reads ``algo [run_id]``."""
+    eps = episodes.filter(pl.col("epoch") >= 0)
+    if "run_id" in eps.collect_schema().names():
+        eps = eps.with_columns(algo=pl.format("{} [{}]", pl.col("algo"), pl.col("run_id")))
+    return eps
+
+
 def overlapping_windows(
     episodes: pl.LazyFrame, window: int, by: Sequence[str] = GROUP
 ) -> list[str]:
     """The groups (``algo [run_id]`` as :func:`learning_windows` names them, with map and
     scenario) whose epochs span fewer than 2 x ``window``: their first and last windows
     share epochs, so comparing them says less than it seems."""
-    eps = episodes.filter(pl.col("epoch") >= 0)
-    if "run_id" in eps.collect_schema().names():
-        eps = eps.with_columns(algo=pl.format("{} [{}]", pl.col("algo"), pl.col("run_id")))
+    eps = _per_run(episodes)
     spans = (
         eps.group_by(list(by))
         .agg((pl.col("epoch").max() - pl.col("epoch").min() + 1).alias("_span"))
@@ -214,9 +221,7 @@ def learning_windows(
     :func:`metric_table`); with fewer than 2K epochs the windows overlap. Each run is
     its own group: with a ``run_id`` column, ``algo`` reads ``algo [run_id]``.
     """
-    eps = episodes.filter(pl.col("epoch") >= 0)
-    if "run_id" in eps.collect_schema().names():  # one row set per run: "algo [run_id]"
-        eps = eps.with_columns(algo=pl.format("{} [{}]", pl.col("algo"), pl.col("run_id")))
+    eps = _per_run(episodes)
     bounds = eps.group_by(list(by)).agg(
         pl.col("epoch").min().alias("_first"), pl.col("epoch").max().alias("_last")
     )
