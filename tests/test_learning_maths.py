@@ -85,7 +85,8 @@ def _batch(learner: PEPCRLLearner):
 
 
 def _hand_delta(learner: PEPCRLLearner, batch) -> torch.Tensor:
-    """δ = r·scale + γ·(1 - terminated)·max_a Q'(s', a) - Q(s, a), from the networks."""
+    """δ = r·scale + γ^K·(1 - terminated)·max_a Q'(s', a) - Q(s, a), from the networks,
+    K the transition's length in steps (``discount='step'``; K = 1 for 'decision')."""
     dqn = learner.spec.dqn
     with torch.no_grad():
         s = learner._batch_states(batch, next_state=False, grad=False).view(N, B, -1)
@@ -94,7 +95,31 @@ def _hand_delta(learner: PEPCRLLearner, batch) -> torch.Tensor:
         boot = learner.q_target(s2).max(dim=2).values
         live = torch.from_numpy(~batch.terminated).float().view(N, B)
         r = torch.from_numpy(batch.reward).view(N, B) * dqn.reward_scale
-        return r + dqn.gamma * live * boot - q_sa
+        k = batch.duration if dqn.discount == "step" else np.ones_like(batch.duration)
+        disc = torch.from_numpy(np.array([dqn.gamma**int(x) for x in k], np.float32)).view(N, B)
+        return r + disc * live * boot - q_sa
+
+
+def test_junction_transitions_discount_per_step_inside_and_gamma_k_after():
+    """discount='step': a K-step transition's reward is Σ γ^k r_k, its bootstrap γ^K."""
+    from pepcrl_tools.agents.buffer import decision_segments
+
+    learner, env = _learner()
+    _filled(learner, env)
+    ep = next(iter(learner.buffer._episodes.values()))
+    gamma = learner.spec.dqn.gamma
+    for n in range(N):
+        seg = decision_segments(ep, n, "junction", step_gamma=gamma)
+        plain = decision_segments(ep, n, "junction")
+        for a, z, got, raw in zip(seg.start, seg.end, seg.reward, plain.reward, strict=True):
+            want = sum(gamma**k * float(ep.rewards[a + k, n]) for k in range(z - a))
+            assert got == pytest.approx(want, rel=1e-5)
+            assert raw == pytest.approx(float(ep.rewards[a:z, n].sum()), rel=1e-5)
+    batch = _batch(learner)
+    assert len(set(batch.duration.tolist())) > 1  # transitions of several lengths
+    _perturb_target(learner)
+    _, delta = learner.td_loss(batch, torch.ones(N, B), grad=False)
+    torch.testing.assert_close(delta, _hand_delta(learner, batch))
 
 
 def test_td_error_bootstraps_from_the_target_network_with_the_right_sign():

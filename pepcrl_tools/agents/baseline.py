@@ -619,8 +619,7 @@ class BaselineLearner:
         return functools.partial(
             policy_from_weights,
             self.spec.to_dict(),
-            self.map.rt,
-            self.map.lane_length,
+            self.map,
             {k: v.detach().clone() for k, v in self.feature_net.state_dict().items()},
             {name: {k: v.detach().clone() for k, v in net.state_dict().items()}
              for name, net in self.networks.items()},
@@ -672,7 +671,7 @@ class BaselineLearner:
             )
         entries.append(
             write_cognition_file(
-                out_dir, self.feature_net.state_dict(), self.map.rt, self.map.lane_length,
+                out_dir, self.feature_net.state_dict(), self.map.to_tensors(),
                 self._meta(epoch, "cognition"),
             )
         )  # fmt: skip
@@ -717,8 +716,7 @@ class BaselineLearner:
 
 def policy_from_weights(
     spec: dict[str, Any],
-    rt: np.ndarray,
-    lane_length: np.ndarray,
+    map_enc: MapEncoding,
     feature_state: dict[str, torch.Tensor],
     states: dict[str, dict[str, torch.Tensor]],
 ) -> BaselinePolicy:
@@ -727,7 +725,7 @@ def policy_from_weights(
     from pepcrl_tools.agents import registry
 
     learner = registry.make_learner(
-        registry.spec_from_dict(spec), MapEncoding.from_arrays(rt, lane_length)
+        registry.spec_from_dict(spec), map_enc
     )
     learner.feature_net.load_state_dict(feature_state)
     for name, state in states.items():

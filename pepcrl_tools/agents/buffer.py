@@ -102,7 +102,9 @@ class Segments:
         return sum(a.nbytes for a in arrays)
 
 
-def decision_segments(ep: EpisodeArrays, agent: int, mode: DecisionMode) -> Segments:
+def decision_segments(
+    ep: EpisodeArrays, agent: int, mode: DecisionMode, *, step_gamma: float | None = None
+) -> Segments:
     """Agent ``agent``'s transitions of ``ep`` under decision mode ``mode``.
 
     ``"step"``: one transition per step. ``"lane"``: a new segment starts at frame 0 and
@@ -110,8 +112,10 @@ def decision_segments(ep: EpisodeArrays, agent: int, mode: DecisionMode) -> Segm
     starts at every frame t < T whose *next* frame is on another lane, i.e. at the last
     frame before each junction, where the action in effect picks the next lane (a
     pursuer that never leaves its lane gets its last step as its one transition).
-    Rewards are summed over a segment (no discount inside it: γ applies once per
-    segment, per decision).
+    Rewards are summed over a segment: plainly when ``step_gamma`` is None (γ applies
+    once per segment, per decision), else discounted per step inside it,
+    Σ_k step_gamma^k r_(start+k) (γ per 1 s step, the bootstrap then discounted by
+    step_gamma^(end - start): a semi-MDP).
     """
     t = ep.n_steps
     if mode == "step":
@@ -132,12 +136,22 @@ def decision_segments(ep: EpisodeArrays, agent: int, mode: DecisionMode) -> Segm
         start = end = np.zeros(0, np.int64)
     # the frame whose action picked the segment's turn: its first ('junction') or last
     decided = start if mode == "junction" else end - 1
-    cum = np.concatenate([[0.0], np.cumsum(ep.rewards[:, agent], dtype=np.float64)])
+    if step_gamma is None:
+        cum = np.concatenate([[0.0], np.cumsum(ep.rewards[:, agent], dtype=np.float64)])
+        reward = (cum[end] - cum[start]).astype(np.float32)
+    else:
+        r = ep.rewards[:, agent].astype(np.float64)
+        longest = int((end - start).max()) if start.size else 0
+        powers = step_gamma ** np.arange(longest, dtype=np.float64)
+        reward = np.array(
+            [r[a:z] @ powers[: z - a] for a, z in zip(start.tolist(), end.tolist(), strict=True)],
+            dtype=np.float32,
+        )
     return Segments(
         start=start,
         end=end,
         action=ep.actions[decided, agent].astype(np.int8),
-        reward=(cum[end] - cum[start]).astype(np.float32),
+        reward=reward,
         terminated=ep.terminated[end - 1].astype(bool),
     )
 
@@ -196,13 +210,20 @@ class TransitionBatch:
     """float32 (B,)."""
     terminated: np.ndarray
     """bool (B,)."""
+    duration: np.ndarray
+    """int64 (B,): the transition's length in steps (its segment's end - start)."""
 
 
 class GlobalBuffer:
     """G: at most ``capacity`` experiences, oldest out first."""
 
     def __init__(
-        self, capacity: int, *, reward_scale: float = 0.01, decision: DecisionMode = "junction"
+        self,
+        capacity: int,
+        *,
+        reward_scale: float = 0.01,
+        decision: DecisionMode = "junction",
+        step_gamma: float | None = None,
     ) -> None:
         if capacity < 1:
             raise ValueError("capacity must be >= 1")
@@ -210,6 +231,8 @@ class GlobalBuffer:
             raise ValueError(f"unknown decision mode {decision!r}")
         self.capacity = capacity
         self.reward_scale = reward_scale
+        self.step_gamma = step_gamma
+        """γ per step inside a decision segment (:func:`decision_segments`); None: plain sums."""
         self.decision: DecisionMode = decision
         self._entries: deque[_Entry] = deque()
         self._episodes: dict[int, EpisodeArrays] = {}
@@ -241,7 +264,7 @@ class GlobalBuffer:
         self._refs[eid] = 0
         ids = []
         for n in range(ep.loc_p.shape[1]):
-            seg = decision_segments(ep, n, self.decision)
+            seg = decision_segments(ep, n, self.decision, step_gamma=self.step_gamma)
             feats = pn_transition_features(ep, n, seg, self.reward_scale)
             entry = _Entry(self._next_entry, eid, n, seg, feats)
             self._next_entry += 1
@@ -340,6 +363,7 @@ class GlobalBuffer:
             action=action,
             reward=reward,
             terminated=term,
+            duration=t1 - t0,
         )
 
 

@@ -109,15 +109,14 @@ def read_state_file(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]
 def write_cognition_file(
     out_dir: Path,
     net_state: dict[str, torch.Tensor],
-    rt: np.ndarray,
-    lane_length: np.ndarray,
+    map_tensors: dict[str, np.ndarray],
     meta: dict[str, Any],
 ) -> CheckpointEntry:
     """``out_dir/cognition.ckpt``: the cognition (or feature) network's state under
-    ``net.``, and the map (RT and lane lengths) so a policy loads from its folder alone."""
+    ``net.``, and the map (``MapEncoding.to_tensors``: RT, lane lengths and the route
+    table where there is one) so a policy loads from its folder alone."""
     cog: dict[str, Any] = {f"net.{k}": v for k, v in net_state.items()}
-    cog["map.rt"] = rt.astype(np.uint8)
-    cog["map.lane_length"] = lane_length
+    cog.update(map_tensors)
     path = Path(out_dir) / "cognition.ckpt"
     return CheckpointEntry("cognition", write_state_file(path, cog, meta), path)
 

@@ -20,6 +20,7 @@ from pepcrl_tools.sim.config import ConfigError
 
 Algo = Literal["pepcrl", "a-mvp", "b-mvp", "dqn", "ppo", "ddpg", "maddpg", "td3-dmap", "t3omvp"]
 DecisionMode = Literal["junction", "lane", "step"]
+Discount = Literal["step", "decision"]
 DECISION_MODES: tuple[DecisionMode, ...] = ("junction", "lane", "step")
 PersonalPool = Literal["all", "own"]
 ALGOS: tuple[Algo, ...] = ("pepcrl", "a-mvp", "b-mvp")
@@ -107,7 +108,12 @@ class DQNConfig(_Serializable):
     """Each pursuer's DQN path planner (§IV-B, eq. 16-19, Table II)."""
 
     # runs from before these fields decided every step on unscaled rewards
-    _LEGACY: ClassVar[dict[str, Any]] = {"decision": "step", "reward_scale": 1.0}
+    _LEGACY: ClassVar[dict[str, Any]] = {
+        "decision": "step",
+        "reward_scale": 1.0,
+        "route_features": False,  # before the route features
+        "discount": "decision",  # before per-step discounting
+    }
 
     lr: float = 1e-4
     """α: Adam learning rate (Table II)."""
@@ -140,6 +146,21 @@ class DQNConfig(_Serializable):
     """Rewards are multiplied by this in the TD target (eq. 17): eq. 14 in metres with
     σ = 5 gives lane-segment rewards in the thousands. Any positive scale leaves the
     optimal policy unchanged."""
+    discount: Discount = "step"
+    """Where γ applies. 'step' (the paper's γ, one per 1 s step): a junction transition of
+    K steps sums its rewards discounted per step and bootstraps with γ^K (a semi-MDP).
+    'decision': γ once per transition, whatever its length. A departure we made first
+    and measured: eq. 14's distance term telescopes over a lane, so with γ = 0.9 per
+    junction the value of the next state cancels all but (1 - γ) = 10 % of the turns'
+    difference in reward, under the noise of the evaders' motion."""
+    route_features: bool = True
+    """A departure (the paper's state is [loc_n, loc_target, F, W_g^n]): append, for each
+    of the three turns, the road distance from the end of the pursuer's lane through that
+    turn to its target's edge, divided by the map's largest such distance
+    (:func:`~pepcrl_tools.agents.encoding.route_table`). The lane codes C_l carry no
+    geometry, so without it each agent must learn which turn leads where for every pair
+    of lanes from a few hundred junction transitions. Maps without a turn table (the
+    test fakes) go without."""
 
     def __post_init__(self) -> None:
         if self.decision not in DECISION_MODES:
@@ -148,6 +169,10 @@ class DQNConfig(_Serializable):
             )
         if self.reward_scale <= 0.0:
             raise ConfigError("dqn: reward_scale must be > 0")
+        if self.discount not in ("step", "decision"):
+            raise ConfigError(
+                f"dqn: discount must be 'step' or 'decision', got {self.discount!r}"
+            )
         if not 0.0 <= self.gamma < 1.0:
             raise ConfigError("dqn: gamma must lie in [0, 1)")
         if not 0.0 < self.tau <= 1.0:

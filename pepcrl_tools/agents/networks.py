@@ -214,18 +214,27 @@ def assemble_states(
     feature_BD: torch.Tensor,
     w_g_BNM: torch.Tensor,
     targets_BN: torch.Tensor,
+    route_BN3: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """(B, N, S): s^n = [loc_n, loc_target(n), F, W_g^n]; loc_target is 0 with no target."""
+    """(B, N, S): s^n = [loc_n, loc_target(n), F, W_g^n] (then the route features, when
+    given); loc_target is 0 with no target."""
     b, n, d = loc_p_BNd.shape
     safe_BN = targets_BN.clamp(min=0)
     loc_t_BNd = torch.gather(loc_e_BMd, 1, safe_BN[..., None].expand(b, n, d))
     loc_t_BNd = loc_t_BNd * (targets_BN >= 0)[..., None].to(loc_t_BNd.dtype)
     f_BND = feature_BD[:, None, :].expand(b, n, -1)
-    return torch.cat([loc_p_BNd, loc_t_BNd, f_BND, w_g_BNM], dim=2)
+    parts = [loc_p_BNd, loc_t_BNd, f_BND, w_g_BNM]
+    if route_BN3 is not None:
+        parts.append(route_BN3)
+    return torch.cat(parts, dim=2)
 
 
-def state_dim(loc_dim: int, feature_dim: int, n_evaders: int) -> int:
-    return 2 * loc_dim + feature_dim + n_evaders
+ROUTE_DIM = 3
+"""Size of the route features (one road distance per turn)."""
+
+
+def state_dim(loc_dim: int, feature_dim: int, n_evaders: int, *, route: bool = False) -> int:
+    return 2 * loc_dim + feature_dim + n_evaders + (ROUTE_DIM if route else 0)
 
 
 def stacked_mlp(

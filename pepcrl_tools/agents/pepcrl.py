@@ -46,6 +46,7 @@ from pepcrl_tools.agents.config import (
 from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.networks import (
     N_ACTIONS,
+    ROUTE_DIM,
     CognitionNet,
     FrozenCognition,
     StackedQNet,
@@ -177,9 +178,11 @@ class PEPCRLPolicy:
         cognition: CognitionNet,
         q_net: StackedQNet,
         decision: DecisionMode = "junction",
+        route: bool = False,
     ) -> None:
         self.map = map_enc
         self.decision = decision
+        self.route = route
         self.n_pursuers = n_pursuers
         self.n_evaders = n_evaders
         self.algo = algo
@@ -253,7 +256,12 @@ class PEPCRLPolicy:
         loc_t = loc[n + np.maximum(tgt, 0)]
         if (tgt < 0).any():
             loc_t = loc_t * (tgt >= 0)[:, None].astype(np.float32)
-        s_NS = np.concatenate([loc[:n], loc_t, np.broadcast_to(f_D, (n, f_D.shape[0])), w_NM], 1)
+        parts = [loc[:n], loc_t, np.broadcast_to(f_D, (n, f_D.shape[0])), w_NM]
+        if self.route:
+            lane_e = np.asarray(frame.evader_lane, dtype=np.int64)
+            lane_t = np.where(tgt >= 0, lane_e[np.maximum(tgt, 0)], -1)
+            parts.append(self.map.route_features(np.asarray(frame.pursuer_lane), lane_t))
+        s_NS = np.concatenate(parts, 1)
         return (
             torch.from_numpy(s_NS),
             torch.from_numpy(np.asarray(tgt, np.int64)),
@@ -361,6 +369,11 @@ def _seed_for(seed: int, *path: int) -> int:
     return int(np.random.SeedSequence([seed, *path]).generate_state(1, dtype=np.uint32)[0])
 
 
+def uses_route(spec: LearnerSpec, map_enc: MapEncoding) -> bool:
+    """The states carry the route features: asked for, and the map has a route table."""
+    return bool(spec.dqn.route_features) and map_enc.route is not None
+
+
 def build_networks(
     spec: LearnerSpec, map_enc: MapEncoding
 ) -> tuple[CognitionNet, StackedQNet, StackedQNet, PrioritizationNet]:
@@ -373,7 +386,12 @@ def build_networks(
         cfg=spec.cognition,
         generator=torch.Generator().manual_seed(_seed_for(seed, 1)),
     )
-    s_dim = state_dim(map_enc.loc_dim, spec.cognition.feature_dim, spec.n_evaders)
+    s_dim = state_dim(
+        map_enc.loc_dim,
+        spec.cognition.feature_dim,
+        spec.n_evaders,
+        route=uses_route(spec, map_enc),
+    )
     q = StackedQNet(
         n_agents=spec.n_pursuers,
         in_dim=s_dim,
@@ -415,6 +433,7 @@ class PEPCRLLearner:
             cognition=self.cognition,
             q_net=self.q_net,
             decision=spec.dqn.decision,
+            route=uses_route(spec, map_enc),
         )
         self.q_opt = torch.optim.Adam(self.q_net.parameters(), lr=spec.dqn.lr)
         self.train_cognition = spec.cognition.train_cognition
@@ -424,7 +443,10 @@ class PEPCRLLearner:
                 p.requires_grad_(False)
         self.pn_opt = torch.optim.Adam(self.pn.parameters(), lr=spec.pn.lr)
         self.buffer = GlobalBuffer(
-            spec.train.max_cap, reward_scale=spec.pn.reward_scale, decision=spec.dqn.decision
+            spec.train.max_cap,
+            reward_scale=spec.pn.reward_scale,
+            decision=spec.dqn.decision,
+            step_gamma=spec.dqn.gamma if spec.dqn.discount == "step" else None,
         )
         self.rng = np.random.default_rng(_seed_for(spec.train.seed, 5))
         self._pending: _PendingPN | None = None
@@ -468,10 +490,24 @@ class PEPCRLLearner:
                 w_BNM = torch.from_numpy(one_hot_attention(targets, self.spec.n_evaders))
             else:
                 w_BNM = self.cognition.attention(lp, le, f_BD, cap)
-            s_BNS = assemble_states(lp, le, f_BD, w_BNM, tgt_BN)
+            route = self._route_features(arrays[0], arrays[1], targets)
+            s_BNS = assemble_states(lp, le, f_BD, w_BNM, tgt_BN, route)
             rows = torch.arange(s_BNS.shape[0])
             agent = torch.from_numpy(b.agent)
             return s_BNS[rows, agent], w_BNM[rows, agent], le, cap
+
+    def _route_features(
+        self, loc_p: np.ndarray, loc_e: np.ndarray, targets: np.ndarray
+    ) -> torch.Tensor | None:
+        """(B, N, 3) route features of stored rows (lanes read back from the loc codes),
+        or None when the states carry none."""
+        if not self.policy.route:
+            return None
+        lane_p = self.map.lanes_of(loc_p)
+        lane_e = self.map.lanes_of(loc_e)
+        tgt = np.asarray(targets, dtype=np.int64)
+        lane_t = np.where(tgt >= 0, np.take_along_axis(lane_e, np.maximum(tgt, 0), 1), -1)
+        return torch.from_numpy(self.map.route_features(lane_p, lane_t))
 
     def target_loss(
         self, s_RS: torch.Tensor, w_RM: torch.Tensor, loc_e_RMd: torch.Tensor, cap_RM: torch.Tensor
@@ -487,6 +523,11 @@ class PEPCRLLearner:
         with torch.no_grad():
             s_RMS = s_RS.detach()[:, None, :].repeat(1, m, 1)
             s_RMS[:, :, d : 2 * d] = loc_e_RMd
+            if self.policy.route:
+                lane_R = self.map.lanes_of(s_RS.detach()[:, :d].numpy())
+                lane_RM = self.map.lanes_of(loc_e_RMd.numpy())
+                route_RM3 = self.map.route_features(np.repeat(lane_R[:, None], m, 1), lane_RM)
+                s_RMS[:, :, -ROUTE_DIM:] = torch.from_numpy(route_RM3)
             q_NXA = self.q_target(s_RMS.reshape(n_agents, (r // n_agents) * m, -1))
             v_RM = q_NXA.max(dim=2).values.reshape(r, m).masked_fill(cap_RM, float("-inf"))
             live_R = ~cap_RM.all(dim=1)
@@ -524,7 +565,12 @@ class PEPCRLLearner:
             q_next_NBA = self.q_target(s_next.view(n_agents, bsz, -1))
             not_term = torch.from_numpy(~batch.terminated).to(torch.float32).view(n_agents, bsz)
             reward = torch.from_numpy(batch.reward).view(n_agents, bsz) * self.spec.dqn.reward_scale
-            y_NB = reward + gamma * not_term * q_next_NBA.max(dim=2).values
+            if self.spec.dqn.discount == "step":
+                steps = torch.from_numpy(batch.duration).view(n_agents, bsz).to(torch.float64)
+                disc = torch.pow(torch.tensor(gamma, dtype=torch.float64), steps).to(torch.float32)
+            else:
+                disc = torch.full((n_agents, bsz), gamma)
+            y_NB = reward + disc * not_term * q_next_NBA.max(dim=2).values
         with torch.set_grad_enabled(grad):
             q_NBA = self.q_net(s.view(n_agents, bsz, -1))
             act = torch.from_numpy(batch.action).view(n_agents, bsz, 1)
@@ -729,8 +775,7 @@ class PEPCRLLearner:
         return functools.partial(
             policy_from_weights,
             self.spec.to_dict(),
-            self.map.rt,
-            self.map.lane_length,
+            self.map,
             {k: v.detach().clone() for k, v in self.cognition.state_dict().items()},
             {k: v.detach().clone() for k, v in self.q_net.state_dict().items()},
         )
@@ -768,7 +813,7 @@ class PEPCRLLearner:
             )
         entries.append(
             write_cognition_file(
-                out_dir, self.cognition.state_dict(), self.map.rt, self.map.lane_length,
+                out_dir, self.cognition.state_dict(), self.map.to_tensors(),
                 self._meta(epoch, "cognition"),
             )
         )  # fmt: skip
@@ -785,14 +830,12 @@ class PEPCRLLearner:
 
 def policy_from_weights(
     spec: dict[str, Any],
-    rt: np.ndarray,
-    lane_length: np.ndarray,
+    map_enc: MapEncoding,
     cognition: dict[str, torch.Tensor],
     q_net: dict[str, torch.Tensor],
 ) -> PEPCRLPolicy:
     """A policy with given weights (what a rollout worker rebuilds each epoch)."""
     lspec = LearnerSpec.from_dict(spec)
-    map_enc = MapEncoding.from_arrays(rt, lane_length)
     cog, q, _, _ = build_networks(lspec, map_enc)
     cog.load_state_dict(cognition)
     q.load_state_dict(q_net)
@@ -805,6 +848,7 @@ def policy_from_weights(
         cognition=cog,
         q_net=q,
         decision=lspec.dqn.decision,
+        route=uses_route(lspec, map_enc),
     )
 
 
@@ -816,7 +860,7 @@ def load_policy(checkpoint_dir: Path) -> PEPCRLPolicy:
         raise CheckpointError(f"{d}: no cognition.ckpt (expected an epoch_* checkpoint folder)")
     cog_t, meta = read_state_file(cog_path)
     spec = LearnerSpec.from_dict(meta["spec"])
-    map_enc = MapEncoding.from_arrays(cog_t["map.rt"].numpy(), cog_t["map.lane_length"].numpy())
+    map_enc = MapEncoding.from_tensors(cog_t)
     cog, q, _, _ = build_networks(spec, map_enc)
     cog.load_state_dict({k[4:]: v for k, v in cog_t.items() if k.startswith("net.")})
     for n in range(spec.n_pursuers):
@@ -838,4 +882,5 @@ def load_policy(checkpoint_dir: Path) -> PEPCRLPolicy:
         cognition=cog,
         q_net=q,
         decision=spec.dqn.decision,
+        route=uses_route(spec, map_enc),
     )

@@ -119,7 +119,7 @@ def load_policy(checkpoint_dir: Path) -> Any:
 
         return load_pepcrl(checkpoint_dir)
     t, _ = read_state_file(Path(checkpoint_dir) / "cognition.ckpt")
-    map_enc = MapEncoding.from_arrays(t["map.rt"].numpy(), t["map.lane_length"].numpy())
+    map_enc = MapEncoding.from_tensors(t)
     learner = make_learner(spec, map_enc)
     learner.load_checkpoint(checkpoint_dir)
     return learner.policy

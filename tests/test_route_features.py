@@ -1,0 +1,156 @@
+"""The route features (``DQNConfig.route_features``, a departure from the paper's state):
+one road distance per turn toward the target, the same when acting and when training."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import maps
+from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
+from pepcrl_tools.agents.encoding import ROUTE_UNREACHABLE, MapEncoding, route_table
+from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner, load_policy
+from pepcrl_tools.agents.train import run_episode
+from pepcrl_tools.sim.config import Scenario, SimConfig
+from pepcrl_tools.sim.network import RoadNetwork
+from pepcrl_tools.sim.world import PursuitWorld
+
+
+@pytest.fixture(scope="module")
+def tiny() -> RoadNetwork:
+    return RoadNetwork.from_file(maps.resolve("tiny")[0])
+
+
+def test_route_table_is_the_turn_then_shortest_path_distance(tiny: RoadNetwork):
+    route = route_table(tiny)
+    assert route is not None
+    n_lanes = tiny.n_lanes
+    assert route.shape == (n_lanes, n_lanes, 3)
+    # recompute every entry from the turn table and Dijkstra, in metres
+    raw = np.full((n_lanes, n_lanes, 3), np.inf)
+    for i, lane in enumerate(tiny.lanes):
+        for a in range(3):
+            x = int(tiny.turn_edge[lane.edge, a])
+            for j, other in enumerate(tiny.lanes):
+                g = other.edge
+                raw[i, j, a] = 0.0 if x == g else tiny.edges[x].length + tiny.dist_from(x)[g]
+    finite = np.isfinite(raw)
+    scale = raw[finite].max()
+    np.testing.assert_allclose(route[finite], raw[finite] / scale, rtol=1e-6)
+    assert (route[~finite] == ROUTE_UNREACHABLE).all()
+    assert route[finite].min() == 0.0 and route[finite].max() == pytest.approx(1.0)
+    # a turn that leads straight onto the target's edge costs nothing
+    i = 0
+    x = int(tiny.turn_edge[tiny.lanes[i].edge, 1])
+    j = tiny.edges[x].lanes[0]
+    assert route[i, j, 1] == 0.0
+
+
+def test_lane_codes_read_back_to_lane_indices(tiny: RoadNetwork):
+    enc = MapEncoding.from_network(tiny)
+    lanes = np.arange(tiny.n_lanes)
+    loc = enc.loc(lanes, np.linspace(0.0, 50.0, tiny.n_lanes))
+    np.testing.assert_array_equal(enc.lanes_of(loc), lanes)
+    feats = enc.route_features(np.array([0, 1]), np.array([3, -1]))
+    np.testing.assert_array_equal(feats[0], enc.route[0, 3])
+    np.testing.assert_array_equal(feats[1], np.zeros(3, np.float32))
+
+
+def _learner(net: RoadNetwork, algo: str, route: bool) -> PEPCRLLearner:
+    # decision 'step': transition t starts at frame t, so row 0 is the reset frame
+    spec = LearnerSpec(
+        n_pursuers=3,
+        n_evaders=2,
+        cognition=CognitionConfig(
+            conv_channels=(4,), feature_hidden=16, feature_dim=8, n_heads=2, key_dim=4
+        ),
+        dqn=DQNConfig(hidden=(16,), batch_size=8, route_features=route, decision="step"),
+        pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=3, k=2),
+        train=TrainConfig(algo=algo, epochs=2, max_cap=6, updates_per_epoch=2, seed=4),
+    )  # type: ignore[arg-type]
+    return PEPCRLLearner(spec, MapEncoding.from_network(net))
+
+
+@pytest.mark.parametrize("algo", ["pepcrl", "b-mvp"])
+def test_acting_and_training_states_carry_the_same_route_features(tiny, algo, tmp_path):
+    torch.set_num_threads(1)
+    learner = _learner(tiny, algo, route=True)
+    plain = _learner(tiny, algo, route=False)
+    assert learner.q_net.params_per_agent > plain.q_net.params_per_agent  # 3 more inputs
+    world = PursuitWorld(tiny, Scenario(n_pursuers=3, n_evaders=2), SimConfig(max_steps=30))
+    try:
+        res = run_episode(world, learner.policy, seed=11)
+        frame = world.reset(seed=11)
+    finally:
+        world.close()
+    s_NS, tgt_N, _, _ = learner.policy.states(frame)
+    lane_e = np.asarray(frame.evader_lane)
+    tgt = tgt_N.numpy()
+    want = learner.map.route_features(
+        np.asarray(frame.pursuer_lane), np.where(tgt >= 0, lane_e[np.maximum(tgt, 0)], -1)
+    )
+    np.testing.assert_array_equal(s_NS[:, -3:].numpy(), want)
+    assert np.abs(want).sum() > 0.0  # the pursuers start away from their targets
+    learner.buffer.add_episode(res.arrays)
+    batch = learner.buffer.gather(np.arange(3), np.zeros(3, np.int64))
+    torch.testing.assert_close(learner._batch_states(batch, next_state=False, grad=False), s_NS)
+    # the checkpoint carries the route table: a reloaded policy decides the same
+    learner.save_checkpoint(tmp_path, 0)
+    again = load_policy(tmp_path / "epoch_00000")
+    assert again.route and again.map.route is not None
+    np.testing.assert_array_equal(again.map.route, learner.map.route)
+    torch.testing.assert_close(again.states(frame)[0], s_NS)
+
+
+def test_target_loss_values_each_evader_with_its_own_route(tiny):
+    """W_g's target loss asks the target network what pursuing evader m is worth; with
+    route features, the candidate state for m must carry the route toward m (not the
+    behaviour target's)."""
+    torch.set_num_threads(1)
+    learner = _learner(tiny, "pepcrl", route=True)
+    world = PursuitWorld(tiny, Scenario(n_pursuers=3, n_evaders=2), SimConfig(max_steps=30))
+    try:
+        res = run_episode(world, learner.policy, seed=12)
+    finally:
+        world.close()
+    learner.buffer.add_episode(res.arrays)
+    # a target network that values a turn by its route alone: Q'_a = -route_a, so the
+    # best evader is the one nearest by road, which only the route features tell
+    with torch.no_grad():
+        for w_, b_ in zip(learner.q_target.weights, learner.q_target.biases, strict=True):
+            w_.zero_()
+            b_.zero_()
+        for a in range(3):
+            learner.q_target.weights[0][:, -3 + a, a] = 1.0
+            learner.q_target.weights[1][:, a, a] = -1.0
+    n, bsz = 3, 8
+    pos = np.repeat(np.arange(n), bsz)
+    t = np.random.default_rng(2).integers(learner.buffer.entry_lengths()[pos])
+    batch = learner.buffer.gather(pos, t)
+    s, w, le, cap = learner._batch_cognition(batch, next_state=False, grad=False)
+    loss_N = learner.target_loss(s, w, le, cap)
+    d, m = le.shape[2], le.shape[1]
+    enc = learner.map
+    want = np.zeros(n)
+    checked = 0
+    with torch.no_grad():
+        for r in range(n * bsz):
+            agent = r // bsz
+            own_lane = enc.lanes_of(s[r, :d].numpy())
+            v = []
+            for j in range(m):
+                x = s[r].clone()
+                x[d : 2 * d] = le[r, j]
+                lane_j = enc.lanes_of(le[r, j].numpy())
+                x[-3:] = torch.from_numpy(enc.route[own_lane, lane_j])
+                checked += int(not torch.equal(x[-3:], s[r, -3:]))
+                q = learner.q_target(x.expand(n, 1, -1))[agent, 0]
+                v.append(-np.inf if cap[r, j] else float(q.max()))
+            if cap[r].all():
+                continue
+            logits = np.where(cap[r].numpy(), -np.inf, w[r].numpy().astype(np.float64))
+            logp = logits - np.log(np.exp(logits - logits.max()).sum()) - logits.max()
+            want[agent] -= logp[int(np.argmax(v))] / bsz
+    assert checked > 0  # some candidate's route differs from the stored target's
+    np.testing.assert_allclose(loss_N.numpy(), want, rtol=1e-4, atol=1e-5)
