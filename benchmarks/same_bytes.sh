@@ -1,0 +1,85 @@
+#!/usr/bin/env bash
+# Behaviour unchanged: record the same seeded runs with the code of two commits and
+# compare the MCAP files byte for byte (issue 16, must-show 4).
+#
+#   benchmarks/same_bytes.sh [REV_A [REV_B]]     (default: main and HEAD)
+#
+# Each revision is exported with `git archive` into a temporary folder and run with this
+# checkout's .venv, its own code first on PYTHONPATH (checked). Two things in a log are
+# not a function of the seed and are held fixed here: episode summaries' wall_time_s
+# (recorded with RunWriter(wall_times=False)) and the run id (the same run folder path for
+# both sides). manifest.json is not compared: it holds the git revision and the command.
+# Then `rerun mcap check` on REV_B's files. Exit 0 only if all agree.
+# Cases: greedy and random evaluation (1 and 2 workers) and a short pepcrl training run.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-$PWD/.venv/bin/python}
+A=${1:-main}
+B=${2:-HEAD}
+TMP=$(mktemp -d /tmp/same-bytes.XXXXXX)
+[ -n "${KEEP:-}" ] || trap 'rm -rf "$TMP"' EXIT; echo "work folder: $TMP" >&2
+
+cat > "$TMP/drive.py" <<'PYEOF'
+import os, sys
+
+def run() -> None:
+    import pepcrl_tools
+    src = os.environ["SAME_BYTES_SRC"]
+    if not os.path.realpath(pepcrl_tools.__file__).startswith(os.path.realpath(src)):
+        sys.exit(f"pepcrl_tools came from {pepcrl_tools.__file__}, not {src}")
+    import recorders.writer as w
+    init = w.RunWriter.__init__
+    def fixed(self, *a, **k):
+        k["wall_times"] = False
+        init(self, *a, **k)
+    w.RunWriter.__init__ = fixed
+    from pepcrl_tools.cli.main import main
+    sys.argv = ["pepcrl-tools", *sys.argv[1:]]
+    main()
+
+if __name__ == "__main__":  # worker processes (spawn) import this file again
+    run()
+PYEOF
+
+CASES=(
+  "greedy|record --map grid3x3 --scenario P6-E3 --algo greedy --episodes 2 --seed 3"
+  "random2w|record --map grid3x3 --scenario P6-E3 --algo random --episodes 2 --seed 5 --workers 2"
+  "pepcrl|record --map tiny --scenario P3-E1 --algo pepcrl --epochs 2 --episodes-per-epoch 1 --updates-per-epoch 3 --test-episodes 1 --max-steps 60 --seed 7"
+)
+
+for side in a b; do
+  rev=$A; [ "$side" = b ] && rev=$B
+  mkdir -p "$TMP/src-$side"
+  git archive "$rev" | tar -x -C "$TMP/src-$side"
+  for c in "${CASES[@]}"; do
+    name=${c%%|*}; args=${c#*|}
+    mkdir -p "$TMP/out-$side/$name"
+    # shellcheck disable=SC2086
+    (cd "$TMP/src-$side" && SAME_BYTES_SRC="$TMP/src-$side" PYTHONPATH="$TMP/src-$side" \
+      nice -n 10 "$PY" "$TMP/drive.py" $args --out "$TMP/run" >/dev/null)
+    mv "$TMP/run" "$TMP/out-$side/$name/run"  # one path for both: checkpoint records hold it
+  done
+done
+
+status=0
+for c in "${CASES[@]}"; do
+  name=${c%%|*}
+  files=$(cd "$TMP/out-a/$name/run" && find . -name '*.mcap' -o -name '*.ckpt' | sort)
+  [ "$files" = "$(cd "$TMP/out-b/$name/run" && find . -name '*.mcap' -o -name '*.ckpt' | sort)" ] || { echo "$name: different file lists"; status=1; continue; }
+  for f in $files; do
+    size=$(stat -c %s "$TMP/out-a/$name/run/$f")
+    if cmp -s "$TMP/out-a/$name/run/$f" "$TMP/out-b/$name/run/$f"; then
+      echo "$name/${f#./}: identical ($size bytes)"
+    else
+      echo "$name/${f#./}: DIFFERENT ($(cmp "$TMP/out-a/$name/run/$f" "$TMP/out-b/$name/run/$f" | head -1))"
+      status=1
+    fi
+  done
+done
+# third-party reader: rerun's own MCAP check on REV_B's files
+for f in "$TMP"/out-b/*/run/*.mcap; do
+  "$(dirname "$PY")/rerun" mcap check "$f" >/dev/null 2>&1 || { echo "rerun mcap check failed: $f"; status=1; }
+done
+[ $status = 0 ] && echo "rerun mcap check: ok on $(ls "$TMP"/out-b/*/run/*.mcap | wc -l) files of $B"
+[ $status = 0 ] && echo "same bytes: $A == $B" || echo "bytes differ: $A != $B"
+exit $status
