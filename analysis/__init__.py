@@ -12,6 +12,6 @@ Logs are read only through ``recorders``' reader.
 * :mod:`analysis.plots`: Fig. 4 training curves, Fig. 5 PN loss, Fig. 6 case study,
   congestion avoidance.
 * :mod:`analysis.report`: what ``pepcrl-tools report`` runs.
-* :mod:`analysis.synthetic`: made-up episodes in the real log format, for tests and
-  ``bench report``.
+
+Made-up runs for tests and ``bench report`` are in :mod:`pepcrl_tools.testing.runs`.
 """

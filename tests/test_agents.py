@@ -18,7 +18,6 @@ from pepcrl_tools.agents.config import (
     TrainConfig,
 )
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.fake import CountingFakeWorld
 from pepcrl_tools.agents.networks import (
     CognitionNet,
     StackedQNet,
@@ -37,6 +36,7 @@ from pepcrl_tools.agents.priorities import (
 )
 from pepcrl_tools.agents.train import NullRecorder, run_episode, train
 from pepcrl_tools.sim.config import Scenario
+from pepcrl_tools.testing.fake_world import CountingFakeWorld
 
 
 @pytest.fixture(autouse=True)

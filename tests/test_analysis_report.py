@@ -14,8 +14,8 @@ from polars.testing import assert_frame_equal
 from typer.testing import CliRunner, Result
 
 from analysis.load import cache_key, load_episodes
-from analysis.synthetic import SyntheticRun, write_run
 from pepcrl_tools.cli.main import app
+from pepcrl_tools.testing.runs import SyntheticRun, write_run
 from recorders import LogError, open_run, scan_file
 
 GRID = Path(__file__).resolve().parents[1] / "maps" / "grid3x3.net.xml"

@@ -14,10 +14,10 @@ from pepcrl_tools.agents import registry
 from pepcrl_tools.agents.buffer import EpisodeBuilder
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.fake import CountingFakeWorld
 from pepcrl_tools.agents.offline import EpochLog, replay
 from pepcrl_tools.agents.pepcrl import LearnerSpec
 from pepcrl_tools.agents.train import NullRecorder, run_episode, train
+from pepcrl_tools.testing.fake_world import CountingFakeWorld
 
 ALGOS = tuple(registry.BASELINES)
 

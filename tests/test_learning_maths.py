@@ -17,9 +17,9 @@ import torch
 
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.fake import CountingFakeWorld
 from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner
 from pepcrl_tools.agents.train import run_episode
+from pepcrl_tools.testing.fake_world import CountingFakeWorld
 
 N, B = 3, 4
 SMALL_COG = CognitionConfig(

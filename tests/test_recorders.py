@@ -17,8 +17,8 @@ import pytest
 
 import recorders
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
+from pepcrl_tools.testing.frames import summarize, synthetic_frames
 from recorders import LogError, LogWriter, RunWriter, open_run
-from recorders.synthetic import summarize, synthetic_frames
 
 REPO = Path(__file__).resolve().parents[1]
 NET = b'<net version="1.20"><location netOffset="0,0"/></net>\n'

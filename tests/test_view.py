@@ -19,12 +19,12 @@ import pytest
 from typer.testing import CliRunner
 
 import maps
-from analysis.rerun_synthetic import synthetic_episode
 from analysis.rerun_view import EpisodeInfo, episode_to_rerun
 from pepcrl_tools.cli.main import app
 from pepcrl_tools.sim.network import RoadNetwork
+from pepcrl_tools.testing.frames import summarize, synthetic_frames
+from pepcrl_tools.testing.rerun_episode import synthetic_episode
 from recorders import LogWriter, map_sha256, open_run
-from recorders.synthetic import summarize, synthetic_frames
 
 RERUN = Path(sys.executable).with_name("rerun")
 runner = CliRunner()

@@ -12,7 +12,7 @@ Importing this package imports no torch. PEPCRL-MVP's modules:
 * ``train``: train (Algorithm 2), Algorithm2, run_episode, evaluate, recorder hooks
 * ``offline``: replay of a logged run's update schedule
 * ``checkpoint``: the deterministic checkpoint file format
-* ``fake``: CountingFakeWorld, a SUMO-free world for tests and benchmarks
+* (the SUMO-free CountingFakeWorld for tests lives in ``pepcrl_tools.testing.fake_world``)
 
 Per-step inference on small networks is fastest single-threaded:
 ``torch.set_num_threads(1)`` (``train`` does this for its run).

@@ -20,10 +20,10 @@ import typer
 
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.fake import CountingFakeWorld
 from pepcrl_tools.agents.networks import stacked_mlp
 from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner
 from pepcrl_tools.sim.config import Scenario
+from pepcrl_tools.testing.fake_world import CountingFakeWorld
 
 
 @dataclass(frozen=True, kw_only=True)

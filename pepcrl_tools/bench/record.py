@@ -110,7 +110,7 @@ class _SyntheticWorld:
         self._i = 0
 
     def reset(self, seed: int) -> Any:
-        from recorders.synthetic import synthetic_frames
+        from pepcrl_tools.testing.frames import synthetic_frames
 
         n, m, lanes, bg, steps = self._args
         self._frames = list(
@@ -126,7 +126,7 @@ class _SyntheticWorld:
         return self._frames[self._i]
 
     def summary(self) -> Any:
-        from recorders.synthetic import summarize
+        from pepcrl_tools.testing.frames import summarize
 
         return summarize(self._frames[: self._i + 1])
 

@@ -1,7 +1,7 @@
 """``bench report``: time ``report`` over many episodes, first from the logs, then from
 the Parquet cache.
 
-Without ``--runs`` it writes synthetic runs (:mod:`analysis.synthetic`: genuine log
+Without ``--runs`` it writes synthetic runs (:mod:`pepcrl_tools.testing.runs`: genuine log
 files with made-up episodes on grid3x3) to a temporary folder, split over four
 algorithms, one file per run. Each timing is the whole report: find the files, read or
 look up their episode tables, compute the five metrics with CIs and collect. The
@@ -62,7 +62,7 @@ def run(
     """Write (or take) runs, then time a report without and with the cache."""
     import maps
     from analysis.load import log_files
-    from analysis.synthetic import SyntheticRun, write_run
+    from pepcrl_tools.testing.runs import SyntheticRun, write_run
 
     with tempfile.TemporaryDirectory(prefix="bench-report-", dir=work_dir) as tmp:
         root = Path(tmp)
