@@ -27,7 +27,7 @@ from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.heuristics import RandomPolicy
 from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner
 from pepcrl_tools.agents.train import train
-from pepcrl_tools.cli.train_cmd import apply_overrides, training_configs
+from pepcrl_tools.recording.configs import apply_overrides, training_configs
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.world import PursuitWorld

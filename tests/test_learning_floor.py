@@ -11,7 +11,7 @@ import maps
 from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner
 from pepcrl_tools.agents.train import run_episode, train
-from pepcrl_tools.cli.train_cmd import training_configs
+from pepcrl_tools.recording.configs import training_configs
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.world import PursuitWorld

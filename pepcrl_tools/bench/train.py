@@ -112,27 +112,19 @@ def run(
     """Time one training run of ``epochs`` epochs (its folder is deleted after)."""
     from rich.progress import Progress
 
-    import maps
     from pepcrl_tools.agents.buffer import EpisodeBuilder, GlobalBuffer
     from pepcrl_tools.agents.pepcrl import PEPCRLLearner, PEPCRLPolicy
     from pepcrl_tools.agents.rollouts import RolloutPool
-    from pepcrl_tools.cli import train_cmd
-    from pepcrl_tools.cli.record import RecordSetup
-    from pepcrl_tools.sim import Scenario, SimConfig
-    from pepcrl_tools.sim.network import RoadNetwork
+    from pepcrl_tools.recording import training
+    from pepcrl_tools.recording.setup import build_setup
     from pepcrl_tools.sim.world import PursuitWorld
     from recorders import open_run
 
-    path, n_bg, name = maps.resolve(map_name)
-    sc = Scenario.parse(scenario)
-    setup = RecordSetup(
-        network=RoadNetwork.from_file(path), map_name=name, net_path=Path(path), scenario=sc,
-        sim=SimConfig(detail="agents", n_background=n_bg or 0), n_background=n_bg or 0,
-        seed=seed,
-    )  # fmt: skip
+    setup = build_setup(map_name=map_name, scenario=scenario, seed=seed, detail="agents")
+    sc = setup.scenario
     cap = max_cap if max_cap is not None else sc.n_pursuers * episodes_per_epoch * 2
     acc: dict[str, float] = defaultdict(float)
-    rec_cls = train_cmd.McapTrainingRecorder
+    rec_cls = training.McapTrainingRecorder
     hooks = [
         (PursuitWorld, "reset", "env"),
         (PursuitWorld, "step", "env"),
@@ -154,11 +146,11 @@ def run(
                 stack.enter_context(_timed(owner, name, part, acc))
             stack.enter_context(_timed_generator(RolloutPool, "run", "rollouts (waiting)", acc))
             t0 = time.perf_counter()
-            train_cmd.record_training(
+            training.record_training(
                 setup, out=out, algo=algo, epochs=epochs, resume=False,
                 progress=Progress(disable=True), episodes_per_epoch=episodes_per_epoch,
                 max_cap=cap, updates_per_epoch=updates_per_epoch,
-                test_episodes=test_episodes, workers=workers,
+                test_episodes=test_episodes, workers=workers, say=console.print,
             )  # fmt: skip
             wall = time.perf_counter() - t0
         eps = open_run(out).episodes

@@ -11,14 +11,12 @@ from typing import Any, NoReturn, TypeVar
 import typer
 from rich.console import Console
 
+from pepcrl_tools.errors import UserError
+
 console = Console()
 err_console = Console(stderr=True)
 
 F = TypeVar("F", bound=Callable[..., Any])
-
-
-class UserError(Exception):
-    """Bad input from the user: reported as one line, exit code 2, no traceback."""
 
 
 def fail(message: str) -> NoReturn:

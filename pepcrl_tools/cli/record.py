@@ -1,13 +1,17 @@
-"""``pepcrl-tools record``: run a policy on a map and record every episode to MCAP."""
+"""``pepcrl-tools record``: run a policy on a map and record every episode to MCAP.
+
+This module parses the options and calls down: the run's set-up is
+:func:`pepcrl_tools.recording.setup.build_setup`, training is
+:func:`pepcrl_tools.recording.training.record_training`, a checkpoint's policy is
+:mod:`pepcrl_tools.recording.checkpoints`. Evaluation episodes are recorded here
+(:func:`record_episodes`), with the progress bar.
+"""
 
 from __future__ import annotations
 
 import functools
-import platform
-import sys
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated, Any
 
 import typer
 from rich.progress import (
@@ -21,12 +25,9 @@ from rich.progress import (
 
 from pepcrl_tools.agents.registry import BASELINES
 from pepcrl_tools.cli.common import LineProgress, UserError, cli_errors, console, err_console
-from pepcrl_tools.sim.config import CaptureRule, Detail, Scenario, SimConfig
-from pepcrl_tools.sim.network import RoadNetwork
+from pepcrl_tools.recording.setup import RecordSetup, build_setup
+from pepcrl_tools.sim.config import CaptureRule, Detail
 from pepcrl_tools.sim.sumo_log import WARNINGS_DIR, drop_empty_folder
-
-if TYPE_CHECKING:
-    from pepcrl_tools.sim.world import PursuitWorld
 
 HEURISTIC_ALGOS = ("random", "greedy")
 BASELINE_ALGOS = tuple(BASELINES)
@@ -76,14 +77,6 @@ def _bar() -> Any:
     )
 
 
-def resolve_map(map_name: str | None, net: Path | None) -> tuple[Path, int | None, str]:
-    import maps
-
-    if net is not None:
-        return maps.resolve(str(net))
-    return maps.resolve(map_name or "grid3x3")
-
-
 def check_algo(algo: str) -> str:
     algo = algo.lower()
     if algo in HEURISTIC_ALGOS or algo in LEARNING_ALGOS:
@@ -102,78 +95,6 @@ def check_workers(workers: int) -> int:
             f"--workers {workers}: expected 1 to {limit} (one libsumo process per CPU core)"
         )
     return workers
-
-
-@dataclass(frozen=True, kw_only=True)
-class RecordSetup:
-    """What every recording of one ``record`` call shares: its world and its seed."""
-
-    network: RoadNetwork
-    """The parsed road network."""
-    map_name: str
-    """A standard map's name, or the file name of a user network."""
-    net_path: Path
-    """The .net.xml file (attached to every log file)."""
-    scenario: Scenario
-    """P{N}-E{M}."""
-    sim: SimConfig
-    """The world's rules."""
-    n_background: int
-    """Background vehicles kept on the map."""
-    seed: int
-    """The run seed; episode seeds derive from it."""
-    warnings_dir: Path | None = None
-    """Where the worlds keep SUMO's warnings (RUN/sumo-warnings); None: not kept."""
-    background_rule: str = "given"
-    """How n_background was chosen: 'given' (--background), 'map' (the recipe's count)
-    or 'density' (a user network's default, per lane-km)."""
-
-    def make_world(self) -> PursuitWorld:
-        from pepcrl_tools.sim.world import PursuitWorld
-
-        return PursuitWorld(
-            self.network,
-            self.scenario,
-            self.sim,
-            n_background=self.n_background,
-            warnings_dir=self.warnings_dir,
-        )
-
-    def manifest(self, algo: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-        """The run folder's manifest: configs, seed, versions, map hash, git revision."""
-        from pepcrl_tools.runner import git_revision, package_versions
-
-        m: dict[str, Any] = {
-            "algo": algo,
-            "map_name": self.map_name,
-            "net_file": self.net_path.name,
-            "map_sha256": self.network.sha256,
-            "scenario": self.scenario.name,
-            "n_pursuers": self.scenario.n_pursuers,
-            "n_evaders": self.scenario.n_evaders,
-            "n_background": self.n_background,
-            "background_rule": self.background_rule,
-            "starts": self.network.start_junctions(
-                self.sim.pursuer_start, self.sim.evader_start
-            ).to_dict(),
-            "seed": self.seed,
-            "sim_config": self.sim.to_dict(),
-            "versions": {**package_versions(), "python": platform.python_version()},
-            "git_revision": git_revision(Path(__file__).resolve().parent),
-            "command": sys.argv[1:],
-        }
-        m.update(extra or {})
-        return m
-
-    def episode_meta(self, **fields: Any) -> dict[str, Any]:
-        """An episode's meta: this setup's map and scenario plus ``fields``."""
-        return {
-            "map_name": self.map_name,
-            "map_sha256": self.network.sha256,
-            "scenario": self.scenario,
-            "sim_config": self.sim,
-            **fields,
-        }
 
 
 @cli_errors
@@ -264,40 +185,26 @@ def record(
         raise UserError(f"capture rule {capture!r}: expected swept or point")
     if detail not in ("full", "agents"):
         raise UserError(f"detail {detail!r}: expected full or agents")
-    sc = Scenario.parse(scenario)
-    net_path, map_bg, name = resolve_map(map_name, net)
-    network = RoadNetwork.from_file(net_path)
-    import maps
-
-    rule = "given" if background is not None else ("map" if map_bg is not None else "density")
-    n_bg = background if background is not None else map_bg
-    if n_bg is None:
-        n_bg = maps.default_background(network)
     cap_rule: CaptureRule = "point" if capture == "point" else "swept"
     det: Detail = "agents" if detail == "agents" else "full"
-    sim = SimConfig(
-        capture_rule=cap_rule,
+    setup = build_setup(
+        scenario=scenario,
+        seed=seed,
+        map_name=map_name,
+        net=net,
+        capture=cap_rule,
         detail=det,
+        background=background,
         max_steps=max_steps,
-        n_background=n_bg,
         pursuer_start=pursuer_start,
         evader_start=evader_start,
-    )
-    setup = RecordSetup(
-        network=network,
-        map_name=name,
-        net_path=net_path,
-        scenario=sc,
-        sim=sim,
-        n_background=n_bg,
-        seed=seed,
         warnings_dir=out / WARNINGS_DIR,
-        background_rule=rule,
     )
+    sc = setup.scenario
     starts = setup.make_world().starts  # checks starts, slots, background: nothing written yet
 
     if algo in LEARNING_ALGOS and checkpoint is None:
-        from pepcrl_tools.cli.train_cmd import record_training
+        from pepcrl_tools.recording.training import record_training
 
         record_training(
             setup,
@@ -312,6 +219,7 @@ def record(
             test_episodes=test_episodes,
             overrides=set_,
             workers=workers,
+            say=console.print,
         )
         drop_empty_folder(out)
         return
@@ -320,7 +228,7 @@ def record(
     if set_:
         raise UserError("--set applies to training runs (--algo pepcrl|a-mvp|b-mvp --epochs E)")
     if checkpoint is not None:
-        from pepcrl_tools.cli.train_cmd import checkpoint_policy_factory
+        from pepcrl_tools.recording.checkpoints import checkpoint_policy_factory
 
         factory, algo_label = checkpoint_policy_factory(checkpoint, sc)
     else:
@@ -330,7 +238,7 @@ def record(
         algo_label = algo
     extra: dict[str, Any] = {"checkpoint": None}
     if checkpoint is not None:
-        from pepcrl_tools.cli.train_cmd import checkpoint_info
+        from pepcrl_tools.recording.checkpoints import checkpoint_info
 
         extra = checkpoint_info(checkpoint)
     n_episodes = episodes if episodes is not None else 1

@@ -1,0 +1,147 @@
+"""The training configs of ``record --algo A --epochs E``, and ``--set`` overrides.
+
+:func:`training_configs` builds the train, DQN, PN and cognition configs (and a
+baseline's own) from ``record``'s options; the ``FAMILY_*`` values are where its
+defaults for pepcrl, a-mvp and b-mvp depart from Table II. :func:`apply_overrides`
+applies ``--set SECTION.FIELD=VALUE`` with one-line errors for bad values.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pepcrl_tools.errors import UserError
+from pepcrl_tools.sim.config import Scenario
+
+# Training defaults of `record --epochs` for pepcrl, a-mvp and b-mvp where they depart
+# from the configs' own defaults (Table II's values); README, "Training defaults".
+FAMILY_DQN: dict[str, Any] = {"lr": 1e-3, "tau": 0.01}
+"""α 1e-3 (Table II: 1e-4) and τ 0.01 (0.001): offline, 1800 steps at Table II's values
+left the TD loss at 181 and the greedy SR at 0.50; at these, SR 0.9."""
+FAMILY_COGNITION: dict[str, Any] = {"lr": 1e-3}
+FAMILY_PN: dict[str, Any] = {"personal_set_size": 40}
+"""Draws into each personalized set (PNConfig's 8 are a few dozen junction transitions)."""
+FAMILY_MAX_CAP = 240
+"""|G| in entries (one pursuer, one episode): 40 episodes at N = 6. The old default,
+N x episodes per epoch, replaced G wholesale every epoch."""
+DEFAULT_UPDATES_PER_EPOCH = 100
+
+
+def training_configs(
+    *,
+    algo: str,
+    epochs: int,
+    seed: int,
+    scenario: Scenario,
+    episodes_per_epoch: int,
+    max_cap: int | None,
+    updates_per_epoch: int,
+    test_episodes: int,
+) -> dict[str, Any]:
+    from pepcrl_tools.agents import registry
+    from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
+
+    family = not registry.is_baseline(algo)
+    if max_cap is not None:
+        cap = max_cap
+    elif family:
+        cap = FAMILY_MAX_CAP
+    else:
+        cap = scenario.n_pursuers * episodes_per_epoch
+    train_cfg = TrainConfig(
+        algo=algo,  # type: ignore[arg-type]
+        epochs=epochs,
+        seed=seed,
+        episodes_per_epoch=episodes_per_epoch,
+        max_cap=cap,
+        updates_per_epoch=updates_per_epoch,
+        eval_every=1 if test_episodes > 0 else 0,
+        eval_episodes=test_episodes,
+        checkpoint_every=1,
+    )
+    dqn_fields = {"eps_decay_epochs": max(1, epochs // 2), **registry.dqn_defaults(algo)}
+    if family:
+        dqn_fields.update(FAMILY_DQN)
+    cfgs: dict[str, Any] = {
+        "train": train_cfg,
+        # ε falls linearly over the first half of the run, then stays at eps_end
+        "dqn": DQNConfig(**dqn_fields),
+        "pn": PNConfig(**(FAMILY_PN if family else {})),
+        "cognition": CognitionConfig(**(FAMILY_COGNITION if family else {})),
+    }
+    if registry.is_baseline(algo):
+        cfgs["algo"] = registry.config_class(algo)()  # the baseline's own settings
+    return cfgs
+
+
+def _parse_value(raw: str, current: Any, key: str) -> Any:
+    """``raw`` as the type of the field's current value (None: 'none' or a number)."""
+    text = raw.strip()
+    if text.lower() == "none":
+        return None
+    try:
+        if isinstance(current, bool):
+            if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError
+            return text.lower() in ("true", "1", "yes")
+        if isinstance(current, int):
+            return int(text)
+        if isinstance(current, float) or current is None:
+            return float(text)
+        if isinstance(current, tuple):
+            return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        kinds = {bool: "true or false", int: "an integer", tuple: "comma-separated integers"}
+        kind = kinds.get(type(current), "a number")
+        raise UserError(f"--set {key}={raw}: expected {kind}") from None
+    return text
+
+
+_UNIT = ("lam", "eps_start", "eps_end")
+"""Fractions the configs do not check themselves (gamma, tau and beta0 they do)."""
+
+
+def _check_value(key: str, raw: str, name: str, value: Any, default: Any) -> None:
+    """What every numeric ``--set`` must satisfy before a config sees it: finite; not
+    negative where the default is not; learning rates > 0; fractions in [0, 1]."""
+    import math
+
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if not math.isfinite(value):
+        raise UserError(f"--set {key}={raw}: expected a finite number")
+    if (name == "lr" or name.endswith("_lr")) and value <= 0:
+        raise UserError(f"--set {key}={raw}: a learning rate must be > 0")
+    if name in _UNIT and not 0 <= value <= 1:
+        raise UserError(f"--set {key}={raw}: expected a value in [0, 1]")
+    if isinstance(default, (int, float)) and default >= 0 and value < 0:
+        raise UserError(f"--set {key}={raw}: must be >= 0")
+
+
+def apply_overrides(cfgs: dict[str, Any], sets: list[str] | None) -> dict[str, Any]:
+    """``--set SECTION.FIELD=VALUE`` (repeatable) on the training configs: SECTION is
+    train, dqn, pn or cognition; FIELD any field of that config (see ``agents.config``)."""
+    import dataclasses
+
+    from pepcrl_tools.sim.config import ConfigError
+
+    out = dict(cfgs)
+    for item in sets or []:
+        key, sep, raw = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot:
+            raise UserError(f"--set {item!r}: expected SECTION.FIELD=VALUE, e.g. dqn.lr=1e-3")
+        if section not in out:
+            raise UserError(f"--set {key}: unknown section {section!r} ({', '.join(out)})")
+        fields = {f.name for f in dataclasses.fields(out[section])}
+        if name not in fields:
+            raise UserError(
+                f"--set {key}: {section} has no field {name!r} ({', '.join(sorted(fields))})"
+            )
+        value = _parse_value(raw, getattr(out[section], name), key)
+        _check_value(key, raw, name, value, getattr(cfgs[section], name))
+        try:
+            out[section] = dataclasses.replace(out[section], **{name: value})
+        except (ConfigError, TypeError, ValueError) as exc:
+            raise UserError(f"--set {key}={raw}: {exc}") from None
+    return out
