@@ -19,10 +19,17 @@ Write::
     run.updates(), run.pn_updates(), run.checkpoints()
     episodes_frame(paths), steps_frame(paths)            # Polars LazyFrames
 
-Format, time base, crash safety and the rotation rule: :mod:`recorders.writer`;
-damage and truncation handling: :mod:`recorders.reader`; the messages:
-:mod:`recorders.schema` (the only module that knows them). This package imports
-``pepcrl_tools.sim`` types and never torch.
+Modules: :mod:`recorders.schema` (the messages: the only module that knows them),
+:mod:`recorders.writer` (format, time base, crash safety, rotation) on
+:mod:`recorders.mcap_writer`, and the reader: :mod:`recorders.reader` (its one import
+path, and damage and truncation handling) over :mod:`recorders.mcap_walk`,
+:mod:`recorders.records`, :mod:`recorders.scan`, :mod:`recorders.decode`,
+:mod:`recorders.run` and :mod:`recorders.tables`; :mod:`recorders.encodings` (the
+encoding benchmark's candidates).
+
+May import: ``pepcrl_tools.sim``'s types and configs (no libsumo), mcap, protobuf,
+zstandard, numpy and Polars; never torch, ``pepcrl_tools.agents``, the runner, the CLI,
+``analysis`` or ``maps``.
 """
 
 from recorders.errors import LogError
