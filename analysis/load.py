@@ -35,8 +35,7 @@ from typing import Any
 
 import polars as pl
 
-from recorders import LogError, episodes_frame, open_run
-from recorders.schema import SCHEMA_VERSION
+from recorders import SCHEMA_VERSION, LogError, episodes_frame, open_run
 
 log = logging.getLogger(__name__)
 
