@@ -12,6 +12,12 @@ Logs are read only through ``recorders``' reader.
 * :mod:`analysis.plots`: Fig. 4 training curves, Fig. 5 PN loss, Fig. 6 case study,
   congestion avoidance.
 * :mod:`analysis.report`: what ``pepcrl-tools report`` runs.
+* :mod:`analysis.rerun_view`, :mod:`analysis.rerun_arrow`: the Rerun view of episodes.
+* :mod:`analysis.paired`: paired comparisons of runs on the same seeds.
 
 Made-up runs for tests and ``bench report`` are in :mod:`pepcrl_tools.testing.runs`.
+
+May import ``recorders`` (logs only through its reader: never MCAP, the schema or the
+walker itself), ``pepcrl_tools.sim``'s network and types, Polars, matplotlib and Rerun;
+never torch, ``pepcrl_tools.agents``, the runner or the CLI.
 """

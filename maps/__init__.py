@@ -11,6 +11,10 @@ Usage::
 
     path, n_background, name = maps.resolve("grid3x3")   # or a path to a .net.xml
     maps.build(["tiny"], out_dir=tmp)                     # rebuild elsewhere
+
+:mod:`maps.city_search` is the search that picked the city map's recipe. May import
+``pepcrl_tools.sim``'s network parser (to count junctions, lanes and background room)
+and SUMO's tools; nothing above ``sim``.
 """
 
 from __future__ import annotations

@@ -7,4 +7,7 @@
   (experience, agent parameters, Δr) triples, with held-out MSE against mean Δr;
 * :mod:`~pepcrl_tools.offline.dqn`: N DQN agents trained on logged transitions with
   PN-prioritized or uniform sampling, checkpointed like an online run.
+
+May import ``pepcrl_tools.agents``, ``recorders`` (logs only through its reader) and
+``pepcrl_tools.sim``'s types; never the CLI, ``recording`` or ``analysis``.
 """
