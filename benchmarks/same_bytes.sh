@@ -10,7 +10,8 @@
 # (recorded with RunWriter(wall_times=False)) and the run id (the same run folder path for
 # both sides). manifest.json is not compared: it holds the git revision and the command.
 # Then `rerun mcap check` on REV_B's files. Exit 0 only if all agree.
-# Cases: greedy and random evaluation (1 and 2 workers) and a short pepcrl training run.
+# Cases: greedy and random evaluation (1 and 2 workers), a short pepcrl training run
+# (its MCAP files and checkpoints) and an evaluation of its last checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-$PWD/.venv/bin/python}
@@ -45,20 +46,22 @@ CASES=(
   "greedy|record --map grid3x3 --scenario P6-E3 --algo greedy --episodes 2 --seed 3"
   "random2w|record --map grid3x3 --scenario P6-E3 --algo random --episodes 2 --seed 5 --workers 2"
   "pepcrl|record --map tiny --scenario P3-E1 --algo pepcrl --epochs 2 --episodes-per-epoch 1 --updates-per-epoch 3 --test-episodes 1 --max-steps 60 --seed 7"
+  "pepcrl-eval|record --map tiny --scenario P3-E1 --checkpoint @CUR@/pepcrl/run --episodes 2 --max-steps 60 --seed 9"
 )
+# @CUR@ is the folder of this side's runs: a case may evaluate an earlier case's run.
 
 for side in a b; do
   rev=$A; [ "$side" = b ] && rev=$B
-  mkdir -p "$TMP/src-$side"
+  mkdir -p "$TMP/src-$side" "$TMP/cur"
   git archive "$rev" | tar -x -C "$TMP/src-$side"
   for c in "${CASES[@]}"; do
-    name=${c%%|*}; args=${c#*|}
-    mkdir -p "$TMP/out-$side/$name"
+    name=${c%%|*}; args=${c#*|}; args=${args//@CUR@/$TMP/cur}
     # shellcheck disable=SC2086
     (cd "$TMP/src-$side" && SAME_BYTES_SRC="$TMP/src-$side" PYTHONPATH="$TMP/src-$side" \
-      nice -n 10 "$PY" "$TMP/drive.py" $args --out "$TMP/run" >/dev/null)
-    mv "$TMP/run" "$TMP/out-$side/$name/run"  # one path for both: checkpoint records hold it
+      nice -n 10 "$PY" "$TMP/drive.py" $args --out "$TMP/cur/$name/run" >/dev/null)
   done
+  # the same paths on both sides: checkpoint records and manifests hold them
+  mv "$TMP/cur" "$TMP/out-$side"
 done
 
 status=0
