@@ -10,8 +10,9 @@
 # (recorded with RunWriter(wall_times=False)) and the run id (the same run folder path for
 # both sides). manifest.json is not compared: it holds the git revision and the command.
 # Then `rerun mcap check` on REV_B's files. Exit 0 only if all agree.
-# Cases: greedy and random evaluation (1 and 2 workers), a short pepcrl training run
-# (its MCAP files and checkpoints) and an evaluation of its last checkpoint.
+# Cases: greedy and random evaluation (1 and 2 workers), short pepcrl and dqn training
+# runs whose G fills at once (--max-cap 3), so learner updates are recorded and change
+# the checkpoints, and an evaluation of pepcrl's last checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-$PWD/.venv/bin/python}
@@ -45,7 +46,8 @@ PYEOF
 CASES=(
   "greedy|record --map grid3x3 --scenario P6-E3 --algo greedy --episodes 2 --seed 3"
   "random2w|record --map grid3x3 --scenario P6-E3 --algo random --episodes 2 --seed 5 --workers 2"
-  "pepcrl|record --map tiny --scenario P3-E1 --algo pepcrl --epochs 2 --episodes-per-epoch 1 --updates-per-epoch 3 --test-episodes 1 --max-steps 60 --seed 7"
+  "pepcrl|record --map tiny --scenario P3-E1 --algo pepcrl --epochs 3 --episodes-per-epoch 1 --max-cap 3 --updates-per-epoch 3 --test-episodes 1 --max-steps 60 --seed 7"
+  "dqn|record --map tiny --scenario P3-E1 --algo dqn --epochs 3 --episodes-per-epoch 1 --max-cap 3 --updates-per-epoch 3 --test-episodes 1 --max-steps 60 --seed 11"
   "pepcrl-eval|record --map tiny --scenario P3-E1 --checkpoint @CUR@/pepcrl/run --episodes 2 --max-steps 60 --seed 9"
 )
 # @CUR@ is the folder of this side's runs: a case may evaluate an earlier case's run.
