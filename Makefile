@@ -38,6 +38,7 @@ test-all: venv
 lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/mypy pepcrl_tools recorders analysis maps
+	$(BIN)/lint-imports
 
 clean-venv:
 	rm -rf $(VENV)
