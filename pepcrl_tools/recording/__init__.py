@@ -1,8 +1,8 @@
 """A run's set-up and the work of one recorded run, below the CLI.
 
-* :mod:`pepcrl_tools.recording.setup`: :class:`RecordSetup` (the map, scenario, world rules
-  and seed every recording of one run shares) and :func:`build_setup`, which every caller
-  (``record``, ``bench train``, a sweep) uses to make one from options.
+* :mod:`pepcrl_tools.recording.setup`: :class:`RecordSetup` (the map, scenario, world
+  rules and seed every recording of one run shares) and :func:`build_setup`, which makes
+  one from options for every caller (``record``, ``bench train``).
 * :mod:`pepcrl_tools.recording.configs`: the training configs of ``record --epochs`` (its
   defaults where they depart from Table II) and ``--set SECTION.FIELD=VALUE`` overrides.
 * :mod:`pepcrl_tools.recording.training`: one online training run recorded to MCAP

@@ -22,6 +22,7 @@ from pepcrl_tools.recording import RESUME, SUPERSEDED
 Say = Callable[..., None]
 """Tells the user one line (``say(text, soft_wrap=...)``); the CLI passes rich's print."""
 
+
 def prepare_resume(
     out: Path, manifest: dict[str, Any], cfgs: dict[str, Any], *, say: Say
 ) -> tuple[Any, dict]:

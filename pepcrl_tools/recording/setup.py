@@ -2,9 +2,9 @@
 
 :func:`build_setup` turns ``record``'s world options (map or ``--net``, scenario, seed,
 capture rule, detail, background, step limit, start junctions) into a
-:class:`RecordSetup`; ``record``, ``bench train`` and a sweep all build theirs here.
-A setup makes the world (:meth:`RecordSetup.make_world`), the run folder's manifest and
-each episode's meta.
+:class:`RecordSetup`; ``record`` and ``bench train`` build theirs here, and so should
+any new caller (a sweep). A setup makes the world (:meth:`RecordSetup.make_world`), the
+run folder's manifest and each episode's meta.
 """
 
 from __future__ import annotations
