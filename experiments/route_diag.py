@@ -76,7 +76,8 @@ def main() -> None:
     print(f"{len(pick)} junction transitions, {int(informative.sum())} where the turns differ")
     for name, mask in (("shortest turn", took_best), ("other turn", ~took_best)):
         m = informative & mask
-        print(f"  reward (scaled) after the {name}: {r[m].mean():.3f} ± {r[m].std():.3f} (n={m.sum()})")
+        mean, sd = r[m].mean(), r[m].std()
+        print(f"  reward (scaled) after the {name}: {mean:.3f} ± {sd:.3f} (n={m.sum()})")
     rng = np.random.default_rng(0)
     every = np.flatnonzero(lengths > 0)
     own = [

@@ -81,7 +81,8 @@ def main() -> None:
     live = torch.from_numpy(~b.terminated).float()
     route = s[:, -3:].numpy()
     best = route.argmin(1)
-    informative = (route.max(1) - route.min(1) > 1e-6) & (b.targets[np.arange(len(b.agent)), b.agent] >= 0)
+    own_target = b.targets[np.arange(len(b.agent)), b.agent]
+    informative = (route.max(1) - route.min(1) > 1e-6) & (own_target >= 0)
     # held out: the rows of the last quarter of the episodes (entries are in episode order)
     held = pick >= int(0.75 * len(lengths))
     train_rows = np.flatnonzero(~held)
