@@ -22,7 +22,9 @@ def tiny() -> RoadNetwork:
     return RoadNetwork.from_file(maps.resolve("tiny")[0])
 
 
-def test_route_table_is_the_turn_then_shortest_path_distance(tiny: RoadNetwork):
+def test_route_table_is_the_turn_then_shortest_path_distance_to_the_meeting_edge(
+    tiny: RoadNetwork,
+):
     route = route_table(tiny)
     assert route is not None
     n_lanes = tiny.n_lanes
@@ -33,18 +35,22 @@ def test_route_table_is_the_turn_then_shortest_path_distance(tiny: RoadNetwork):
         for a in range(3):
             x = int(tiny.turn_edge[lane.edge, a])
             for j, other in enumerate(tiny.lanes):
-                g = other.edge
+                rev = int(tiny.reverse_edge[other.edge])
+                g = rev if rev >= 0 and tiny.main_component[rev] else other.edge
                 raw[i, j, a] = 0.0 if x == g else tiny.edges[x].length + tiny.dist_from(x)[g]
     finite = np.isfinite(raw)
     scale = raw[finite].max()
     np.testing.assert_allclose(route[finite], raw[finite] / scale, rtol=1e-6)
     assert (route[~finite] == ROUTE_UNREACHABLE).all()
     assert route[finite].min() == 0.0 and route[finite].max() == pytest.approx(1.0)
-    # a turn that leads straight onto the target's edge costs nothing
+    # a turn that leads straight onto the meeting edge (head-on at lane j) costs nothing
     i = 0
     x = int(tiny.turn_edge[tiny.lanes[i].edge, 1])
-    j = tiny.edges[x].lanes[0]
+    rev = int(tiny.reverse_edge[x])
+    assert rev >= 0
+    j = tiny.edges[rev].lanes[0]
     assert route[i, j, 1] == 0.0
+    assert route[i, tiny.edges[x].lanes[0], 1] > 0.0  # behind the evader is not
 
 
 def test_lane_codes_read_back_to_lane_indices(tiny: RoadNetwork):
