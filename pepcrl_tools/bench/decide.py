@@ -1,11 +1,17 @@
 """`pepcrl-tools bench decide`: the per-step decision cost of PEPCRL-MVP's N agents.
 
 Compares the batched path (all N DQNs in one stacked call, :meth:`PEPCRLPolicy.act`)
-with one network at a time (:meth:`PEPCRLPolicy.act_per_agent`), on a fake world with
-a city-sized lane graph, for each N asked. Two figures per path: the whole decision
-(encoding, cognition, Q-values, action choice) and the Q stage alone. Both paths share
-the per-step cognition (numpy, :class:`~pepcrl_tools.agents.networks.FrozenCognition`)
-and differ only in the Q stage; the two paths are timed in alternating blocks of calls.
+with one network at a time, on a fake world with a city-sized lane graph, for each N
+asked. Two figures per path: the whole decision (encoding, cognition, Q-values, action
+choice) and the Q stage alone. Both paths share the per-step cognition (numpy,
+:class:`~pepcrl_tools.agents.networks.FrozenCognition`) and differ only in the Q stage;
+the paths are timed in alternating blocks of calls.
+
+The "one at a time" baseline loops over the *same frozen tensors* the batched path
+uses (agent n's slice of each stacked layer, one ``baddbmm`` per layer), so the
+speedup is batching alone. The old baseline, one ``nn.Module`` per agent
+(:meth:`PEPCRLPolicy.act_per_agent`), is printed beside it: its extra cost over the
+frozen loop is module overhead, not batching.
 """
 
 from __future__ import annotations
@@ -35,15 +41,24 @@ class DecideFigures:
     batched_us: float
     """Median microseconds per whole decision step, batched."""
     per_agent_us: float
-    """Median microseconds per whole decision step, one network at a time."""
+    """Median microseconds per whole decision step, one agent's frozen tensors at a time."""
     q_batched_us: float
     """Median microseconds of the Q stage alone, batched."""
     q_per_agent_us: float
-    """Median microseconds of the Q stage alone, one network at a time."""
+    """Median microseconds of the Q stage alone, one agent's frozen tensors at a time."""
+    per_module_us: float = float("nan")
+    """Median microseconds per whole decision step, one ``nn.Module`` per agent."""
+    q_per_module_us: float = float("nan")
+    """Median microseconds of the Q stage alone, one ``nn.Module`` per agent."""
 
     @property
     def speedup(self) -> float:
         return self.per_agent_us / self.batched_us
+
+    @property
+    def module_overhead(self) -> float:
+        """Modules one at a time over frozen tensors one at a time (whole decision)."""
+        return self.per_module_us / self.per_agent_us
 
     @property
     def q_speedup(self) -> float:
@@ -116,12 +131,33 @@ def run(
             def q_loop(s_NS=s_NS, singles=singles) -> None:
                 torch.stack([net(s_NS[i : i + 1])[0] for i, net in enumerate(singles)])
 
+            # agent i's slices of the same frozen stacked layers: views, no copies
+            per_layers = [tuple((w[i : i + 1], b[i : i + 1]) for w, b in layers) for i in range(n)]
+
+            def q_frozen(s_NS=s_NS, per_layers=per_layers) -> torch.Tensor:
+                return torch.cat(
+                    [stacked_mlp(lay, s_NS[i : i + 1, None, :])[:, 0, :]
+                     for i, lay in enumerate(per_layers)]
+                )  # fmt: skip
+
+            def act_frozen(pol=pol, f=frame, per_layers=per_layers):  # type: ignore[no-untyped-def]
+                s, tgt, w, feat = pol.states(f)
+                q = torch.cat(
+                    [stacked_mlp(lay, s[i : i + 1, None, :])[:, 0, :]
+                     for i, lay in enumerate(per_layers)]
+                )  # fmt: skip
+                return pol._decide(q, tgt, w, feat, 0.0, None, f)
+
+            if not np.allclose(act_frozen().q_values, ref.q_values, atol=1e-5):
+                raise RuntimeError("batched and frozen per-agent Q-values differ")
             batched, per_agent = _median_us_pair(
-                lambda pol=pol, f=frame: pol.act(f),
-                lambda pol=pol, f=frame: pol.act_per_agent(f),
-                repeats,
+                lambda pol=pol, f=frame: pol.act(f), act_frozen, repeats
             )
-            q_b, q_p = _median_us_pair(q_batched, q_loop, repeats)
+            _, per_module = _median_us_pair(
+                act_frozen, lambda pol=pol, f=frame: pol.act_per_agent(f), repeats
+            )
+            q_b, q_p = _median_us_pair(q_batched, q_frozen, repeats)
+            _, q_m = _median_us_pair(q_frozen, q_loop, repeats)
             out.append(
                 DecideFigures(
                     n_pursuers=n,
@@ -132,6 +168,8 @@ def run(
                     per_agent_us=per_agent,
                     q_batched_us=q_b,
                     q_per_agent_us=q_p,
+                    per_module_us=per_module,
+                    q_per_module_us=q_m,
                 )
             )
     finally:
@@ -272,13 +310,15 @@ def _pepcrl_table(console, pursuers, lanes: int, repeats: int, threads: int) -> 
     table = Table(title=f"decision cost per step (L={lanes}, {threads} thread(s), median µs)")
     for col in (
         "scenario",
-        "params/agent",
+        "params",
         "batched",
         "one at a time",
         "speedup",
         "Q batched",
         "Q one at a time",
         "Q speedup",
+        "modules",
+        "Q modules",
     ):
         table.add_column(col, justify="right")
     for f in figs:
@@ -291,5 +331,11 @@ def _pepcrl_table(console, pursuers, lanes: int, repeats: int, threads: int) -> 
             f"{f.q_batched_us:.0f}",
             f"{f.q_per_agent_us:.0f}",
             f"{f.q_speedup:.2f}x",
+            f"{f.per_module_us:.0f}",
+            f"{f.q_per_module_us:.0f}",
         )
     console.print(table)
+    console.print(
+        "one at a time: each agent's slice of the same frozen tensors (batching alone); "
+        "modules: one nn.Module per agent (batching plus module overhead)"
+    )

@@ -1,9 +1,14 @@
 """``bench record``: what recording costs, what it stores, how fast it reads back.
 
-Plays the same episodes (same seeds, same world) with and without a
+Plays the same episodes (same seeds, same map) with and without a
 :class:`recorders.RunWriter` attached, alternating which goes first, and reports:
 
-* episode wall time without and with recording, and the overhead in % of the first;
+* episode wall time without and with recording, and the overhead in % of the first.
+  The pass without recording runs a world at detail ``agents`` (``baseline_detail``):
+  a world that is not logged has no reason to read every background position, so
+  the overhead includes the cost of observing for the log, not only of writing it
+  (``--baseline-detail full`` gives the old, writer-only figure). Both worlds play the
+  same episodes (detail changes what is read, never what is simulated);
   also the time spent inside the writer itself (the part of the overhead that is
   recording, free of the run-to-run noise of SUMO);
 * bytes per step on disk (all files of the run over all frames);
@@ -19,6 +24,7 @@ P6-E3 greedy; reader >= 100 000 pursuer-steps/s. Without libsumo (or with
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -43,6 +49,8 @@ class RecordBench:
     scenario: str
     algo: str
     detail: str
+    baseline_detail: str
+    """Detail of the world in the pass without recording."""
     episodes: int
     frames: int
     """Frames recorded (steps + 1 per episode)."""
@@ -159,6 +167,7 @@ def run(
     synthetic: bool = False,
     out: Path | None = None,
     encodings: bool = True,
+    baseline_detail: str = "agents",
 ) -> RecordBench:
     """Measure recording; ``out`` keeps the recorded run (default: a temporary folder)."""
     from pepcrl_tools.runner import run_episode
@@ -169,6 +178,7 @@ def run(
     sc = Scenario.parse(scenario)
     config = SimConfig(max_steps=max_steps, detail=detail)  # type: ignore[arg-type]
     world: Any
+    plain_world: Any
     policy: Any
     if not synthetic:
         try:
@@ -181,6 +191,10 @@ def run(
             net_xml = Path(net_file).read_bytes()
             net = RoadNetwork.from_bytes(net_xml, name=net_file)
             world = PursuitWorld(net, sc, config, n_background=n_bg)
+            plain_world = world
+            if baseline_detail != detail:
+                plain_config = dataclasses.replace(config, detail=baseline_detail)  # type: ignore[arg-type]
+                plain_world = PursuitWorld(net, sc, plain_config, n_background=n_bg)
             policy = make_heuristic(algo, net, sc, seed)
         except ImportError:
             synthetic = True
@@ -189,6 +203,7 @@ def run(
         world = _SyntheticWorld(
             sc.n_pursuers, sc.n_evaders, 48, n_bg if detail == "full" else None, max_steps
         )
+        plain_world = world
         policy = _NullPolicy(sc.n_pursuers)
         algo = "none"
     seeds = [seed + k for k in range(episodes)]
@@ -203,6 +218,8 @@ def run(
             with RunWriter(run_dir, manifest=manifest, net_xml=net_xml) as w:
                 # one untimed episode warms the world, the policy and the writer's imports
                 run_episode(world, policy, seeds[0])
+                if plain_world is not world:
+                    run_episode(plain_world, policy, seeds[0])
                 for k, s in enumerate(seeds):
                     order = (False, True) if k % 2 == 0 else (True, False)
                     steps = []
@@ -210,7 +227,7 @@ def run(
                     for record in order:
                         if not record:
                             t = time.perf_counter()
-                            summary = run_episode(world, policy, s)
+                            summary = run_episode(plain_world, policy, s)
                             dt_plain = time.perf_counter() - t
                             plain += dt_plain
                         else:
@@ -242,6 +259,8 @@ def run(
                     per_episode.append((dt_rec - dt_plain) / dt_plain * 100)
         finally:
             world.close()
+            if plain_world is not world:
+                plain_world.close()
         files = sorted(run_dir.glob("*.mcap"))
         file_bytes = sum(f.stat().st_size for f in files)
         t = time.perf_counter()
@@ -273,6 +292,7 @@ def run(
         scenario=sc.name,
         algo=algo,
         detail=detail,
+        baseline_detail=baseline_detail,
         episodes=episodes,
         frames=frames,
         plain_seconds=plain,
@@ -306,7 +326,11 @@ def report(b: RecordBench) -> None:
     t.add_column("value", justify="right")
     t.add_column("target", justify="right")
     per = b.episodes or 1
-    t.add_row("episode wall time, no recording", f"{b.plain_seconds / per:.3f} s", "")
+    t.add_row(
+        f"episode wall time, no recording (detail {b.baseline_detail})",
+        f"{b.plain_seconds / per:.3f} s",
+        "",
+    )
     t.add_row("episode wall time, recording", f"{b.recorded_seconds / per:.3f} s", "")
     t.add_row(
         "overhead (wall-time difference)",
@@ -356,6 +380,9 @@ def bench_record(
     detail: Annotated[str, typer.Option(help="'full' (background xy) or 'agents'.")] = "full",
     synthetic: Annotated[bool, typer.Option(help="Record made-up frames, no SUMO.")] = False,
     keep: Annotated[Path | None, typer.Option(help="Keep the recorded run in this folder.")] = None,
+    baseline_detail: Annotated[
+        str, typer.Option(help="Detail of the world in the pass without recording.")
+    ] = "agents",
 ) -> None:
     """Recording overhead, bytes per step, reader throughput, and encodings compared."""
     report(
@@ -369,5 +396,6 @@ def bench_record(
             detail=detail,
             synthetic=synthetic,
             out=keep,
+            baseline_detail=baseline_detail,
         )  # fmt: skip
     )

@@ -1,0 +1,46 @@
+"""The world's frames and the writer's bytes stay what they were: the committed fixture.
+
+Each episode of :data:`framefix.EPISODES` is replayed (same map, scenario, seed, greedy
+policy) and every StepFrame field is compared with the fixture exactly (NaN equal to
+NaN), and the sha256 of its MCAP log with the one stored. A change of the step's
+libsumo reads, of the background traffic rules or of the encoder that moves a single
+value or byte fails here, naming the episode, the field and the first frame that differs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("libsumo")
+
+import framefix  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def stored() -> dict[str, np.ndarray]:
+    with np.load(framefix.FIXTURE) as data:
+        return {k: data[k] for k in data.files}
+
+
+@pytest.mark.parametrize("k", range(len(framefix.EPISODES)))
+def test_frames_and_log_match_the_fixture(stored: dict[str, np.ndarray], k: int) -> None:
+    spec = framefix.EPISODES[k]
+    frames, digest = framefix.play(*spec)
+    now = framefix.pack(frames, f"ep{k}")
+    keys = sorted(x for x in stored if x.startswith(f"ep{k}/") and not x.endswith("log_sha256"))
+    assert sorted(now) == keys, f"{spec}: the frame fields changed"
+    for key in keys:
+        a, b = now[key], stored[key]
+        assert a.dtype == b.dtype, f"{spec} {key}: dtype {a.dtype}, fixture {b.dtype}"
+        assert a.shape == b.shape, f"{spec} {key}: shape {a.shape}, fixture {b.shape}"
+        if not np.array_equal(a, b, equal_nan=a.dtype.kind == "f"):
+            diff = a != b
+            if a.dtype.kind == "f":
+                diff &= ~(np.isnan(a) & np.isnan(b))
+            bad = np.flatnonzero(diff.reshape(len(a), -1).any(1))
+            pytest.fail(f"{spec} {key}: first differing row {int(bad[0])}")
+    assert digest == str(stored[f"ep{k}/log_sha256"]), f"{spec}: the MCAP log bytes changed"
+    # the fixture is not trivial: agents move, background vehicles are there
+    assert now[f"ep{k}/pursuer_speed"].max() > 5.0
+    assert now[f"ep{k}/bv"].sum() > 0
