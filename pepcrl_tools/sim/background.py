@@ -1,0 +1,162 @@
+"""Background traffic and lane counts: the part of a world step that is not the agents.
+
+Background vehicles drive shortest routes to random destinations, are given a new one
+near their route's end, are re-inserted when they leave, and are taken out of jams
+(the rules are in :mod:`pepcrl_tools.sim.world`'s docstring). Lane counts (BV_t before
+the agents are taken off) are read here once per step. Split out of
+:mod:`pepcrl_tools.sim.world`; each function takes the world it serves.
+"""
+
+from __future__ import annotations
+
+import bisect
+from typing import TYPE_CHECKING
+
+import libsumo
+import numpy as np
+
+if TYPE_CHECKING:
+    from pepcrl_tools.sim.world import PursuitWorld
+
+_REROUTE_EVERY = 5
+"""Steps between two polls of the background vehicles' route indices and waiting times."""
+
+
+def prepare_lane_counts(w: PursuitWorld) -> None:
+    """The SUMO lanes whose vehicles are counted and the normal lane each counts toward:
+    every normal lane itself, every junction-internal lane the lane it leads into."""
+    present = set(libsumo.lane.getIDList())
+    pairs = [(x, i) for x, i in w._lane_of.items() if x in present]
+    w._count_ids = [x for x, _ in pairs]
+    w._count_target = np.array([i for _, i in pairs], np.intp)
+
+
+def count_lanes(w: PursuitWorld) -> None:
+    """Vehicles of every kind per normal lane (``_bv_raw``), one getter call per lane."""
+    ids = w._count_ids
+    counts = np.fromiter(map(libsumo.lane.getLastStepVehicleNumber, ids), np.float64, len(ids))
+    w._bv_raw = np.bincount(w._count_target, weights=counts, minlength=w.network.n_lanes).astype(
+        np.int64
+    )
+
+
+def random_edge(w: PursuitWorld) -> int:
+    """An edge of the main component, chosen with probability proportional to lane length."""
+    i = bisect.bisect_right(w._edge_cdf, w._rng.random())
+    return w._main_edge_list[min(i, len(w._main_edge_list) - 1)]
+
+
+def destination(w: PursuitWorld, load: list[float] | None) -> int:
+    """A background vehicle's next destination edge (congestion attraction first).
+
+    ``load`` holds the current load of each designated congested edge, in order;
+    each attracts the vehicle with the probability ``congestion_attraction`` gives
+    for that load (one uniform draw per congested edge, all drawn at once)."""
+    if load is not None and w._congested_list:
+        draws = w._rng.random(len(w._congested_list)).tolist()
+        attraction = w.config.congestion_attraction
+        for e, n, u in zip(w._congested_list, load, draws, strict=True):
+            prob = next((p for bound, p in attraction if n <= bound), 0.0)
+            if u < prob:
+                return e
+    return w._random_edge()
+
+
+def insert_background(w: PursuitWorld, vid: str, *, depart_pos: str) -> None:
+    net = w.network
+    for _ in range(20):
+        start = w._random_edge()
+        dest = w._random_edge()
+        route = libsumo.simulation.findRoute(net.edges[start].id, net.edges[dest].id).edges
+        if len(route) >= 1:
+            break
+    w._bg_serial += 1
+    rid = f"rb{w._bg_serial}"
+    libsumo.route.add(rid, list(route))
+    libsumo.vehicle.add(
+        vid, rid, depart="now", departPos=depart_pos, departSpeed="0", departLane="best"
+    )
+    w._bg_route_len[vid] = len(route)
+
+
+def maintain_background(w: PursuitWorld) -> None:
+    """Re-route background vehicles near their route's end; re-insert any that left;
+    take background vehicles out of jams.
+
+    Route indices are polled every ``_REROUTE_EVERY`` steps, and a vehicle is given a
+    new destination once it is on its last two edges, so it rarely arrives between
+    polls; one that does is re-inserted at once. At the same polls, a background
+    vehicle that has stood still for ``SimConfig.background_jam_time`` seconds or more
+    is removed and re-inserted at once at a random free place (counted in
+    ``background_unjams``): the gridlock policy, which keeps a jam from deciding an
+    episode without ever moving a pursuer or an evader."""
+    arrived = libsumo.simulation.getArrivedIDList()
+    pending = w._bg_pending
+    if pending:
+        gone = set(arrived)
+        for vid in sorted(pending):
+            if vid not in gone:
+                w._insert_background(vid, depart_pos="random_free")
+        pending.clear()
+    if w._step % _REROUTE_EVERY == 0:
+        # vehicles that arrived in this step are gone from SUMO until re-inserted below
+        gone = set(arrived)
+        ids = [v for v in w._bg_ids if v not in gone] if gone else w._bg_ids
+        try:
+            indices = list(map(libsumo.vehicle.getRouteIndex, ids))
+        except libsumo.TraCIException:
+            indices = [route_index(v) for v in ids]
+        route_len = w._bg_route_len
+        # on its last two edges (a negative index: not yet departed)
+        due = [v for v, i in zip(ids, indices, strict=True) if 0 <= i and route_len[v] - 2 <= i]
+        load = edge_load(w)[w.congested_edges].tolist() if due else None
+        edges = w.network.edges
+        for vid in due:
+            try:
+                libsumo.vehicle.changeTarget(vid, edges[w._destination(load)].id)
+                route_len[vid] = len(libsumo.vehicle.getRoute(vid))
+            except libsumo.TraCIException:
+                continue
+        jam = w.config.background_jam_time
+        if jam > 0:
+            try:
+                waits = list(map(libsumo.vehicle.getWaitingTime, ids))
+            except libsumo.TraCIException:
+                waits = [waiting_time(v) for v in ids]
+            for vid, wait in zip(ids, waits, strict=True):
+                if wait >= jam:
+                    try:
+                        libsumo.vehicle.remove(vid)
+                    except libsumo.TraCIException:
+                        continue
+                    w._bg_unjams += 1
+                    try:
+                        w._insert_background(vid, depart_pos="random_free")
+                    except libsumo.TraCIException:
+                        pending.add(vid)
+    for vid in arrived:
+        if vid in w._bg_set:
+            w._insert_background(vid, depart_pos="random_free")
+        elif vid in w._agent_index:
+            w._reinsert_agent(vid)
+
+
+def waiting_time(vid: str) -> float:
+    """Seconds the vehicle has stood still; 0 while it is not driving (or unknown)."""
+    try:
+        return libsumo.vehicle.getWaitingTime(vid)
+    except libsumo.TraCIException:
+        return 0.0
+
+
+def route_index(vid: str) -> int:
+    """The vehicle's index on its route; -1 while it is not driving (or unknown)."""
+    try:
+        return libsumo.vehicle.getRouteIndex(vid)
+    except libsumo.TraCIException:
+        return -1
+
+
+def edge_load(w: PursuitWorld) -> np.ndarray:
+    """Vehicles per edge now (all kinds; the attraction rule looks at lane fill)."""
+    return np.bincount(w._lane_edge, weights=w._bv_raw, minlength=w.network.n_edges)

@@ -1,0 +1,174 @@
+"""A world step's observation: the StepFrame built from libsumo's subscription results.
+
+Split out of :mod:`pepcrl_tools.sim.world`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import TYPE_CHECKING, Any
+
+import libsumo
+import numpy as np
+from libsumo import constants as tc
+
+from pepcrl_tools.sim import reward
+from pepcrl_tools.sim.capture import capture_matrix
+from pepcrl_tools.sim.types import Capture, StepFrame
+
+if TYPE_CHECKING:
+    from pepcrl_tools.sim.world import PursuitWorld
+
+_INT16_MAX = 32767
+
+
+def target_distances(
+    p_xy: list[list[float]], e_xy: list[list[float]], targets: list[int]
+) -> list[float]:
+    """Euclidean distance from each pursuer to the evader it targets."""
+    out = []
+    for (px, py), t in zip(p_xy, targets, strict=True):
+        ex, ey = e_xy[t]
+        dx, dy = px - ex, py - ey
+        out.append(math.sqrt(dx * dx + dy * dy))
+    return out
+
+
+def observe(
+    w: PursuitWorld,
+    res: dict[str, dict[int, Any]],
+    *,
+    actions: np.ndarray,
+    targets: np.ndarray,
+    rewards: np.ndarray,
+    captures: tuple[Capture, ...],
+) -> StepFrame:
+    sc = w.scenario
+    n = sc.n_pursuers
+    prev = w._frame
+    lanes: list[int] = []
+    rows: list[tuple[float, float, float, float, float]] = []  # pos, x, y, speed, angle
+    # BV_t: every vehicle on each lane, less the pursuers and evaders on it
+    bv_all = w._bv_raw.copy()
+    lane_of, lane_edge, cur_edge = w._lane_of, w._lane_edge_list, w._cur_edge
+    for i, vid in enumerate(w._agent_ids):
+        r = res.get(vid)
+        lane_id = r[tc.VAR_LANE_ID] if r is not None else ""
+        if not lane_id:
+            # captured, not yet departed, or teleporting: keep the last state, speed 0
+            if prev is None:
+                lanes.append(-1)
+                rows.append((0.0, 0.0, 0.0, 0.0, 0.0))
+            else:
+                lanes.append(int(w._last_lane[i]))
+                rows.append((*w._last_row[i][:3], 0.0, w._last_row[i][4]))
+            continue
+        assert r is not None  # a lane id came from it
+        li = lane_of.get(lane_id, -1)
+        internal = lane_id[0] == ":"
+        x, y = r[tc.VAR_POSITION]
+        lanes.append(li)
+        rows.append(
+            (
+                0.0 if internal else r[tc.VAR_LANEPOSITION],
+                x,
+                y,
+                r[tc.VAR_SPEED],
+                r[tc.VAR_ANGLE],
+            )
+        )
+        if li >= 0:
+            bv_all[li] -= 1
+            edge = lane_edge[li]
+            if edge != cur_edge[i]:
+                w._prev_edge[i] = cur_edge[i]
+                cur_edge[i] = edge
+        w._on_internal[i] = internal
+    w._last_lane = lanes
+    w._last_row = rows
+    lane = np.array(lanes, np.int32)
+    arr = np.array(rows, np.float32)
+    bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
+    bg_xy = None
+    if w.config.detail == "full":
+        positions = map(libsumo.vehicle.getPosition, w._bg_sorted)
+        xy_flat = itertools.chain.from_iterable(positions)
+        pts = np.fromiter(xy_flat, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
+        bg_xy = pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion
+    xy = arr[:, 1:3]
+    return StepFrame(
+        step=w._step,
+        sim_time=float(w._step_time),
+        pursuer_lane=lane[:n],
+        pursuer_pos=arr[:n, 0].copy(),
+        pursuer_xy=xy[:n].copy(),
+        pursuer_speed=arr[:n, 3].copy(),
+        pursuer_angle=arr[:n, 4].copy(),
+        pursuer_action=actions,
+        pursuer_reward=rewards,
+        pursuer_target=targets,
+        pursuer_distance=np.full(n, np.nan, np.float32),
+        evader_lane=lane[n:],
+        evader_pos=arr[n:, 0].copy(),
+        evader_xy=xy[n:].copy(),
+        evader_speed=arr[n:, 3].copy(),
+        evader_angle=arr[n:, 4].copy(),
+        evader_captured=w._captured.copy(),
+        bv=bv,
+        background_xy=bg_xy,
+        captures=captures,
+    )
+
+
+def score(
+    w: PursuitWorld, frame: StepFrame, prev: StepFrame, tgt_list: list[int], captured: list[bool]
+) -> tuple[tuple[Capture, ...], list[bool], np.ndarray, list[float]]:
+    """Captures and eq. 14 rewards of the step that led from ``prev`` to ``frame``:
+    (captures, captured now per evader, rewards, distance to each pursuer's target)."""
+    c, sc = w.config, w.scenario
+    # captures and rewards on the frames' float32 positions as Python floats: the
+    # arrays are tiny, and the common no-capture case stays out of numpy
+    p_prev, e_prev = w._xy_lists
+    p_now, e_now = frame.pursuer_xy.tolist(), frame.evader_xy.tolist()
+    w._xy_lists = (p_now, e_now)
+    hit = capture_matrix(
+        c.capture_rule,
+        d_min=c.capture_distance if w._capture_override is None else w._capture_override,
+        length=c.vehicle_length,
+        p_prev=p_prev,
+        p_ang_prev=prev.pursuer_angle,
+        p_now=p_now,
+        p_ang_now=frame.pursuer_angle,
+        e_prev=e_prev,
+        e_ang_prev=prev.evader_angle,
+        e_now=e_now,
+        e_ang_now=frame.evader_angle,
+    )
+    captured_now = [False] * sc.n_evaders
+    capture_list: list[Capture] = []
+    if hit.any():
+        for m in range(sc.n_evaders):
+            capturers = np.flatnonzero(hit[:, m]).tolist()
+            if capturers and not captured[m]:
+                captured_now[m] = True
+                capture_list.append(Capture(step=w._step, evader=m, capturers=tuple(capturers)))
+    captures = tuple(capture_list)
+    # rewards (eq. 14)
+    safe_t = [max(t, 0) for t in tgt_list]
+    d_prev = target_distances(p_prev, e_prev, safe_t)
+    d_now = target_distances(p_now, e_now, safe_t)
+    rewards = np.array(
+        reward.pursuit_rewards(
+            step=w._step,
+            targets=tgt_list,
+            captured_now=captured_now,
+            d_prev=d_prev,
+            d_now=d_now,
+            capture_reward=c.capture_reward,
+            time_penalty=c.time_penalty,
+            distance_gain=c.distance_gain,
+        ),
+        np.float32,
+    )
+    return captures, captured_now, rewards, d_now
