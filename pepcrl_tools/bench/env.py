@@ -7,6 +7,10 @@ timed too: that is SUMO's bare cost for exactly the same map, vehicles and state
 ``ratio = world steps/s / bare steps/s`` is the share of the world's time that SUMO
 itself takes (1.0 would mean no overhead at all).
 
+``--profile`` prints instead where the microseconds of one world step go, and of one
+recorded step (the world step plus writing its frame at detail ``full``), from cProfile
+(:func:`profile_map`): the functions with the most time of their own per step.
+
 A second, separate bare run (the same reset, every subscription dropped, each vehicle
 given a long random route so none leaves, nothing but ``simulationStep()``) is printed
 for reference; its traffic differs from the world's, so it is not the ratio's baseline.
@@ -133,3 +137,129 @@ def _make_bare(world: Any, rng: np.random.Generator) -> None:
             libsumo.vehicle.setRoute(vid, [net.edges[x].id for x in path])
         except libsumo.TraCIException:
             continue
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProfileRow:
+    """One function's share of a profiled step."""
+
+    function: str
+    """``file:line(name)``, shortened to the package path, or the C function's name."""
+    calls_per_step: float
+    """Calls per step."""
+    own_us: float
+    """Microseconds per step spent in the function itself (cProfile's tottime)."""
+    cum_us: float
+    """Microseconds per step spent in it and everything it calls (cumtime)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class StepProfile:
+    """Where the microseconds of one step go (cProfile over many steps, per step)."""
+
+    map_name: str
+    detail: str
+    recorded: bool
+    """True: the step includes writing its frame to an in-memory MCAP log."""
+    steps: int
+    total_us: float
+    """Profiled microseconds per step (profiler overhead included)."""
+    rows: list[ProfileRow]
+
+
+def _label(func: tuple[str, int, str]) -> str:
+    path, line, name = func
+    if path == "~":
+        return name  # a C function: "<method 'x' of 'y' objects>" or "<built-in ...>"
+    for root in ("pepcrl_tools/", "recorders/", "site-packages/"):
+        if root in path:
+            tail = path.split(root, 1)[1]
+            path = tail if root == "site-packages/" else root + tail
+            break
+    return f"{path}:{line}({name})"
+
+
+def profile_map(
+    map_name: str,
+    *,
+    steps: int = 300,
+    scenario: str = "P6-E3",
+    detail: str = "agents",
+    recorded: bool = False,
+    top: int = 15,
+    seed: int = 0,
+) -> StepProfile:
+    """cProfile ``steps`` world steps (the greedy policy's decisions are made outside the
+    profile); with ``recorded`` each frame is also written to an in-memory MCAP log
+    (at detail ``full`` unless asked otherwise)."""
+    import cProfile
+    import hashlib
+    import io
+    import pstats
+
+    import maps
+    from pepcrl_tools.agents.heuristics import make_heuristic
+    from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig
+    from pepcrl_tools.sim.world import PursuitWorld
+    from recorders.writer import LogWriter
+
+    path, n_bg, name = maps.resolve(map_name)
+    net_xml = open(path, "rb").read()
+    net = RoadNetwork.from_bytes(net_xml, name=path)
+    sc = Scenario.parse(scenario)
+    config = SimConfig(detail="agents" if detail == "agents" else "full", max_steps=10**6)
+    world = PursuitWorld(net, sc, config, n_background=n_bg or 0)
+    policy = make_heuristic("greedy", net, sc, seed)
+    prof = cProfile.Profile()
+    log = LogWriter(io.BytesIO(), run_id="profile", net_xml=net_xml, wall_times=False)
+    try:
+        frame = world.reset(seed=seed)
+        policy.reset(seed)
+        ep = None
+        if recorded:
+            ep = log.begin_episode(
+                {
+                    "run_id": "profile",
+                    "episode_id": 0,
+                    "seed": seed,
+                    "map_name": name,
+                    "map_sha256": hashlib.sha256(net_xml).hexdigest(),
+                    "scenario": sc,
+                    "algo": "greedy",
+                    "kind": "eval",
+                    "sim_config": config,
+                }  # fmt: skip
+            )
+            ep.write_step(frame)
+        done = 0
+        for _ in range(steps):
+            d = policy.act(frame)
+            prof.enable()
+            frame = world.step(d.actions, d.targets)
+            if ep is not None:
+                ep.write_step(frame)
+            prof.disable()
+            done += 1
+            if frame.terminated or frame.truncated:
+                break
+        if ep is not None:
+            prof.enable()
+            ep._drain()  # the frames still held count toward the steps profiled
+            prof.disable()
+    finally:
+        world.close()
+    stats = pstats.Stats(prof)
+    raw: dict[Any, Any] = stats.stats  # type: ignore[attr-defined]
+    total = sum(v[2] for v in raw.values())
+    ranked = sorted(raw.items(), key=lambda kv: kv[1][2], reverse=True)[:top]
+    rows = [
+        ProfileRow(
+            function=_label(func),
+            calls_per_step=v[1] / done,
+            own_us=v[2] / done * 1e6,
+            cum_us=v[3] / done * 1e6,
+        )
+        for func, v in ranked
+    ]
+    return StepProfile(map_name=name, detail=config.detail, recorded=recorded, steps=done,
+                       total_us=total / done * 1e6, rows=rows)  # fmt: skip

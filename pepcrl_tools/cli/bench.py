@@ -37,6 +37,7 @@ def _short(name: str, func: object) -> str | None:
         line = line.split(stop, 1)[0]
     return line if len(line) <= 60 else line[:60].rsplit(" ", 1)[0]
 
+
 app = typer.Typer(
     help="Benchmarks: each prints its figures.", no_args_is_help=True, rich_markup_mode=None
 )
@@ -51,11 +52,17 @@ def bench_env(
     detail: Annotated[
         list[str] | None, typer.Option(help="Detail levels to time (default: full and agents).")
     ] = None,
+    profile: Annotated[
+        bool, typer.Option(help="Print where one world step and one recorded step spend time.")
+    ] = False,
 ) -> None:
     """World steps/s against bare simulationStep() steps/s, same map and vehicles."""
     from pepcrl_tools.bench.env import bench_map
 
     names = maps_ or ["grid3x3", "grid4x5", "city"]
+    if profile:
+        _profile_tables(maps_ or ["grid3x3"], steps, detail or ["agents"])
+        return
     table = Table(title="bench env: world vs bare libsumo (same map, vehicles and steps)")
     cols = (
         "map",
@@ -88,6 +95,25 @@ def bench_env(
             f"{r.vehicles:.0f}",
         )
     console.print(table)
+
+
+def _profile_tables(names: list[str], steps: int, details: list[str]) -> None:
+    from pepcrl_tools.bench.env import profile_map
+
+    runs = [(n, d, False) for n in names for d in details] + [(n, "full", True) for n in names]
+    for name, level, recorded in runs:
+        p = profile_map(name, steps=steps, detail=level, recorded=recorded)
+        kind = "recorded step (world + writer)" if recorded else "world step"
+        table = Table(
+            title=f"bench env --profile: {p.map_name}, detail {p.detail}, {kind}, "
+            f"{p.total_us:.0f} us/step under cProfile over {p.steps} steps"
+        )
+        for col in ("function", "calls/step", "own us/step", "cum us/step", "own %"):
+            table.add_column(col, justify="left" if col == "function" else "right")
+        for r in p.rows:
+            table.add_row(r.function, f"{r.calls_per_step:.1f}", f"{r.own_us:.1f}",
+                          f"{r.cum_us:.1f}", f"{r.own_us / p.total_us * 100:.1f}")  # fmt: skip
+        console.print(table)
 
 
 # Benchmarks owned by other modules register themselves here when present.

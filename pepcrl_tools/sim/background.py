@@ -13,6 +13,7 @@ import bisect
 from typing import TYPE_CHECKING
 
 import libsumo
+import libsumo._libsumo as _raw
 import numpy as np
 
 if TYPE_CHECKING:
@@ -20,6 +21,14 @@ if TYPE_CHECKING:
 
 _REROUTE_EVERY = 5
 """Steps between two polls of the background vehicles' route indices and waiting times."""
+
+# The per-object getters of the hot path are called on libsumo's compiled module: the
+# Python wrappers (``libsumo.lane.getLastStepVehicleNumber`` and so on) only forward
+# their argument, and that frame cost 20-35 % of each call (benchmarks/libsumo_paths.py).
+# Same functions, same values, same exceptions (libsumo.TraCIException).
+_lane_vehicle_number = _raw.lane_getLastStepVehicleNumber
+_route_index = _raw.vehicle_getRouteIndex
+_waiting_time = _raw.vehicle_getWaitingTime
 
 
 def prepare_lane_counts(w: PursuitWorld) -> None:
@@ -34,7 +43,7 @@ def prepare_lane_counts(w: PursuitWorld) -> None:
 def count_lanes(w: PursuitWorld) -> None:
     """Vehicles of every kind per normal lane (``_bv_raw``), one getter call per lane."""
     ids = w._count_ids
-    counts = np.fromiter(map(libsumo.lane.getLastStepVehicleNumber, ids), np.float64, len(ids))
+    counts = np.fromiter(map(_lane_vehicle_number, ids), np.float64, len(ids))
     w._bv_raw = np.bincount(w._count_target, weights=counts, minlength=w.network.n_lanes).astype(
         np.int64
     )
@@ -103,7 +112,7 @@ def maintain_background(w: PursuitWorld) -> None:
         gone = set(arrived)
         ids = [v for v in w._bg_ids if v not in gone] if gone else w._bg_ids
         try:
-            indices = list(map(libsumo.vehicle.getRouteIndex, ids))
+            indices = list(map(_route_index, ids))
         except libsumo.TraCIException:
             indices = [route_index(v) for v in ids]
         route_len = w._bg_route_len
@@ -120,7 +129,7 @@ def maintain_background(w: PursuitWorld) -> None:
         jam = w.config.background_jam_time
         if jam > 0:
             try:
-                waits = list(map(libsumo.vehicle.getWaitingTime, ids))
+                waits = list(map(_waiting_time, ids))
             except libsumo.TraCIException:
                 waits = [waiting_time(v) for v in ids]
             for vid, wait in zip(ids, waits, strict=True):

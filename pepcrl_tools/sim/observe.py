@@ -9,7 +9,7 @@ import itertools
 import math
 from typing import TYPE_CHECKING, Any
 
-import libsumo
+import libsumo._libsumo as _raw
 import numpy as np
 from libsumo import constants as tc
 
@@ -92,7 +92,7 @@ def observe(
     bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
     bg_xy = None
     if w.config.detail == "full":
-        positions = map(libsumo.vehicle.getPosition, w._bg_sorted)
+        positions = map(_raw.vehicle_getPosition, w._bg_sorted)  # (see sim.background)
         xy_flat = itertools.chain.from_iterable(positions)
         pts = np.fromiter(xy_flat, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
         bg_xy = pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion

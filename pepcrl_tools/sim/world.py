@@ -43,9 +43,10 @@ Rules, documented where the paper is silent:
 * **BV_t** counts background vehicles only; one on a junction-internal lane
   counts toward the lane it leads into. Lane counts (and, at detail ``full``,
   background positions) are read with one plain getter call per lane (vehicle)
-  each step rather than through subscriptions: through libsumo's bindings a
-  subscription costs more both inside ``simulationStep()`` and when its results
-  are converted to Python dicts.
+  each step, called on libsumo's compiled module without its Python wrapper,
+  rather than through subscriptions: through libsumo's bindings a subscription
+  costs more both inside ``simulationStep()`` and when its results are converted
+  to Python dicts (``benchmarks/libsumo_paths.py`` times every path).
 * **Teleports** (SUMO's jam resolution) are counted per step; those of
   pursuers or evaders are counted separately.
 * **Gridlock policy.** SUMO's ``--time-to-teleport`` applies to every vehicle
