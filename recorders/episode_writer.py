@@ -1,0 +1,212 @@
+"""The handle of one open episode: frames batched, encoded and written to its log.
+
+Split out of :mod:`recorders.writer` (which still exports ``EpisodeWriter``); the
+format, time base, batching and crash-safety rules are in that module's docstring.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
+from recorders.errors import LogError
+from recorders.meta import EpisodeMeta
+from recorders.schema import MESSAGES, encode_background
+
+if TYPE_CHECKING:
+    from recorders.writer import LogWriter
+
+
+def _capture_msgs(captures: Any) -> list[Any]:
+    cls = MESSAGES["Capture"]
+    return [
+        cls(step=int(c.step), evader=int(c.evader), capturers=[int(p) for p in c.capturers])
+        for c in captures
+    ]
+
+
+class EpisodeWriter:
+    """The handle of one open episode; made by ``begin_episode``."""
+
+    def __init__(self, log: LogWriter, meta: EpisodeMeta, clock0: int) -> None:
+        self._log = log
+        self.meta = meta
+        self._clock0 = clock0
+        self._last_step = -1
+        self.frames = 0
+        self._done = False
+        self._n = int(meta.n_pursuers)
+        self._m = int(meta.n_evaders)
+        self._id = int(meta.episode_id)
+        self._pending: list[tuple[StepFrame, Any, Any, Any, Any]] = []
+
+    def write_step(
+        self,
+        frame: StepFrame,
+        q_values: np.ndarray | None = None,
+        attention: np.ndarray | None = None,
+        feature: np.ndarray | None = None,
+        action_probs: np.ndarray | None = None,
+        values: np.ndarray | None = None,
+    ) -> None:
+        """Record one frame (step 0 is the reset state) and the policy's optional outputs:
+        ``q_values`` (N, 3), ``attention`` W_g (N, M), ``feature`` F (D,), an actor's
+        ``action_probs`` (N, 3) and a critic's ``values`` (N,) (schema 1.2)."""
+        if self._done:
+            raise LogError(f"episode {self._id} has already ended")
+        step = int(frame.step)
+        if step <= self._last_step:
+            raise LogError(f"episode {self._id}: step {step} after step {self._last_step}")
+        n, m = self._n, self._m
+        if frame.pursuer_lane.shape != (n,) or frame.evader_lane.shape != (m,):
+            raise LogError(
+                f"episode {self._id}: frame has {frame.pursuer_lane.shape[0]} pursuers and "
+                f"{frame.evader_lane.shape[0]} evaders, meta says {n} and {m}"
+            )
+        q = a = f = None
+        if q_values is not None:
+            q = np.array(q_values, np.float32)
+            if q.ndim != 2 or q.shape[0] != n:
+                raise LogError(f"episode {self._id}: q_values shape {q.shape}, want ({n}, A)")
+        if attention is not None:
+            a = np.array(attention, np.float32)
+            if a.shape != (n, m):
+                raise LogError(f"episode {self._id}: attention shape {a.shape}, want {(n, m)}")
+        if feature is not None:
+            f = np.array(feature, np.float32).ravel()
+        extra = None
+        if action_probs is not None or values is not None:
+            pr = None if action_probs is None else np.array(action_probs, np.float32)
+            v = None if values is None else np.array(values, np.float32).ravel()
+            if pr is not None and (pr.ndim != 2 or pr.shape[0] != n):
+                raise LogError(f"episode {self._id}: action_probs shape {pr.shape}, want ({n}, A)")
+            if v is not None and v.shape != (n,):
+                raise LogError(f"episode {self._id}: values shape {v.shape}, want ({n},)")
+            extra = (pr, v)
+        self._pending.append((frame, q, a, f, extra))
+        self._last_step = step
+        self.frames += 1
+        self._log._now = self._clock0 + step
+        if len(self._pending) >= self._log.batch_frames:
+            self._drain()
+
+    def _drain(self) -> None:
+        """Encode the frames held since the last drain (in one warm loop)."""
+        pending, self._pending = self._pending, []
+        for frame, q, a, f, extra in pending:
+            self._encode(frame, q, a, f, extra)
+
+    def _encode(
+        self,
+        frame: StepFrame,
+        q: np.ndarray | None,
+        a: np.ndarray | None,
+        f: np.ndarray | None,
+        extra: tuple[np.ndarray | None, np.ndarray | None] | None = None,
+    ) -> None:
+        step = int(frame.step)
+        # dicts for the submessages and one tolist per array: protobuf builds the nested
+        # messages in C (about half the time of building Pursuers/Evaders objects first)
+        pxy = np.asarray(frame.pursuer_xy, np.float32).reshape(-1, 2).T.tolist()
+        exy = np.asarray(frame.evader_xy, np.float32).reshape(-1, 2).T.tolist()
+        fields: dict[str, Any] = {
+            "episode_id": self._id,
+            "step": step,
+            "sim_time": float(frame.sim_time),
+            "pursuers": {
+                "lane": frame.pursuer_lane.tolist(),
+                "pos": frame.pursuer_pos.tolist(),
+                "x": pxy[0],
+                "y": pxy[1],
+                "speed": frame.pursuer_speed.tolist(),
+                "angle": frame.pursuer_angle.tolist(),
+                "action": frame.pursuer_action.tolist(),
+                "reward": frame.pursuer_reward.tolist(),
+                "target": frame.pursuer_target.tolist(),
+                "distance": frame.pursuer_distance.tolist(),
+            },
+            "evaders": {
+                "lane": frame.evader_lane.tolist(),
+                "pos": frame.evader_pos.tolist(),
+                "x": exy[0],
+                "y": exy[1],
+                "speed": frame.evader_speed.tolist(),
+                "angle": frame.evader_angle.tolist(),
+                "captured": frame.evader_captured.tolist(),
+            },
+            "bv": frame.bv.tolist(),
+            "teleports": int(frame.teleports),
+            "agent_teleports": int(frame.agent_teleports),
+            "terminated": bool(frame.terminated),
+            "truncated": bool(frame.truncated),
+        }
+        if frame.captures:
+            fields["captures"] = _capture_msgs(frame.captures)
+        msg = MESSAGES["Step"](**fields)
+        clock = self._clock0 + step
+        log = self._log
+        log._write("/episode/step", msg, clock)
+        if frame.background_xy is not None:
+            bg = encode_background(self._id, step, frame.background_xy)
+            log._write_bytes("/episode/background", bg, clock)
+        if q is not None or a is not None or f is not None or extra is not None:
+            pol = MESSAGES["PolicyOutput"](episode_id=self._id, step=step)
+            if extra is not None:
+                pr, v = extra
+                if pr is not None:
+                    pol.action_probs.extend(pr.ravel().tolist())
+                    pol.action_probs_columns = pr.shape[1]
+                if v is not None:
+                    pol.values.extend(v.tolist())
+            if q is not None:
+                pol.q_values.extend(q.ravel().tolist())
+                pol.q_columns = q.shape[1]
+            if a is not None:
+                pol.attention.extend(a.ravel().tolist())
+                pol.attention_columns = a.shape[1]
+            if f is not None:
+                pol.feature.extend(f.tolist())
+            log._write("/episode/policy", pol, clock)
+
+    def end(self, summary: EpisodeSummary) -> None:
+        """Write the summary; the episode is durable on disk when this returns."""
+        if self._done:
+            raise LogError(f"episode {self._id} has already ended")
+        self._drain()
+        last = self._clock0 + max(self._last_step, 0)
+        msg = MESSAGES["EpisodeSummary"](
+            episode_id=self._id,
+            steps=int(summary.steps),
+            success=bool(summary.success),
+            captures=_capture_msgs(summary.captures),
+            reward_per_agent=np.asarray(summary.reward_per_agent, np.float32).ravel().tolist(),
+            teleports=int(summary.teleports),
+            agent_teleports=int(summary.agent_teleports),
+            wall_time_s=float(summary.wall_time_s) if self._log.wall_times else 0.0,
+            pursuer_still_steps=np.asarray(summary.pursuer_still_steps, np.int64).tolist(),
+            evader_still_steps=np.asarray(summary.evader_still_steps, np.int64).tolist(),
+            collisions=int(summary.collisions),
+            agent_collisions=int(summary.agent_collisions),
+            background_unjams=int(summary.background_unjams),
+            sumo_warnings=int(summary.sumo_warnings),
+        )
+        self._log._write("/episode/summary", msg, last)
+        self._done = True
+        self._log._episode_done(self, last)
+        self._log.flush()
+
+    def abort(self, reason: str = "aborted") -> None:
+        """Mark the episode as partial (it is then skipped by readers and named as dropped)."""
+        if self._done:
+            return
+        self._drain()
+        last = self._clock0 + max(self._last_step, 0)
+        msg = MESSAGES["EpisodeAborted"](
+            episode_id=self._id, frames_written=self.frames, reason=reason
+        )
+        self._log._write("/episode/aborted", msg, last)
+        self._done = True
+        self._log._episode_done(self, last)
+        self._log.flush()
