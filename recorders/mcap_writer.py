@@ -1,5 +1,12 @@
 """A lean MCAP writer: the subset of ``mcap.writer.Writer`` the log uses, faster per message.
 
+Kept by the figure (issue 16): ``pepcrl-tools bench record --codec`` writes one log's
+messages again with both writers, same calls, same bytes; this one took 11.6 us per
+message against the package's 17.5 (0.66x, median of 3 rounds, 3 grid3x3 P6-E3 greedy
+episodes, 2,486 messages, load average ~9 on 2 cores). At two messages per step that is
+about 12 us of a ~2 ms step, a fifth of the 3 % recording budget. Where that stops
+paying (a faster ``mcap`` writer), use the package: the bytes are the same.
+
 It writes exactly the bytes ``mcap.writer.Writer`` writes with its defaults (zstd chunks,
 every index, repeated schemas and channels, statistics, summary offsets, record CRCs,
 no data-section CRC) for the same calls; a test holds it to that. Why: the reference

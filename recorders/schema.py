@@ -263,7 +263,8 @@ def packed_floats(message: str, field: str, values: Any) -> bytes:
 def encode_background(episode_id: int, step: int, xy: np.ndarray) -> bytes:
     """A serialized ``Background`` message, written directly: the bulk of a step's data
     as two packed float fields, without building Python lists. Gives exactly the bytes
-    protobuf's own serializer gives (a test holds it to that)."""
+    protobuf's own serializer gives (a test holds it to that). Kept by the figure:
+    6.6 us per 240-vehicle frame against upb's 37.2 (``bench record --codec``)."""
     xy = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
     head = b""
     if episode_id:

@@ -25,3 +25,15 @@ def test_bench_record_command_prints_its_figures() -> None:
     assert result.exit_code == 0, result.output
     for words in ("overhead", "bytes per step", "pursuer-steps/s", "protobuf", "json"):
         assert words in result.output
+
+
+def test_bench_record_codec_compares_both_writers_and_readers() -> None:
+    b = run(synthetic=True, episodes=3, max_steps=30, encodings=False, codec=True)
+    f = b.codec
+    assert f is not None and f.same_bytes  # our writer gives the mcap package's bytes
+    assert f.messages > 3 * 31 and f.episodes == 3
+    intact = f.recovery[0]
+    assert intact.case == "intact" and intact.ours == intact.mcap_seeking == 3
+    for row in f.recovery[1:]:  # damaged copies: never all episodes, ours never fewer
+        assert row.ours < 3 and row.ours >= max(row.mcap_seeking, row.mcap_stream)
+    assert len(f.hand_bg_us) == len(f.upb_bg_us) == 3

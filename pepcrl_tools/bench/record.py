@@ -62,6 +62,8 @@ class RecordBench:
     rows: int
     """Pursuer-steps read into Polars."""
     encodings: list[Any] = field(default_factory=list)
+    codec: Any = None
+    """:class:`pepcrl_tools.bench.codec.CodecFigures` with ``--codec``."""
     steps_match: bool = True
     """Both passes of every episode took the same number of steps."""
     episode_overheads_pct: list[float] = field(default_factory=list)
@@ -168,6 +170,7 @@ def run(
     out: Path | None = None,
     encodings: bool = True,
     baseline_detail: str = "agents",
+    codec: bool = False,
 ) -> RecordBench:
     """Measure recording; ``out`` keeps the recorded run (default: a temporary folder)."""
     from pepcrl_tools.runner import run_episode
@@ -286,6 +289,11 @@ def run(
                 },  # fmt: skip
                 _summary_of(ref),
             )
+        codec_figures = None
+        if codec and files:
+            from pepcrl_tools.bench.codec import compare
+
+            codec_figures = compare(run_dir)
     return RecordBench(
         source="synthetic" if synthetic else "world",
         map_name=name,
@@ -302,6 +310,7 @@ def run(
         read_seconds=read_seconds,
         rows=table.height,
         encodings=figures,
+        codec=codec_figures,
         steps_match=steps_match,
         episode_overheads_pct=per_episode,
     )
@@ -367,6 +376,10 @@ def report(b: RecordBench) -> None:
             e.add_row(f.name, f"{f.bytes_per_step:,.0f}", f"{f.write_us_per_step:,.1f}",
                       f"{f.read_us_per_step:,.1f}")  # fmt: skip
         console.print(e)
+    if b.codec is not None:
+        from pepcrl_tools.bench.codec import report as codec_report
+
+        codec_report(b.codec, console)
 
 
 @cli_errors
@@ -383,6 +396,9 @@ def bench_record(
     baseline_detail: Annotated[
         str, typer.Option(help="Detail of the world in the pass without recording.")
     ] = "agents",
+    codec: Annotated[
+        bool, typer.Option(help="Also compare our MCAP writer and reader with mcap's.")
+    ] = False,
 ) -> None:
     """Recording overhead, bytes per step, reader throughput, and encodings compared."""
     report(
@@ -397,5 +413,6 @@ def bench_record(
             synthetic=synthetic,
             out=keep,
             baseline_detail=baseline_detail,
+            codec=codec,
         )  # fmt: skip
     )
