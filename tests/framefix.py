@@ -24,16 +24,22 @@ import numpy as np
 
 FIXTURE = Path(__file__).parent / "fixtures" / "frames.npz"
 EPISODES = (
-    # (map, scenario, seed, max_steps, detail)
-    ("tiny", "P3-E1", 3, 200, "full"),
-    ("grid3x3", "P6-E3", 11, 60, "full"),
-    ("grid3x3", "P4-E2", 5, 40, "agents"),
+    # (map, scenario, seed, max_steps, detail, background_jam_time)
+    ("tiny", "P3-E1", 3, 200, "full", 120.0),
+    ("grid3x3", "P6-E3", 11, 60, "full", 120.0),
+    ("grid3x3", "P4-E2", 5, 40, "agents", 120.0),
+    # a 10 s jam fuse: background vehicles are taken out of queues at red lights all
+    # the time, so the un-jam path (its waiting-time reads) is held to its frames too
+    ("grid3x3", "P6-E3", 2, 80, "full", 10.0),
 )
 _SCALARS = ("step", "sim_time", "teleports", "agent_teleports", "terminated", "truncated")
 
 
-def play(map_name: str, scenario: str, seed: int, max_steps: int, detail: str) -> tuple[list, str]:
-    """The frames of one greedy episode and the sha256 of its MCAP log."""
+def play(
+    map_name: str, scenario: str, seed: int, max_steps: int, detail: str, jam: float
+) -> tuple[list, str]:
+    """The frames of one greedy episode and the sha256 of its MCAP log (its summary
+    counts the un-jams)."""
     import maps
     from pepcrl_tools.agents.heuristics import make_heuristic
     from pepcrl_tools.runner import run_episode
@@ -45,7 +51,7 @@ def play(map_name: str, scenario: str, seed: int, max_steps: int, detail: str) -
     net_xml = Path(path).read_bytes()
     net = RoadNetwork.from_bytes(net_xml, name=path)
     sc = Scenario.parse(scenario)
-    config = SimConfig(max_steps=max_steps, detail=detail)  # type: ignore[arg-type]
+    config = SimConfig(max_steps=max_steps, detail=detail, background_jam_time=jam)  # type: ignore[arg-type]
     world = PursuitWorld(net, sc, config, n_background=n_bg)
     policy = make_heuristic("greedy", net, sc, seed)
     frames: list[Any] = []
@@ -72,7 +78,9 @@ def play(map_name: str, scenario: str, seed: int, max_steps: int, detail: str) -
                     ep.write_step(frame, *args, **kwargs)
 
             summary = run_episode(world, policy, seed, sink=Sink())
+            summary.wall_time_s = 0.0
             ep.end(summary)
+            print(f"  {map_name} seed {seed}: {summary.background_unjams} un-jams")
     finally:
         world.close()
     return frames, hashlib.sha256(buf.getvalue()).hexdigest()

@@ -99,6 +99,7 @@ def maintain_background(w: PursuitWorld) -> None:
     is removed and re-inserted at once at a random free place (counted in
     ``background_unjams``): the gridlock policy, which keeps a jam from deciding an
     episode without ever moving a pursuer or an evader."""
+    w._bg_tick += 1
     arrived = libsumo.simulation.getArrivedIDList()
     pending = w._bg_pending
     if pending:
@@ -128,17 +129,28 @@ def maintain_background(w: PursuitWorld) -> None:
                 continue
         jam = w.config.background_jam_time
         if jam > 0:
+            # A waiting time grows by at most one step length per step (it is the time
+            # stood still since the vehicle last moved), so a vehicle whose last reading
+            # plus the time since then is below the threshold cannot have reached it:
+            # only the others are asked. Same unjams, in the same order, as asking all.
+            tick, known, dt = w._bg_tick, w._bg_wait, w.config.step_length
+            slack = jam - dt  # one step of slack against rounding
+            ask = [
+                v for v in ids if (k := known.get(v)) is None or k[0] + (tick - k[1]) * dt >= slack
+            ]
             try:
-                waits = list(map(_waiting_time, ids))
+                waits = list(map(_waiting_time, ask))
             except libsumo.TraCIException:
-                waits = [waiting_time(v) for v in ids]
-            for vid, wait in zip(ids, waits, strict=True):
+                waits = [waiting_time(v) for v in ask]
+            for vid, wait in zip(ask, waits, strict=True):
+                known[vid] = (wait, tick)
                 if wait >= jam:
                     try:
                         libsumo.vehicle.remove(vid)
                     except libsumo.TraCIException:
                         continue
                     w._bg_unjams += 1
+                    known[vid] = (0.0, tick)
                     try:
                         w._insert_background(vid, depart_pos="random_free")
                     except libsumo.TraCIException:

@@ -254,6 +254,9 @@ class PursuitWorld:
         self._bg_serial = 0
         self._bg_pending: set[str] = set()
         self._bg_unjams = 0
+        self._bg_tick = 0
+        self._bg_wait: dict[str, tuple[float, int]] = {}
+        """Each background vehicle's last waiting time read, and the tick it was read at."""
         for vid in self._bg_ids:
             self._insert_background(vid, depart_pos="random_free")
         self._bg_set = set(self._bg_ids)
