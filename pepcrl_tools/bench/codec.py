@@ -9,6 +9,9 @@ On one recorded log file (the part ``bench record`` just wrote):
 * **background encoding**: the hand-written ``Background`` encoder
   (:func:`recorders.schema.encode_background`) against upb's own (the message built
   from lists and serialized), on the log's background frames: microseconds per frame;
+* **compression**: zstd over the log's chunk contents (as the writer compresses them,
+  1 MiB at a time), in microseconds per step: the most that compressing off the
+  stepping thread could save (zstd releases the GIL; libsumo does not);
 * **reader, throughput**: every record walked and every chunk decompressed and checked
   (CRCs) by our :func:`recorders.scan_file` against ``mcap``'s ``iter_messages``
   (seeking reader, CRCs validated), messages per second; and the steps loaded for
@@ -64,6 +67,8 @@ class CodecFigures:
     """Microseconds per background frame, hand-written encoder."""
     upb_bg_us: list[float] = field(default_factory=list)
     """Microseconds per background frame, upb's encoder."""
+    zstd_us_per_step: list[float] = field(default_factory=list)
+    """Microseconds of zstd compression per step (frames of the file), per round."""
     recovery: list[RecoveryRow] = field(default_factory=list)
 
     @staticmethod
@@ -181,12 +186,42 @@ def compare(run_dir: Path, *, rounds: int = 3) -> CodecFigures:
         rows_m = _mcap_decode_rows(data)
         mcap_r.append(rows_m / (clock() - t))
     hand_bg, upb_bg = _background(msgs, channels, rounds)
+    zstd_us = _zstd(msgs, channels, rounds)
     recovery = _recovery(path, data)
     return CodecFigures(messages=n, episodes=len(info.episodes), ours_write_us=ours_w,
                         mcap_write_us=mcap_w, same_bytes=same, ours_scan_mps=ours_s,
                         mcap_scan_mps=mcap_s, ours_steps_rows_s=ours_r,
                         mcap_decode_rows_s=mcap_r, hand_bg_us=hand_bg, upb_bg_us=upb_bg,
-                        recovery=recovery)  # fmt: skip
+                        zstd_us_per_step=zstd_us, recovery=recovery)  # fmt: skip
+
+
+def _zstd(msgs: list[Any], channels: list[Any], rounds: int) -> list[float]:
+    """µs of zstd per step: the messages' records compressed 1 MiB at a time."""
+    import struct
+
+    import zstandard
+
+    step_id = next((c.id for c in channels if c.topic == "/episode/step"), None)
+    steps = sum(1 for m in msgs if m.channel_id == step_id) or 1
+    head = struct.Struct("<BQHIQQ")
+    pieces, cur, size = [], [], 0
+    for m in msgs:
+        rec = head.pack(5, 22 + len(m.data), m.channel_id, m.sequence, m.log_time,
+                        m.publish_time) + m.data  # fmt: skip
+        cur.append(rec)
+        size += len(rec)
+        if size > 1024 * 1024:
+            pieces.append(b"".join(cur))
+            cur, size = [], 0
+    if cur:
+        pieces.append(b"".join(cur))
+    out = []
+    for _ in range(rounds):
+        t = time.perf_counter()
+        for p in pieces:
+            zstandard.compress(p)
+        out.append((time.perf_counter() - t) / steps * 1e6)
+    return out
 
 
 def _background(msgs: list[Any], channels: list[Any], rounds: int) -> tuple[list[float], ...]:
@@ -289,6 +324,8 @@ def report(f: CodecFigures, console: Any) -> None:
     t.add_row("writer, same bytes", "", "", "yes" if f.same_bytes else "NO")
     t.add_row("Background encoding, us/frame (hand vs upb)", fig(f.hand_bg_us, ".2f"),
               fig(f.upb_bg_us, ".2f"), ratio(f.hand_bg_us, f.upb_bg_us))  # fmt: skip
+    t.add_row("zstd compression, us/step (off-thread could save at most this)",
+              fig(f.zstd_us_per_step, ".2f"), "", "")  # fmt: skip
     t.add_row("reader, whole-file walk with CRCs, messages/s", fig(f.ours_scan_mps, ",.0f"),
               fig(f.mcap_scan_mps, ",.0f"), ratio(f.ours_scan_mps, f.mcap_scan_mps))  # fmt: skip
     t.add_row("reader, steps loaded, pursuer-steps/s (mcap: decode only)",
