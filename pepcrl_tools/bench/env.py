@@ -2,7 +2,8 @@
 
 For each map the world is reset (background traffic at its full count, warm-up done) and
 ``steps`` world steps are timed, every pursuer driving straight with its nearest evader
-as target. Inside the same steps the time spent in ``libsumo.simulationStep()`` alone is
+as target (chosen outside the timed calls: only ``world.step`` is timed). Inside the
+same steps the time spent in ``libsumo.simulationStep()`` alone is
 timed too: that is SUMO's bare cost for exactly the same map, vehicles and states, and
 ``ratio = world steps/s / bare steps/s`` is the share of the world's time that SUMO
 itself takes (1.0 would mean no overhead at all).
@@ -82,16 +83,18 @@ def bench_map(
             frame = world.reset(seed=r)
             clock["sumo"] = 0.0
             libsumo.simulationStep = timed_step
-            t0 = time.perf_counter()
+            clock_ = time.perf_counter
             try:
                 for _ in range(steps):
-                    frame = world.step(straight, nearest_targets(frame))
+                    targets = nearest_targets(frame)  # the driver's part, not timed
+                    t0 = clock_()
+                    frame = world.step(straight, targets)
+                    t_world += clock_() - t0
                     n_world += 1
                     if frame.terminated or frame.truncated:
                         break
             finally:
                 libsumo.simulationStep = raw_step
-            t_world += time.perf_counter() - t0
             t_bare_in_world = clock["sumo"]
             vehicles.append(libsumo.vehicle.getIDCount())
             world.reset(seed=r)
