@@ -44,3 +44,15 @@ def test_frames_and_log_match_the_fixture(stored: dict[str, np.ndarray], k: int)
     # the fixture is not trivial: agents move, background vehicles are there
     assert now[f"ep{k}/pursuer_speed"].max() > 5.0
     assert now[f"ep{k}/bv"].sum() > 0
+
+
+def test_profile_of_a_step_names_sumo_and_the_world() -> None:
+    from pepcrl_tools.bench.env import profile_map
+
+    p = profile_map("tiny", steps=10, scenario="P3-E1", rounds=2, recorded=True)
+    assert p.recorded and p.steps == 10 and p.total_us > 0
+    names = [r.function for r in p.rows]
+    assert any("simulation_step" in n for n in names)
+    assert all(r.cum_us >= r.own_us >= 0 for r in p.rows)
+    own = sorted((r.own_us for r in p.rows), reverse=True)
+    assert own == [r.own_us for r in p.rows]  # ranked by time of their own

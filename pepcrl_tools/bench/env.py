@@ -191,10 +191,13 @@ def profile_map(
     recorded: bool = False,
     top: int = 15,
     seed: int = 0,
+    rounds: int = 3,
 ) -> StepProfile:
     """cProfile ``steps`` world steps (the greedy policy's decisions are made outside the
     profile); with ``recorded`` each frame is also written to an in-memory MCAP log
-    (at detail ``full`` unless asked otherwise)."""
+    (at detail ``full`` unless asked otherwise). The same episode is profiled ``rounds``
+    times; each figure is the median over the rounds (a shared machine's load moves
+    single rounds by tens of percent)."""
     import cProfile
     import hashlib
     import io
@@ -213,56 +216,64 @@ def profile_map(
     config = SimConfig(detail="agents" if detail == "agents" else "full", max_steps=10**6)
     world = PursuitWorld(net, sc, config, n_background=n_bg or 0)
     policy = make_heuristic("greedy", net, sc, seed)
-    prof = cProfile.Profile()
-    log = LogWriter(io.BytesIO(), run_id="profile", net_xml=net_xml, wall_times=False)
+    per_round: list[dict[Any, tuple[float, float, float]]] = []
+    totals: list[float] = []
+    done = 0
     try:
-        frame = world.reset(seed=seed)
-        policy.reset(seed)
-        ep = None
-        if recorded:
-            ep = log.begin_episode(
-                {
-                    "run_id": "profile",
-                    "episode_id": 0,
-                    "seed": seed,
-                    "map_name": name,
-                    "map_sha256": hashlib.sha256(net_xml).hexdigest(),
-                    "scenario": sc,
-                    "algo": "greedy",
-                    "kind": "eval",
-                    "sim_config": config,
-                }  # fmt: skip
-            )
-            ep.write_step(frame)
-        done = 0
-        for _ in range(steps):
-            d = policy.act(frame)
-            prof.enable()
-            frame = world.step(d.actions, d.targets)
-            if ep is not None:
+        for _ in range(max(1, rounds)):
+            prof = cProfile.Profile()
+            log = LogWriter(io.BytesIO(), run_id="profile", net_xml=net_xml, wall_times=False)
+            frame = world.reset(seed=seed)
+            policy.reset(seed)
+            ep = None
+            if recorded:
+                ep = log.begin_episode(
+                    {
+                        "run_id": "profile",
+                        "episode_id": 0,
+                        "seed": seed,
+                        "map_name": name,
+                        "map_sha256": hashlib.sha256(net_xml).hexdigest(),
+                        "scenario": sc,
+                        "algo": "greedy",
+                        "kind": "eval",
+                        "sim_config": config,
+                    }  # fmt: skip
+                )
                 ep.write_step(frame)
-            prof.disable()
-            done += 1
-            if frame.terminated or frame.truncated:
-                break
-        if ep is not None:
-            prof.enable()
-            ep._drain()  # the frames still held count toward the steps profiled
-            prof.disable()
+            done = 0
+            for _ in range(steps):
+                d = policy.act(frame)
+                prof.enable()
+                frame = world.step(d.actions, d.targets)
+                if ep is not None:
+                    ep.write_step(frame)
+                prof.disable()
+                done += 1
+                if frame.terminated or frame.truncated:
+                    break
+            if ep is not None:
+                prof.enable()
+                ep._drain()  # the frames still held count toward the steps profiled
+                prof.disable()
+            raw: dict[Any, Any] = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+            per_round.append(
+                {f: (v[1] / done, v[2] / done * 1e6, v[3] / done * 1e6) for f, v in raw.items()}
+            )
+            totals.append(sum(v[2] for v in raw.values()) / done * 1e6)
     finally:
         world.close()
-    stats = pstats.Stats(prof)
-    raw: dict[Any, Any] = stats.stats  # type: ignore[attr-defined]
-    total = sum(v[2] for v in raw.values())
-    ranked = sorted(raw.items(), key=lambda kv: kv[1][2], reverse=True)[:top]
+
+    def med(func: Any, k: int) -> float:
+        return float(np.median([r.get(func, (0.0, 0.0, 0.0))[k] for r in per_round]))
+
+    funcs = set().union(*per_round)
+    ranked = sorted(funcs, key=lambda f: med(f, 1), reverse=True)[:top]
     rows = [
         ProfileRow(
-            function=_label(func),
-            calls_per_step=v[1] / done,
-            own_us=v[2] / done * 1e6,
-            cum_us=v[3] / done * 1e6,
-        )
-        for func, v in ranked
+            function=_label(f), calls_per_step=med(f, 0), own_us=med(f, 1), cum_us=med(f, 2)
+        )  # fmt: skip
+        for f in ranked
     ]
     return StepProfile(map_name=name, detail=config.detail, recorded=recorded, steps=done,
-                       total_us=total / done * 1e6, rows=rows)  # fmt: skip
+                       total_us=float(np.median(totals)), rows=rows)  # fmt: skip

@@ -61,7 +61,7 @@ def bench_env(
 
     names = maps_ or ["grid3x3", "grid4x5", "city"]
     if profile:
-        _profile_tables(maps_ or ["grid3x3"], steps, detail or ["agents"])
+        _profile_tables(maps_ or ["grid3x3"], steps, detail or ["agents"], rounds)
         return
     table = Table(title="bench env: world vs bare libsumo (same map, vehicles and steps)")
     cols = (
@@ -97,16 +97,17 @@ def bench_env(
     console.print(table)
 
 
-def _profile_tables(names: list[str], steps: int, details: list[str]) -> None:
+def _profile_tables(names: list[str], steps: int, details: list[str], rounds: int) -> None:
     from pepcrl_tools.bench.env import profile_map
 
     runs = [(n, d, False) for n in names for d in details] + [(n, "full", True) for n in names]
     for name, level, recorded in runs:
-        p = profile_map(name, steps=steps, detail=level, recorded=recorded)
+        p = profile_map(name, steps=steps, detail=level, recorded=recorded, rounds=rounds)
         kind = "recorded step (world + writer)" if recorded else "world step"
         table = Table(
             title=f"bench env --profile: {p.map_name}, detail {p.detail}, {kind}, "
-            f"{p.total_us:.0f} us/step under cProfile over {p.steps} steps"
+            f"{p.total_us:.0f} us/step under cProfile over {p.steps} steps, "
+            f"median of {rounds} rounds"
         )
         for col in ("function", "calls/step", "own us/step", "cum us/step", "own %"):
             table.add_column(col, justify="left" if col == "function" else "right")
