@@ -17,7 +17,7 @@ Plays the same episodes (same seeds, same map) with and without a
 * the same frames encoded as protobuf (ours), raw bytes and JSON
   (:mod:`recorders.encodings`).
 
-Targets (printed, never asserted): overhead <= 5 % at default detail on grid3x3
+Targets (printed, never asserted): overhead <= 3 % (issue 17) at default detail on grid3x3
 P6-E3 greedy; reader >= 100 000 pursuer-steps/s. Without libsumo (or with
 ``--synthetic``) it records made-up frames instead and the overhead is not meaningful.
 """
@@ -37,7 +37,7 @@ from rich.table import Table
 
 from pepcrl_tools.cli.common import cli_errors, console
 
-OVERHEAD_TARGET_PCT = 5.0
+OVERHEAD_TARGET_PCT = 3.0
 READER_TARGET = 100_000.0
 
 
