@@ -17,9 +17,8 @@ byte strings and packs each message header with one ``struct`` call.
 from __future__ import annotations
 
 import struct
-import threading
 import zlib
-from typing import IO, Any
+from typing import IO
 
 import zstandard
 
@@ -30,11 +29,6 @@ OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 
 
 _MSG = struct.Struct("<BQHIQQ")
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
-
-
-ASYNC_CHUNKS = True
-"""Compress chunks closed for their size on a thread (``benchmarks/chunk_thread_ab.py``
-times both ways); the bytes are the same either way."""
 
 
 def _s(text: str) -> bytes:
@@ -67,8 +61,6 @@ class McapWriter:
         self._start_time = 0
         self._end_time = 0
         self._n_attachments = self._n_metadata = self._n_chunks = 0
-        self._pending: tuple[threading.Thread, dict[str, Any], tuple[Any, ...]] | None = None
-        """A chunk closed for size, compressing on a thread, not yet written."""
         self._reset_chunk()
 
     def _reset_chunk(self) -> None:
@@ -88,7 +80,6 @@ class McapWriter:
         self._out.write(MAGIC + _record(OP_HEADER, _s(profile) + _s(library)))
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        self._write_pending()
         offset = self._out.tell()
         record = _record(OP_METADATA, _s(name) + _map(data))
         self._out.write(record)
@@ -100,7 +91,6 @@ class McapWriter:
     def add_attachment(
         self, create_time: int, log_time: int, name: str, media_type: str, data: bytes
     ) -> None:
-        self._write_pending()
         offset = self._out.tell()
         body = (
             _U64.pack(log_time)
@@ -185,7 +175,7 @@ class McapWriter:
         self._parts.append(data)
         self._size += len(head) + len(data)
         if self._size > self._chunk_size:
-            self._finalize(wait=False)
+            self._finalize()
 
     def flush(self) -> None:
         """Close the chunk in progress (if it holds a message) and flush the stream."""
@@ -244,50 +234,20 @@ class McapWriter:
 
     def _maybe_finalize(self) -> None:
         if self._size > self._chunk_size:
-            self._finalize(wait=False)
+            self._finalize()
 
-    def _finalize(self, wait: bool = True) -> None:
-        """Close the chunk in progress. ``wait=False`` (a chunk closed for its size, in the
-        middle of an episode) compresses it on a thread and writes it at the next write
-        to the stream; a flush or the finish writes every chunk before returning."""
-        self._write_pending()
+    def _finalize(self) -> None:
         if self._n_messages == 0:
             return
-        raw = b"".join(self._parts)
-        state = (raw, self._t0, self._t1, self._indexes)
-        self._reset_chunk()
-        if wait or not ASYNC_CHUNKS:
-            self._write_chunk(state, zstandard.compress(raw), zlib.crc32(raw))
-            return
-        out: dict[str, Any] = {}
-
-        def work() -> None:  # zstd and crc32 release the GIL: this runs beside SUMO
-            out["packed"] = zstandard.compress(raw)
-            out["crc"] = zlib.crc32(raw)
-
-        thread = threading.Thread(target=work, name="mcap-chunk", daemon=True)
-        thread.start()
-        self._pending = (thread, out, state)
-
-    def _write_pending(self) -> None:
-        if self._pending is None:
-            return
-        thread, out, state = self._pending
-        self._pending = None
-        thread.join()
-        if "packed" not in out:  # the thread failed (out of memory): do it here
-            out["packed"], out["crc"] = zstandard.compress(state[0]), zlib.crc32(state[0])
-        self._write_chunk(state, out["packed"], out["crc"])
-
-    def _write_chunk(self, state: tuple[Any, ...], packed: bytes, crc: int) -> None:
-        raw, t0, t1, chunk_indexes = state
         self._n_chunks += 1
+        raw = b"".join(self._parts)
+        packed = zstandard.compress(raw)
         chunk = _record(
             OP_CHUNK,
-            _U64.pack(t0)
-            + _U64.pack(t1)
+            _U64.pack(self._t0)
+            + _U64.pack(self._t1)
             + _U64.pack(len(raw))
-            + _U32.pack(crc)
+            + _U32.pack(zlib.crc32(raw))
             + _s("zstd")
             + _U64.pack(len(packed))
             + packed,
@@ -297,7 +257,7 @@ class McapWriter:
         index_start = chunk_start + len(chunk)
         indexes = b""
         offsets = b""
-        for channel_id, entries in chunk_indexes.items():
+        for channel_id, entries in self._indexes.items():
             offsets += _U16.pack(channel_id) + _U64.pack(index_start + len(indexes))
             pairs = b"".join(struct.pack("<QQ", t, o) for t, o in entries)
             indexes += _record(
@@ -307,8 +267,8 @@ class McapWriter:
         self._chunk_indexes.append(
             _record(
                 OP_CHUNK_INDEX,
-                _U64.pack(t0)
-                + _U64.pack(t1)
+                _U64.pack(self._t0)
+                + _U64.pack(self._t1)
                 + _U64.pack(chunk_start)
                 + _U64.pack(len(chunk))
                 + _U32.pack(len(offsets))
@@ -319,3 +279,4 @@ class McapWriter:
                 + _U64.pack(len(raw)),
             )
         )
+        self._reset_chunk()
