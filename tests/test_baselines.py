@@ -164,6 +164,14 @@ def _constant_head(net, agent: int | None, bias) -> None:
         net.biases[-1][rows] = torch.tensor(bias, dtype=torch.float32)
 
 
+def _disc(learner, jb) -> np.ndarray:
+    """γ^K per row, K the transition's steps (discount 'step'), or γ ('decision')."""
+    dqn = learner.spec.dqn
+    k = (jb.t1 - jb.t0) if dqn.discount == "step" else np.ones_like(jb.t0)
+    assert dqn.discount != "step" or len(set(k.tolist())) > 1  # several lengths
+    return np.array([dqn.gamma ** int(x) for x in k])
+
+
 def test_dqn_td_target_uses_the_target_network_gamma_and_termination():
     learner, _ = filled_learner("dqn")
     _constant_head(learner.q_target, None, [1.0, 2.0, 3.0])
@@ -172,9 +180,9 @@ def test_dqn_td_target_uses_the_target_network_gamma_and_termination():
     jb = learner.buffer.sample_rows(pos, t)
     jb.rows.terminated[0] = True  # row 0 (agent 0) does not bootstrap
     loss_N, delta_NB = learner.td_loss(jb, 8)
-    gamma, scale = learner.spec.dqn.gamma, learner.spec.dqn.reward_scale
+    scale = learner.spec.dqn.reward_scale
     r = jb.rows.reward.astype(np.float64) * scale
-    y = r + gamma * 3.0 * (~jb.rows.terminated)
+    y = r + _disc(learner, jb) * 3.0 * (~jb.rows.terminated)
     q_sa = np.array([0.5, 0.25, 0.125])[jb.rows.action]
     np.testing.assert_allclose(delta_NB.numpy().ravel(), y - q_sa, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(
@@ -264,7 +272,7 @@ def test_ddpg_critic_target_uses_the_target_actors_argmax_and_the_target_critic(
     jb.rows.terminated[3] = True
     y = learner.td_target(jb, 8).numpy().ravel()
     r = jb.rows.reward.astype(np.float64) * learner.spec.dqn.reward_scale
-    expected = r + 0.9 * (0.5 + 2.0) * (~jb.rows.terminated)
+    expected = r + _disc(learner, jb) * (0.5 + 2.0) * (~jb.rows.terminated)
     np.testing.assert_allclose(y, expected, rtol=1e-5, atol=1e-6)
     assert learner.spec.dqn.lr == 1e-3 and learner.spec.dqn.tau == 0.01
 
@@ -313,7 +321,8 @@ def test_td3_target_takes_the_smaller_twin_and_the_smoothed_target_policy():
     # p̃ sums to 1 whatever the noise, so min(Q1', Q2') = min(1 + 2, 0.5 + 1) = 1.5
     team = jb.joint_reward.astype(np.float64).mean(1)
     r = (jb.rows.reward + 0.5 * team) * learner.spec.dqn.reward_scale
-    np.testing.assert_allclose(y, r + 0.9 * 1.5 * (~jb.rows.terminated), rtol=1e-5, atol=1e-6)
+    want = r + _disc(learner, jb) * 1.5 * (~jb.rows.terminated)
+    np.testing.assert_allclose(y, want, rtol=1e-5, atol=1e-6)
     from pepcrl_tools.agents.td3_dmap import clipped_double_q, smoothed_probs
 
     assert clipped_double_q(torch.tensor([3.0, -1.0]), torch.tensor([2.0, 0.0])).tolist() == [
@@ -458,3 +467,29 @@ def test_policy_builder_rebuilds_the_same_policy_after_pickling(algo):
             if getattr(a, key) is not None:
                 np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
         frame = env.step(a.actions, a.targets)
+
+
+def test_joint_rewards_and_gae_discount_per_step_inside_a_transition():
+    """discount 'step': a K-step transition's rewards are Σ γ^k r_k for every pursuer,
+    and GAE takes γ^K per transition."""
+    from pepcrl_tools.agents.ppo import gae
+
+    learner, _ = filled_learner("td3-dmap")
+    gamma = learner.spec.dqn.gamma
+    assert learner.spec.dqn.discount == "step"
+    pos, t = learner.buffer.draw(learner.rng, 3, 6)
+    jb = learner.buffer.sample_rows(pos, t)
+    for i in range(len(jb.t0)):
+        ep = learner.buffer._episodes[int(jb.episode[i])]
+        seg = ep.rewards[jb.t0[i] : jb.t1[i]].astype(np.float64)
+        want = (gamma ** np.arange(len(seg))[:, None] * seg).sum(0)
+        np.testing.assert_allclose(jb.joint_reward[i], want, rtol=1e-5, atol=1e-4)
+        own = jb.rows.agent[i]
+        assert jb.rows.reward[i] == pytest.approx(float(want[own]), rel=1e-5, abs=1e-4)
+    r = np.array([1.0, 2.0])
+    v, v_next = np.array([0.5, 1.0]), np.array([1.0, 3.0])
+    g = np.array([0.5, 0.25])  # γ^K of each transition
+    adv, _ = gae(r, v, v_next, np.array([False, False]), np.array([False, True]), g, 0.5)
+    d1 = 2.0 + 0.25 * 3.0 - 1.0
+    d0 = 1.0 + 0.5 * 1.0 - 0.5
+    np.testing.assert_allclose(adv, [d0 + 0.5 * 0.5 * d1, d1], rtol=1e-6)

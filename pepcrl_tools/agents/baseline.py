@@ -115,6 +115,14 @@ class BaselineUpdateRecord(UpdateRecord):
     """Named float32 (N,) figures (e.g. PPO's clip fraction, QMIX's mean Q_tot)."""
 
 
+def discounts(gamma: float, mode: str, duration: np.ndarray) -> torch.Tensor:
+    """(B,) float32 bootstrap discounts: γ^duration for ``mode`` 'step', else γ."""
+    if mode == "step":
+        steps = torch.from_numpy(np.asarray(duration, np.int64)).to(torch.float64)
+        return torch.pow(torch.tensor(gamma, dtype=torch.float64), steps).to(torch.float32)
+    return torch.full((len(duration),), gamma)
+
+
 # ---------------------------------------------------------------------------- buffer
 @dataclass(frozen=True, kw_only=True)
 class JointBatch:
@@ -185,9 +193,17 @@ class BaselineBuffer(GlobalBuffer):
         for eid in np.unique(ep_id):
             sel = np.flatnonzero(ep_id == eid)
             ep = self._episodes[int(eid)]
-            cum = np.concatenate([np.zeros((1, n)), np.cumsum(ep.rewards, 0, dtype=np.float64)])
             joint_action[sel] = ep.actions[t0[sel]]
-            joint_reward[sel] = (cum[t1[sel]] - cum[t0[sel]]).astype(np.float32)
+            if self.step_gamma is None:
+                cum = np.concatenate(
+                    [np.zeros((1, n)), np.cumsum(ep.rewards, 0, dtype=np.float64)]
+                )
+                joint_reward[sel] = (cum[t1[sel]] - cum[t0[sel]]).astype(np.float32)
+            else:
+                g = self.step_gamma
+                for i in sel.tolist():
+                    seg = ep.rewards[t0[i] : t1[i]].astype(np.float64)
+                    joint_reward[i] = (g ** np.arange(len(seg)) @ seg).astype(np.float32)
         return JointBatch(rows=rows, t0=t0, t1=t1, joint_action=joint_action,
                           joint_reward=joint_reward, episode=ep_id)  # fmt: skip
 
@@ -478,7 +494,10 @@ class BaselineLearner:
         )  # fmt: skip
         self.feature_opt = torch.optim.Adam(self.feature_net.parameters(), lr=spec.cognition.lr)
         self.buffer = BaselineBuffer(
-            self._capacity(), reward_scale=spec.pn.reward_scale, decision=spec.dqn.decision
+            self._capacity(),
+            reward_scale=spec.pn.reward_scale,
+            decision=spec.dqn.decision,
+            step_gamma=spec.dqn.gamma if spec.dqn.discount == "step" else None,
         )
         self.rng = np.random.default_rng(_seed_for(seed, 5))
         self.torch_gen = torch.Generator().manual_seed(_seed_for(seed, 10))
@@ -560,6 +579,11 @@ class BaselineLearner:
 
     def not_terminated(self, jb: JointBatch) -> torch.Tensor:
         return torch.from_numpy(~jb.rows.terminated).to(torch.float32)
+
+    def discount(self, jb: JointBatch) -> torch.Tensor:
+        """(B,) float32: what the bootstrap of each row is discounted by, γ^K for a K-step
+        transition (``DQNConfig.discount = 'step'``) or γ ('decision')."""
+        return discounts(self.spec.dqn.gamma, self.spec.dqn.discount, jb.t1 - jb.t0)
 
     # -------------------------------------------------------------- records
     def record(

@@ -130,7 +130,7 @@ class Learner(BaselineLearner):
             a2 = one_hot(self.actor_target(s2).argmax(dim=2))
             q2 = self.critic_target(torch.cat([s2, a2], dim=2))[..., 0]
             r = self.rewards(jb).view(n, bsz)
-            return r + self.spec.dqn.gamma * self.not_terminated(jb).view(n, bsz) * q2
+            return r + self.discount(jb).view(n, bsz) * self.not_terminated(jb).view(n, bsz) * q2
 
     def gradient_step(self, jb: JointBatch, bsz: int) -> dict[str, np.ndarray]:
         n = self.n

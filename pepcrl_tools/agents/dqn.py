@@ -92,12 +92,12 @@ class Learner(BaselineLearner):
 
     def td_loss(self, jb: JointBatch, bsz: int) -> tuple[torch.Tensor, torch.Tensor]:
         """(L (N,), δ (N, B)) on a batch whose row block n is pursuer n's."""
-        n, dqn = self.n, self.spec.dqn
+        n = self.n
         with torch.no_grad():
             s_next = self.own(self.states(jb, next_state=True, grad=False)["s"], jb)
             q_next = self.q_target(s_next.view(n, bsz, -1)).max(dim=2).values
-            y = (self.rewards(jb).view(n, bsz)
-                 + dqn.gamma * self.not_terminated(jb).view(n, bsz) * q_next)  # fmt: skip
+            keep = self.discount(jb).view(n, bsz) * self.not_terminated(jb).view(n, bsz)
+            y = self.rewards(jb).view(n, bsz) + keep * q_next
         s = self.own(self.states(jb, next_state=False, grad=True)["s"], jb)
         q = self.q_net(s.view(n, bsz, -1))
         q_sa = q.gather(2, torch.from_numpy(jb.rows.action).view(n, bsz, 1)).squeeze(2)

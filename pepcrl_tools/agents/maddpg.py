@@ -144,7 +144,7 @@ class Learner(BaselineLearner):
             x2 = critic_input(nxt["g"], a2.view(b, n, N_ACTIONS))
             q2 = self.critic_target(x2.view(n, bsz, -1))[..., 0]
             r = self.rewards(jb).view(n, bsz)
-            return r + self.spec.dqn.gamma * self.not_terminated(jb).view(n, bsz) * q2
+            return r + self.discount(jb).view(n, bsz) * self.not_terminated(jb).view(n, bsz) * q2
 
     def gradient_step(self, jb: JointBatch, bsz: int) -> dict[str, np.ndarray]:
         n = self.n

@@ -79,19 +79,21 @@ def gae(
     next_value: np.ndarray,
     terminated: np.ndarray,
     last: np.ndarray,
-    gamma: float,
+    gamma: float | np.ndarray,
     lam: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(advantages, returns) of R transitions laid out experience after experience, each
-    in time order; ``last[k]`` marks an experience's last transition."""
+    in time order; ``last[k]`` marks an experience's last transition. ``gamma`` is one
+    discount, or one per transition (γ^K of a K-step transition)."""
     adv = np.zeros(len(reward), np.float64)
     running = 0.0
     for k in range(len(reward) - 1, -1, -1):
         if last[k]:
             running = 0.0
         keep = 0.0 if terminated[k] else 1.0
-        delta = reward[k] + gamma * keep * next_value[k] - value[k]
-        running = delta + gamma * lam * keep * running
+        g = gamma if isinstance(gamma, float) else float(gamma[k])
+        delta = reward[k] + g * keep * next_value[k] - value[k]
+        running = delta + g * lam * keep * running
         adv[k] = running
     return adv.astype(np.float32), (adv + value).astype(np.float32)
 
@@ -187,8 +189,9 @@ class Learner(BaselineLearner):
             act = torch.from_numpy(jb.rows.action)
             logp_old = torch.log_softmax(logits, 1).gather(1, act[:, None])[:, 0]
         r = self.rewards(jb).numpy()
+        gamma = dqn.gamma if dqn.discount == "decision" else self.discount(jb).double().numpy()
         adv_np, ret_np = gae(r, v.numpy(), v_next.numpy(), jb.rows.terminated, last,
-                             dqn.gamma, cfg.gae_lambda)  # fmt: skip
+                             gamma, cfg.gae_lambda)  # fmt: skip
         adv_all, ret_all = torch.from_numpy(adv_np), torch.from_numpy(ret_np)
         names = ("critic", "actor", "entropy", "clip_fraction", "approx_kl")
         sums = {key: np.zeros(self.n) for key in names}

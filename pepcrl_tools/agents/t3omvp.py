@@ -311,7 +311,7 @@ class Learner(BaselineLearner):
             tok2 = torch.from_numpy(self.batch_tokens(jb, next_state=True))
             q2 = self.agent_target(tok2, nxt["f"]).max(dim=2).values
             team = torch.from_numpy(jb.joint_reward).mean(1) * self.spec.dqn.reward_scale
-            y = team + self.spec.dqn.gamma * self.not_terminated(jb) * self.mixer_target(
+            y = team + self.discount(jb) * self.not_terminated(jb) * self.mixer_target(
                 q2, nxt["g"]
             )
         now = self.states(jb, next_state=False, grad=True)

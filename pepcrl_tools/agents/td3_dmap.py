@@ -195,7 +195,7 @@ class Learner(BaselineLearner):
             p2 = smoothed_probs(p2, self.cfg.target_noise, self.cfg.noise_clip, self.torch_gen)
             q2 = self.critic_target(torch.cat([s2, p2], 1)[None].expand(2, -1, -1))[..., 0]
             q_min = clipped_double_q(q2[0], q2[1])
-            return self.mixed_reward(jb) + self.spec.dqn.gamma * self.not_terminated(jb) * q_min
+            return self.mixed_reward(jb) + self.discount(jb) * self.not_terminated(jb) * q_min
 
     def gradient_step(self, jb: JointBatch) -> dict[str, np.ndarray]:
         n = self.n
