@@ -19,7 +19,7 @@ import argparse
 import numpy as np
 
 import maps
-from pepcrl_tools.agents.encoding import MapEncoding, meeting_edges
+from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.heuristics import RandomPolicy
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
@@ -42,7 +42,7 @@ def main() -> None:
     lane_edge = np.array([ln.edge for ln in net.lanes])
     # the route table measures to the meeting edge; a lane whose meeting edge is its own
     # edge's reverse: map lane j to a lane of its meeting edge to undo that for 'tail'
-    meet = meeting_edges(net)
+    meet = net.meeting_edges()
     undo = np.array([net.edges[int(meet[e])].lanes[0] for e in lane_edge])
     seeds = np.random.default_rng(args.eval_seed).integers(0, 2**31 - 1, size=args.episodes)
     for name in args.policies.split(","):

@@ -41,17 +41,16 @@ def route_table(net: Any) -> np.ndarray | None:
     by the largest such distance on the map (so in [0, 1]; :data:`ROUTE_UNREACHABLE`
     where none exists). 0 where the turn leads straight onto it.
 
-    The meeting edge of an edge is the one running the other way between the same
-    junctions (the edge itself where there is none, or where it lies off the main
-    component): a pursuer that enters it drives head-on at an evader on lane j, as the
-    greedy interceptor does. A pursuer routed to the start of j's own edge drives behind
+    The meeting edge (``RoadNetwork.meeting_edges``) runs the other way between the
+    same junctions: a pursuer that enters it drives head-on at an evader on lane j, as
+    the greedy interceptor does. A pursuer routed to the start of j's own edge drives behind
     the evader instead, at the same speed limit: that tail chase never captured in our
     check (grid3x3 P6-E3, 10 episodes: SR 0.0, AR 5.2, against SR 0.9, AR 18.0 toward
     the meeting edge; ``experiments/route_greedy.py``).
 
     None for a network without a turn table (the test fakes)."""
     turn_edge = getattr(net, "turn_edge", None)
-    if turn_edge is None or not hasattr(net, "dist_from"):
+    if turn_edge is None or not hasattr(net, "meeting_edges"):
         return None
     n_edges = int(turn_edge.shape[0])
     edge_len = np.array([float(e.length) for e in net.edges], dtype=np.float64)
@@ -68,18 +67,9 @@ def route_table(net: Any) -> np.ndarray | None:
     scale = float(via[finite].max()) if finite.any() else 1.0
     norm = np.where(finite, via / max(scale, 1.0), ROUTE_UNREACHABLE)
     lane_edge = np.array([int(ln.edge) for ln in net.lanes], dtype=np.int64)
-    meet = meeting_edges(net)[lane_edge]
+    meet = np.asarray(net.meeting_edges(), dtype=np.int64)[lane_edge]
     # (L, 3, L) -> (L, L, 3)
     return np.ascontiguousarray(norm[lane_edge][:, :, meet].transpose(0, 2, 1), dtype=np.float32)
-
-
-def meeting_edges(net: Any) -> np.ndarray:
-    """int64 (E,): each edge's meeting edge (see :func:`route_table`)."""
-    rev = np.asarray(net.reverse_edge, dtype=np.int64)
-    main = np.asarray(net.main_component, dtype=bool)
-    own = np.arange(len(rev), dtype=np.int64)
-    ok = (rev >= 0) & main[np.maximum(rev, 0)]
-    return np.where(ok, rev, own)
 
 
 @dataclass(frozen=True)

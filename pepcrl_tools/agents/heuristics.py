@@ -85,13 +85,13 @@ class GreedyInterceptor:
                 self._pred[x].append(e)
         self._time = self._free_time.copy()
         self._time_cache: dict[int, np.ndarray] = {}
+        self._meet = network.meeting_edges()
 
     def reset(self, seed: int) -> None:  # deterministic: nothing to seed
         del seed
 
     def meeting_edge(self, evader_edge: int) -> int:
-        rev = int(self.network.reverse_edge[evader_edge])
-        return rev if rev >= 0 and self.network.main_component[rev] else evader_edge
+        return int(self._meet[evader_edge])
 
     def update_times(self, frame: StepFrame) -> None:
         """Edge travel times for this frame: free-flow time plus the queue of BV_t."""

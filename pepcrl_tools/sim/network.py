@@ -257,6 +257,15 @@ class RoadNetwork:
         self._dist_cache[edge] = dist
         return dist
 
+    def meeting_edges(self) -> np.ndarray:
+        """int64 (E,): each edge's meeting edge, the main-component edge running the other
+        way between the same junctions (the edge itself where there is none). A pursuer
+        entering it drives head-on at a vehicle on the edge; the greedy interceptor and
+        the DQNs' route features aim there."""
+        rev = self.reverse_edge.astype(np.int64)
+        ok = (rev >= 0) & self.main_component[np.maximum(rev, 0)]
+        return np.where(ok, rev, np.arange(len(rev), dtype=np.int64))
+
     # ---------------------------------------------------------------- corners
     def start_corners(self) -> tuple[str, str]:
         """(pursuer corner, evader corner): the junctions nearest the bounding-box corners
