@@ -39,24 +39,40 @@ SMALL_COG = CognitionConfig(conv_channels=(4,), feature_hidden=16, feature_dim=8
 SMALL_DQN = DQNConfig(hidden=(16, 16), batch_size=8, eps_decay_epochs=4)
 
 
-def small_spec(algo: str, env: CountingFakeWorld, *, algo_cfg: Any = None, **train_kw: Any):
+def small_spec(
+    algo: str,
+    env: CountingFakeWorld,
+    *,
+    algo_cfg: Any = None,
+    dqn_kw: dict[str, Any] | None = None,
+    **train_kw: Any,
+):
     args: dict[str, Any] = dict(algo=algo, epochs=3, max_cap=6, updates_per_epoch=3, seed=3)
     args.update(train_kw)
     base = LearnerSpec(
         n_pursuers=env.scenario.n_pursuers,
         n_evaders=env.scenario.n_evaders,
         cognition=SMALL_COG,
-        dqn=dataclasses.replace(SMALL_DQN, **{**registry.dqn_defaults(algo), "batch_size": 8}),
+        dqn=dataclasses.replace(
+            SMALL_DQN, **{**registry.dqn_defaults(algo), "batch_size": 8, **(dqn_kw or {})}
+        ),
         pn=PNConfig(),
         train=TrainConfig(**args),
     )
     return registry.make_spec(base, algo_cfg)
 
 
-def filled_learner(algo: str, *, episodes: int = 2, algo_cfg: Any = None, **train_kw: Any):
+def filled_learner(
+    algo: str,
+    *,
+    episodes: int = 2,
+    algo_cfg: Any = None,
+    dqn_kw: dict[str, Any] | None = None,
+    **train_kw: Any,
+):
     """A fresh learner on the fake world with ``episodes`` exploring episodes in G."""
     env = CountingFakeWorld(max_steps=14)
-    spec = small_spec(algo, env, algo_cfg=algo_cfg, **train_kw)
+    spec = small_spec(algo, env, algo_cfg=algo_cfg, dqn_kw=dqn_kw, **train_kw)
     learner = registry.make_learner(spec, MapEncoding.from_network(env.network))
     for i in range(episodes):
         res = run_episode(env, learner.policy, seed=i, epsilon=1.0, rngs=learner.explore_rngs(0, i))
@@ -172,8 +188,9 @@ def _disc(learner, jb) -> np.ndarray:
     return np.array([dqn.gamma ** int(x) for x in k])
 
 
-def test_dqn_td_target_uses_the_target_network_gamma_and_termination():
-    learner, _ = filled_learner("dqn")
+@pytest.mark.parametrize("discount", ["decision", "step"])
+def test_dqn_td_target_uses_the_target_network_gamma_and_termination(discount):
+    learner, _ = filled_learner("dqn", dqn_kw={"discount": discount})
     _constant_head(learner.q_target, None, [1.0, 2.0, 3.0])
     _constant_head(learner.q_net, None, [0.5, 0.25, 0.125])
     pos, t = learner.buffer.draw(learner.rng, 3, 8)
@@ -474,9 +491,8 @@ def test_joint_rewards_and_gae_discount_per_step_inside_a_transition():
     and GAE takes γ^K per transition."""
     from pepcrl_tools.agents.ppo import gae
 
-    learner, _ = filled_learner("td3-dmap")
+    learner, _ = filled_learner("td3-dmap", dqn_kw={"discount": "step"})
     gamma = learner.spec.dqn.gamma
-    assert learner.spec.dqn.discount == "step"
     pos, t = learner.buffer.draw(learner.rng, 3, 6)
     jb = learner.buffer.sample_rows(pos, t)
     for i in range(len(jb.t0)):

@@ -104,7 +104,8 @@ def test_junction_transitions_discount_per_step_inside_and_gamma_k_after():
     """discount='step': a K-step transition's reward is Σ γ^k r_k, its bootstrap γ^K."""
     from pepcrl_tools.agents.buffer import decision_segments
 
-    learner, env = _learner()
+    dqn = DQNConfig(hidden=(8,), batch_size=B, gamma=0.7, tau=0.3, lr=1e-2, discount="step")
+    learner, env = _learner(dqn=dqn)
     _filled(learner, env)
     ep = next(iter(learner.buffer._episodes.values()))
     gamma = learner.spec.dqn.gamma

@@ -112,7 +112,7 @@ class DQNConfig(_Serializable):
         "decision": "step",
         "reward_scale": 1.0,
         "route_features": False,  # before the route features
-        "discount": "decision",  # before per-step discounting
+        "discount": "decision",  # before the field (the same as its default)
     }
 
     lr: float = 1e-4
@@ -146,13 +146,14 @@ class DQNConfig(_Serializable):
     """Rewards are multiplied by this in the TD target (eq. 17): eq. 14 in metres with
     σ = 5 gives lane-segment rewards in the thousands. Any positive scale leaves the
     optimal policy unchanged."""
-    discount: Discount = "step"
-    """Where γ applies. 'step' (the paper's γ, one per 1 s step): a junction transition of
-    K steps sums its rewards discounted per step and bootstraps with γ^K (a semi-MDP).
-    'decision': γ once per transition, whatever its length. A departure we made first
-    and measured: eq. 14's distance term telescopes over a lane, so with γ = 0.9 per
-    junction the value of the next state cancels all but (1 - γ) = 10 % of the turns'
-    difference in reward, under the noise of the evaders' motion."""
+    discount: Discount = "decision"
+    """Where γ applies. 'decision': once per transition, whatever its length (a junction
+    transition of K steps bootstraps with γ). 'step' (γ per 1 s step, a semi-MDP): the
+    rewards are discounted per step inside the transition and the bootstrap takes γ^K,
+    which at γ = 0.9 and ~20 steps a lane looks about one junction ahead. With the route
+    features, on grid3x3 P6-E3 (b-mvp, 40 epochs, 30 paired episodes) 'decision' gave AR
+    20.97 against 16.19 for 'step' (untrained 15.23, random 13.34): capturing pays only
+    over several junctions (``experiments/probe-logs/``)."""
     route_features: bool = True
     """A departure (the paper's state is [loc_n, loc_target, F, W_g^n]): append, for each
     of the three turns, the road distance from the end of the pursuer's lane through that
