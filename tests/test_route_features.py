@@ -63,14 +63,17 @@ def test_lane_codes_read_back_to_lane_indices(tiny: RoadNetwork):
     np.testing.assert_array_equal(feats[1], np.zeros(3, np.float32))
 
 
-def _learner(net: RoadNetwork, algo: str, route: bool) -> PEPCRLLearner:
+def _learner(
+    net: RoadNetwork, algo: str, route: bool, teacher: str = "route"
+) -> PEPCRLLearner:
     # decision 'step': transition t starts at frame t, so row 0 is the reset frame
     spec = LearnerSpec(
         n_pursuers=3,
         n_evaders=2,
         cognition=CognitionConfig(
-            conv_channels=(4,), feature_hidden=16, feature_dim=8, n_heads=2, key_dim=4
-        ),
+            conv_channels=(4,), feature_hidden=16, feature_dim=8, n_heads=2, key_dim=4,
+            target_teacher=teacher,
+        ),  # type: ignore[arg-type]
         dqn=DQNConfig(hidden=(16,), batch_size=8, route_features=route, decision="step"),
         pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=3, k=2),
         train=TrainConfig(algo=algo, epochs=2, max_cap=6, updates_per_epoch=2, seed=4),
@@ -109,12 +112,13 @@ def test_acting_and_training_states_carry_the_same_route_features(tiny, algo, tm
     torch.testing.assert_close(again.states(frame)[0], s_NS)
 
 
-def test_target_loss_values_each_evader_with_its_own_route(tiny):
-    """W_g's target loss asks the target network what pursuing evader m is worth; with
-    route features, the candidate state for m must carry the route toward m (not the
-    behaviour target's)."""
+@pytest.mark.parametrize("teacher", ["value", "route"])
+def test_target_loss_values_each_evader_with_its_own_route(tiny, teacher):
+    """W_g's target loss asks what pursuing evader m is worth: the target network on the
+    candidate state for m ('value'), which must carry the route toward m (not the
+    behaviour target's), or minus the shortest route toward m ('route')."""
     torch.set_num_threads(1)
-    learner = _learner(tiny, "pepcrl", route=True)
+    learner = _learner(tiny, "pepcrl", route=True, teacher=teacher)
     world = PursuitWorld(tiny, Scenario(n_pursuers=3, n_evaders=2), SimConfig(max_steps=30))
     try:
         res = run_episode(world, learner.policy, seed=12)
@@ -140,6 +144,7 @@ def test_target_loss_values_each_evader_with_its_own_route(tiny):
     enc = learner.map
     want = np.zeros(n)
     checked = 0
+    teachers: set[int] = set()
     with torch.no_grad():
         for r in range(n * bsz):
             agent = r // bsz
@@ -151,12 +156,17 @@ def test_target_loss_values_each_evader_with_its_own_route(tiny):
                 lane_j = enc.lanes_of(le[r, j].numpy())
                 x[-3:] = torch.from_numpy(enc.route[own_lane, lane_j])
                 checked += int(not torch.equal(x[-3:], s[r, -3:]))
-                q = learner.q_target(x.expand(n, 1, -1))[agent, 0]
-                v.append(-np.inf if cap[r, j] else float(q.max()))
+                if teacher == "value":
+                    value = float(learner.q_target(x.expand(n, 1, -1))[agent, 0].max())
+                else:
+                    value = -float(x[-3:].min())
+                v.append(-np.inf if cap[r, j] else value)
             if cap[r].all():
                 continue
             logits = np.where(cap[r].numpy(), -np.inf, w[r].numpy().astype(np.float64))
             logp = logits - np.log(np.exp(logits - logits.max()).sum()) - logits.max()
             want[agent] -= logp[int(np.argmax(v))] / bsz
+            teachers.add(int(np.argmax(v)))
     assert checked > 0  # some candidate's route differs from the stored target's
+    assert len(teachers) > 1  # the teacher does not always name the same evader
     np.testing.assert_allclose(loss_N.numpy(), want, rtol=1e-4, atol=1e-5)

@@ -20,6 +20,7 @@ from pepcrl_tools.sim.config import ConfigError
 
 Algo = Literal["pepcrl", "a-mvp", "b-mvp", "dqn", "ppo", "ddpg", "maddpg", "td3-dmap", "t3omvp"]
 DecisionMode = Literal["junction", "lane", "step"]
+TargetTeacher = Literal["value", "route"]
 Discount = Literal["step", "decision"]
 DECISION_MODES: tuple[DecisionMode, ...] = ("junction", "lane", "step")
 PersonalPool = Literal["all", "own"]
@@ -69,7 +70,8 @@ class _Serializable:
 class CognitionConfig(_Serializable):
     """The attention-based progression cognition module (§IV-A)."""
 
-    _LEGACY: ClassVar[dict[str, Any]] = {"target_loss_weight": 0.0}  # before the target loss
+    # before the target loss, and before its teacher was a field
+    _LEGACY: ClassVar[dict[str, Any]] = {"target_loss_weight": 0.0, "target_teacher": "value"}
 
     conv_channels: tuple[int, ...] = (8, 16)
     """Output channels of the convolutional layers over RT (kernel 3, stride 2 each)."""
@@ -90,6 +92,13 @@ class CognitionConfig(_Serializable):
     how the module is trained); False keeps it at its seeded initialisation."""
     lr: float = 1e-4
     """Adam learning rate of the cognition module (α of Table II by default)."""
+    target_teacher: TargetTeacher = "route"
+    """What the W_g target-selection loss pulls each row toward: 'value' (the evader the
+    agent's target network values most, V_m = max_a Q'(s with loc_target = loc_m)) or
+    'route' (the live evader nearest by road, min over the turns of the route table,
+    the greedy interceptor's meeting cost). Early in a run Q' is untrained, so 'value'
+    teaches noise; on grid3x3 P6-E3 pepcrl with 'value' ended below random (AR 11.33
+    against 13.34; ``experiments/probe-logs/M3.log``). Needs the route features."""
     target_loss_weight: float = 1.0
     """Weight of the W_g target-selection loss added to each agent's TD loss during
     training (:meth:`PEPCRLLearner.target_loss`): each W_g row is pulled toward the
@@ -101,6 +110,10 @@ class CognitionConfig(_Serializable):
             raise ConfigError("cognition: n_heads, key_dim and feature_dim must be >= 1")
         if not self.conv_channels:
             raise ConfigError("cognition: conv_channels needs at least one layer")
+        if self.target_teacher not in ("value", "route"):
+            raise ConfigError(
+                f"cognition: target_teacher must be 'value' or 'route', got {self.target_teacher!r}"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -515,8 +515,10 @@ class PEPCRLLearner:
         """(N,): the W_g target-selection loss (a departure; the paper leaves W_g's training
         open). For each row, the target network values pursuing each live evader m,
         V_m = max_a Q'(s with loc_target = loc_m); the row of W_g, as logits over the live
-        evaders, is trained by cross-entropy toward argmax_m V_m. Mean over each agent's
-        rows (rows with no live evader count 0)."""
+        evaders, is trained by cross-entropy toward argmax_m V_m (``target_teacher``
+        'value'), or toward the live evader nearest by road ('route': min over the turns
+        of the route features toward m). Mean over each agent's rows (rows with no live
+        evader count 0)."""
         n_agents = self.spec.n_pursuers
         r, m = w_RM.shape
         d = loc_e_RMd.shape[2]
@@ -528,8 +530,12 @@ class PEPCRLLearner:
                 lane_RM = self.map.lanes_of(loc_e_RMd.numpy())
                 route_RM3 = self.map.route_features(np.repeat(lane_R[:, None], m, 1), lane_RM)
                 s_RMS[:, :, -ROUTE_DIM:] = torch.from_numpy(route_RM3)
-            q_NXA = self.q_target(s_RMS.reshape(n_agents, (r // n_agents) * m, -1))
-            v_RM = q_NXA.max(dim=2).values.reshape(r, m).masked_fill(cap_RM, float("-inf"))
+            if self.spec.cognition.target_teacher == "route" and self.policy.route:
+                v_RM = -s_RMS[:, :, -ROUTE_DIM:].min(dim=2).values
+            else:
+                q_NXA = self.q_target(s_RMS.reshape(n_agents, (r // n_agents) * m, -1))
+                v_RM = q_NXA.max(dim=2).values.reshape(r, m)
+            v_RM = v_RM.masked_fill(cap_RM, float("-inf"))
             live_R = ~cap_RM.all(dim=1)
             best_R = v_RM.argmax(dim=1)
         logits_RM = w_RM.masked_fill(cap_RM, float("-inf"))
