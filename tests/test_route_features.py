@@ -170,3 +170,41 @@ def test_target_loss_values_each_evader_with_its_own_route(tiny, teacher):
     assert checked > 0  # some candidate's route differs from the stored target's
     assert len(teachers) > 1  # the teacher does not always name the same evader
     np.testing.assert_allclose(loss_N.numpy(), want, rtol=1e-4, atol=1e-5)
+
+
+def test_route_term_lowers_w_g_by_lambda_times_the_road_distance(tiny):
+    """cognition.route_bias: W_g = ψ(...) - λ·D, on the batched and the per-step paths,
+    and λ is a parameter the cognition optimizer trains."""
+    torch.set_num_threads(1)
+    learner = _learner(tiny, "pepcrl", route=True)
+    cog = learner.cognition
+    assert cog.route_gain is not None and cog.route_gain.item() == 5.0
+    assert any(p is cog.route_gain for g in learner.cog_opt.param_groups for p in g["params"])
+    world = PursuitWorld(tiny, Scenario(n_pursuers=3, n_evaders=2), SimConfig(max_steps=30))
+    try:
+        frame = world.reset(seed=13)
+        for t in range(25):  # spread out from the start junctions
+            frame = world.step(np.array([t % 3, 1, 2]), np.array([0, 1, 0]))
+    finally:
+        world.close()
+    enc = learner.map
+    lane_p, lane_e = np.asarray(frame.pursuer_lane), np.asarray(frame.evader_lane)
+    d_NM = enc.route_distances(lane_p, lane_e)
+    want = np.array([[enc.route[i, j].min() for j in lane_e] for i in lane_p], np.float32)
+    np.testing.assert_array_equal(d_NM, want)
+    assert d_NM.max() > d_NM.min()
+    lp = torch.from_numpy(enc.loc(lane_p, np.asarray(frame.pursuer_pos)))[None]
+    le = torch.from_numpy(enc.loc(lane_e, np.asarray(frame.evader_pos)))[None]
+    bv = torch.from_numpy(np.asarray(frame.bv, np.float32))[None]
+    cap = torch.zeros(1, 2, dtype=torch.bool)
+    with torch.no_grad():
+        f = cog.feature(cog.rt_code(learner.policy.rt_LL), bv)
+        plain = cog.attention(lp, le, f, cap)
+        biased = cog.attention(lp, le, f, cap, torch.from_numpy(d_NM)[None])
+    torch.testing.assert_close(biased[0], plain[0] - 5.0 * torch.from_numpy(d_NM))
+    frozen = cog.frozen(learner.policy.rt_LL)
+    loc = torch.cat([lp[0], le[0]]).numpy()
+    w = frozen.attention(loc, 3, f[0].numpy(), cap[0].numpy(), d_NM)
+    np.testing.assert_allclose(w, biased[0].numpy(), rtol=1e-5, atol=1e-5)
+    # and the policy's W_g is the biased one
+    np.testing.assert_allclose(learner.policy.states(frame)[2].numpy(), w, rtol=1e-5, atol=1e-5)

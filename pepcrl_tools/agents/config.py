@@ -71,7 +71,11 @@ class CognitionConfig(_Serializable):
     """The attention-based progression cognition module (§IV-A)."""
 
     # before the target loss, and before its teacher was a field
-    _LEGACY: ClassVar[dict[str, Any]] = {"target_loss_weight": 0.0, "target_teacher": "value"}
+    _LEGACY: ClassVar[dict[str, Any]] = {
+        "target_loss_weight": 0.0,
+        "target_teacher": "value",
+        "route_bias": 0.0,
+    }
 
     conv_channels: tuple[int, ...] = (8, 16)
     """Output channels of the convolutional layers over RT (kernel 3, stride 2 each)."""
@@ -92,6 +96,14 @@ class CognitionConfig(_Serializable):
     how the module is trained); False keeps it at its seeded initialisation."""
     lr: float = 1e-4
     """Adam learning rate of the cognition module (α of Table II by default)."""
+    route_bias: float = 5.0
+    """A departure: W_g = ψ(Concat(W_1..W_h)) - λ·D, D (N, M) each pursuer's road
+    distance to each evader's meeting edge (the shortest turn of the route features,
+    in [0, 1]), λ a learned scalar starting at this value; 0: no term (the paper). The
+    attention's inputs are lane codes with no geometry, so without it W_g cannot tell a
+    near evader from a far one: pepcrl's attention targets ended below random (AR 11.83
+    against 13.34, M6.log) where b-mvp's nearest targets reached 20.97 (M2.log).
+    Needs the route features."""
     target_teacher: TargetTeacher = "route"
     """What the W_g target-selection loss pulls each row toward: 'value' (the evader the
     agent's target network values most, V_m = max_a Q'(s with loc_target = loc_m)) or

@@ -157,3 +157,12 @@ class MapEncoding:
         tl = np.asarray(target_lane, dtype=np.int64)
         out = self.route[lane, np.maximum(tl, 0)]
         return np.where((tl >= 0)[..., None], out, np.float32(0.0)).astype(np.float32)
+
+    def route_distances(self, lane_p: np.ndarray, lane_e: np.ndarray) -> np.ndarray:
+        """float32 (..., N, M): each pursuer's shortest route-table distance (over the
+        turns) to each evader's meeting edge; ``lane_p`` (..., N), ``lane_e`` (..., M)."""
+        if self.route is None:
+            raise ValueError("this map encoding has no route table")
+        lp = np.asarray(lane_p, dtype=np.int64)[..., :, None]
+        le = np.asarray(lane_e, dtype=np.int64)[..., None, :]
+        return self.route[lp, le].min(axis=-1).astype(np.float32)

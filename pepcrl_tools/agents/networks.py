@@ -77,6 +77,10 @@ class CognitionNet(nn.Module):
         self.w_k = nn.Linear(loc_dim + cfg.feature_dim, h * dk)
         self.psi = nn.Linear(h * n_evaders, n_evaders)
         seeded_init_(self, generator)
+        # λ of the route term (CognitionConfig.route_bias); absent at 0, as in old runs
+        self.route_gain: nn.Parameter | None = None
+        if cfg.route_bias > 0.0:
+            self.route_gain = nn.Parameter(torch.tensor(float(cfg.route_bias)))
 
     def rt_code(self, rt_LL: torch.Tensor) -> torch.Tensor:
         """(C,): the CNN's code of RT (constant per map; callers may cache it)."""
@@ -93,8 +97,10 @@ class CognitionNet(nn.Module):
         loc_e_BMd: torch.Tensor,
         feature_BD: torch.Tensor,
         captured_BM: torch.Tensor,
+        distance_BNM: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """(B, N, M): group attention W_g (ψ's raw output; captured columns are 0)."""
+        """(B, N, M): group attention W_g (ψ's raw output, minus λ·D when the route term
+        is on and ``distance_BNM`` given; captured columns are 0)."""
         b, n, _ = loc_p_BNd.shape
         m = loc_e_BMd.shape[1]
         h, dk = self.cfg.n_heads, self.cfg.key_dim
@@ -113,6 +119,8 @@ class CognitionNet(nn.Module):
         w_BHNM = torch.softmax(logits_BHNM, dim=3)
         concat_BNX = w_BHNM.permute(0, 2, 1, 3).reshape(b, n, h * m)
         w_g_BNM = self.psi(concat_BNX)
+        if self.route_gain is not None and distance_BNM is not None:
+            w_g_BNM = w_g_BNM - self.route_gain * distance_BNM
         if any_captured:
             w_g_BNM = w_g_BNM.masked_fill(captured_BM[:, None, :], 0.0)
         return w_g_BNM
@@ -159,6 +167,8 @@ class FrozenCognition:
             self.b_qk = np32(torch.cat([net.w_q.bias * scale, net.w_k.bias]))
             self.psi_T = np32(net.psi.weight.T)
             self.psi_b = np32(net.psi.bias)
+            gain = net.route_gain
+            self.route_gain = None if gain is None else np.float32(gain.detach().item())
         self.n_heads, self.key_dim = h, dk
 
     def feature(self, bv_L: np.ndarray) -> np.ndarray:
@@ -167,10 +177,16 @@ class FrozenCognition:
         return h @ self.w2_T + self.b2
 
     def attention(
-        self, loc_Vd: np.ndarray, n: int, feature_D: np.ndarray, captured: np.ndarray
+        self,
+        loc_Vd: np.ndarray,
+        n: int,
+        feature_D: np.ndarray,
+        captured: np.ndarray,
+        distance_NM: np.ndarray | None = None,
     ) -> np.ndarray:
         """float32 (N, M): W_g for one frame. ``loc_Vd`` stacks the N pursuers' loc over
-        the M evaders'; ``captured`` is the frame's bool (M,) array."""
+        the M evaders'; ``captured`` is the frame's bool (M,) array; ``distance_NM`` the
+        route term's D (see :meth:`CognitionNet.attention`)."""
         h, dk = self.n_heads, self.key_dim
         x = h * dk
         qk = loc_Vd @ self.w_loc_T + (feature_D @ self.w_f_T + self.b_qk)
@@ -187,6 +203,8 @@ class FrozenCognition:
         e = np.exp(logits_HNM - logits_HNM.max(axis=2, keepdims=True))
         w_NX = (e / e.sum(axis=2, keepdims=True)).transpose(1, 0, 2).reshape(n, h * m)
         w_g_NM = w_NX @ self.psi_T + self.psi_b
+        if self.route_gain is not None and distance_NM is not None:
+            w_g_NM = w_g_NM - self.route_gain * distance_NM
         if any_captured:
             w_g_NM = np.where(captured, np.float32(0.0), w_g_NM)
         return w_g_NM

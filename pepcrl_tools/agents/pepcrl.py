@@ -251,7 +251,12 @@ class PEPCRLPolicy:
             tgt = nearest_targets(frame)
             w_NM = one_hot_attention(tgt, self.n_evaders)
         else:
-            w_NM = cog.attention(loc, n, f_D, cap)
+            dist = None
+            if self.route:
+                lane_p = np.asarray(frame.pursuer_lane, dtype=np.int64)
+                lane_e = np.asarray(frame.evader_lane, dtype=np.int64)
+                dist = self.map.route_distances(lane_p, lane_e)
+            w_NM = cog.attention(loc, n, f_D, cap, dist)
             tgt = select_targets(w_NM, cap)
         loc_t = loc[n + np.maximum(tgt, 0)]
         if (tgt < 0).any():
@@ -489,7 +494,14 @@ class PEPCRLLearner:
             if self.algo == "b-mvp":
                 w_BNM = torch.from_numpy(one_hot_attention(targets, self.spec.n_evaders))
             else:
-                w_BNM = self.cognition.attention(lp, le, f_BD, cap)
+                dist = None
+                if self.policy.route:
+                    dist = torch.from_numpy(
+                        self.map.route_distances(
+                            self.map.lanes_of(arrays[0]), self.map.lanes_of(arrays[1])
+                        )
+                    )
+                w_BNM = self.cognition.attention(lp, le, f_BD, cap, dist)
             route = self._route_features(arrays[0], arrays[1], targets)
             s_BNS = assemble_states(lp, le, f_BD, w_BNM, tgt_BN, route)
             rows = torch.arange(s_BNS.shape[0])
