@@ -57,6 +57,6 @@ def test_training_on_tiny_beats_the_untrained_checkpoint():
     finally:
         w.close()
     print(f"tiny floor: untrained {before:.2f}, trained {after:.2f}")
-    # measured: 13.17 -> 22.76; at Table II's α 1e-4 and τ 0.001 (or a DQN step cut to
-    # lr 1e-9), 13.17 -> 14.36
+    # measured: 19.38 -> 25.43 with the route features (13.17 -> 22.76 before them); at
+    # Table II's α 1e-4 and τ 0.001 (or a DQN step cut to lr 1e-9), 13.17 -> 14.36
     assert after > before + 5.0, (before, after)
