@@ -49,7 +49,21 @@ import numpy as np
 import torch
 from torch import nn
 
-from pepcrl_tools.agents.buffer import GlobalBuffer, TransitionBatch
+from pepcrl_tools.agents.baseline_buffer import (  # noqa: F401 (re-exported)
+    BaselineBuffer,
+    JointBatch,
+    discounts,
+)
+from pepcrl_tools.agents.baseline_policy import (  # noqa: F401 (re-exported)
+    BaselinePolicy,
+    Obs,
+    epsilon_greedy,
+    global_states,
+    gumbel_max,
+    hard_gumbel_softmax,
+    local_states,
+    softmax_np,
+)
 from pepcrl_tools.agents.checkpoint import (
     CheckpointEntry,
     CheckpointError,
@@ -59,11 +73,9 @@ from pepcrl_tools.agents.checkpoint import (
 )
 from pepcrl_tools.agents.config import _Serializable
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.networks import N_ACTIONS, CognitionNet, FrozenCognition
-from pepcrl_tools.agents.pepcrl import Decision, LearnerSpec, UpdateRecord, _seed_for
+from pepcrl_tools.agents.networks import CognitionNet
+from pepcrl_tools.agents.pepcrl import LearnerSpec, UpdateRecord, _seed_for
 from pepcrl_tools.sim.config import ConfigError
-from pepcrl_tools.sim.targets import nearest_targets
-from pepcrl_tools.sim.types import StepFrame
 
 CHECKPOINT_FORMAT = 1
 
@@ -113,343 +125,6 @@ class BaselineUpdateRecord(UpdateRecord):
     """float32 (N,): mean policy entropy on pursuer n's rows (0 without an actor)."""
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     """Named float32 (N,) figures (e.g. PPO's clip fraction, QMIX's mean Q_tot)."""
-
-
-def discounts(gamma: float, mode: str, duration: np.ndarray) -> torch.Tensor:
-    """(B,) float32 bootstrap discounts: γ^duration for ``mode`` 'step', else γ."""
-    if mode == "step":
-        steps = torch.from_numpy(np.asarray(duration, np.int64)).to(torch.float64)
-        return torch.pow(torch.tensor(gamma, dtype=torch.float64), steps).to(torch.float32)
-    return torch.full((len(duration),), gamma)
-
-
-# ---------------------------------------------------------------------------- buffer
-@dataclass(frozen=True, kw_only=True)
-class JointBatch:
-    """Rows of :meth:`BaselineBuffer.sample_rows`: each row's own transition plus the
-    whole team at the transition's two frames."""
-
-    rows: TransitionBatch
-    t0: np.ndarray
-    """int64 (B,): frame (= step) of s."""
-    t1: np.ndarray
-    """int64 (B,): frame of s'."""
-    joint_action: np.ndarray
-    """int64 (B, N): the turn each pursuer had chosen on frame t0."""
-    joint_reward: np.ndarray
-    """float32 (B, N): each pursuer's reward summed over the steps t0 .. t1-1."""
-    episode: np.ndarray
-    """int64 (B,): the buffer's episode id of each row (for :meth:`BaselineBuffer.frames`)."""
-
-
-class BaselineBuffer(GlobalBuffer):
-    """G with joint views of a transition, and ``clear`` for on-policy learners."""
-
-    def clear(self) -> None:
-        """Drop every entry (PPO, after each update); entry ids keep counting."""
-        self._entries.clear()
-        self._episodes.clear()
-        self._refs.clear()
-        self._pn_cache = None
-
-    def own_positions(self, n_agents: int) -> list[np.ndarray]:
-        """Per pursuer, the positions of its entries in G."""
-        agents = self.entry_agents()
-        return [np.flatnonzero(agents == n) for n in range(n_agents)]
-
-    def draw(
-        self, rng: np.random.Generator, n_agents: int, batch: int
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(positions (N, B), transition indices (N, B)): row block n uniform over
-        pursuer n's own transitions."""
-        lengths = self.entry_lengths()
-        pos_NB = np.empty((n_agents, batch), np.int64)
-        t_NB = np.empty((n_agents, batch), np.int64)
-        for n, own in enumerate(self.own_positions(n_agents)):
-            if own.size == 0:
-                raise RuntimeError(f"G holds no experience of pursuer {n}")
-            cum = np.cumsum(lengths[own])
-            k = rng.integers(int(cum[-1]), size=batch)
-            which = np.searchsorted(cum, k, side="right")
-            pos_NB[n] = own[which]
-            t_NB[n] = k - (cum[which] - lengths[own][which])
-        return pos_NB, t_NB
-
-    def sample_rows(self, positions: np.ndarray, steps: np.ndarray) -> JointBatch:
-        """The rows of :meth:`gather` with their frames and the team's actions and rewards."""
-        positions = np.asarray(positions, np.int64).ravel()
-        steps = np.asarray(steps, np.int64).ravel()
-        rows = self.gather(positions, steps)
-        b = positions.shape[0]
-        t0 = np.empty(b, np.int64)
-        t1 = np.empty(b, np.int64)
-        ep_id = np.empty(b, np.int64)
-        for i, (p, k) in enumerate(zip(positions.tolist(), steps.tolist(), strict=True)):
-            e = self._entries[p]
-            t0[i], t1[i], ep_id[i] = e.segments.start[k], e.segments.end[k], e.episode_id
-        n = rows.loc_p.shape[1]
-        joint_action = np.empty((b, n), np.int64)
-        joint_reward = np.empty((b, n), np.float32)
-        for eid in np.unique(ep_id):
-            sel = np.flatnonzero(ep_id == eid)
-            ep = self._episodes[int(eid)]
-            joint_action[sel] = ep.actions[t0[sel]]
-            if self.step_gamma is None:
-                cum = np.concatenate(
-                    [np.zeros((1, n)), np.cumsum(ep.rewards, 0, dtype=np.float64)]
-                )
-                joint_reward[sel] = (cum[t1[sel]] - cum[t0[sel]]).astype(np.float32)
-            else:
-                g = self.step_gamma
-                for i in sel.tolist():
-                    seg = ep.rewards[t0[i] : t1[i]].astype(np.float64)
-                    joint_reward[i] = (g ** np.arange(len(seg)) @ seg).astype(np.float32)
-        return JointBatch(rows=rows, t0=t0, t1=t1, joint_action=joint_action,
-                          joint_reward=joint_reward, episode=ep_id)  # fmt: skip
-
-    def frames(
-        self, episode: np.ndarray, frame: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(loc_p (B, N, d), loc_e (B, M, d), lane_p (B, N), captured (B, M), bv (B, L)) at
-        arbitrary frames of stored episodes (clamped to 0; T3OMVP's history)."""
-        episode = np.asarray(episode, np.int64)
-        frame = np.maximum(np.asarray(frame, np.int64), 0)
-        first = self._episodes[int(episode[0])]
-        b = episode.shape[0]
-        parts = (first.loc_p, first.loc_e, first.lane_p, first.captured, first.bv)
-        out = [np.empty((b, *a.shape[1:]), a.dtype) for a in parts]
-        for eid in np.unique(episode):
-            sel = np.flatnonzero(episode == eid)
-            ep = self._episodes[int(eid)]
-            for o, a in zip(out, (ep.loc_p, ep.loc_e, ep.lane_p, ep.captured, ep.bv), strict=True):
-                o[sel] = a[frame[sel]]
-        return out[0], out[1], out[2], out[3], out[4]
-
-
-# ---------------------------------------------------------------------------- states
-def local_states(
-    t_B: torch.Tensor,
-    loc_p_BNd: torch.Tensor,
-    loc_e_BMd: torch.Tensor,
-    f_BD: torch.Tensor,
-    targets_BN: torch.Tensor,
-    time_scale: float,
-) -> torch.Tensor:
-    """(B, N, S): s^n = [t / time_scale, loc_n, loc_target(n), F]; loc_target 0 with no target."""
-    b, n, d = loc_p_BNd.shape
-    safe_BN = targets_BN.clamp(min=0)
-    loc_t_BNd = torch.gather(loc_e_BMd, 1, safe_BN[..., None].expand(b, n, d))
-    loc_t_BNd = loc_t_BNd * (targets_BN >= 0)[..., None].to(loc_t_BNd.dtype)
-    t_BN1 = (t_B.to(torch.float32) / time_scale)[:, None, None].expand(b, n, 1)
-    return torch.cat([t_BN1, loc_p_BNd, loc_t_BNd, f_BD[:, None, :].expand(b, n, -1)], dim=2)
-
-
-def global_states(
-    t_B: torch.Tensor,
-    loc_p_BNd: torch.Tensor,
-    loc_e_BMd: torch.Tensor,
-    captured_BM: torch.Tensor,
-    f_BD: torch.Tensor,
-    time_scale: float,
-) -> torch.Tensor:
-    """(B, G): g = [t / time_scale, every loc_n, every evader's loc, captured, F]."""
-    b = loc_p_BNd.shape[0]
-    return torch.cat(
-        [
-            (t_B.to(torch.float32) / time_scale)[:, None],
-            loc_p_BNd.reshape(b, -1),
-            loc_e_BMd.reshape(b, -1),
-            captured_BM.to(torch.float32),
-            f_BD,
-        ],
-        dim=1,
-    )
-
-
-@dataclass(frozen=True)
-class Obs:
-    """One frame as every baseline policy sees it (numpy float32)."""
-
-    t: int
-    loc: np.ndarray
-    """(N + M, d): the pursuers' loc over the evaders'."""
-    feature: np.ndarray
-    """(D,): F."""
-    targets: np.ndarray
-    """int64 (N,): nearest uncaptured evader (-1 none)."""
-    states: np.ndarray
-    """(N, S): the local states."""
-    captured: np.ndarray
-    """bool (M,)."""
-    lane_p: np.ndarray
-    lane_e: np.ndarray
-
-    def global_state(self, n: int, time_scale: float) -> np.ndarray:
-        """(G,) float32: g of this frame."""
-        return np.concatenate(
-            [
-                [self.t / time_scale],
-                self.loc[:n].ravel(),
-                self.loc[n:].ravel(),
-                self.captured.astype(np.float32),
-                self.feature,
-            ]  # fmt: skip
-        ).astype(np.float32)
-
-
-def gumbel_max(logits_NA: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
-    """int64 (N,): one sample per row of softmax(logits) by the Gumbel-max trick, row n
-    drawn from ``rngs[n]`` (the forward pass of a hard Gumbel-softmax)."""
-    u = np.stack([rng.random(logits_NA.shape[1]) for rng in rngs])
-    g = -np.log(-np.log(np.clip(u, 1e-12, 1.0 - 1e-12)))
-    return (logits_NA + g).argmax(axis=1).astype(np.int64)
-
-
-def softmax_np(x_NA: np.ndarray) -> np.ndarray:
-    e = np.exp(x_NA - x_NA.max(axis=1, keepdims=True))
-    return (e / e.sum(axis=1, keepdims=True)).astype(np.float32)
-
-
-def hard_gumbel_softmax(logits_BA: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """(B, A): a one-hot sample of softmax(logits) whose gradient is the soft sample's
-    (straight-through Gumbel-softmax, temperature 1), noise from ``generator``."""
-    u = torch.rand(logits_BA.shape, generator=generator).clamp(1e-12, 1.0 - 1e-12)
-    soft = torch.softmax(logits_BA - torch.log(-torch.log(u)), dim=-1)
-    hard = nn.functional.one_hot(soft.argmax(-1), logits_BA.shape[-1]).to(soft.dtype)
-    return hard - soft.detach() + soft
-
-
-# ---------------------------------------------------------------------------- policy
-class BaselinePolicy:
-    """Per-step inference shared by the baselines; each algorithm implements
-    :meth:`_outputs` (batched) and :meth:`_outputs_per_agent` (the reference loop).
-
-    ``act(frame, epsilon=, rngs=)`` explores only when given one RNG per pursuer (the
-    training episodes): ε-greedy for the value-based, sampling for the actors. Greedy
-    otherwise (test and evaluation episodes)."""
-
-    name: str = "baseline"
-
-    def __init__(
-        self,
-        *,
-        map_enc: MapEncoding,
-        n_pursuers: int,
-        n_evaders: int,
-        algo: str,
-        feature_net: CognitionNet,
-        time_scale: float,
-    ) -> None:
-        self.map = map_enc
-        self.n_pursuers = n_pursuers
-        self.n_evaders = n_evaders
-        self.algo = algo
-        self.name = algo
-        self.feature_net = feature_net
-        self.time_scale = time_scale
-        self._rt_LL = torch.from_numpy(map_enc.rt)
-        self._frozen: FrozenCognition | None = None
-
-    @property
-    def rt_LL(self) -> torch.Tensor:
-        return self._rt_LL
-
-    def reset(self, seed: int | None = None) -> None:
-        del seed
-
-    def refresh(self) -> None:
-        """Forget caches derived from the weights (call after every weight change)."""
-        self._frozen = None
-        self._refresh()
-
-    def _refresh(self) -> None:
-        pass
-
-    def observe(self, frame: StepFrame) -> Obs:
-        n = self.n_pursuers
-        lane_p = np.asarray(frame.pursuer_lane)
-        lane_e = np.asarray(frame.evader_lane)
-        loc = self.map.loc(
-            np.concatenate([lane_p, lane_e]), np.concatenate([frame.pursuer_pos, frame.evader_pos])
-        )
-        if self._frozen is None:
-            self._frozen = self.feature_net.frozen(self._rt_LL)
-        f_D = self._frozen.feature(np.asarray(frame.bv, dtype=np.float32)).astype(np.float32)
-        tgt = nearest_targets(frame)
-        loc_t = loc[n + np.maximum(tgt, 0)] * (tgt >= 0)[:, None].astype(np.float32)
-        t = int(frame.step)
-        s_NS = np.concatenate(
-            [np.full((n, 1), t / self.time_scale, np.float32), loc[:n], loc_t,
-             np.broadcast_to(f_D, (n, f_D.shape[0]))], axis=1,
-        ).astype(np.float32)  # fmt: skip
-        return Obs(t=t, loc=loc, feature=f_D, targets=tgt, states=s_NS,
-                   captured=np.asarray(frame.evader_captured, bool), lane_p=lane_p,
-                   lane_e=lane_e)  # fmt: skip
-
-    def act(
-        self,
-        frame: StepFrame,
-        *,
-        epsilon: float = 0.0,
-        rngs: Sequence[np.random.Generator] | None = None,
-    ) -> Decision:
-        obs = self.observe(frame)
-        if rngs is not None and len(rngs) != self.n_pursuers:
-            raise ValueError("exploration needs one RNG per pursuer")
-        return self._decision(obs, *self._outputs(obs, epsilon, rngs), epsilon)
-
-    def act_per_agent(self, frame: StepFrame) -> Decision:
-        """The same greedy decision, one pursuer at a time (reference and benchmark)."""
-        obs = self.observe(frame)
-        return self._decision(obs, *self._outputs_per_agent(obs), 0.0)
-
-    def _outputs(
-        self, obs: Obs, epsilon: float, rngs: Sequence[np.random.Generator] | None
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None, np.ndarray]:
-        """(actions, Q (N, A) or None, probs (N, A) or None, values (N,) or None, explored)."""
-        raise NotImplementedError
-
-    def _outputs_per_agent(
-        self, obs: Obs
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None, np.ndarray]:
-        raise NotImplementedError
-
-    def _decision(
-        self,
-        obs: Obs,
-        actions: np.ndarray,
-        q: np.ndarray | None,
-        probs: np.ndarray | None,
-        values: np.ndarray | None,
-        explored: np.ndarray,
-        epsilon: float,
-    ) -> Decision:
-        return Decision(
-            actions=np.asarray(actions, np.int64),
-            targets=obs.targets,
-            q_values=q,
-            feature=obs.feature,
-            action_probs=probs,
-            values=values,
-            explored=explored,
-            fresh=np.ones(self.n_pursuers, dtype=bool),
-            epsilon=float(epsilon),
-        )
-
-
-def epsilon_greedy(
-    q_NA: np.ndarray, epsilon: float, rngs: Sequence[np.random.Generator] | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """(actions, explored): argmax Q, replaced by a uniform turn with probability ε
-    (one draw per pursuer from its RNG, as PEPCRL explores)."""
-    actions = q_NA.argmax(axis=1).astype(np.int64)
-    explored = np.zeros(q_NA.shape[0], dtype=bool)
-    if epsilon > 0.0 and rngs is not None:
-        for n, rng in enumerate(rngs):
-            if rng.random() < epsilon:
-                explored[n] = True
-                actions[n] = int(rng.integers(N_ACTIONS))
-    return actions, explored
 
 
 def clip_stacked_(params: Sequence[nn.Parameter], n_agents: int, clip: float) -> None:
@@ -748,9 +423,7 @@ def policy_from_weights(
     (:meth:`BaselineLearner.policy_builder`)."""
     from pepcrl_tools.agents import registry
 
-    learner = registry.make_learner(
-        registry.spec_from_dict(spec), map_enc
-    )
+    learner = registry.make_learner(registry.spec_from_dict(spec), map_enc)
     learner.feature_net.load_state_dict(feature_state)
     for name, state in states.items():
         learner.networks[name].load_state_dict(state)
