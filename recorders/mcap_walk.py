@@ -8,6 +8,12 @@ after it; :class:`Damage` names the byte range (the scan names the episodes it c
 Damage that costs no message is reported too: a message index that does not match its
 chunk, an attachment (the map) or a summary section that fails its CRC. Knows MCAP's
 framing and the pepcrl file's metadata and attachment names, not its messages.
+
+Kept by the figure (``pepcrl-tools bench record --episodes 20 --codec``, medians of 3
+rounds on a 20-episode log): a whole-file walk with CRCs reads 192,945 messages/s against
+40,985 for ``mcap``'s ``iter_messages`` (4.7x), and 4 flipped bytes at 25 % of the file
+cost one episode here (19 of 20 recovered) against 16 for mcap's streaming reader (4
+recovered) and all 20 for its seeking reader.
 """
 
 from __future__ import annotations
