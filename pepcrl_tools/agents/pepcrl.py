@@ -48,6 +48,7 @@ from pepcrl_tools.agents.pepcrl_build import (  # noqa: F401 (re-exported)
     _seed_for,
     build_networks,
     load_policy,
+    make_policy,
     policy_from_weights,
     uses_route,
 )
@@ -66,16 +67,7 @@ class PEPCRLLearner:
         self.map = map_enc
         self.algo: Algo = spec.train.algo
         self.cognition, self.q_net, self.q_target, self.pn = build_networks(spec, map_enc)
-        self.policy = PEPCRLPolicy(
-            map_enc=map_enc,
-            n_pursuers=spec.n_pursuers,
-            n_evaders=spec.n_evaders,
-            algo=self.algo,
-            cognition=self.cognition,
-            q_net=self.q_net,
-            decision=spec.dqn.decision,
-            route=uses_route(spec, map_enc),
-        )
+        self.policy = make_policy(spec, map_enc, self.cognition, self.q_net)
         self.q_opt = torch.optim.Adam(self.q_net.parameters(), lr=spec.dqn.lr)
         self.train_cognition = spec.cognition.train_cognition
         self.cog_opt = torch.optim.Adam(self.cognition.parameters(), lr=spec.cognition.lr)

@@ -119,6 +119,22 @@ def build_networks(
     return cog, q, q_target, pn
 
 
+def make_policy(
+    spec: LearnerSpec, map_enc: MapEncoding, cognition: CognitionNet, q_net: StackedQNet
+) -> PEPCRLPolicy:
+    """The policy of a spec over given networks (shared with the learner, not copied)."""
+    return PEPCRLPolicy(
+        map_enc=map_enc,
+        n_pursuers=spec.n_pursuers,
+        n_evaders=spec.n_evaders,
+        algo=spec.train.algo,
+        cognition=cognition,
+        q_net=q_net,
+        decision=spec.dqn.decision,
+        route=uses_route(spec, map_enc),
+    )
+
+
 def policy_from_weights(
     spec: dict[str, Any],
     map_enc: MapEncoding,
@@ -131,16 +147,7 @@ def policy_from_weights(
     cog.load_state_dict(cognition)
     q.load_state_dict(q_net)
     cog.eval()
-    return PEPCRLPolicy(
-        map_enc=map_enc,
-        n_pursuers=lspec.n_pursuers,
-        n_evaders=lspec.n_evaders,
-        algo=lspec.train.algo,
-        cognition=cog,
-        q_net=q,
-        decision=lspec.dqn.decision,
-        route=uses_route(lspec, map_enc),
-    )
+    return make_policy(lspec, map_enc, cog, q)
 
 
 def load_policy(checkpoint_dir: Path) -> PEPCRLPolicy:
@@ -165,13 +172,4 @@ def load_policy(checkpoint_dir: Path) -> PEPCRLPolicy:
             )
         q.load_agent_state(n, {k[7:]: v for k, v in t.items() if k.startswith("online.")})
     cog.eval()
-    return PEPCRLPolicy(
-        map_enc=map_enc,
-        n_pursuers=spec.n_pursuers,
-        n_evaders=spec.n_evaders,
-        algo=spec.train.algo,
-        cognition=cog,
-        q_net=q,
-        decision=spec.dqn.decision,
-        route=uses_route(spec, map_enc),
-    )
+    return make_policy(spec, map_enc, cog, q)
