@@ -28,8 +28,21 @@ def view(
     ] = None,
     spawn: Annotated[bool, typer.Option("--spawn", help="Open it in a new Rerun viewer.")] = False,
     serve: Annotated[
-        bool, typer.Option("--serve", help="Serve it to a web viewer until Ctrl-C.")
+        bool,
+        typer.Option(
+            "--serve", help="Serve it in Rerun's web viewer until Ctrl-C (prints the URL)."
+        ),
     ] = False,
+    bind: Annotated[
+        str,
+        typer.Option(help="--serve: address to listen on (0.0.0.0 for every interface)."),
+    ] = "127.0.0.1",
+    web_port: Annotated[
+        int, typer.Option(min=1, max=65535, help="--serve: HTTP port of the web viewer.")
+    ] = 9090,
+    grpc_port: Annotated[
+        int, typer.Option(min=1, max=65535, help="--serve: gRPC port the viewer reads from.")
+    ] = 9876,
     detail: Annotated[
         str,
         typer.Option(help="full: background vehicles too (when recorded); agents: only agents."),
@@ -39,7 +52,9 @@ def view(
     targets, captures, attention W_g, rewards and Q-values, training views.
 
     Without --save/--spawn/--serve the recording is saved as RUN-epK.rrd in the current
-    folder (open it with `rerun FILE.rrd`).
+    folder (open it with `rerun FILE.rrd`). --serve needs no display: it serves the
+    episode to a browser, on 127.0.0.1 unless --bind says otherwise (from another
+    machine: ssh -L 9090:127.0.0.1:9090 -L 9876:127.0.0.1:9876 HOST, then open the URL).
     """
     from analysis.rerun_view import view_run
 
@@ -54,6 +69,11 @@ def view(
         raise UserError(f"--detail {detail!r}: expected 'full' or 'agents'")
     sink: Literal["save", "spawn", "serve"] = "spawn" if spawn else "serve" if serve else "save"
     out: Path | Callable[[Any], Path] | None = None
+    if serve:
+        if web_port == grpc_port:
+            raise UserError(f"--web-port and --grpc-port are both {web_port}")
+        _serve(path, episode, detail, bind=bind, web_port=web_port, grpc_port=grpc_port)
+        return
     if sink == "save" and save is None:
         out = lambda info: Path.cwd() / _default_name(path, info.episode_id)  # noqa: E731
     elif sink == "save" and save is not None:
@@ -85,6 +105,14 @@ def view(
             raise UserError(
                 f"--spawn: no Rerun viewer reachable ({first}); use --save FILE.rrd or --serve"
             ) from None
+    _report(result)
+    if sink == "save":
+        console.print(f"saved {result.out}  (open with: rerun {result.out})", highlight=False)
+    else:
+        console.print("sent to a spawned Rerun viewer", highlight=False)
+
+
+def _report(result: Any) -> None:
     info, stats = result.info, result.stats
     for problem in result.problems:
         console.print(f"[yellow]note:[/] {problem}", highlight=False)
@@ -100,20 +128,46 @@ def view(
         f"(read {result.load_seconds:.2f} s, build {result.log_seconds:.2f} s)",
         highlight=False,
     )
-    if sink == "save":
-        console.print(f"saved {result.out}  (open with: rerun {result.out})", highlight=False)
-    elif sink == "spawn":
-        console.print("sent to a spawned Rerun viewer", highlight=False)
-    else:
-        console.print(f"serving on {result.url}; press Ctrl-C to stop", highlight=False)
-        import rerun as rr
 
-        rr.serve_web_viewer(connect_to=result.url, open_browser=False)
+
+def _serve(
+    path: Path, episode: int | None, detail: str, *, bind: str, web_port: int, grpc_port: int
+) -> None:
+    """Save the recording to a temporary .rrd and serve it with `rerun --serve-web`."""
+    import tempfile
+
+    from analysis.rerun_serve import ServeError, port_free, serve_rrd
+    from analysis.rerun_view import view_run
+
+    for name, port in (("--web-port", web_port), ("--grpc-port", grpc_port)):
+        if not port_free(bind, port):
+            raise UserError(f"{name} {port}: in use on {bind} (pick another port)")
+    with tempfile.TemporaryDirectory(prefix="pepcrl-view-") as tmp:
+        rrd = Path(tmp) / _default_name(path, 0 if episode is None else episode)
+        with console.status(f"reading {path} and building the recording…"):
+            result = view_run(
+                path,
+                episode=episode,
+                sink="save",
+                out=rrd,
+                detail=cast(Literal["full", "agents"], detail),
+            )
+        _report(result)
         try:
-            while True:
-                time.sleep(1.0)
-        except KeyboardInterrupt:
-            console.print("stopped")
+            viewer = serve_rrd(rrd, bind=bind, web_port=web_port, grpc_port=grpc_port)
+        except ServeError as exc:
+            raise UserError(f"--serve: {exc}") from None
+        try:
+            console.print(f"web viewer: {viewer.url}", highlight=False, soft_wrap=True)
+            console.print(
+                f"listening on {bind} (ports {web_port} and {grpc_port}); press Ctrl-C to stop",
+                highlight=False,
+            )
+            while viewer.alive():
+                time.sleep(0.5)
+            raise UserError(f"--serve: the viewer server exited (code {viewer.process.returncode})")
+        finally:
+            viewer.stop()
 
 
 def _check_spawn() -> None:
