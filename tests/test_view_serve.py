@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import webshot
 from typer.testing import CliRunner
 
-import webshot
 from analysis.rerun_serve import viewer_url
 from pepcrl_tools.cli.main import app
 
