@@ -84,8 +84,11 @@ class LoggerBase:
         detail: Detail = "full",
         congested: int = CONGESTED,
         trail_stride: int = 5,
+        label_merge_m: float = 40.0,
     ) -> None:
         self.rec = rec
+        self.label_merge_m = float(label_merge_m)  # closer agents share one map label
+        self._map_extent = 0.0
         self.detail = detail
         self.congested = congested
         self.trail_stride = max(1, int(trail_stride))

@@ -14,16 +14,23 @@ from analysis.rerun_style import (
     _CAPTURE_MARK,
     _CAPTURED,
     _DRAW,
+    _LABEL,
     _R_BACKGROUND,
     _R_CAPTURE,
     _R_EVADER,
+    _R_HOLE,
     _R_JAM,
+    _R_LABEL,
+    _R_LOAD,
     _R_PURSUER,
+    _R_RIM,
     _R_ROAD,
     _R_TARGET,
     _R_TRAIL,
     _ROAD,
+    _VIEW_BACKGROUND,
     load_colors,
+    load_ramp,
     packed,
     role_colors,
     texts,
@@ -106,7 +113,7 @@ class SceneParts(LoggerBase):
         self._static(
             "map/congested",
             rr.LineStrips2D.from_fields(
-                colors=[235, 30, 30], radii=_R_JAM, show_labels=True, draw_order=_DRAW["jams"]
+                colors=[235, 30, 30], radii=_R_JAM, show_labels=False, draw_order=_DRAW["jams"]
             ),
         )
         starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
@@ -127,6 +134,96 @@ class SceneParts(LoggerBase):
                 np.bincount(tt, minlength=t1)
             ),
         )
+        # ... and their labels in white at the lane's middle point (red text is unreadable)
+        mid = np.array([ln.shape[len(ln.shape) // 2] for ln in net.lanes], dtype=np.float32)
+        self._static(
+            "map/congested_labels",
+            rr.Points2D.from_fields(
+                colors=_LABEL, radii=_R_LABEL, show_labels=True, draw_order=_DRAW["labels"]
+            ),
+        )
+        self._columns(
+            "map/congested_labels",
+            rr.Points2D.columns(positions=mid[ll], labels=labels).partition(
+                np.bincount(tt, minlength=t1)
+            ),
+        )
+
+    def _log_legend(self, net: RoadNetwork) -> None:
+        """A key below the map: the lane-load ramp, the agents' marks, a target line."""
+        pts = np.concatenate([np.asarray(ln.shape, dtype=np.float64) for ln in net.lanes])
+        (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
+        w, h = max(x1 - x0, 1.0), max(y1 - y0, 1.0)
+        self._map_extent = float(max(w, h))
+        y = y1 + 0.08 * h  # outside the map (+y is down on screen in a 2D view)
+        ramp = load_ramp(self.congested)
+        levels = len(ramp)
+        seg = 0.45 * w / levels
+        xs = x0 + seg * np.arange(levels + 1)
+        strips = np.stack(
+            [np.stack([xs[:-1], np.full(levels, y)], 1), np.stack([xs[1:], np.full(levels, y)], 1)],
+            axis=1,
+        ).astype(np.float32)
+        radii = np.full(levels, _R_LOAD * 2.5, np.float32)
+        radii[-1] = _R_JAM * 1.4
+        self._static(
+            "map/legend/load",
+            rr.LineStrips2D(strips, colors=ramp, radii=radii, draw_order=_DRAW["legend"]),
+        )
+        row = 0.1 * h  # a label sits centred under its mark: rows leave room for it
+        xb = x0 + 0.8 * w
+        p_col, e_col = role_colors(1, "pursuer")[0], role_colors(1, "evader")[0]
+        marks = np.array([[xb, y], [xb, y + row], [xb, y + 3 * row]], np.float32)
+        self._static(
+            "map/legend/marks",
+            rr.Points2D(
+                marks,
+                colors=np.array([p_col, e_col, _CAPTURE_MARK]),
+                radii=[_R_PURSUER, _R_EVADER, _R_CAPTURE],
+                draw_order=_DRAW["legend"],
+            ),
+        )
+        self._static(
+            "map/legend/marks_inner",
+            rr.Points2D(
+                marks[1:2],
+                colors=np.array(_VIEW_BACKGROUND, np.uint8),
+                radii=_R_HOLE,
+                draw_order=_DRAW["legend"] + 0.1,
+            ),
+        )
+        self._static(
+            "map/legend/target",
+            rr.LineStrips2D(
+                [[[xb - 0.06 * w, y + 2 * row], [xb + 0.06 * w, y + 2 * row]]],
+                colors=p_col,
+                radii=_R_TARGET * 1.5,
+                draw_order=_DRAW["legend"],
+            ),
+        )
+        ramp_mid = x0 + 0.225 * w
+        self._static(
+            "map/legend/text",
+            rr.Points2D(
+                np.array(
+                    [[ramp_mid, y], [ramp_mid, y + row]]
+                    + [[xb, y + (k + 0.3) * row] for k in range(4)],
+                    np.float32,
+                ),
+                colors=_LABEL,
+                radii=_R_LABEL,
+                labels=[
+                    f"lane load: 0 -> {self.congested} vehicles",
+                    f"red: more than {self.congested}",
+                    "pursuer",
+                    "evader (grey: caught)",
+                    "target line",
+                    "capture",
+                ],
+                show_labels=True,
+                draw_order=_DRAW["legend"],
+            ),
+        )
 
     def _log_vehicles(self, ep: Any, net: RoadNetwork | None = None) -> None:
         p_xy = np.asarray(ep.pursuer_xy, dtype=np.float32)
@@ -134,28 +231,45 @@ class SceneParts(LoggerBase):
         t1, n = p_xy.shape[:2]
         m = e_xy.shape[1]
         p_colors = role_colors(n, "pursuer")
+        # Pursuers are discs with a white rim, evaders rings (a disc with a dark hole):
+        # told apart by shape, not only by colour. Labels are white, in vehicles/labels.
         self._static(
             "vehicles/pursuers",
             rr.Points2D.from_fields(
                 labels=[f"P{i}" for i in range(n)],
                 colors=p_colors,
                 radii=_R_PURSUER,
-                show_labels=True,
+                show_labels=False,
                 draw_order=_DRAW["pursuers"],
             ),
         )
-        self._columns(
-            "vehicles/pursuers",
-            rr.Points2D.columns(positions=p_xy.reshape(-1, 2)).partition(np.full(t1, n)),
+        p_positions = rr.Points2D.columns(positions=p_xy.reshape(-1, 2)).partition(np.full(t1, n))
+        self._columns("vehicles/pursuers", p_positions)
+        self._static(
+            "vehicles/pursuer_rims",
+            rr.Points2D.from_fields(colors=_LABEL, radii=_R_RIM, draw_order=_DRAW["rims"]),
         )
+        self._columns("vehicles/pursuer_rims", p_positions)
         self._static(
             "vehicles/evaders",
             rr.Points2D.from_fields(
                 labels=[f"E{i}" for i in range(m)],
                 radii=_R_EVADER,
-                show_labels=True,
+                show_labels=False,
                 draw_order=_DRAW["evaders"],
             ),
+        )
+        self._static(
+            "vehicles/evader_holes",
+            rr.Points2D.from_fields(
+                colors=np.array(_VIEW_BACKGROUND, np.uint8),
+                radii=_R_HOLE,
+                draw_order=_DRAW["holes"],
+            ),
+        )
+        self._columns(
+            "vehicles/evader_holes",
+            rr.Points2D.columns(positions=e_xy.reshape(-1, 2)).partition(np.full(t1, m)),
         )
         captured = np.asarray(ep.evader_captured, dtype=bool)
         e_colors = np.where(captured[..., None], _CAPTURED, role_colors(m, "evader")[None])
@@ -182,7 +296,64 @@ class SceneParts(LoggerBase):
                     rr.Points2D.columns(positions=flat).partition(counts),
                 )
                 self.stats.has_background = True
+        self._log_labels(p_xy, e_xy, captured)
         self._log_trails(ep, p_xy, p_colors, net)
+
+    def _log_labels(self, p_xy: np.ndarray, e_xy: np.ndarray, captured: np.ndarray) -> None:
+        """White labels, one per group of agents closer than ``label_merge_m``.
+
+        Agents that overlap on the map share one label ("P1 P4 E0") at the first
+        member's position, rather than printing their labels over each other. A
+        captured evader's label says when it was caught.
+        """
+        t1, n = p_xy.shape[:2]
+        m = e_xy.shape[1]
+        first = np.where(captured.any(axis=0), captured.argmax(axis=0), -1)
+        names = [f"P{i}" for i in range(n)] + [
+            f"E{e} caught @{int(self._step[first[e]])}" if first[e] >= 0 else f"E{e}"
+            for e in range(m)
+        ]
+        names_caught = names[n:]
+        names_free = [f"E{e}" for e in range(m)]
+        xy = np.concatenate([p_xy, e_xy], axis=1).astype(np.float64)  # (T, K, 2)
+        k = n + m
+        # labels are some 15 characters wide: on a big map, merge over a share of it
+        merge = max(self.label_merge_m, 0.06 * self._map_extent)
+        near = np.linalg.norm(xy[:, :, None] - xy[:, None], axis=3) < merge
+        reach = near.astype(np.int32)
+        for _ in range(max(1, int(np.ceil(np.log2(max(k, 2)))))):  # transitive closure
+            reach = (reach @ reach > 0).astype(np.int32)
+        root = reach.argmax(axis=2)  # (T, K): the lowest index in each agent's group
+        lead = root == np.arange(k)[None]
+        tt, kk = np.nonzero(lead)
+        cache: dict[tuple[int, ...], str] = {}
+        text = []
+        for t, r in zip(tt.tolist(), kk.tolist(), strict=True):
+            members = tuple(np.flatnonzero(root[t] == r).tolist())
+            caught = tuple(e for e in range(m) if captured[t, e])
+            key = (*members, -1, *caught)
+            label = cache.get(key)
+            if label is None:
+                parts = [
+                    names[j]
+                    if j < n
+                    else (names_caught if captured[t, j - n] else names_free)[j - n]
+                    for j in members
+                ]
+                label = cache[key] = " ".join(parts)
+            text.append(label)
+        self._static(
+            "vehicles/labels",
+            rr.Points2D.from_fields(
+                colors=_LABEL, radii=_R_LABEL, show_labels=True, draw_order=_DRAW["labels"]
+            ),
+        )
+        self._columns(
+            "vehicles/labels",
+            rr.Points2D.columns(positions=xy[tt, kk].astype(np.float32), labels=text).partition(
+                lead.sum(axis=1)
+            ),
+        )
 
     def _log_trails(
         self, ep: Any, p_xy: np.ndarray, colors: np.ndarray, net: RoadNetwork | None = None
@@ -279,7 +450,7 @@ class SceneParts(LoggerBase):
             rr.Points2D.from_fields(
                 colors=_CAPTURE_MARK,
                 radii=_R_CAPTURE,
-                show_labels=True,
+                show_labels=False,
                 draw_order=_DRAW["captures"],
             ),
         )

@@ -33,11 +33,30 @@ class ServeError(RuntimeError):
 
 
 def rerun_executable() -> str | None:
-    """The ``rerun`` CLI beside this interpreter (the SDK's own), else the one on PATH."""
+    """The SDK's own ``rerun`` binary (not its Python launcher, whose child would outlive
+    a terminated launcher), else the ``rerun`` beside this interpreter or on PATH."""
+    try:
+        import rerun_cli
+
+        binary = Path(rerun_cli.__file__).parent / "rerun"
+        if binary.is_file():
+            return str(binary)
+    except ImportError:
+        pass
     here = Path(sys.executable).parent / "rerun"
     if here.exists():
         return str(here)
     return shutil.which("rerun")
+
+
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): SIGTERM when the parent dies, even by SIGKILL."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
 
 
 def viewer_url(bind: str, web_port: int, grpc_port: int) -> str:
@@ -113,7 +132,13 @@ def serve_rrd(
     log.info("starting %s", " ".join(cmd))
     log_path = Path(rrd).with_suffix(".serve.log")
     with log_path.open("wb") as sink:  # the child keeps its own copy of the descriptor
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=sink, stderr=sink)
+        proc = subprocess.Popen(
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=sink,
+            stderr=sink,
+            preexec_fn=_die_with_parent,
+        )
     probe = "127.0.0.1" if bind in WILDCARDS else bind
     probe = "::1" if bind == "::" else probe
     deadline = time.monotonic() + ready_timeout_s

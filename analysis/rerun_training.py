@@ -17,6 +17,9 @@ from analysis.rerun_style import _CAPTURE_MARK, packed, role_colors
 class TrainingParts(LoggerBase):
     """Logs ``training/``."""
 
+    def _first_step(self) -> int:
+        return int(self._step[0]) if len(self._step) else 0
+
     # -- learner updates
     def log_updates(
         self, updates: Iterable[Any], *, max_bars: int = 1000, max_charts: int = 400
@@ -77,6 +80,16 @@ class TrainingParts(LoggerBase):
                     ),
                 )
                 self.stats.rows[path] = len(rows)
+                # The last of these updates also sits at the episode's first step, so the
+                # charts are not empty on the default `step` timeline.
+                last = len(rows) - 1
+                self.rec.send_columns(
+                    path,
+                    indexes=[rr.TimeColumn("step", sequence=[self._first_step()])],
+                    columns=rr.BarChart.columns(
+                        values=vectors_array(rows[last:]), color=[packed(tint)[0]]
+                    ),
+                )
             index = [rr.TimeColumn("update", sequence=upd)]
             extra = sorted({k for u in records for k in getattr(u, "losses", {})})
             for name in ("beta", "dqn_loss", "epsilon", "actor_loss", "entropy", *extra):
@@ -101,7 +114,9 @@ class TrainingParts(LoggerBase):
             self._static(
                 "training/about",
                 rr.TextDocument(
-                    "# Learner updates\n\nPick the `update` timeline to scrub through them. "
+                    "# Learner updates\n\nOn the `step` timeline the bars show the last "
+                    "update logged with this episode; pick the `update` timeline (time "
+                    "panel, bottom left) to scrub through them all and to see the losses. "
                     "Bars: mean PN score, summed sampling probability and times chosen, over "
                     "the experiences of G in order.\n\n" + "\n".join(notes),
                     media_type="text/markdown",

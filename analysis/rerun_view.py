@@ -121,6 +121,7 @@ class EpisodeLogger(SceneParts, SeriesParts, TrainingParts):
         ]
         self._log_info(info, ep)
         self._log_map(net, np.asarray(ep.bv))
+        self._log_legend(net)
         self._log_vehicles(ep, net)
         self._log_targets(ep)
         self._log_captures(ep, info)

@@ -23,7 +23,6 @@ import socket
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,9 +30,10 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import webshot  # noqa: E402
 
+from analysis.rerun_serve import serve_rrd  # noqa: E402
+
 BIN = Path(sys.executable).parent
 TOOL = str(BIN / "pepcrl-tools")
-RERUN = str(BIN / "rerun")
 
 
 def free_port() -> int:
@@ -66,25 +66,13 @@ def record_examples(folder: Path) -> list[tuple[str, Path, int]]:
 
 
 def shoot(rrd: Path, png: Path, *, wait_s: float, width: int, height: int) -> None:
-    web, grpc = free_port(), free_port()
-    server = subprocess.Popen(
-        [RERUN, str(rrd), "--serve-web", "--bind", "127.0.0.1"]
-        + ["--web-viewer-port", str(web), "--port", str(grpc)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    """Serve ``rrd`` as ``view --serve`` does, and screenshot the web viewer."""
+    viewer = serve_rrd(rrd, web_port=free_port(), grpc_port=free_port())
     try:
-        time.sleep(2.0)
-        url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
         with webshot.Chromium(width=width, height=height) as browser:
-            browser.screenshot(url, png, wait_s=wait_s)
+            browser.screenshot(viewer.url, png, wait_s=wait_s)
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()
+        viewer.stop()
 
 
 def shrink(png: Path, width: int) -> None:
@@ -93,7 +81,7 @@ def shrink(png: Path, width: int) -> None:
     img = Image.open(png).convert("RGB")
     if img.width > width:
         img = img.resize((width, round(img.height * width / img.width)), Image.LANCZOS)
-    img.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(png, optimize=True)
+    img.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(png, optimize=True)
 
 
 def main() -> None:

@@ -336,8 +336,12 @@ def test_training_file_shows_pn_scores_sampling_and_chosen(tiny_net, tmp_path: P
     for a in range(3):
         for name in ("pn_scores", "sampling_probs", "chosen", "beta", "dqn_loss"):
             path = f"/training/P{a}/{name}"
-            assert ents[path]["rows"] == 4, path
+            bars = name in ("pn_scores", "sampling_probs", "chosen")
+            # the bar charts also hold the last update at the episode's first step, so
+            # the default `step` timeline shows them
+            assert ents[path]["rows"] == 4 + bars, path
             assert "update" in ents[path]["timelines"]
+            assert ("step" in ents[path]["timelines"]) == bars
     scores = rrd_column_update(out, "/training/P1/pn_scores")
     assert scores[2][0]["shape"] == [22]
 
@@ -370,7 +374,7 @@ def test_training_bars_are_binned_and_thinned(tmp_path: Path):
     rec.flush()
     rec.disconnect()
     ents = rrd_entities(out)
-    assert ents["/training/P0/pn_scores"]["rows"] == 3  # updates 0, 4, 8
+    assert ents["/training/P0/pn_scores"]["rows"] == 3 + 1  # updates 0, 4, 8; 8 at step 0
     assert ents["/training/P0/beta"]["rows"] == 9
     scores = rrd_column_update(out, "/training/P0/pn_scores")
     assert scores[0][0]["shape"] == [10]
