@@ -90,8 +90,15 @@ class LineProgress:
     with the count, the task's status, the time so far and an ETA. It takes the calls of
     :class:`rich.progress.Progress` that the commands make."""
 
-    def __init__(self, out: Console | None = None, *, every_s: float = 10.0) -> None:
+    def __init__(self, out: Console | None = None, *, every_s: float | None = None) -> None:
+        import os
+
         self.out = out or console
+        if every_s is None:  # PEPCRL_PROGRESS_EVERY=SECONDS sets the pace (default 10)
+            try:
+                every_s = float(os.environ.get("PEPCRL_PROGRESS_EVERY", "10"))
+            except ValueError:
+                every_s = 10.0
         self.every_s = every_s
         self._tasks: dict[int, dict[str, Any]] = {}
 
@@ -149,7 +156,9 @@ class LineProgress:
         elapsed = now - t["t0"]
         made = t["completed"] - t["start"]
         total = t["total"]
-        count = f"{t['completed']:g}" + (f"/{total:g}" if total is not None else "")
+        done = t["completed"]
+        shown = f"{done:g}" if float(done).is_integer() else f"{done:.1f}"
+        count = shown + (f"/{total:g}" if total is not None else "")
         eta = ""
         if total is not None and made > 0 and t["completed"] < total:
             eta = f", ETA {_clock(elapsed / made * (total - t['completed']))}"

@@ -380,6 +380,8 @@ def record_training(
             status = f"{done} updates" + ("" if r is None else f", test reward/step {r:.2f}")
             progress.update(task, completed=epoch + 1, status=status)
 
+        _episode_progress(rec, progress, task, cfgs["train"], first)
+
         train(
             setup.make_world,
             train_cfg=cfgs["train"],
@@ -395,6 +397,29 @@ def record_training(
             workers=workers,
         )
     console.print(_training_summary(cfgs["train"], sc.n_pursuers, algo, out), soft_wrap=True)
+
+
+def _episode_progress(rec: Any, progress: Any, task: Any, train_cfg: Any, first: int) -> None:
+    """Move the progress bar within an epoch: a fraction of an epoch per finished episode
+    (training and test episodes alike), from the recorder's own episode hooks, so that a
+    long epoch shows movement and a sooner ETA, on a terminal and in a log file."""
+    tests = train_cfg.eval_episodes if train_cfg.eval_every == 1 else 0
+    per_epoch = max(1, train_cfg.episodes_per_epoch + tests)
+    seen = {"episodes": 0}
+    end = rec.on_episode_end
+
+    def on_episode_end(summary: Any) -> None:
+        end(summary)
+        seen["episodes"] += 1
+        epoch, k = divmod(seen["episodes"], per_epoch)
+        if k:  # the epoch's last episode is left to on_epoch (its update and test figures)
+            progress.update(
+                task,
+                completed=round(first + epoch + k / per_epoch, 3),
+                status=f"epoch {first + epoch + 1}: episode {k}/{per_epoch}",
+            )
+
+    rec.on_episode_end = on_episode_end
 
 
 def _training_summary(train_cfg: Any, n_pursuers: int, algo: str, out: Path) -> str:
