@@ -1,5 +1,6 @@
 # Two commands do everything on a fresh machine:
-#   make demo   sets up .venv and records, inspects and reports greedy pursuit on grid3x3 P6-E3
+#   make demo   sets up .venv, trains pepcrl briefly on grid3x3 P6-E3, evaluates it beside
+#               greedy and random, reports them (--paper, plots) and saves one episode as .rrd
 #   make test   sets up .venv and runs the default test suite
 # torch is installed first, pinned, so pip takes the local CPU wheel instead of a CUDA build.
 
@@ -8,6 +9,11 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO := runs/demo-$(shell date +%Y%m%d-%H%M%S)
+# The demo's size: training epochs, its training flags, evaluation episodes per policy.
+DEMO_EPOCHS ?= 4
+DEMO_TRAIN ?= --episodes-per-epoch 2 --test-episodes 1 --max-cap 24 --updates-per-epoch 20
+DEMO_EVAL ?= 10
+DEMO_WORLD := --map grid3x3 --scenario P6-E3 --workers 2
 
 .PHONY: venv demo test test-all lint clean-venv
 
@@ -23,11 +29,24 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: venv
-	$(BIN)/pepcrl-tools maps list
-	$(BIN)/pepcrl-tools record --map grid3x3 --scenario P6-E3 --algo greedy --episodes 20 --seed 1 --workers 2 --out $(DEMO)
-	$(BIN)/pepcrl-tools inspect $(DEMO)
-	$(BIN)/pepcrl-tools report $(DEMO) --plots $(DEMO)/plots
-	@echo "demo run: $(DEMO)"
+	@start=$$(date +%s); set -e; \
+	echo "== 1/5 train pepcrl for $(DEMO_EPOCHS) epochs"; \
+	$(BIN)/pepcrl-tools record $(DEMO_WORLD) --algo pepcrl --epochs $(DEMO_EPOCHS) $(DEMO_TRAIN) --seed 1 --out $(DEMO)/pepcrl; \
+	echo "== 2/5 evaluate its last checkpoint, greedy and random on the same $(DEMO_EVAL) episode seeds"; \
+	$(BIN)/pepcrl-tools record $(DEMO_WORLD) --checkpoint $(DEMO)/pepcrl --episodes $(DEMO_EVAL) --seed 7 --out $(DEMO)/pepcrl-eval; \
+	$(BIN)/pepcrl-tools record $(DEMO_WORLD) --algo greedy --episodes $(DEMO_EVAL) --seed 7 --out $(DEMO)/greedy; \
+	$(BIN)/pepcrl-tools record $(DEMO_WORLD) --algo random --episodes $(DEMO_EVAL) --seed 7 --out $(DEMO)/random; \
+	echo "== 3/5 report: Table III beside the paper's figures; plots (training curves, PN loss, case study, congestion)"; \
+	$(BIN)/pepcrl-tools report $(DEMO)/pepcrl-eval $(DEMO)/greedy $(DEMO)/random $(DEMO)/pepcrl --paper --plots $(DEMO)/plots; \
+	$(BIN)/pepcrl-tools report $(DEMO)/pepcrl-eval $(DEMO)/greedy $(DEMO)/random --paired random; \
+	echo "== 4/5 the training run's greedy test episodes, one per epoch"; \
+	$(BIN)/pepcrl-tools report $(DEMO)/pepcrl --kind test; \
+	echo "== 5/5 one evaluation episode of the trained policy as a Rerun recording"; \
+	$(BIN)/pepcrl-tools view $(DEMO)/pepcrl-eval --episode 0 --save $(DEMO)/pepcrl-eval-ep0.rrd; \
+	echo ""; \
+	echo "demo run: $(DEMO) (plots in $(DEMO)/plots), $$(( $$(date +%s) - start )) s"; \
+	echo "open the episode:      $(BIN)/rerun $(DEMO)/pepcrl-eval-ep0.rrd"; \
+	echo "or, with no display:   $(BIN)/pepcrl-tools view $(DEMO)/pepcrl-eval --serve"
 
 test: venv
 	$(BIN)/python -m pytest -q

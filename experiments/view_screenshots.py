@@ -65,12 +65,22 @@ def record_examples(folder: Path) -> list[tuple[str, Path, int]]:
     return examples
 
 
-def shoot(rrd: Path, png: Path, *, wait_s: float, width: int, height: int) -> None:
-    """Serve ``rrd`` as ``view --serve`` does, and screenshot the web viewer."""
+# where the "training" tab of the blueprint's top row is, at the default 1600 x 900
+TRAINING_TAB = (130.0, 50.0)
+
+
+def shoot(
+    rrd: Path, png: Path, *, wait_s: float, width: int, height: int, training: Path | None = None
+) -> None:
+    """Serve ``rrd`` as ``view --serve`` does, and screenshot the web viewer; with
+    ``training``, click the training tab and screenshot that too."""
     viewer = serve_rrd(rrd, web_port=free_port(), grpc_port=free_port())
     try:
         with webshot.Chromium(width=width, height=height) as browser:
             browser.screenshot(viewer.url, png, wait_s=wait_s)
+            if training is not None:
+                browser.click(*TRAINING_TAB)
+                browser.capture(training)
     finally:
         viewer.stop()
 
@@ -112,9 +122,15 @@ def main() -> None:
                 check=True,
             )
             png = args.out / f"{name}-{args.tag}.png"
-            shoot(rrd, png, wait_s=args.wait, width=args.width, height=args.height)
-            shrink(png, args.keep_width)
-            print(f"{png}  ({png.stat().st_size // 1024} KiB)")
+            tab = args.out / f"{name}-training-tab-{args.tag}.png"
+            with_tab = name == "pepcrl-train" and args.tag != "before"  # no such tab before
+            shoot(
+                rrd, png, wait_s=args.wait, width=args.width, height=args.height,
+                training=tab if with_tab else None,
+            )  # fmt: skip
+            for made in (png, tab) if with_tab else (png,):
+                shrink(made, args.keep_width)
+                print(f"{made}  ({made.stat().st_size // 1024} KiB)")
 
 
 if __name__ == "__main__":
