@@ -11,9 +11,14 @@ Entity layout (``P{n}`` pursuer n, ``E{m}`` evader m)::
     map/roads                    LineStrips2D, static: every lane's shape
     map/junctions                Points2D, static
     map/congestion               LineStrips2D: static shapes, per-step colour and width by BV
-    map/congested                LineStrips2D per step: only lanes with BV > 10, labelled
-    vehicles/pursuers            Points2D per step, static labels and colours
+    map/congested                LineStrips2D per step: only lanes with BV > 10
+    map/congested_labels         Points2D per step: white "lane: count" at those lanes
+    map/legend/*                 static: the load ramp, the agents' marks, a target line
+    vehicles/pursuers            Points2D per step (discs), static colours
+    vehicles/pursuer_rims        Points2D per step: the discs' white rims
     vehicles/evaders             Points2D per step, grey once captured
+    vehicles/evader_holes        Points2D per step: the dark centre that makes a ring
+    vehicles/labels              Points2D per step: one white label per group of agents
     vehicles/background          Points2D per step (logs recorded at full detail only)
     vehicles/trails              LineStrips2D per step: each pursuer's route so far
     targets/lines                LineStrips2D per step: pursuer -> its target evader
@@ -21,6 +26,7 @@ Entity layout (``P{n}`` pursuer n, ``E{m}`` evader m)::
     events/log                   TextLog: episode start, each capture, episode end
     attention/W_g                Tensor (N x M) per step           | attention/none:
     attention/P{n}               BarChart over evaders per step    |   TextDocument placeholder
+    attention/grid/*             W_g as a heat map: cells, values, axes, colour scale
     series/reward                Scalars, one series per pursuer
     series/return                Scalars, cumulative reward per pursuer
     series/distance              Scalars, distance to target per pursuer
@@ -36,18 +42,21 @@ Entity layout (``P{n}`` pursuer n, ``E{m}`` evader m)::
                                  entropy and its named figures)
 
 Training views live on their own ``update`` timeline (learner updates happen between
-episodes, not at a step); pick it in the time panel to scrub through them. The
-blueprint (map left; series, attention, training and the event log right) is sent as
-the recording's default, so it is embedded in a saved .rrd.
+episodes, not at a step); pick it in the time panel to scrub through them; the bar
+charts of the last one are also at the episode's first step. The blueprint (tab
+"episode": map left, series, attention and the event log right; tab "training": the
+learner's charts, full size) opens paused at step 0 and is sent as the recording's
+default, so it is embedded in a saved .rrd.
 
 The reader's objects are used duck-typed: an episode is anything with the array
 attributes of ``recorders``' ``EpisodeData``, its metadata anything with the fields of
 ``EpisodeRef``. Only :func:`view_run` touches the reader itself.
 
 The code is split by concern: ``rerun_style`` (colours, radii), ``rerun_base`` (episode
-metadata and the stream helpers), ``rerun_scene`` (the map), ``rerun_series``
-(attention and series), ``rerun_training`` (learner updates), ``rerun_blueprint``
-(layout). This module puts them together and keeps the old import paths.
+metadata and the stream helpers), ``rerun_scene`` (the map), ``rerun_legend`` (its key),
+``rerun_series`` (attention and series), ``rerun_training`` (learner updates),
+``rerun_blueprint`` (layout), ``rerun_serve`` (the web viewer). This module puts them
+together and keeps the old import paths.
 """
 
 from __future__ import annotations
@@ -65,6 +74,7 @@ import rerun as rr
 
 from analysis.rerun_base import EpisodeInfo, LoggerBase, ViewStats
 from analysis.rerun_blueprint import episode_blueprint, make_blueprint, plan_stats
+from analysis.rerun_legend import LegendParts
 from analysis.rerun_scene import SceneParts
 from analysis.rerun_series import SeriesParts
 from analysis.rerun_style import (
@@ -107,7 +117,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-class EpisodeLogger(SceneParts, SeriesParts, TrainingParts):
+class EpisodeLogger(SceneParts, LegendParts, SeriesParts, TrainingParts):
     """Sends one episode (and optionally its training updates) into a recording stream."""
 
     # -- the whole episode
