@@ -65,22 +65,12 @@ def record_examples(folder: Path) -> list[tuple[str, Path, int]]:
     return examples
 
 
-# where the "training" tab of the blueprint's top row is, at the default 1600 x 900
-TRAINING_TAB = (130.0, 50.0)
-
-
-def shoot(
-    rrd: Path, png: Path, *, wait_s: float, width: int, height: int, training: Path | None = None
-) -> None:
-    """Serve ``rrd`` as ``view --serve`` does, and screenshot the web viewer; with
-    ``training``, click the training tab and screenshot that too."""
+def shoot(rrd: Path, png: Path, *, wait_s: float, width: int, height: int) -> None:
+    """Serve ``rrd`` as ``view --serve`` does, and screenshot the web viewer."""
     viewer = serve_rrd(rrd, web_port=free_port(), grpc_port=free_port())
     try:
         with webshot.Chromium(width=width, height=height) as browser:
             browser.screenshot(viewer.url, png, wait_s=wait_s)
-            if training is not None:
-                browser.click(*TRAINING_TAB)
-                browser.capture(training)
     finally:
         viewer.stop()
 
@@ -101,7 +91,7 @@ def main() -> None:
     ap.add_argument("--run", type=Path, help="show this run instead of recording examples")
     ap.add_argument("--episode", type=int, default=0)
     ap.add_argument("--data", type=Path, help="keep (and reuse) the recorded examples here")
-    ap.add_argument("--wait", type=float, default=25.0, help="seconds for the viewer to load")
+    ap.add_argument("--wait", type=float, default=40.0, help="seconds for the viewer to load")
     ap.add_argument("--width", type=int, default=1600)
     ap.add_argument("--height", type=int, default=900)
     ap.add_argument("--keep-width", type=int, default=1200, help="width of the saved PNG")
@@ -122,15 +112,9 @@ def main() -> None:
                 check=True,
             )
             png = args.out / f"{name}-{args.tag}.png"
-            tab = args.out / f"{name}-training-tab-{args.tag}.png"
-            with_tab = name == "pepcrl-train" and args.tag != "before"  # no such tab before
-            shoot(
-                rrd, png, wait_s=args.wait, width=args.width, height=args.height,
-                training=tab if with_tab else None,
-            )  # fmt: skip
-            for made in (png, tab) if with_tab else (png,):
-                shrink(made, args.keep_width)
-                print(f"{made}  ({made.stat().st_size // 1024} KiB)")
+            shoot(rrd, png, wait_s=args.wait, width=args.width, height=args.height)
+            shrink(png, args.keep_width)
+            print(f"{png}  ({png.stat().st_size // 1024} KiB)")
 
 
 if __name__ == "__main__":

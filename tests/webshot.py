@@ -143,20 +143,6 @@ class Chromium:
         out.write_bytes(base64.b64decode(data))
         return out
 
-    def click(self, x: float, y: float, *, wait_s: float = 3.0) -> None:
-        """A left click at page coordinates (x, y), then ``wait_s`` seconds to redraw."""
-        for kind in ("mousePressed", "mouseReleased"):
-            self.call(
-                "Input.dispatchMouseEvent",
-                session=True,
-                type=kind,
-                x=x,
-                y=y,
-                button="left",
-                clickCount=1,
-            )
-        time.sleep(wait_s)
-
     def close(self) -> None:
         if self.proc.poll() is None:
             self.proc.terminate()
