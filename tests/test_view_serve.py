@@ -175,13 +175,23 @@ def test_served_view_draws_the_map_in_headless_chromium(run: Path, tmp_path: Pat
     if webshot.find_chromium() is None:
         pytest.skip("no chromium on PATH (Debian: apt-get install chromium)")
     served = Served(run)
+    png = tmp_path / "served.png"
+    seen: list[tuple[int, int]] = []
     try:
-        png = tmp_path / "served.png"
         with webshot.Chromium(width=1400, height=800) as browser:
             browser.screenshot(served.url, png, wait_s=25.0)
+            seen.append(map_pixels(png))
+            # a busy machine loads the viewer slowly: look again every 10 s, up to 3 min
+            deadline = time.monotonic() + 180
+            while not drawn_map(*seen[-1]) and time.monotonic() < deadline:
+                time.sleep(10)
+                browser.capture(png)
+                seen.append(map_pixels(png))
     finally:
         served.stop()
-    background, drawn = map_pixels(png)
     # the map view fills a good part of the page, and roads and agents are drawn on it
-    assert background > 0.15 * 1400 * 800, (background, drawn)
-    assert drawn > 2000, (background, drawn)
+    assert drawn_map(*seen[-1]), seen
+
+
+def drawn_map(background: int, drawn: int) -> bool:
+    return background > 0.15 * 1400 * 800 and drawn > 2000

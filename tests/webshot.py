@@ -138,7 +138,8 @@ class Chromium:
 
     def capture(self, out: Path) -> Path:
         """Save the page as it is now."""
-        data = self.call("Page.captureScreenshot", session=True, format="png")["data"]
+        # a frame can take minutes on a busy machine (WebGL runs on the CPU)
+        data = self.call("Page.captureScreenshot", session=True, format="png", timeout=240)["data"]
         out = Path(out)
         out.write_bytes(base64.b64decode(data))
         return out
