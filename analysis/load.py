@@ -206,12 +206,9 @@ def load_episodes(
     if cached:
         # one scan over every cache entry; ``file`` names the log as found now
         scan = pl.scan_parquet(list(cached), include_file_paths="_entry")
-        parts.insert(
-            0,
-            scan.with_columns(
-                file=pl.col("_entry").replace_strict(cached, return_dtype=pl.String)
-            ).drop("_entry"),
-        )
+        parts.insert(0, scan.with_columns(
+            file=pl.col("_entry").replace_strict(cached, return_dtype=pl.String)
+        ).drop("_entry"))
     if parts:
         frame = pl.concat(parts, how="vertical_relaxed")
     else:

@@ -59,9 +59,6 @@ def with_paper(table: pl.LazyFrame) -> pl.LazyFrame:
         pl.col("value").alias("paper"),
     )
     return keyed.join(
-        paper,
-        on=["_map", "scenario", "metric", "_algo"],
-        how="left",
-        nulls_equal=False,
+        paper, on=["_map", "scenario", "metric", "_algo"], how="left", nulls_equal=False,
         maintain_order="left",
     ).drop("_map", "_algo")

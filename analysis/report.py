@@ -71,12 +71,16 @@ def build(
     loaded = load_episodes(paths, cache_dir=cache_dir, use_cache=use_cache, on_file=on_file)
     chosen, notes = keyed(loaded.episodes.filter(pl.col("kind") == kind))
     by = (*GROUP, "setting")
-    table = metric_table(chosen, by) if learning is None else learning_windows(chosen, learning, by)
+    table = (
+        metric_table(chosen, by) if learning is None else learning_windows(chosen, learning, by)
+    )
     if paper:
         table = with_paper(table)
     out = table.collect()
     if out.is_empty():
-        counts = loaded.episodes.group_by("kind").agg(pl.len()).sort("kind").collect().rows()
+        counts = (
+            loaded.episodes.group_by("kind").agg(pl.len()).sort("kind").collect().rows()
+        )
         found = ", ".join(f"{k} {n}" for k, n in counts) or "none"
         names = ", ".join(str(p) for p in paths)
         hint = f"; pass --kind {counts[0][0]} to report those" if counts else ""
@@ -151,11 +155,8 @@ def _pick_episode(episodes: pl.DataFrame, choice: str | None) -> dict[str, objec
             raise NoEpisodes(f"episode {choice!r} is not among the reported episodes")
         return sel.row(0, named=True)
     ranked = episodes.with_columns(
-        _rank=pl.when(pl.col("success") & pl.col("algo").is_in(["pepcrl", "a-mvp"]))
-        .then(0)
-        .when(pl.col("success"))
-        .then(1)
-        .otherwise(2)
+        _rank=pl.when(pl.col("success") & pl.col("algo").is_in(["pepcrl", "a-mvp"])).then(0)
+        .when(pl.col("success")).then(1).otherwise(2)
     ).sort("_rank", "run_id", "episode_id", maintain_order=True)
     return ranked.row(0, named=True)
 
@@ -185,10 +186,8 @@ def write_plots(
 
     # Fig. 5: PN loss
     runs = (
-        eps.group_by("file")
-        .agg(pl.col("map_name").first(), pl.col("scenario").first())
-        .sort("file")
-        .collect()
+        eps.group_by("file").agg(pl.col("map_name").first(), pl.col("scenario").first())
+        .sort("file").collect()
     )
     losses: list[tuple[str, str, int, float]] = []
     for f, map_name, scenario in runs.rows():
@@ -215,14 +214,8 @@ def write_plots(
     )
     written.append(
         plots.case_study(
-            net,
-            data.pursuer_xy,
-            data.evader_xy,
-            data.bv,
-            data.attention,
-            out_dir / "case_study.png",
-            title=title,
-            evader_captured=data.evader_captured,
+            net, data.pursuer_xy, data.evader_xy, data.bv, data.attention,
+            out_dir / "case_study.png", title=title, evader_captured=data.evader_captured,
         )
     )
 
@@ -238,14 +231,8 @@ def write_plots(
         ids = set(group["episode_id"].to_list())
         refs = [e for e in run.episodes if e.episode_id in ids]
         for ep in run.iter_episode_data(refs):
-            rows.append(
-                (
-                    ep.ref.algo,
-                    ep.ref.map_name,
-                    ep.ref.scenario,
-                    plots.congestion_shares(ep.pursuer_lane, ep.bv),
-                )
-            )
+            rows.append((ep.ref.algo, ep.ref.map_name, ep.ref.scenario,
+                         plots.congestion_shares(ep.pursuer_lane, ep.bv)))
     table = plots.congestion_table(rows)
     written.append(plots.congestion_plot(table, out_dir / "congestion.png"))
     table.write_csv(out_dir / "congestion.csv")

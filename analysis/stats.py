@@ -55,10 +55,8 @@ def t_critical(df: int, confidence: float = CONFIDENCE) -> float:
     if df < 1:
         return math.nan
     if df > _NORMAL_DF:
-        return (
-            Z975
-            if confidence == CONFIDENCE
-            else _bisect(lambda x: math.erf(x / math.sqrt(2.0)), confidence, 0.0, 10.0)
+        return Z975 if confidence == CONFIDENCE else _bisect(
+            lambda x: math.erf(x / math.sqrt(2.0)), confidence, 0.0, 10.0
         )
     return _bisect(lambda x: t_two_sided_mass(x, df), confidence, 0.0, 1e4)
 
@@ -79,7 +77,9 @@ def chi2_sf(x: float, df: int) -> float:
         log_odd = 0.0
         for k in range(1, (df - 1) // 2 + 1):
             log_odd += math.log(2 * k - 1)
-            logs.append((k - 0.5) * math.log(x) - log_odd + 0.5 * math.log(2.0 / math.pi) - half)
+            logs.append(
+                (k - 0.5) * math.log(x) - log_odd + 0.5 * math.log(2.0 / math.pi) - half
+            )
         if not logs:
             return q0
         top = max(logs)

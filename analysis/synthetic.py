@@ -73,50 +73,28 @@ def write_run(run_dir: Path, net_xml: Path | bytes, spec: SyntheticRun) -> Path:
     congested = rng.choice(net.n_lanes, size=max(1, net.n_lanes // 10), replace=False)
     episode_id = 0
     update = 0
-    with RunWriter(
-        run_dir,
-        manifest=manifest,
-        net_xml=data,
-        fsync=False,
-        rotate_bytes=spec.rotate_bytes,
-        wall_times=False,
-    ) as run:
+    with RunWriter(run_dir, manifest=manifest, net_xml=data, fsync=False,
+                   rotate_bytes=spec.rotate_bytes, wall_times=False) as run:
         for epoch in epochs:
             for _ in range(spec.episodes):
                 meta = EpisodeMeta(
-                    run_id=run.run_id,
-                    episode_id=episode_id,
-                    seed=spec.seed + episode_id,
-                    map_name=spec.map_name,
-                    map_sha256=net.sha256,
-                    scenario=spec.scenario,
-                    n_pursuers=sc.n_pursuers,
-                    n_evaders=sc.n_evaders,
-                    algo=spec.algo,
-                    kind=spec.kind,
-                    epoch=epoch,
-                    sim_config=cfg.to_dict(),
+                    run_id=run.run_id, episode_id=episode_id, seed=spec.seed + episode_id,
+                    map_name=spec.map_name, map_sha256=net.sha256, scenario=spec.scenario,
+                    n_pursuers=sc.n_pursuers, n_evaders=sc.n_evaders, algo=spec.algo,
+                    kind=spec.kind, epoch=epoch, sim_config=cfg.to_dict(),
                 )
                 _episode(run, meta, net, cfg, rng, spec, congested)
                 episode_id += 1
             for _ in range(spec.pn_updates):
                 loss = float(1.0 / (1 + max(epoch, 0)) + 0.05 * rng.random())
-                run.write_pn_update(
-                    update=update, epoch=epoch, pn_loss=loss, delta_r=rng.normal(size=sc.n_pursuers)
-                )
+                run.write_pn_update(update=update, epoch=epoch, pn_loss=loss,
+                                    delta_r=rng.normal(size=sc.n_pursuers))
                 update += 1
     return run_dir
 
 
-def _episode(
-    run: RunWriter,
-    meta: EpisodeMeta,
-    net: RoadNetwork,
-    cfg: SimConfig,
-    rng: np.random.Generator,
-    spec: SyntheticRun,
-    congested: np.ndarray,
-) -> None:
+def _episode(run: RunWriter, meta: EpisodeMeta, net: RoadNetwork, cfg: SimConfig,
+             rng: np.random.Generator, spec: SyntheticRun, congested: np.ndarray) -> None:
     n, m, lanes = meta.n_pursuers, meta.n_evaders, net.n_lanes
     success = bool(rng.random() < spec.success_rate)
     limit = cfg.max_steps
@@ -133,11 +111,8 @@ def _episode(
         lane = np.array([s[0] for s in states], np.int32)
         pos = np.array([s[1] for s in states], np.float32)
         xy = np.array([s[2] for s in states], np.float32)
-        new = [
-            Capture(step=t, evader=e, capturers=(int(rng.integers(n)),))
-            for e in range(m)
-            if success and not captured[e] and capture_steps[e] == t
-        ]
+        new = [Capture(step=t, evader=e, capturers=(int(rng.integers(n)),))
+               for e in range(m) if success and not captured[e] and capture_steps[e] == t]
         for c in new:
             captured[c.evader] = True
         caps += new
@@ -146,35 +121,21 @@ def _episode(
         bv = rng.poisson(3.0, lanes).astype(np.int16)
         bv[congested] += 10
         frame = StepFrame(
-            step=t,
-            sim_time=float(t),
-            pursuer_lane=lane[:n],
-            pursuer_pos=pos[:n],
-            pursuer_xy=xy[:n],
-            pursuer_speed=np.full(n, 10, np.float32),
+            step=t, sim_time=float(t), pursuer_lane=lane[:n], pursuer_pos=pos[:n],
+            pursuer_xy=xy[:n], pursuer_speed=np.full(n, 10, np.float32),
             pursuer_angle=np.zeros(n, np.float32),
-            pursuer_action=np.full(n, -1 if t == 0 else 1, np.int8),
-            pursuer_reward=reward,
+            pursuer_action=np.full(n, -1 if t == 0 else 1, np.int8), pursuer_reward=reward,
             pursuer_target=(np.arange(n) % m).astype(np.int8),
-            pursuer_distance=np.ones(n, np.float32),
-            evader_lane=lane[n:],
-            evader_pos=pos[n:],
-            evader_xy=xy[n:],
-            evader_speed=np.full(m, 10, np.float32),
-            evader_angle=np.zeros(m, np.float32),
-            evader_captured=captured.copy(),
-            bv=bv,
-            captures=tuple(new),
-            terminated=bool(captured.all()),
+            pursuer_distance=np.ones(n, np.float32), evader_lane=lane[n:], evader_pos=pos[n:],
+            evader_xy=xy[n:], evader_speed=np.full(m, 10, np.float32),
+            evader_angle=np.zeros(m, np.float32), evader_captured=captured.copy(), bv=bv,
+            captures=tuple(new), terminated=bool(captured.all()),
             truncated=t == cfg.max_steps and not captured.all(),
         )
         att = rng.dirichlet(np.ones(m), size=n).astype(np.float32) if spec.attention else None
         ep.write_step(frame, attention=att)
-    ep.end(
-        EpisodeSummary(
-            steps=steps, success=success, captures=caps, reward_per_agent=totals.astype(np.float32)
-        )
-    )
+    ep.end(EpisodeSummary(steps=steps, success=success, captures=caps,
+                          reward_per_agent=totals.astype(np.float32)))
 
 
 class _Walker:
