@@ -39,8 +39,8 @@ MUTATIONS: list[tuple[str, str, str]] = [
     ),
     (
         "bootstrap sign flipped",
-        "y_NB = reward + gamma * not_term",
-        "y_NB = reward - gamma * not_term",
+        "y_NB = reward + disc * not_term",
+        "y_NB = reward - disc * not_term",
     ),
 ]
 
