@@ -10,8 +10,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO := runs/demo-$(shell date +%Y%m%d-%H%M%S)
 # The demo's size: training epochs, its training flags, evaluation episodes per policy.
-DEMO_EPOCHS ?= 4
-DEMO_TRAIN ?= --episodes-per-epoch 2 --test-episodes 1 --max-cap 24 --updates-per-epoch 20
+DEMO_EPOCHS ?= 20
+DEMO_TRAIN ?= --max-cap 120
 DEMO_EVAL ?= 10
 DEMO_WORLD := --map grid3x3 --scenario P6-E3 --workers 2
 
