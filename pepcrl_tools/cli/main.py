@@ -34,6 +34,7 @@ _VERBS = [
     ("pepcrl_tools.cli.report", "report", "report"),
     ("pepcrl_tools.cli.view", "view", "view"),
     ("pepcrl_tools.cli.bench", "app", "bench"),
+    ("pepcrl_tools.cli.sweep_cmd", "sweep", "sweep"),
 ]
 
 
@@ -45,6 +46,7 @@ _SHORT = {
     "report": "Table III metrics, training curves and plots from runs.",
     "view": "Turn an episode into a Rerun recording (save, spawn or serve).",
     "bench": "Benchmarks: each prints its figures.",
+    "sweep": "Run a grid of training + evaluation cells from a TOML spec.",
 }
 """One line per verb for the command list: whole phrases that fit 80 columns."""
 

@@ -1,0 +1,83 @@
+"""What a cell will cost, for ``sweep --dry-run``: episodes, simulated steps, gradient
+steps, and CPU seconds at rates measured on the shared 2-core machine of this project
+(``experiments/sweep_rates.sh`` re-measures them; a sweep folder's finished cells
+give their own figures in ``sweep DIR --status``).
+
+The estimate is an upper bound on steps (every episode counted at the step limit) and
+a rough guide on seconds: a loaded machine is slower, an idle one faster."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pepcrl_tools.sweep.spec import Cell
+
+STEP_S = {"tiny": 0.0015, "grid3x3": 0.0045, "grid4x5": 0.0065, "city": 0.0045}
+"""Seconds per simulated 1 s step of one episode under a heuristic, by map (random on
+P6-E3 with its background; `experiments/sweep_rates.sh`)."""
+DECIDE_S = 0.0015
+"""Extra seconds per step for a learner's batched decision (all pursuers, one call)."""
+GRAD_S = {
+    "pepcrl": 0.060, "a-mvp": 0.050, "b-mvp": 0.055, "dqn": 0.012, "ddpg": 0.020,
+    "maddpg": 0.030, "td3-dmap": 0.030, "ppo": 0.020, "t3omvp": 0.080,
+}  # fmt: skip
+"""Seconds per gradient step of all pursuers together (Algorithm 1's inner step), by
+algorithm, at P6-E3 (scaled by N / 6 for other scenarios)."""
+START_S = 4.0
+"""Seconds a ``record`` child needs before its first episode (imports, the map, SUMO)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Cost:
+    """A cell's estimated work."""
+
+    episodes: int
+    """Training, test and evaluation episodes."""
+    steps: int
+    """Simulated steps, every episode at the step limit (an upper bound)."""
+    grad_steps: int
+    """Gradient steps (per agent) of the training run."""
+    seconds: float
+    """CPU seconds at this module's rates."""
+
+
+def _opt(args: tuple[str, ...] | None, name: str, default: int) -> int:
+    if not args or name not in args:
+        return default
+    return int(args[args.index(name) + 1])
+
+
+def _sets(args: tuple[str, ...] | None) -> dict[str, str]:
+    out = {}
+    items = list(args or ())
+    for i, a in enumerate(items[:-1]):
+        if a == "--set":
+            key, _, value = items[i + 1].partition("=")
+            out[key.strip()] = value.strip()
+    return out
+
+
+def estimate(cell: Cell) -> Cost:
+    """The cell's cost (module doc). ``--set train.FIELD`` overrides are honoured for
+    epochs, episodes_per_epoch, updates_per_epoch and eval_episodes."""
+    from pepcrl_tools.sim.config import Scenario
+
+    max_steps = _opt(cell.eval_args, "--max-steps", 800)
+    n = Scenario.parse(cell.scenario).n_pursuers
+    step_s = STEP_S.get(cell.map_name, STEP_S["city"]) * (0.7 + 0.05 * n)
+    eval_eps = _opt(cell.eval_args, "--episodes", 1)
+    seconds = START_S + eval_eps * max_steps * (step_s + (DECIDE_S if cell.learns else 0.0))
+    train_eps = grad = 0
+    if cell.learns:
+        t = cell.train_args
+        sets = _sets(t)
+        epochs = int(sets.get("train.epochs", _opt(t, "--epochs", 1)))
+        per_epoch = int(sets.get("train.episodes_per_epoch", _opt(t, "--episodes-per-epoch", 2)))
+        tests = int(sets.get("train.eval_episodes", _opt(t, "--test-episodes", 1)))
+        updates = int(sets.get("train.updates_per_epoch", _opt(t, "--updates-per-epoch", 100)))
+        train_eps = epochs * (per_epoch + tests)
+        grad = epochs * updates  # an upper bound: none before G is full
+        seconds += START_S + train_eps * max_steps * (step_s + DECIDE_S)
+        seconds += grad * GRAD_S.get(cell.algo, 0.05) * n / 6
+    episodes = train_eps + eval_eps
+    return Cost(episodes=episodes, steps=episodes * max_steps, grad_steps=grad, seconds=seconds)
