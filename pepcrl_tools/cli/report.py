@@ -139,6 +139,7 @@ def report(
         )
     else:
         console.print(output.to_csv(table), markup=False, highlight=False, soft_wrap=True, end="")
+    _mark_missing_cells(runs, paper)
     if plots is not None:
         try:
             written = rep.write_plots(
@@ -150,6 +151,14 @@ def report(
             err_console.print(f"note: {note}", highlight=False, soft_wrap=True)
         for path in written:
             console.print(f"wrote {path}", highlight=False)
+
+
+def _mark_missing_cells(runs: list[Path], paper: bool) -> None:
+    """A sweep folder's cells that are not finished, one line each (sweep's hook)."""
+    from pepcrl_tools.sweep.report import missing_cells
+
+    for line in missing_cells(runs, paper=paper):
+        err_console.print(f"missing cell: {line}", highlight=False, soft_wrap=True)
 
 
 def _print_paired(result: Report, reference: str, format: str) -> None:

@@ -1,0 +1,239 @@
+"""`pepcrl-tools sweep`: specs, cells, the sweep folder's manifest, skip and extend, status
+and the report's missing cells. The runs that train (local and Ray, kills, a 2-node
+cluster) are in test_sweep_run.py, marked slow."""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from pepcrl_tools.cli.main import main
+from pepcrl_tools.sweep import driver
+from pepcrl_tools.sweep.cost import estimate
+from pepcrl_tools.sweep.spec import SpecError, known_algorithms, load_spec, parse_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "experiments" / "tiny.toml"
+TABLE3 = ROOT / "experiments" / "table3.toml"
+
+GREEDY_SPEC = """
+[grid]
+maps = ["tiny"]
+scenarios = ["P3-E1"]
+algorithms = ["greedy"]
+seeds = [0]
+[world]
+max_steps = 40
+[eval]
+episodes = 1
+"""
+
+
+def cli(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
+    old = sys.argv
+    sys.argv = ["pepcrl-tools", *map(str, args)]
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    finally:
+        sys.argv = old
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def one_line(result: tuple[int, str, str], *needles: str) -> str:
+    code, out, err = result
+    assert code == 2, (out, err)
+    assert "Traceback" not in out + err
+    text = err.strip()
+    assert len(text.splitlines()) == 1, text
+    for n in needles:
+        assert n in text, text
+    return text
+
+
+# --- specs ------------------------------------------------------------------------------
+def test_tiny_spec_cells_are_record_commands() -> None:
+    spec = load_spec(TINY)
+    cells = spec.cells()
+    assert [c.id for c in cells] == [
+        "tiny_P3-E1_pepcrl_swept_s4", "tiny_P3-E1_dqn_swept_s4", "tiny_P3-E1_greedy_swept_s4",
+    ]  # fmt: skip
+    pepcrl, _dqn, greedy = cells
+    assert pepcrl.train_args is not None and pepcrl.learns and pepcrl.epochs == 3
+    args = list(pepcrl.train_args)
+    assert args[0] == "record"
+    assert args[args.index("--epochs") + 1] == "3" and args[args.index("--seed") + 1] == "4"
+    assert args[args.index("--max-cap") + 1] == "6"
+    # the evaluation runs on the spec's eval seed, the same for every cell
+    for c in cells:
+        ev = list(c.eval_args)
+        assert ev[ev.index("--seed") + 1] == "7" and ev[ev.index("--episodes") + 1] == "4"
+    assert greedy.train_args is None and not greedy.learns
+    assert "--algo" in greedy.eval_args and "--algo" not in pepcrl.eval_args
+
+
+def test_set_overrides_spec_keys_and_passes_config_fields() -> None:
+    base = load_spec(TINY).cells()[0]
+    spec = load_spec(
+        TINY,
+        ["train.epochs=2", 'grid.algorithms=["dqn"]', "dqn.lr=1e-3", "train.deterministic=true",
+         "eval.episodes=9", "grid.seeds=5"],
+    )  # fmt: skip
+    (cell,) = spec.cells()
+    assert cell.id == "tiny_P3-E1_dqn_swept_s5"
+    args = list(cell.train_args or ())
+    assert args[args.index("--epochs") + 1] == "2"
+    sets = [args[i + 1] for i, a in enumerate(args) if a == "--set"]
+    assert sets == ["dqn.lr=1e-3", "train.deterministic=true"]
+    assert cell.eval_args[cell.eval_args.index("--episodes") + 1] == "9"
+    assert cell.fingerprint != base.fingerprint
+
+
+def test_per_algorithm_sets_and_workers_do_not_change_a_cell() -> None:
+    raw = tomllib.loads(TINY.read_text())
+    raw["algorithms"] = {"dqn": {"set": ["algo.double=false"]}, "ppo": {"set": ["algo.clip=0.1"]}}
+    cells = {c.algo: c for c in parse_spec(raw).cells()}
+    assert "algo.double=false" in (cells["dqn"].train_args or ())
+    assert "algo.double=false" not in (cells["pepcrl"].train_args or ())
+    raw["train"]["workers"] = 2
+    raw["eval"] = {**raw["eval"], "workers": 2}
+    again = {c.algo: c for c in parse_spec(raw).cells()}
+    assert again["dqn"].train_workers == 2
+    assert again["dqn"].fingerprint == cells["dqn"].fingerprint  # --workers: same result
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        (lambda r: r["grid"].update(maps=["nowhere"]), "unknown map 'nowhere'"),
+        (lambda r: r["grid"].update(scenarios=["P3-E3"]), "P3-E3"),
+        (lambda r: r["grid"].update(algorithms=["sarsa"]), "unknown algorithm 'sarsa'"),
+        (lambda r: r["grid"].update(seeds=[]), "seeds is empty"),
+        (lambda r: r["grid"].update(capture=["near"]), "capture rule 'near'"),
+        (lambda r: r["grid"].pop("maps"), "needs maps"),
+        (lambda r: r["train"].update(epoch=3), "no key 'epoch'"),
+        (lambda r: r["train"].update(epochs=0), "epochs must be >= 1"),
+        (lambda r: r["train"].update(set=["lr=1"]), "SECTION.FIELD=VALUE"),
+        (lambda r: r.update(extra={}), "unknown table [extra]"),
+        (lambda r: r["world"].update(detail="most"), "detail 'most'"),
+        (lambda r: r["eval"].update(episodes="ten"), "expected a int"),
+    ],
+)
+def test_bad_specs_name_the_problem(change, needle) -> None:  # type: ignore[no-untyped-def]
+    raw = tomllib.loads(TINY.read_text())
+    change(raw)
+    with pytest.raises(SpecError) as exc:
+        parse_spec(raw)
+    assert needle in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_bad_set_names_the_problem() -> None:
+    for item, needle in (("epochs=2", "SECTION.FIELD=VALUE"), ("grid.map=x", "no key 'map'"),
+                         ("foo.bar=1", "unknown section 'foo'")):  # fmt: skip
+        with pytest.raises(SpecError, match="--set") as exc:
+            load_spec(TINY, [item])
+        assert needle in str(exc.value)
+
+
+def test_table3_spec_covers_every_map_scenario_and_algorithm() -> None:
+    spec = load_spec(TABLE3)
+    assert set(spec.maps) == {"grid3x3", "grid4x5", "city"}
+    assert set(spec.scenarios) == {"P6-E3", "P7-E4", "P8-E5"}
+    assert set(known_algorithms()) <= set(spec.algorithms)
+    cells = spec.cells()
+    assert len(cells) == 3 * 3 * len(spec.algorithms) * len(spec.seeds) * len(spec.captures)
+    assert len({c.id for c in cells}) == len(cells)
+    learners = [c for c in cells if c.learns]
+    assert all(c.epochs == 100 for c in learners)
+    # the cost grows with the work: a grid4x5 cell costs more than the same on grid3x3
+    by = {c.id: estimate(c) for c in cells}
+    a, b = by["grid3x3_P6-E3_dqn_swept_s1"], by["grid4x5_P6-E3_dqn_swept_s1"]
+    assert a.episodes == b.episodes == 100 * 3 + 100 and b.seconds > a.seconds
+    assert by["grid3x3_P6-E3_greedy_swept_s1"].grad_steps == 0
+    assert a.grad_steps == 100 * 100
+
+
+# --- the sweep folder -------------------------------------------------------------------
+def test_changed_spec_is_refused_and_a_wider_one_extends(tmp_path: Path) -> None:
+    spec = load_spec(TINY)
+    out = tmp_path / "sweep"
+    out.mkdir()
+    driver.write_manifest(out, spec, spec.cells(), str(TINY))
+    assert driver.plan(spec, out).new == []
+    changed = load_spec(TINY, ["train.epochs=4"])
+    with pytest.raises(SpecError) as exc:
+        driver.plan(changed, out)
+    assert "tiny_P3-E1_pepcrl_swept_s4" in str(exc.value) and "--epochs 3 -> 4" in str(exc.value)
+    wider = load_spec(TINY, ["grid.seeds=[4, 5]"])
+    p = driver.plan(wider, out)
+    assert [c.id for c in p.new] == [c.id.replace("_s4", "_s5") for c in spec.cells()]
+    driver.write_manifest(out, wider, p.cells, str(TINY))
+    assert len(driver.recorded_cells(out)) == 6
+    rows = driver.status(out)
+    assert {r.status for r in rows} == {"pending"}
+
+
+def test_a_folder_that_is_not_a_sweep_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "x.txt").write_text("mine")
+    with pytest.raises(SpecError, match="not a sweep"):
+        driver.plan(load_spec(TINY), tmp_path)
+    assert (tmp_path / "x.txt").read_text() == "mine"
+
+
+def _digest(folder: Path) -> dict[str, str]:
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.name != ".lock"
+    }
+
+
+def test_finished_sweep_does_nothing_and_report_marks_missing_cells(capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    import maps
+    from analysis.synthetic import SyntheticRun, write_run
+
+    spec_file = tmp_path / "greedy.toml"
+    spec_file.write_text(GREEDY_SPEC)
+    spec = load_spec(spec_file)
+    out = tmp_path / "sweep"
+    out.mkdir()
+    driver.write_manifest(out, spec, spec.cells(), str(spec_file))
+    # a finished heuristic cell is its evaluation folder (a genuine log, made without SUMO)
+    write_run(out / "tiny_P3-E1_greedy_swept_s0.eval", maps.net_path("tiny"), SyntheticRun())
+    code, stdout, err = cli(capsys, "sweep", spec_file, "--out", out)
+    assert code == 0 and stdout.strip().splitlines() == [
+        f"nothing to do: all 1 cells of {spec_file} are finished in {out}"
+    ]
+    one_line(cli(capsys, "sweep", spec_file, "--out", out, "--set", "world.max_steps=50"),
+             "tiny_P3-E1_greedy_swept_s0", "--max-steps 40 -> 50")  # fmt: skip
+    code, stdout, err = cli(capsys, "report", out, "--paper", "--no-cache")
+    assert code == 0 and "missing cell" not in err
+    wider = load_spec(spec_file, ['grid.algorithms=["greedy", "random"]'])
+    code, stdout, err = cli(capsys, "sweep", spec_file, "--out", out, "--dry-run",
+                            "--set", 'grid.algorithms=["greedy", "random"]')  # fmt: skip
+    assert code == 0 and "1 of 2 cells to run" in stdout
+    driver.write_manifest(out, wider, wider.cells(), str(spec_file))
+    code, stdout, err = cli(capsys, "report", out, "--paper", "--no-cache")
+    assert code == 0, err
+    assert "greedy" in stdout
+    assert err.count("missing cell:") == 1
+    assert "missing cell: tiny P3-E1 random swept seed 0: pending" in err
+    code, stdout, err = cli(capsys, "sweep", out, "--status")
+    assert code == 0 and "1 finished, 0 running, 0 failed, 1 pending" in stdout
+
+
+def test_cli_bad_input_is_one_line(capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[grid\nmaps = 1")
+    one_line(cli(capsys, "sweep", bad, "--out", tmp_path / "o"), "not a valid TOML file")
+    one_line(cli(capsys, "sweep", TINY), "--out")
+    one_line(cli(capsys, "sweep", tmp_path, "--status"), "not a sweep folder")
+    one_line(cli(capsys, "sweep", TINY, "--out", tmp_path / "o", "--workers", "999"), "--workers")
+    assert not (tmp_path / "o").exists()
