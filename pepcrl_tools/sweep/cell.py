@@ -67,6 +67,8 @@ class CellResult:
     """Child processes started by this call."""
     checkpoints: dict[str, str] = field(default_factory=dict)
     """The last epoch's checkpoint sha256 by agent id (empty for a heuristic)."""
+    node: str = ""
+    """The Ray node that ran the cell ('' for a local run)."""
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)

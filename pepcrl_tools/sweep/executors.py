@@ -127,12 +127,12 @@ def _cell_task(
         result = run_cell(cell, base, attempts=attempts)
     except CellFailed as exc:
         return {"error": str(exc), "logs": _logs(base)}
+    result.node = ray.get_runtime_context().get_node_id()
     reply = {
         "result": result.to_dict(),
         "train": folder_files(train) if cell.learns else None,
         "eval": folder_files(eval_dir(base, cell)),
         "logs": _logs(base),
-        "node": ray.get_runtime_context().get_node_id(),
     }
     shutil.rmtree(base, ignore_errors=True)
     return reply
