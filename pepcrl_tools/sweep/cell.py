@@ -45,6 +45,9 @@ LOGS = ".logs"
 TrainState = Literal["none", "empty", "partial", "done"]
 USAGE_EXIT = 2
 """``record``'s exit code for bad input: running it again would not help."""
+STOPPED = frozenset({130, 143, -signal.SIGINT, -signal.SIGTERM})
+"""Exit codes of a child stopped by Ctrl-C or SIGTERM: the sweep is being stopped, so
+the cell is not run again (a SIGKILL, -9, is a crash and is)."""
 
 
 class CellFailed(RuntimeError):
@@ -149,6 +152,7 @@ def _run_child(args: list[str], log_path: Path, stage: str, on_child: ChildHook 
     with open(log_path, "ab") as out:
         out.write(f"$ record {' '.join(args[1:])}\n".encode())
         out.flush()
+        # SIGINT stays the child's: record closes its files and exits with 130
         proc = subprocess.Popen(
             record_command(args),
             stdout=out,
@@ -226,6 +230,8 @@ def run_cell(
             code = _run_child(args, logs / f"{cell.id}.train.log", "train", on_child)
             result.train_s += time.monotonic() - t0
             result.episodes += max(0, _episodes(train) - before)
+            if code in STOPPED:
+                raise CellFailed(f"{cell.id}: stopped (training exit code {code})")
             if code == USAGE_EXIT:
                 raise CellFailed(f"{cell.id}: {_last_line(logs / f'{cell.id}.train.log')}")
             if code != 0:
@@ -250,6 +256,8 @@ def run_cell(
         result.eval_s += time.monotonic() - t0
         if code == 0:
             break
+        if code in STOPPED:
+            raise CellFailed(f"{cell.id}: stopped (evaluation exit code {code})")
         if code == USAGE_EXIT or tries >= attempts:
             raise CellFailed(f"{cell.id}: {_last_line(logs / f'{cell.id}.eval.log')}")
         log.warning("%s: evaluation child exited with %s; running it again", cell.id, code)
