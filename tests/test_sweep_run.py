@@ -274,3 +274,34 @@ def test_sigkill_of_a_ray_worker_mid_cell(tmp_path: Path, uninterrupted: tuple[A
     assert done.returncode == 0, done.stdout
     assert "1 cells finished, 0 failed" in done.stdout
     _check_resumed(out, uninterrupted)
+
+
+def test_sigterm_stops_the_sweep_and_a_rerun_finishes_it(
+    tmp_path: Path, uninterrupted: tuple[Any, Any]
+) -> None:
+    spec_file = tmp_path / "kill.toml"
+    spec_file.write_text(KILL_SPEC)
+    out = tmp_path / "sweep"
+    proc = subprocess.Popen(sweep_cmd(spec_file, "--out", out), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    deadline = time.time() + 600
+    try:
+        while not (out / f"{CELL}.train" / "part-00002.mcap").exists():
+            assert proc.poll() is None and time.time() < deadline
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        stdout, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143, stdout
+    time.sleep(1)
+    assert not _record_children(f"{CELL}.train")  # its children stopped with it
+    rows = driver.status(out)
+    assert [(r.status, r.detail.startswith("interrupted")) for r in rows] == [("pending", True)]
+    res = runner.invoke(app, ["sweep", str(spec_file), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    train_key, eval_key = uninterrupted
+    assert log_key(out / f"{CELL}.train") == train_key
+    assert log_key(out / f"{CELL}.eval") == eval_key

@@ -180,9 +180,10 @@ def _print_plan(plan: Any, out: Path) -> None:
 
     from pepcrl_tools.sweep.cell import eval_dir
     from pepcrl_tools.sweep.cost import estimate
+    from pepcrl_tools.sweep.driver import read_state
 
     table = Table(title=f"cells of the sweep into {out}")
-    for col in ("cell", "state", "episodes", "steps (max)", "grad steps", "estimate"):
+    for col in ("cell", "state", "episodes", "steps (max)", "grad steps", "estimate", "took"):
         table.add_column(
             col, justify="left" if col in ("cell", "state") else "right", overflow="fold"
         )
@@ -190,26 +191,40 @@ def _print_plan(plan: Any, out: Path) -> None:
     todo = {c.id for c in plan.todo}
     new = {c.id for c in plan.new}
     episodes = 0
+    took_s = estimated_s = 0.0
     for cell in plan.cells:
         cost = estimate(cell)
-        state = (
-            "finished" if eval_dir(out, cell).is_dir() else ("new" if cell.id in new else "to run")
-        )
+        finished = eval_dir(out, cell).is_dir()
+        state = "finished" if finished else ("new" if cell.id in new else "to run")
         if cell.id in todo:
             total += cost.seconds
             episodes += cost.episodes
+        took = ""
+        result = read_state(out, cell).get("result") if finished else None
+        if result:
+            secs = float(result.get("train_s", 0)) + float(result.get("eval_s", 0))
+            took, took_s, estimated_s = _clock(secs), took_s + secs, estimated_s + cost.seconds
         table.add_row(
             cell.id, state, str(cost.episodes), f"{cost.steps:,}", f"{cost.grad_steps:,}",
-            _clock(cost.seconds),
+            _clock(cost.seconds), took,
         )  # fmt: skip
     console.print(table)
     console.print(
         f"{len(plan.todo)} of {len(plan.cells)} cells to run: {episodes} episodes, about "
-        f"{_clock(total)} of CPU time ({_clock(total / 2)} on 2 workers); the rates are "
-        "pepcrl_tools/sweep/cost.py's",
+        f"{_clock(total)} of CPU time ({_clock(total / 2)} on 2 workers) at the rates of "
+        "pepcrl_tools/sweep/cost.py",
         highlight=False,
         soft_wrap=True,
     )
+    if estimated_s > 0:
+        ratio = took_s / estimated_s
+        console.print(
+            f"the finished cells took {ratio:.2f}x their estimate here: the cells to run "
+            f"would take about {_clock(total * ratio)} ({_clock(total * ratio / 2)} on 2 "
+            "workers) at that pace",
+            highlight=False,
+            soft_wrap=True,
+        )
 
 
 def _print_status(out: Path, rows: list[Any]) -> None:
