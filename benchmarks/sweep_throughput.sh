@@ -3,7 +3,8 @@
 # each with 2 workers, Ray's start-up not counted, and their ratio. The machine's load is
 # printed before and after: on a shared machine only the ratio within one run means much.
 #   benchmarks/sweep_throughput.sh [SPEC] [OUT] [ROUNDS]
-# Each round runs local, then Ray, into fresh folders (ROUNDS=2 repeats the pair).
+# Each round runs both into fresh folders, local first in odd rounds and Ray first in
+# even ones, so a load that drifts during the run does not favour one of them.
 set -euo pipefail
 SPEC=${1:-experiments/throughput.toml}
 OUT=${2:-runs/throughput}
@@ -13,7 +14,9 @@ export RAY_USAGE_STATS_ENABLED=0
 mkdir -p "$OUT"
 echo "load before: $(uptime)"
 for r in $(seq 1 "$ROUNDS"); do
-  for ex in local ray; do
+  order="local ray"
+  [ $((r % 2)) = 0 ] && order="ray local"
+  for ex in $order; do
     rm -rf "$OUT/$ex-$r"
     extra=()
     [ "$ex" = ray ] && extra=(--ray auto)
@@ -34,4 +37,7 @@ for r in range(1, rounds + 1):
 for r in range(1, rounds + 1):
     a, b = rate[("local", r)], rate[("ray", r)]
     print(f"round {r}: local {a:.3f} episodes/s, ray {b:.3f} episodes/s, ray/local {b / a:.3f}")
+local = sum(rate[("local", r)] for r in range(1, rounds + 1)) / rounds
+ray = sum(rate[("ray", r)] for r in range(1, rounds + 1)) / rounds
+print(f"mean of {rounds} rounds: local {local:.3f}, ray {ray:.3f} episodes/s, ray/local {ray / local:.3f}")
 PY

@@ -237,3 +237,14 @@ def test_cli_bad_input_is_one_line(capsys, tmp_path: Path) -> None:  # type: ign
     one_line(cli(capsys, "sweep", tmp_path, "--status"), "not a sweep folder")
     one_line(cli(capsys, "sweep", TINY, "--out", tmp_path / "o", "--workers", "999"), "--workers")
     assert not (tmp_path / "o").exists()
+
+
+def test_ray_address_that_answers_nothing_is_one_line(capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from pepcrl_tools.sweep.executors import ray_available
+
+    out = tmp_path / "o"
+    res = cli(capsys, "sweep", TINY, "--out", out, "--ray", "127.0.0.1:1")
+    one_line(res, "no Ray cluster answers there" if ray_available() else "pip install")
+    one_line(cli(capsys, "sweep", TINY, "--out", out, "--ray", "nowhere"),
+             "HOST:PORT" if ray_available() else "pip install")  # fmt: skip
+    assert not out.exists()

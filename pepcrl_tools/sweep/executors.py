@@ -117,7 +117,7 @@ def _cell_task(
 
     cell = Cell.from_dict(cell_dict)
     root = Path(ray.get_runtime_context().get_temp_dir()) / "pepcrl-sweep" / sweep_id
-    base = root / cell.id
+    base = root / f"{cell.id}-{cell.fingerprint}"  # a stale folder of other settings is not reused
     base.mkdir(parents=True, exist_ok=True)
     train = train_dir(base, cell)
     if train_files and not train.exists():
@@ -157,6 +157,23 @@ class RayOptions:
     """Seconds between checks of the tasks in flight (every ray call has a timeout)."""
 
 
+def _check_reachable(address: str, timeout_s: float = 10.0) -> None:
+    """A cluster's HOST:PORT must accept a connection within ``timeout_s``: ``ray.init``
+    would otherwise retry for minutes before it gives up."""
+    import socket
+
+    if "://" in address:
+        return  # ray:// (Ray Client) and other schemes: left to Ray
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise SpecError(f"--ray {address}: expected auto or HOST:PORT")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise SpecError(f"--ray {address}: no Ray cluster answers there ({exc})") from None
+
+
 class RayExecutor:
     """Cells as Ray tasks of one CPU each; see the module doc."""
 
@@ -191,6 +208,7 @@ class RayExecutor:
             )
         else:
             target = os.environ["RAY_ADDRESS"] if address == "auto" else address
+            _check_reachable(target)
             try:
                 ray.init(address=target, log_to_driver=False, configure_logging=False)
             except (ConnectionError, RuntimeError, ValueError) as exc:
