@@ -236,7 +236,11 @@ def status(out: Path) -> list[CellRow]:
                 CellRow(cell=cell, status="finished", detail=f"{secs:.0f} s" if secs else "")
             )
         elif state.get("state") == "running" and running:
-            rows.append(CellRow(cell=cell, status="running", detail=epochs))
+            # a Ray cell's folders are on its node until it ends: queued or running there
+            where = (
+                "submitted to Ray (queued or running)" if state.get("executor") == "ray" else epochs
+            )
+            rows.append(CellRow(cell=cell, status="running", detail=where))
         elif state.get("state") == "failed":
             rows.append(CellRow(cell=cell, status="failed", detail=str(state.get("error", ""))))
         else:
