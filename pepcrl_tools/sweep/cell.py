@@ -148,7 +148,7 @@ ChildHook = Callable[[str, "subprocess.Popen[bytes]"], None]
 
 def _run_child(args: list[str], log_path: Path, stage: str, on_child: ChildHook | None) -> int:
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "200"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "200", **_one_thread_each()}
     with open(log_path, "ab") as out:
         out.write(f"$ record {' '.join(args[1:])}\n".encode())
         out.flush()
@@ -175,6 +175,15 @@ def _run_child(args: list[str], log_path: Path, stage: str, on_child: ChildHook 
                 proc.kill()
                 proc.wait()
             raise
+
+
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+"""One BLAS/OpenMP thread per child, as Ray gives a task of one CPU: each cell is one
+process on one core, and K cells with a thread per core each would oversubscribe."""
+
+
+def _one_thread_each() -> dict[str, str]:
+    return {name: "1" for name in THREAD_VARS if name not in os.environ}
 
 
 def _last_line(log_path: Path) -> str:
