@@ -1,7 +1,8 @@
 """What a cell will cost, for ``sweep --dry-run``: episodes, simulated steps, gradient
-steps, and CPU seconds at rates measured on the shared 2-core machine of this project
-(``experiments/sweep_rates.sh`` re-measures them; a sweep folder's finished cells
-give their own figures in ``sweep DIR --status``).
+steps, and CPU seconds at rough rates for one idle core, set from `record` runs on the
+shared 2-core machine (2 random episodes per standard map, and the grid3x3 P6-E3 smoke
+sweep of experiments/table3.toml); ``sweep --dry-run`` sets what a folder's finished
+cells took beside their estimate, which is the better guide on a given machine.
 
 The estimate is an upper bound on steps (every episode counted at the step limit) and
 a rough guide on seconds: a loaded machine is slower, an idle one faster."""
@@ -14,7 +15,7 @@ from pepcrl_tools.sweep.spec import Cell
 
 STEP_S = {"tiny": 0.0015, "grid3x3": 0.0045, "grid4x5": 0.0065, "city": 0.0045}
 """Seconds per simulated 1 s step of one episode under a heuristic, by map (random on
-P6-E3 with its background; `experiments/sweep_rates.sh`)."""
+P6-E3 with its background)."""
 DECIDE_S = 0.0015
 """Extra seconds per step for a learner's batched decision (all pursuers, one call)."""
 GRAD_S = {
