@@ -13,6 +13,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 
 
 def die_with_parent(parent_pid: int) -> None:
@@ -41,3 +42,26 @@ def quiet_worker(parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     die_with_parent(parent_pid)
+
+
+@contextlib.contextmanager
+def children_ignore_sigint() -> Iterator[None]:
+    """Start worker processes inside this block: they are born ignoring SIGINT, so a
+    Ctrl-C that reaches the process group while they import (seconds, before
+    :func:`quiet_worker` runs) raises nothing in them.
+
+    A spawned child inherits the parent's signal *dispositions* (SIG_IGN survives exec)
+    but not its signal mask, so the block sets SIGINT to SIG_IGN. It also blocks SIGINT
+    in this thread first: Linux never discards a blocked signal as ignored, so a Ctrl-C
+    that arrives meanwhile stays pending and reaches the parent's own handler when the
+    block ends. Off the main thread (where no handler can be set) only the mask applies.
+    """
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    main = threading.current_thread() is threading.main_thread()
+    old_handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        yield
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old_handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)

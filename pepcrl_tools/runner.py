@@ -36,7 +36,7 @@ from typing import Any, NoReturn, Protocol
 import numpy as np
 
 from pepcrl_tools.policy import Decision, Policy
-from pepcrl_tools.procs import quiet_worker
+from pepcrl_tools.procs import children_ignore_sigint, quiet_worker
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
@@ -311,10 +311,9 @@ def run_parallel(
     n = max(1, min(int(workers), len(pending)))
     pool: list[_Worker] = []
     try:
-        # Workers inherit a blocked SIGINT, so a Ctrl-C while they start up (importing
-        # for a second or two, before their own handler is set) never reaches them.
-        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
+        # Workers are born ignoring SIGINT, so a Ctrl-C while they start up (importing
+        # for a second or two, before their own handler is set) raises nothing in them.
+        with children_ignore_sigint():
             for _ in range(n):
                 parent_end, child_end = ctx.Pipe(duplex=True)
                 proc = ctx.Process(
@@ -326,8 +325,6 @@ def run_parallel(
                 proc.start()
                 child_end.close()
                 pool.append(_Worker(process=proc, conn=parent_end, jobs=[]))
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
         yield from _drive(pool, pending, depth)
     finally:
         _stop(pool)

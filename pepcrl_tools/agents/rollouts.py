@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from pepcrl_tools.agents.buffer import EpisodeArrays, EpisodeBuilder
-from pepcrl_tools.procs import quiet_worker
+from pepcrl_tools.procs import children_ignore_sigint, quiet_worker
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
 
 PolicyBuilder = Callable[[], Any]
@@ -153,7 +153,10 @@ class RolloutPool:
             raise ValueError("a RolloutPool needs at least 2 workers (1 runs in-process)")
         self.workers = workers
         ctx = mp.get_context("spawn")
-        self._pool = ctx.Pool(workers, initializer=_init, initargs=(env_factory, os.getpid()))
+        with children_ignore_sigint():  # a Ctrl-C while they import is the parent's
+            self._pool = ctx.Pool(
+                workers, initializer=_init, initargs=(env_factory, os.getpid())
+            )
 
     def run(
         self, key: Any, builder: PolicyBuilder, jobs: Sequence[RolloutJob]
