@@ -54,7 +54,10 @@ def children_ignore_sigint() -> Iterator[None]:
     but not its signal mask, so the block sets SIGINT to SIG_IGN. It also blocks SIGINT
     in this thread first: Linux never discards a blocked signal as ignored, so a Ctrl-C
     that arrives meanwhile stays pending and reaches the parent's own handler when the
-    block ends. Off the main thread (where no handler can be set) only the mask applies.
+    block ends. The mask is this thread's: in a parent with other threads, a Ctrl-C the
+    kernel hands to one of them during the block (the few milliseconds it takes to start
+    the processes) is ignored. Off the main thread (where no handler can be set) only the
+    mask applies.
     """
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     main = threading.current_thread() is threading.main_thread()

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import signal
+import threading
 
 import pytest
 
@@ -44,7 +44,8 @@ def test_a_ctrl_c_during_the_block_reaches_the_parent_after_it():
     reached_after = False
     with pytest.raises(KeyboardInterrupt):
         with children_ignore_sigint():
-            os.kill(os.getpid(), signal.SIGINT)  # held: blocked, not discarded
+            # aimed at this thread, as the kernel aims a Ctrl-C at a thread that takes it
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)  # held
             reached_after = True
     assert reached_after
     assert signal.getsignal(signal.SIGINT) is before
