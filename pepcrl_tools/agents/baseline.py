@@ -431,6 +431,28 @@ def policy_from_weights(
     return learner.policy
 
 
+def actor_critic_parts(
+    actor: nn.Module,
+    actor_target: nn.Module,
+    critic: nn.Module,
+    critic_target: nn.Module,
+    lr: float,
+) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer, dict[str, nn.Module]]:
+    """For the actor-critic learners (DDPG, MADDPG, TD3-DMAP): each target starts as a
+    copy of its online network and takes no gradient. Returns an Adam at ``lr`` for the
+    actor and for the critic, and the four networks as a learner's checkpointed set."""
+    for online, target in ((actor, actor_target), (critic, critic_target)):
+        target.load_state_dict(online.state_dict())
+        target.requires_grad_(False)
+    networks = {"actor": actor, "actor_target": actor_target,
+                "critic": critic, "critic_target": critic_target}  # fmt: skip
+    return (
+        torch.optim.Adam(actor.parameters(), lr=lr),
+        torch.optim.Adam(critic.parameters(), lr=lr),
+        networks,
+    )
+
+
 def seeded_init_all_(module: nn.Module, generator: torch.Generator) -> None:
     """Re-draw every parameter of ``module`` from ``generator``: matrices (and higher)
     U(-1/sqrt(fan_in), 1/sqrt(fan_in)) with fan_in their last axis, LayerNorm weights 1,

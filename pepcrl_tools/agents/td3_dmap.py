@@ -42,6 +42,7 @@ from pepcrl_tools.agents.baseline import (
     BaselineUpdateRecord,
     JointBatch,
     Obs,
+    actor_critic_parts,
     gumbel_max,
     softmax_np,
 )
@@ -159,14 +160,9 @@ class Learner(BaselineLearner):
                                   generator=gen)  # fmt: skip
         self.critic_target = StackedQNet(n_agents=2, in_dim=s + N_ACTIONS, hidden=h,
                                          n_actions=1, generator=gen)  # fmt: skip
-        for online, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
-            target.load_state_dict(online.state_dict())
-            target.requires_grad_(False)
-        lr = self.spec.dqn.lr
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr)
-        self.networks = {"actor": self.actor, "actor_target": self.actor_target,
-                         "critic": self.critic, "critic_target": self.critic_target}  # fmt: skip
+        self.actor_opt, self.critic_opt, self.networks = actor_critic_parts(
+            self.actor, self.actor_target, self.critic, self.critic_target, self.spec.dqn.lr
+        )
 
     def _make_policy(self) -> Policy:
         return Policy(actor=self.actor, critic=self.critic, map_enc=self.map, n_pursuers=self.n,
