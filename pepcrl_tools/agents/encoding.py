@@ -158,6 +158,17 @@ class MapEncoding:
         out = self.route[lane, np.maximum(tl, 0)]
         return np.where((tl >= 0)[..., None], out, np.float32(0.0)).astype(np.float32)
 
+    def route_toward(
+        self, lane_p: np.ndarray, lane_e: np.ndarray, targets: np.ndarray
+    ) -> np.ndarray:
+        """float32 (..., N, 3): :meth:`route_features` of each pursuer toward its target
+        evader; ``lane_p`` (..., N), ``lane_e`` (..., M), ``targets`` (..., N) evader
+        indices (-1: none, zeros)."""
+        tgt = np.asarray(targets, dtype=np.int64)
+        lane_e = np.asarray(lane_e, dtype=np.int64)
+        lane_t = np.take_along_axis(lane_e, np.maximum(tgt, 0), axis=-1)
+        return self.route_features(lane_p, np.where(tgt >= 0, lane_t, -1))
+
     def route_distances(self, lane_p: np.ndarray, lane_e: np.ndarray) -> np.ndarray:
         """float32 (..., N, M): each pursuer's shortest route-table distance (over the
         turns) to each evader's meeting edge; ``lane_p`` (..., N), ``lane_e`` (..., M)."""

@@ -116,38 +116,23 @@ class PEPCRLLearner:
             targets = b.targets
         lp, le, bv, cap = _torch_obs(*arrays)
         tgt_BN = torch.from_numpy(targets.astype(np.int64))
+        route = dist = None
+        if self.policy.route:  # the lanes, read back from the loc codes
+            lane_p, lane_e = self.map.lanes_of(arrays[0]), self.map.lanes_of(arrays[1])
+            route = torch.from_numpy(self.map.route_toward(lane_p, lane_e, targets))
+            if self.algo != "b-mvp":  # W_g's route term (b-mvp has no attention)
+                dist = torch.from_numpy(self.map.route_distances(lane_p, lane_e))
         with torch.set_grad_enabled(grad):
             code = self.cognition.rt_code(self.policy.rt_LL)
             f_BD = self.cognition.feature(code, bv)
             if self.algo == "b-mvp":
                 w_BNM = torch.from_numpy(one_hot_attention(targets, self.spec.n_evaders))
             else:
-                dist = None
-                if self.policy.route:
-                    dist = torch.from_numpy(
-                        self.map.route_distances(
-                            self.map.lanes_of(arrays[0]), self.map.lanes_of(arrays[1])
-                        )
-                    )
                 w_BNM = self.cognition.attention(lp, le, f_BD, cap, dist)
-            route = self._route_features(arrays[0], arrays[1], targets)
             s_BNS = assemble_states(lp, le, f_BD, w_BNM, tgt_BN, route)
             rows = torch.arange(s_BNS.shape[0])
             agent = torch.from_numpy(b.agent)
             return s_BNS[rows, agent], w_BNM[rows, agent], le, cap
-
-    def _route_features(
-        self, loc_p: np.ndarray, loc_e: np.ndarray, targets: np.ndarray
-    ) -> torch.Tensor | None:
-        """(B, N, 3) route features of stored rows (lanes read back from the loc codes),
-        or None when the states carry none."""
-        if not self.policy.route:
-            return None
-        lane_p = self.map.lanes_of(loc_p)
-        lane_e = self.map.lanes_of(loc_e)
-        tgt = np.asarray(targets, dtype=np.int64)
-        lane_t = np.where(tgt >= 0, np.take_along_axis(lane_e, np.maximum(tgt, 0), 1), -1)
-        return torch.from_numpy(self.map.route_features(lane_p, lane_t))
 
     def target_loss(
         self, s_RS: torch.Tensor, w_RM: torch.Tensor, loc_e_RMd: torch.Tensor, cap_RM: torch.Tensor

@@ -146,9 +146,7 @@ class PEPCRLPolicy:
         else:
             dist = None
             if self.route:
-                lane_p = np.asarray(frame.pursuer_lane, dtype=np.int64)
-                lane_e = np.asarray(frame.evader_lane, dtype=np.int64)
-                dist = self.map.route_distances(lane_p, lane_e)
+                dist = self.map.route_distances(frame.pursuer_lane, frame.evader_lane)
             w_NM = cog.attention(loc, n, f_D, cap, dist)
             tgt = select_targets(w_NM, cap)
         loc_t = loc[n + np.maximum(tgt, 0)]
@@ -156,9 +154,7 @@ class PEPCRLPolicy:
             loc_t = loc_t * (tgt >= 0)[:, None].astype(np.float32)
         parts = [loc[:n], loc_t, np.broadcast_to(f_D, (n, f_D.shape[0])), w_NM]
         if self.route:
-            lane_e = np.asarray(frame.evader_lane, dtype=np.int64)
-            lane_t = np.where(tgt >= 0, lane_e[np.maximum(tgt, 0)], -1)
-            parts.append(self.map.route_features(np.asarray(frame.pursuer_lane), lane_t))
+            parts.append(self.map.route_toward(frame.pursuer_lane, frame.evader_lane, tgt))
         s_NS = np.concatenate(parts, 1)
         return (
             torch.from_numpy(s_NS),
