@@ -52,7 +52,6 @@ from torch import nn
 from pepcrl_tools.agents.baseline_buffer import (  # noqa: F401 (re-exported)
     BaselineBuffer,
     JointBatch,
-    discounts,
 )
 from pepcrl_tools.agents.baseline_policy import (  # noqa: F401 (re-exported)
     BaselinePolicy,
@@ -75,6 +74,7 @@ from pepcrl_tools.agents.config import _Serializable
 from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.networks import CognitionNet
 from pepcrl_tools.agents.pepcrl import LearnerSpec, UpdateRecord, _seed_for
+from pepcrl_tools.agents.pepcrl_build import discounts
 from pepcrl_tools.sim.config import ConfigError
 
 CHECKPOINT_FORMAT = 1

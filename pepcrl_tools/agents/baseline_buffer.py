@@ -1,22 +1,13 @@
 """The baselines' global buffer: G with the whole team's view of a transition
-(:class:`JointBatch`), ``clear`` for on-policy learners, and the bootstrap discounts."""
+(:class:`JointBatch`) and ``clear`` for on-policy learners."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from pepcrl_tools.agents.buffer import GlobalBuffer, TransitionBatch
-
-
-def discounts(gamma: float, mode: str, duration: np.ndarray) -> torch.Tensor:
-    """(B,) float32 bootstrap discounts: γ^duration for ``mode`` 'step', else γ."""
-    if mode == "step":
-        steps = torch.from_numpy(np.asarray(duration, np.int64)).to(torch.float64)
-        return torch.pow(torch.tensor(gamma, dtype=torch.float64), steps).to(torch.float32)
-    return torch.full((len(duration),), gamma)
 
 
 # ---------------------------------------------------------------------------- buffer

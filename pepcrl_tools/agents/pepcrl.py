@@ -47,6 +47,7 @@ from pepcrl_tools.agents.pepcrl_build import (  # noqa: F401 (re-exported)
     LearnerSpec,
     _seed_for,
     build_networks,
+    discounts,
     load_policy,
     make_policy,
     policy_from_weights,
@@ -196,11 +197,7 @@ class PEPCRLLearner:
             q_next_NBA = self.q_target(s_next.view(n_agents, bsz, -1))
             not_term = torch.from_numpy(~batch.terminated).to(torch.float32).view(n_agents, bsz)
             reward = torch.from_numpy(batch.reward).view(n_agents, bsz) * self.spec.dqn.reward_scale
-            if self.spec.dqn.discount == "step":
-                steps = torch.from_numpy(batch.duration).view(n_agents, bsz).to(torch.float64)
-                disc = torch.pow(torch.tensor(gamma, dtype=torch.float64), steps).to(torch.float32)
-            else:
-                disc = torch.full((n_agents, bsz), gamma)
+            disc = discounts(gamma, self.spec.dqn.discount, batch.duration).view(n_agents, bsz)
             y_NB = reward + disc * not_term * q_next_NBA.max(dim=2).values
         with torch.set_grad_enabled(grad):
             q_NBA = self.q_net(s.view(n_agents, bsz, -1))

@@ -71,6 +71,15 @@ def _seed_for(seed: int, *path: int) -> int:
     return int(np.random.SeedSequence([seed, *path]).generate_state(1, dtype=np.uint32)[0])
 
 
+def discounts(gamma: float, mode: str, duration: np.ndarray) -> torch.Tensor:
+    """(B,) float32 bootstrap discounts of B transitions of ``duration`` steps each:
+    γ^duration for ``DQNConfig.discount`` 'step', else γ (pepcrl and the baselines)."""
+    if mode == "step":
+        steps = torch.from_numpy(np.asarray(duration, np.int64)).to(torch.float64)
+        return torch.pow(torch.tensor(gamma, dtype=torch.float64), steps).to(torch.float32)
+    return torch.full((len(duration),), gamma)
+
+
 def uses_route(spec: LearnerSpec, map_enc: MapEncoding) -> bool:
     """The states carry the route features: asked for, and the map has a route table."""
     return bool(spec.dqn.route_features) and map_enc.route is not None
