@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pepcrl_tools.agents.buffer import GlobalBuffer, TransitionBatch
+from pepcrl_tools.agents.buffer import GlobalBuffer, TransitionBatch, segment_sums
 
 
 # ---------------------------------------------------------------------------- buffer
@@ -81,14 +81,7 @@ class BaselineBuffer(GlobalBuffer):
             sel = np.flatnonzero(ep_id == eid)
             ep = self._episodes[int(eid)]
             joint_action[sel] = ep.actions[t0[sel]]
-            if self.step_gamma is None:
-                cum = np.concatenate([np.zeros((1, n)), np.cumsum(ep.rewards, 0, dtype=np.float64)])
-                joint_reward[sel] = (cum[t1[sel]] - cum[t0[sel]]).astype(np.float32)
-            else:
-                g = self.step_gamma
-                for i in sel.tolist():
-                    seg = ep.rewards[t0[i] : t1[i]].astype(np.float64)
-                    joint_reward[i] = (g ** np.arange(len(seg)) @ seg).astype(np.float32)
+            joint_reward[sel] = segment_sums(ep.rewards, t0[sel], t1[sel], self.step_gamma)
         return JointBatch(rows=rows, t0=t0, t1=t1, joint_action=joint_action,
                           joint_reward=joint_reward, episode=ep_id)  # fmt: skip
 

@@ -102,6 +102,24 @@ class Segments:
         return sum(a.nbytes for a in arrays)
 
 
+def segment_sums(
+    rewards: np.ndarray, start: np.ndarray, end: np.ndarray, step_gamma: float | None = None
+) -> np.ndarray:
+    """float32 (K, ...): ``rewards`` (T, ...) summed over steps start_k .. end_k - 1 along
+    the first axis, plainly (``step_gamma`` None) or discounted per step inside each
+    segment, Σ_j step_gamma^j r_(start_k + j). Sums in float64."""
+    r = np.asarray(rewards)
+    if step_gamma is None:
+        zero = np.zeros((1, *r.shape[1:]))
+        cum = np.concatenate([zero, np.cumsum(r, axis=0, dtype=np.float64)])
+        return (cum[end] - cum[start]).astype(np.float32)
+    r = r.astype(np.float64)
+    longest = int((end - start).max()) if len(start) else 0
+    powers = step_gamma ** np.arange(longest, dtype=np.float64)
+    sums = [powers[: z - a] @ r[a:z] for a, z in zip(start.tolist(), end.tolist(), strict=True)]
+    return np.array(sums, dtype=np.float32).reshape(len(start), *r.shape[1:])
+
+
 def decision_segments(
     ep: EpisodeArrays, agent: int, mode: DecisionMode, *, step_gamma: float | None = None
 ) -> Segments:
@@ -136,17 +154,7 @@ def decision_segments(
         start = end = np.zeros(0, np.int64)
     # the frame whose action picked the segment's turn: its first ('junction') or last
     decided = start if mode == "junction" else end - 1
-    if step_gamma is None:
-        cum = np.concatenate([[0.0], np.cumsum(ep.rewards[:, agent], dtype=np.float64)])
-        reward = (cum[end] - cum[start]).astype(np.float32)
-    else:
-        r = ep.rewards[:, agent].astype(np.float64)
-        longest = int((end - start).max()) if start.size else 0
-        powers = step_gamma ** np.arange(longest, dtype=np.float64)
-        reward = np.array(
-            [r[a:z] @ powers[: z - a] for a, z in zip(start.tolist(), end.tolist(), strict=True)],
-            dtype=np.float32,
-        )
+    reward = segment_sums(ep.rewards[:, agent], start, end, step_gamma)
     return Segments(
         start=start,
         end=end,
