@@ -20,11 +20,27 @@ import numpy as np
 
 import maps
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.heuristics import RandomPolicy
+from pepcrl_tools.agents.heuristics import GreedyInterceptor, RandomPolicy
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.targets import nearest_targets
 from pepcrl_tools.sim.world import PursuitWorld
+
+
+def _targets(
+    rule: str, frame: object, enc: MapEncoding, cover: GreedyInterceptor
+) -> np.ndarray:
+    if rule == "nearest":
+        return nearest_targets(frame)  # type: ignore[arg-type]
+    dist = enc.route_distances(frame.pursuer_lane, frame.evader_lane).astype(np.float64)  # type: ignore[attr-defined]
+    dist[:, np.asarray(frame.evader_captured, bool)] = np.inf  # type: ignore[attr-defined]
+    if not np.isfinite(dist).any():
+        return np.full(dist.shape[0], -1, np.int64)
+    if rule == "road":
+        return dist.argmin(axis=1).astype(np.int64)
+    if rule == "cover":
+        return cover.assign(dist)
+    raise SystemExit(f"unknown target rule {rule!r}")
 
 
 def main() -> None:
@@ -32,6 +48,12 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--eval-seed", type=int, default=7)
     ap.add_argument("--policies", default="meet,tail,random")
+    ap.add_argument(
+        "--targets",
+        default="nearest",
+        help="comma list: nearest (straight line, b-mvp's), road (nearest by the route "
+        "table), cover (greedy's assignment over route-table costs: every evader first)",
+    )
     args = ap.parse_args()
     path, n_bg, _ = maps.resolve("grid3x3")
     net = RoadNetwork.from_file(path)
@@ -39,13 +61,17 @@ def main() -> None:
     assert enc.route is not None
     sc = Scenario.parse("P6-E3")
     world = PursuitWorld(net, sc, SimConfig(), n_background=n_bg)
+    cover = GreedyInterceptor(net, sc)
     lane_edge = np.array([ln.edge for ln in net.lanes])
     # the route table measures to the meeting edge; a lane whose meeting edge is its own
     # edge's reverse: map lane j to a lane of its meeting edge to undo that for 'tail'
     meet = net.meeting_edges()
     undo = np.array([net.edges[int(meet[e])].lanes[0] for e in lane_edge])
     seeds = np.random.default_rng(args.eval_seed).integers(0, 2**31 - 1, size=args.episodes)
-    for name in args.policies.split(","):
+    runs = [(p, t) for p in args.policies.split(",") for t in args.targets.split(",")]
+    for name, rule in runs:
+        if name == "random" and rule != runs[0][1]:
+            continue
         rnd = RandomPolicy(net, sc, seed=0)
         ar, sr = [], []
         for s in seeds.tolist():
@@ -57,7 +83,7 @@ def main() -> None:
                     d = rnd.act(frame)
                     actions, targets = d.actions, d.targets
                 else:
-                    targets = nearest_targets(frame)
+                    targets = _targets(rule, frame, enc, cover)
                     lane_e = np.asarray(frame.evader_lane)
                     lane_t = np.where(targets >= 0, lane_e[np.maximum(targets, 0)], -1)
                     if name == "tail":
@@ -69,7 +95,10 @@ def main() -> None:
                 steps += 1
             ar.append(total / max(1, steps))
             sr.append(bool(world.summary().success))
-        print(f"{name:6s} AR {np.mean(ar):6.2f}  SR {np.mean(sr):.2f}  ({len(seeds)} episodes)")
+        print(
+            f"{name:6s} {rule:8s} AR {np.mean(ar):6.2f}  SR {np.mean(sr):.2f}"
+            f"  ({len(seeds)} episodes)"
+        )
     world.close()
 
 

@@ -21,6 +21,7 @@ from pepcrl_tools.sim.config import ConfigError
 Algo = Literal["pepcrl", "a-mvp", "b-mvp", "dqn", "ppo", "ddpg", "maddpg", "td3-dmap", "t3omvp"]
 DecisionMode = Literal["junction", "lane", "step"]
 TargetTeacher = Literal["value", "route"]
+TargetRule = Literal["argmax", "cover"]
 Discount = Literal["step", "decision"]
 DECISION_MODES: tuple[DecisionMode, ...] = ("junction", "lane", "step")
 PersonalPool = Literal["all", "own"]
@@ -75,6 +76,7 @@ class CognitionConfig(_Serializable):
         "target_loss_weight": 0.0,
         "target_teacher": "value",
         "route_bias": 0.0,
+        "target_rule": "argmax",
     }
 
     conv_channels: tuple[int, ...] = (8, 16)
@@ -111,6 +113,15 @@ class CognitionConfig(_Serializable):
     the greedy interceptor's meeting cost). Early in a run Q' is untrained, so 'value'
     teaches noise; on grid3x3 P6-E3 pepcrl with 'value' ended below random (AR 11.33
     against 13.34; ``experiments/probe-logs/M3.log``). Needs the route features."""
+    target_rule: TargetRule = "cover"
+    """How the targets are read from W_g. 'argmax': each pursuer takes its row's largest
+    live W_g (the paper's wording). 'cover' (a departure): the team is assigned from
+    the cost -W_g so that every live evader gets a pursuer first
+    (:func:`~pepcrl_tools.sim.targets.cover_targets`, the greedy interceptor's rule).
+    Per-row argmax sends most pursuers after the one nearest evader while the others
+    run free: steering by the route table, grid3x3 P6-E3, 30 episodes, nearest-by-road
+    targets gave SR 0.93 and AR 23.92, covering targets SR 1.00 and AR 24.81
+    (``experiments/route_greedy.py --targets road,cover``)."""
     target_loss_weight: float = 1.0
     """Weight of the W_g target-selection loss added to each agent's TD loss during
     training (:meth:`PEPCRLLearner.target_loss`): each W_g row is pulled toward the
@@ -122,6 +133,10 @@ class CognitionConfig(_Serializable):
             raise ConfigError("cognition: n_heads, key_dim and feature_dim must be >= 1")
         if not self.conv_channels:
             raise ConfigError("cognition: conv_channels needs at least one layer")
+        if self.target_rule not in ("argmax", "cover"):
+            raise ConfigError(
+                f"cognition: target_rule must be 'argmax' or 'cover', got {self.target_rule!r}"
+            )
         if self.target_teacher not in ("value", "route"):
             raise ConfigError(
                 f"cognition: target_teacher must be 'value' or 'route', got {self.target_teacher!r}"

@@ -36,8 +36,8 @@ import numpy as np
 from pepcrl_tools.policy import Decision
 from pepcrl_tools.sim.config import Scenario
 from pepcrl_tools.sim.network import STRAIGHT, RoadNetwork
-from pepcrl_tools.sim.targets import nearest_targets
-from pepcrl_tools.sim.types import NO_TARGET, StepFrame
+from pepcrl_tools.sim.targets import cover_targets, nearest_targets
+from pepcrl_tools.sim.types import StepFrame
 
 __all__ = ["HEURISTICS", "GreedyInterceptor", "RandomPolicy", "make_heuristic", "nearest_targets"]
 
@@ -149,28 +149,8 @@ class GreedyInterceptor:
         return cost, goals
 
     def assign(self, cost: np.ndarray) -> np.ndarray:
-        n, m = cost.shape
-        targets = np.full(n, NO_TARGET, np.int64)
-        alive = np.isfinite(cost).any(axis=0)
-        if not alive.any():
-            return targets
-        work = cost.copy()
-        work[:, ~alive] = np.inf
-        uncovered = set(np.flatnonzero(alive).tolist())
-        while uncovered and (targets < 0).any():
-            sub = work.copy()
-            sub[targets >= 0, :] = np.inf
-            sub[:, [j for j in range(m) if j not in uncovered]] = np.inf
-            if not np.isfinite(sub).any():
-                break
-            i, j = np.unravel_index(int(np.argmin(sub)), sub.shape)
-            targets[i] = j
-            uncovered.discard(int(j))
-        free = targets < 0
-        if free.any():
-            fallback = np.where(np.isfinite(work), work, 1e18)
-            targets[free] = fallback[free].argmin(axis=1)
-        return targets
+        """Every evader first, cheapest pair first (sim.targets.cover_targets)."""
+        return cover_targets(cost)
 
     def next_action(self, edge: int, goal: int) -> int:
         net = self.network

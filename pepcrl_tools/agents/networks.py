@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from pepcrl_tools.agents.config import CognitionConfig
+from pepcrl_tools.sim.targets import cover_targets
 
 N_ACTIONS = 3
 
@@ -210,9 +211,17 @@ class FrozenCognition:
         return w_g_NM
 
 
-def select_targets(w_g_NM: np.ndarray, captured_M: np.ndarray) -> np.ndarray:
-    """int64 (N,): each pursuer's argmax of its W_g row over uncaptured evaders (the
-    first maximum on ties); -1 when every evader is captured."""
+def select_targets(
+    w_g_NM: np.ndarray, captured_M: np.ndarray, rule: str = "argmax"
+) -> np.ndarray:
+    """int64 (N,): the targets read from W_g (``CognitionConfig.target_rule``); -1 when
+    every evader is captured. 'argmax': each pursuer's largest W_g over uncaptured
+    evaders (the first maximum on ties). 'cover': the team assignment of
+    :func:`~pepcrl_tools.sim.targets.cover_targets` on the cost -W_g."""
+    if rule == "cover":
+        cost = -np.asarray(w_g_NM, dtype=np.float64)
+        cost[:, np.asarray(captured_M, dtype=bool)] = np.inf
+        return cover_targets(cost)
     if not captured_M.any():
         return w_g_NM.argmax(axis=1)
     if captured_M.all():

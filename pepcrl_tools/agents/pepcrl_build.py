@@ -141,6 +141,7 @@ def make_policy(
         q_net=q_net,
         decision=spec.dqn.decision,
         route=uses_route(spec, map_enc),
+        target_rule=spec.cognition.target_rule,
     )
 
 

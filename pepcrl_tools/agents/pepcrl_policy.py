@@ -72,10 +72,12 @@ class PEPCRLPolicy:
         q_net: StackedQNet,
         decision: DecisionMode = "junction",
         route: bool = False,
+        target_rule: str = "argmax",
     ) -> None:
         self.map = map_enc
         self.decision = decision
         self.route = route
+        self.target_rule = target_rule
         self.n_pursuers = n_pursuers
         self.n_evaders = n_evaders
         self.algo = algo
@@ -148,7 +150,7 @@ class PEPCRLPolicy:
             if self.route:
                 dist = self.map.route_distances(frame.pursuer_lane, frame.evader_lane)
             w_NM = cog.attention(loc, n, f_D, cap, dist)
-            tgt = select_targets(w_NM, cap)
+            tgt = select_targets(w_NM, cap, self.target_rule)
         loc_t = loc[n + np.maximum(tgt, 0)]
         if (tgt < 0).any():
             loc_t = loc_t * (tgt >= 0)[:, None].astype(np.float32)

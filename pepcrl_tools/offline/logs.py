@@ -6,10 +6,11 @@ policy outputs logged with frame t (W_g, Q) were computed *on* frame t. So the d
 made on frame t < T is frame t+1's (action, target). On the last frame T no action is
 applied, but its targets enter G (they build s' of the last transition):
 
-* with logged attention (the PEPCRL family; b-mvp logs its one-hot), they are the
-  argmax of frame T's W_g row over uncaptured evaders, as
-  :func:`~pepcrl_tools.agents.networks.select_targets` picks them (the first maximum
-  on ties, -1 when every evader is captured);
+* with logged attention (the PEPCRL family; b-mvp logs its one-hot), they are read
+  from frame T's W_g by :func:`~pepcrl_tools.agents.networks.select_targets` under the
+  run's ``cognition.target_rule`` (b-mvp: argmax of its one-hot, its nearest target):
+  'argmax' takes the first maximum over uncaptured evaders, 'cover' the team
+  assignment; -1 when every evader is captured;
 * without (heuristics, b-mvp), frame T's logged target where that evader is still free,
   else the nearest free evader by straight-line distance (-1 when none is left).
 
@@ -33,6 +34,7 @@ from pepcrl_tools.agents import registry
 from pepcrl_tools.agents.buffer import EpisodeArrays, EpisodeBuilder
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding
+from pepcrl_tools.agents.networks import select_targets
 from pepcrl_tools.agents.pepcrl import LearnerSpec
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.types import StepFrame
@@ -48,7 +50,16 @@ class OfflineInputError(ValueError):
     """Logs that cannot feed an offline learner (one line, for the CLI)."""
 
 
-def last_frame_targets(data: EpisodeData, t: int) -> np.ndarray:
+def target_rule(manifest: dict[str, Any]) -> str:
+    """How a run's policy read its targets from W_g (see module): its cognition config's
+    ``target_rule`` for pepcrl and a-mvp, 'argmax' for the rest."""
+    tc = manifest.get("train_config") or {}
+    if tc.get("algo", "pepcrl") not in ("pepcrl", "a-mvp"):
+        return "argmax"
+    return CognitionConfig.from_dict(manifest.get("cognition_config") or {}).target_rule
+
+
+def last_frame_targets(data: EpisodeData, t: int, rule: str = "argmax") -> np.ndarray:
     """int64 (N,): the targets decided on frame ``t`` from its logged outputs (see module)."""
     cap = np.asarray(data.evader_captured[t], dtype=bool)
     n = data.pursuer_lane.shape[1]
@@ -56,8 +67,7 @@ def last_frame_targets(data: EpisodeData, t: int) -> np.ndarray:
         return np.full(n, -1, dtype=np.int64)
     att = data.attention[t] if data.attention is not None else None
     if att is not None and np.isfinite(att).all():
-        masked = np.where(cap[None, :], -np.inf, att.astype(np.float32))
-        return masked.argmax(axis=1).astype(np.int64)
+        return select_targets(att.astype(np.float32), cap, rule).astype(np.int64)
     logged = np.asarray(data.pursuer_target[t], dtype=np.int64)
     free = np.flatnonzero(~cap)
     d = np.linalg.norm(
@@ -71,8 +81,9 @@ def last_frame_targets(data: EpisodeData, t: int) -> np.ndarray:
     return np.where(ok, logged, nearest).astype(np.int64)
 
 
-def episode_arrays(data: EpisodeData, map_enc: MapEncoding) -> EpisodeArrays:
-    """One logged episode as G's :class:`EpisodeArrays` (decisions per the module doc)."""
+def episode_arrays(data: EpisodeData, map_enc: MapEncoding, rule: str = "argmax") -> EpisodeArrays:
+    """One logged episode as G's :class:`EpisodeArrays` (decisions per the module doc;
+    ``rule``: :func:`target_rule` of its run)."""
     builder = EpisodeBuilder(map_enc)
     last = data.n_frames - 1
     for t in range(last + 1):
@@ -89,7 +100,7 @@ def episode_arrays(data: EpisodeData, map_enc: MapEncoding) -> EpisodeArrays:
         if t < last:
             actions, targets = data.pursuer_action[t + 1], data.pursuer_target[t + 1]
         else:
-            actions, targets = data.pursuer_action[t], last_frame_targets(data, t)
+            actions, targets = data.pursuer_action[t], last_frame_targets(data, t, rule)
         builder.add(cast(StepFrame, frame), actions, targets)
     return builder.finish()
 
@@ -166,13 +177,14 @@ def stream_episodes(
     """(ref, arrays) for ``refs`` (default: the usable ones) in order, decoding at most
     ``chunk`` episodes of one file at a time."""
     todo = list(lr.refs if refs is None else refs)
+    rule = target_rule(lr.manifest)
     i = 0
     while i < len(todo):
         j = i + 1
         while j < len(todo) and j - i < chunk and todo[j].file == todo[i].file:
             j += 1
         for data in lr.run.iter_episode_data(todo[i:j], background=False, policy=True):
-            arrays = episode_arrays(data, map_enc)
+            arrays = episode_arrays(data, map_enc, rule)
             if on_episode is not None:
                 on_episode(data.ref)
             yield data.ref, arrays
