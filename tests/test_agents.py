@@ -633,3 +633,18 @@ def test_target_loss_is_cross_entropy_toward_the_best_valued_evader():
     loss_N.sum().backward()
     assert learner.cognition.psi.weight.grad is not None
     assert all(p.grad is None for p in learner.q_net.parameters())
+
+
+def test_algorithm_1_starts_at_learn_start_before_g_is_full():
+    from pepcrl_tools.agents.train import Algorithm2
+
+    for learn_start, want in ((0, [False, False, True]), (2, [False, True, True])):
+        learner, env = make_learner(max_cap=6, learn_start=learn_start)
+        alg = Algorithm2(learner)
+        ran = []
+        for epoch in range(3):  # 3 pursuers, one episode per epoch: 0, 3, 6 entries
+            ran.append(alg.begin_epoch(epoch) is not None)
+            ep = run_episode(env, learner.policy, seed=epoch).arrays
+            alg.end_epoch(epoch, [ep])
+        assert ran == want, (learn_start, ran)
+        assert learner.buffer.full

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from pepcrl_tools.agents.config import TrainConfig
 from pepcrl_tools.agents.train import first_update_epoch, learner_updates_through
 from pepcrl_tools.cli.main import app
+from pepcrl_tools.sim.config import ConfigError
 
 runner = CliRunner()
 TINY = ["--map", "tiny", "--scenario", "P3-E1", "--max-steps", "40", "--seed", "1"]
@@ -21,6 +23,13 @@ def test_update_schedule_from_the_config():
     assert first_update_epoch(cfg, 6) == 5  # 12 entries per epoch: full after epochs 0-4
     assert [learner_updates_through(cfg, 6, e) for e in (0, 4, 5, 9)] == [0, 0, 1, 5]
     assert first_update_epoch(TrainConfig(max_cap=61, episodes_per_epoch=2), 6) == 6
+    # train.learn_start: Algorithm 1 starts once G holds that many entries
+    early = TrainConfig(max_cap=240, learn_start=60, episodes_per_epoch=2, epochs=40)
+    assert first_update_epoch(early, 6) == 5
+    assert learner_updates_through(early, 6, 39) == 35
+    assert first_update_epoch(TrainConfig(max_cap=240, episodes_per_epoch=2), 6) == 20
+    with pytest.raises(ConfigError, match="learn_start"):
+        TrainConfig(max_cap=240, learn_start=241)
 
 
 def test_a_run_without_updates_says_so_and_its_evaluation_is_marked(tmp_path):
@@ -33,7 +42,7 @@ def test_a_run_without_updates_says_so_and_its_evaluation_is_marked(tmp_path):
     assert res.exit_code == 0, res.output
     text = " ".join(res.output.split())
     # 3 pursuers x 2 episodes per epoch: 30 entries after 5 epochs
-    assert "0 learner updates in 2 epochs: G fills at epoch 5 with --max-cap 30" in text
+    assert "0 learner updates in 2 epochs: G fills with --max-cap 30 at epoch 5" in text
     assert "untrained" in text
     ev = tmp_path / "eval"
     res = runner.invoke(

@@ -307,6 +307,12 @@ class TrainConfig(_Serializable):
     """max_cap: capacity of the global buffer G in experiences (one agent, one episode)."""
     updates_per_epoch: int = 50
     """Gradient steps per agent in each call of Algorithm 1."""
+    learn_start: int = 0
+    """Entries G must hold before Algorithm 1 first runs; 0: when G is full (max_cap, as
+    Algorithm 1 reads). A departure for ``record --epochs`` (README): with |G| = 240 and
+    12 entries an epoch, a full G first trains at epoch 20, and by then ε has decayed to
+    its end value, so a 40-epoch run learned only from the half where it explored least.
+    Until G is full, Algorithm 1 samples from the entries G holds."""
     eval_every: int = 0
     """Run greedy evaluation episodes every this many epochs (0: never); they never enter G."""
     eval_episodes: int = 0
@@ -331,3 +337,8 @@ class TrainConfig(_Serializable):
             raise ConfigError("train: epochs and episodes_per_epoch must be >= 1")
         if self.max_cap < 1:
             raise ConfigError("train: max_cap must be >= 1")
+        if not 0 <= self.learn_start <= self.max_cap:
+            raise ConfigError(
+                f"train: learn_start must lie in [0, max_cap = {self.max_cap}], "
+                f"got {self.learn_start}"
+            )

@@ -164,7 +164,7 @@ class Algorithm2:
 
     def begin_epoch(self, epoch: int) -> UpdateRecord | None:
         self._updated = False
-        if not self.learner.buffer.full:
+        if len(self.learner.buffer) < learn_start_entries(self.learner.spec.train):
             return None
         self._updated = True
         eps = self.learner.spec.dqn.epsilon(epoch)
@@ -184,7 +184,7 @@ class Algorithm2:
             steps += ep.n_steps
         r_n = reward_sum / max(1, steps)
         pn_record = None
-        if learner.buffer.full and self._updated and learner.uses_pn:
+        if self._updated and learner.uses_pn:
             recent = self.history[-learner.spec.pn.k :]
             base = np.mean(recent, axis=0) if recent else np.zeros(n)
             pn_record = learner.update_pn(r_n, base, steps=learner.spec.pn.steps_per_update)
@@ -223,12 +223,18 @@ def deterministic_torch(enabled: bool, threads: int | None = None) -> Iterator[N
             torch.set_num_threads(threads_before)
 
 
+def learn_start_entries(train_cfg: TrainConfig) -> int:
+    """Entries G holds when Algorithm 1 first runs (``TrainConfig.learn_start``; 0 is
+    max_cap, a full G)."""
+    return train_cfg.learn_start or train_cfg.max_cap
+
+
 def first_update_epoch(train_cfg: TrainConfig, n_pursuers: int) -> int:
-    """The first epoch whose Algorithm 1 runs: G holds max_cap entries once
-    ceil(max_cap / (N · episodes_per_epoch)) epochs have fed it (one entry per pursuer
+    """The first epoch whose Algorithm 1 runs: G holds ``learn_start_entries`` once
+    ceil(entries / (N · episodes_per_epoch)) epochs have fed it (one entry per pursuer
     and episode)."""
     per_epoch = n_pursuers * train_cfg.episodes_per_epoch
-    return -(-train_cfg.max_cap // per_epoch)
+    return -(-learn_start_entries(train_cfg) // per_epoch)
 
 
 def learner_updates_through(train_cfg: TrainConfig, n_pursuers: int, epoch: int) -> int:
@@ -468,6 +474,7 @@ __all__: list[Any] = [
     "episode_seed",
     "evaluate",
     "first_update_epoch",
+    "learn_start_entries",
     "learner_updates_through",
     "run_episode",
     "train",

@@ -24,6 +24,9 @@ FAMILY_PN: dict[str, Any] = {"personal_set_size": 40}
 FAMILY_MAX_CAP = 240
 """|G| in entries (one pursuer, one episode): 40 episodes at N = 6. The old default,
 N x episodes per epoch, replaced G wholesale every epoch."""
+FAMILY_LEARN_START = 60
+"""Entries in G before Algorithm 1 first runs (5 epochs at N = 6; at most |G|). Waiting
+for a full G left the first half of a 40-epoch run untrained while ε decayed."""
 DEFAULT_UPDATES_PER_EPOCH = 100
 
 
@@ -54,6 +57,7 @@ def training_configs(
         seed=seed,
         episodes_per_epoch=episodes_per_epoch,
         max_cap=cap,
+        learn_start=min(FAMILY_LEARN_START, cap) if family else 0,
         updates_per_epoch=updates_per_epoch,
         eval_every=1 if test_episodes > 0 else 0,
         eval_episodes=test_episodes,

@@ -296,6 +296,13 @@ def _episode_progress(rec: Any, progress: Any, task: Any, train_cfg: Any, first:
     rec.on_episode_end = on_episode_end
 
 
+def _fills(train_cfg: Any) -> str:
+    """What Algorithm 1 waits for, in the words of the options that set it."""
+    if train_cfg.learn_start and train_cfg.learn_start < train_cfg.max_cap:
+        return f"G holds train.learn_start = {train_cfg.learn_start} entries"
+    return f"G fills with --max-cap {train_cfg.max_cap}"
+
+
 def _training_summary(train_cfg: Any, n_pursuers: int, algo: str, out: Path) -> str:
     """The closing line of a training run: how many learner updates it made, and why
     none when G never filled."""
@@ -307,10 +314,10 @@ def _training_summary(train_cfg: Any, n_pursuers: int, algo: str, out: Path) -> 
     if updates == 0:
         first = first_update_epoch(train_cfg, n_pursuers)
         return (
-            f"[yellow]warning:[/] 0 learner updates in {epochs} epochs: G fills at epoch "
-            f"{first} with --max-cap {train_cfg.max_cap} ({n_pursuers} pursuers x "
-            f"{train_cfg.episodes_per_epoch} episodes per epoch); the checkpoints are "
-            f"untrained. Run at least {first + 1} epochs. {where}"
+            f"[yellow]warning:[/] 0 learner updates in {epochs} epochs: {_fills(train_cfg)} "
+            f"at epoch {first} ({n_pursuers} pursuers x {train_cfg.episodes_per_epoch} "
+            f"episodes per epoch); the checkpoints are untrained. Run at least {first + 1} "
+            f"epochs. {where}"
         )
     steps = updates * train_cfg.updates_per_epoch
     return (
