@@ -202,6 +202,22 @@ def _train_with(out, workers: int):
     return open_run(out)
 
 
+def _messages(run_dir):
+    from mcap.reader import make_reader
+
+    out = []
+    for path in sorted(run_dir.rglob("*.mcap")):
+        with open(path, "rb") as fh:
+            for _schema, channel, msg in make_reader(fh).iter_messages(log_time_order=False):
+                # an episode's meta names the run folder and its summary holds its wall
+                # time; every other message is compared whole, the folder's path aside
+                data = b"" if channel.topic.endswith(("/meta", "/summary")) else msg.data
+                data = data.replace(str(run_dir).encode(), b"RUN")
+                out.append((path.name, channel.topic, msg.log_time, data))
+    assert out
+    return out
+
+
 def test_training_with_two_workers_is_the_same_run(tmp_path):
     """An epoch's episodes on 2 processes: the same episodes, updates and checkpoints."""
     one = _train_with(tmp_path / "w1", 1)
@@ -218,6 +234,9 @@ def test_training_with_two_workers_is_the_same_run(tmp_path):
         (e.kind, e.seed, e.epoch, e.steps) for e in two.episodes
     ]
     assert [e.kind for e in one.episodes].count("test") == 3 * 2
+    # the log holds the same messages in the same order, though with workers an epoch's
+    # test episodes play while the next update is computed
+    assert _messages(tmp_path / "w1") == _messages(tmp_path / "w2")
     for x, y in zip(one.episodes, two.episodes, strict=True):
         dx, dy = one.load_episode(x), two.load_episode(y)
         for name in ("pursuer_xy", "pursuer_action", "pursuer_reward", "attention", "q_values",

@@ -165,6 +165,13 @@ class RolloutPool:
         (e.g. the epoch): a worker rebuilds its policy only when the key changes."""
         yield from self._pool.imap(_run, [(key, builder, j) for j in jobs], chunksize=1)
 
+    def submit(
+        self, key: Any, builder: PolicyBuilder, jobs: Sequence[RolloutJob]
+    ) -> Iterator[PackedEpisode]:
+        """:meth:`run`, with every job queued to the workers now (not at the first
+        ``next``): the caller may work while they play."""
+        return self._pool.imap(_run, [(key, builder, j) for j in jobs], chunksize=1)
+
     def close(self) -> None:
         self._pool.close()
         self._pool.join()

@@ -17,6 +17,7 @@ is the do-nothing default and documents the hook signatures.
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -337,9 +338,17 @@ def _train(
         result = TrainResult(learner=learner, epoch_rewards=np.zeros((tc.epochs, spec.n_pursuers)))
         episode_counter = resume.episode_counter if resume is not None else 0
         first_epoch = resume.epoch + 1 if resume is not None else 0
+        # With workers, epoch e's test episodes play on the pool (on epoch e's weights)
+        # while this process computes epoch e+1's update; what they log, and the epoch's
+        # checkpoint records and hook, are written after them and before that update's
+        # record, so the log is the same for any K. In-process they play before it.
+        finish: Callable[[], None] | None = None
         for epoch in range(first_epoch, tc.epochs):
             eps = spec.dqn.epsilon(epoch)
             record = alg2.begin_epoch(epoch)
+            if finish is not None:
+                finish()
+                finish = None
             if record is not None:
                 rec.on_update(record)
                 result.updates.append(record)
@@ -368,7 +377,8 @@ def _train(
                         )
                     )  # fmt: skip
             episode_counter += len(metas)
-            played = _play_epoch(env, learner, rec, metas, jobs, pool, epoch)
+            played: Iterator[tuple[Any, EpisodeSummary]]
+            played, remote = _play_epoch(env, learner, rec, metas, jobs, pool, epoch)
             arrays = []
             for _ in range(tc.episodes_per_epoch):
                 ep_arrays, summary = next(played)
@@ -379,25 +389,27 @@ def _train(
             if pn_record is not None:
                 rec.on_pn_update(pn_record)
                 result.pn_updates.append(pn_record)
-            if n_test:
-                result.eval_summaries.append((epoch, [s for _, s in played]))
+            if not remote:  # in-process, the test episodes need this epoch's weights now
+                tests = [s for _, s in played]
+                played = iter([(None, s) for s in tests])
             last = epoch == tc.epochs - 1
             every = tc.checkpoint_every > 0 and (epoch + 1) % tc.checkpoint_every == 0
+            entries = None
             if checkpoint_dir is not None and (last or every):
                 entries = learner.save_checkpoint(Path(checkpoint_dir), epoch)
-                for agent, sha, path in entries:
-                    rec.on_checkpoint(epoch, agent, sha, path)
-                result.checkpoints.append((epoch, entries))
-            if on_epoch_end is not None:
+            if on_epoch_end is not None:  # the resume state, before the next update
                 on_epoch_end(
                     TrainState(
                         epoch=epoch, learner=learner, history=alg2.history,
                         episode_counter=episode_counter,
                     )
                 )  # fmt: skip
-            if on_epoch is not None:
-                on_epoch(epoch)
+            finish = functools.partial(
+                _finish_epoch, rec, result, epoch, played, n_test, entries, on_epoch
+            )
             log.debug("epoch %d: r=%s |G|=%d", epoch, np.round(r_n, 3), len(learner.buffer))
+        if finish is not None:
+            finish()
     return result
 
 
@@ -409,23 +421,61 @@ def _play_epoch(
     jobs: Sequence[RolloutJob],
     pool: RolloutPool | None,
     epoch: int,
-) -> Iterator[tuple[EpisodeArrays, EpisodeSummary]]:
+) -> tuple[Iterator[tuple[EpisodeArrays, EpisodeSummary]], bool]:
     """The epoch's episodes in job order, each recorded (hooks in order) as it is
-    yielded: in this process, or on the pool's workers with the epoch's weights."""
+    yielded, and whether they play on the pool: there every job is queued now, with the
+    epoch's weights; in this process each plays when it is asked for."""
     builder = getattr(learner, "policy_builder", None)
     if pool is None or builder is None:  # in this process (a learner without a builder too)
-        for meta, job in zip(metas, jobs, strict=True):
-            rec.on_episode_start(meta)
-            arrays, summary = play(env, learner.policy, job, on_step=rec.on_step)
-            rec.on_episode_end(summary)
-            yield arrays, summary
-        return
-    for meta, packed in zip(metas, pool.run(epoch, builder(), jobs), strict=True):
+        return _play_here(env, learner, rec, metas, jobs), False
+    return _play_remote(rec, metas, pool.submit(epoch, builder(), jobs)), True
+
+
+def _play_here(
+    env: PursuitEnv,
+    learner: PEPCRLLearner,
+    rec: Recorder,
+    metas: Sequence[EpisodeMeta],
+    jobs: Sequence[RolloutJob],
+) -> Iterator[tuple[EpisodeArrays, EpisodeSummary]]:
+    for meta, job in zip(metas, jobs, strict=True):
+        rec.on_episode_start(meta)
+        arrays, summary = play(env, learner.policy, job, on_step=rec.on_step)
+        rec.on_episode_end(summary)
+        yield arrays, summary
+
+
+def _play_remote(
+    rec: Recorder, metas: Sequence[EpisodeMeta], results: Iterator[Any]
+) -> Iterator[tuple[EpisodeArrays, EpisodeSummary]]:
+    for meta, packed in zip(metas, results, strict=True):
         rec.on_episode_start(meta)
         for t in range(len(packed)):
             rec.on_step(*packed.step(t))
         rec.on_episode_end(packed.summary)
         yield packed.arrays, packed.summary
+
+
+def _finish_epoch(
+    rec: Recorder,
+    result: TrainResult,
+    epoch: int,
+    played: Iterator[tuple[Any, EpisodeSummary]],
+    n_test: int,
+    entries: list[CheckpointEntry] | None,
+    on_epoch: Callable[[int], None] | None,
+) -> None:
+    """The end of an epoch in the log: its test episodes (recorded as they are taken
+    from ``played``), its checkpoint records, then the ``on_epoch`` hook."""
+    tests = [s for _, s in played]
+    if n_test:
+        result.eval_summaries.append((epoch, tests))
+    if entries is not None:
+        for agent, sha, path in entries:
+            rec.on_checkpoint(epoch, agent, sha, path)
+        result.checkpoints.append((epoch, entries))
+    if on_epoch is not None:
+        on_epoch(epoch)
 
 
 def _curriculum(env: PursuitEnv, learner: Any, epoch: int) -> float | None:
