@@ -56,7 +56,7 @@ def main() -> None:
     for form in args.forms.split(","):
         current: dict[str, object] = {}
 
-        def road_cover(w, cap, rule="argmax"):  # noqa: ANN001, ANN202
+        def road_cover(w, cap, rule="argmax", current=current):  # noqa: ANN001, ANN202
             f = current["frame"]
             d = enc.route_distances(f.pursuer_lane, f.evader_lane).astype(np.float64)
             d[:, np.asarray(cap, bool)] = np.inf
@@ -94,7 +94,8 @@ def main() -> None:
             sr.append(bool(world.summary().success))
         line = f"{form:13s} AR {np.mean(ar):6.2f}  SR {np.mean(sr):.2f}"
         if form == "policy":
-            line += f"  Q turn as short as the table's on {np.mean(agree):.2f} of {len(agree)} crossings"
+            line += f"  Q turn as short as the table's on {np.mean(agree):.2f}"
+            line += f" of {len(agree)} crossings"
         print(line + f"  ({len(seeds)} episodes)", flush=True)
     pepcrl_policy.select_targets = original
     world.close()

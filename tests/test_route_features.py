@@ -178,7 +178,8 @@ def test_route_term_lowers_w_g_by_lambda_times_the_road_distance(tiny):
     torch.set_num_threads(1)
     learner = _learner(tiny, "pepcrl", route=True)
     cog = learner.cognition
-    assert cog.route_gain is not None and cog.route_gain.item() == 5.0
+    assert cog.route_gain is not None
+    assert cog.route_gain.item() == CognitionConfig().route_bias == 30.0
     assert any(p is cog.route_gain for g in learner.cog_opt.param_groups for p in g["params"])
     world = PursuitWorld(tiny, Scenario(n_pursuers=3, n_evaders=2), SimConfig(max_steps=30))
     try:
@@ -201,7 +202,7 @@ def test_route_term_lowers_w_g_by_lambda_times_the_road_distance(tiny):
         f = cog.feature(cog.rt_code(learner.policy.rt_LL), bv)
         plain = cog.attention(lp, le, f, cap)
         biased = cog.attention(lp, le, f, cap, torch.from_numpy(d_NM)[None])
-    torch.testing.assert_close(biased[0], plain[0] - 5.0 * torch.from_numpy(d_NM))
+    torch.testing.assert_close(biased[0], plain[0] - 30.0 * torch.from_numpy(d_NM))
     frozen = cog.frozen(learner.policy.rt_LL)
     loc = torch.cat([lp[0], le[0]]).numpy()
     w = frozen.attention(loc, 3, f[0].numpy(), cap[0].numpy(), d_NM)

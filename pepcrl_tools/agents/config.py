@@ -98,14 +98,18 @@ class CognitionConfig(_Serializable):
     how the module is trained); False keeps it at its seeded initialisation."""
     lr: float = 1e-4
     """Adam learning rate of the cognition module (α of Table II by default)."""
-    route_bias: float = 5.0
+    route_bias: float = 30.0
     """A departure: W_g = ψ(Concat(W_1..W_h)) - λ·D, D (N, M) each pursuer's road
     distance to each evader's meeting edge (the shortest turn of the route features,
     in [0, 1]), λ a learned scalar starting at this value; 0: no term (the paper). The
     attention's inputs are lane codes with no geometry, so without it W_g cannot tell a
     near evader from a far one: pepcrl's attention targets ended below random (AR 11.83
-    against 13.34, M6.log) where b-mvp's nearest targets reached 20.97 (M2.log).
-    Needs the route features."""
+    against 13.34, M6.log) where b-mvp's nearest targets reached 20.97 (M2.log). At
+    λ = 5, ψ's outputs (about ±1) outweighed a one-block difference of D (0.28 on
+    grid3x3, 1.4 after λ) and the 'cover' targets cost SR: a trained checkpoint reached
+    SR 0.90 with its own targets and 0.97 with covering targets by road distance
+    (``experiments/hybrid_eval.py``); 30 took the same training seed from AR 18.39, SR
+    0.90 to AR 21.88, SR 0.92 (100 episodes). Needs the route features."""
     target_teacher: TargetTeacher = "route"
     """What the W_g target-selection loss pulls each row toward: 'value' (the evader the
     agent's target network values most, V_m = max_a Q'(s with loc_target = loc_m)) or
