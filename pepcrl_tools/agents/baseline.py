@@ -7,10 +7,10 @@ nearest uncaptured evader. A pursuer's local state is
 
     s^n = [t / time_scale, loc_n, loc_target(n), F]          (S = 1 + 2d + D)
 
-(no W_g), and the centralised parts (MADDPG's critics, T3OMVP's mixer) see the global
-state
+(no W_g; then its route features toward its target, ``BaselineConfig.route_features``),
+and the centralised parts (MADDPG's critics, T3OMVP's mixer) see the global state
 
-    g = [t / time_scale, loc_1..loc_N, loc_e1..loc_eM, captured_1..M, F]
+    g = [t / time_scale, loc_1..loc_N, loc_e1..loc_eM, captured_1..M, F(, routes_1..N)]
 
 F is the traffic feature of PEPCRL's cognition module (a CNN over RT and an FC over
 BV_t, :class:`~pepcrl_tools.agents.networks.CognitionNet`; its attention part is unused),
@@ -72,7 +72,7 @@ from pepcrl_tools.agents.checkpoint import (
 )
 from pepcrl_tools.agents.config import _Serializable
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.networks import CognitionNet
+from pepcrl_tools.agents.networks import ROUTE_DIM, CognitionNet
 from pepcrl_tools.agents.pepcrl import LearnerSpec, UpdateRecord, _seed_for
 from pepcrl_tools.agents.pepcrl_build import discounts
 from pepcrl_tools.sim.config import ConfigError
@@ -85,8 +85,15 @@ CHECKPOINT_FORMAT = 1
 class BaselineConfig(_Serializable):
     """Settings every baseline has; each algorithm's config extends this one."""
 
+    _LEGACY: ClassVar[dict[str, Any]] = {"route_features": False}  # runs from before it
+
     time_scale: float = 800.0
     """t is divided by this in the states (st = 800 steps of Table I)."""
+    route_features: bool = True
+    """Append pursuer n's route features (``DQNConfig.route_features``' per-turn road
+    distances, ``MapEncoding.route_toward``) to s^n and every pursuer's to g, as
+    PEPCRL-MVP's state has them (a fair Table III); T3OMVP puts them in each self token.
+    Maps without a turn table go without."""
 
     def __post_init__(self) -> None:
         if self.time_scale <= 0.0:
@@ -176,8 +183,11 @@ class BaselineLearner:
         )
         self.rng = np.random.default_rng(_seed_for(seed, 5))
         self.torch_gen = torch.Generator().manual_seed(_seed_for(seed, 10))
-        self.s_dim = local_state_dim(map_enc.loc_dim, spec.cognition.feature_dim)
-        self.g_dim = global_state_dim(self.n, self.m, map_enc.loc_dim, spec.cognition.feature_dim)
+        self.route = bool(self.cfg.route_features) and map_enc.route is not None
+        extra = ROUTE_DIM if self.route else 0
+        self.s_dim = local_state_dim(map_enc.loc_dim, spec.cognition.feature_dim) + extra
+        self.g_dim = (global_state_dim(self.n, self.m, map_enc.loc_dim, spec.cognition.feature_dim)
+                      + self.n * extra)  # fmt: skip
         self.grad_steps = 0
         self.networks: dict[str, nn.Module] = {}
         self._build(torch.Generator().manual_seed(_seed_for(seed, 2)))
@@ -191,6 +201,12 @@ class BaselineLearner:
 
     def _make_policy(self) -> BaselinePolicy:
         raise NotImplementedError
+
+    def policy_kwargs(self) -> dict[str, Any]:
+        """What every algorithm's :class:`BaselinePolicy` is built with."""
+        return {"map_enc": self.map, "n_pursuers": self.n, "n_evaders": self.m,
+                "algo": self.algo, "feature_net": self.feature_net,
+                "time_scale": self.cfg.time_scale, "route": self.route}  # fmt: skip
 
     def update(self, epoch: int, *, epsilon: float = 0.0) -> BaselineUpdateRecord:
         """The off-policy update (DDPG, MADDPG): ``updates_per_epoch`` steps, each on a
@@ -227,7 +243,8 @@ class BaselineLearner:
 
     def states(self, jb: JointBatch, *, next_state: bool, grad: bool) -> dict[str, torch.Tensor]:
         """Torch views of one side of a batch: 's' (B, N, S) every pursuer's local state,
-        'g' (B, G) the global state, 'f' (B, D) F."""
+        'g' (B, G) the global state, 'f' (B, D) F and, with the route features, 'route'
+        (B, N, 3) (the lanes read back from the loc codes)."""
         r = jb.rows
         if next_state:
             lp, le, bv, cap, tg, t = (r.next_loc_p, r.next_loc_e, r.next_bv, r.next_captured,
@@ -239,10 +256,16 @@ class BaselineLearner:
         le_t = torch.from_numpy(np.ascontiguousarray(le, np.float32))
         t_t = torch.from_numpy(t)
         scale = self.cfg.time_scale
+        route = None
+        if self.route:
+            lanes = self.map.lanes_of(lp), self.map.lanes_of(le)
+            route = torch.from_numpy(self.map.route_toward(*lanes, tg))
+        tg_t = torch.from_numpy(tg.astype(np.int64))
         with torch.set_grad_enabled(grad):
-            s = local_states(t_t, lp_t, le_t, f, torch.from_numpy(tg.astype(np.int64)), scale)
-            g = global_states(t_t, lp_t, le_t, torch.from_numpy(cap), f, scale)
-        return {"s": s, "g": g, "f": f}
+            s = local_states(t_t, lp_t, le_t, f, tg_t, scale, route)
+            g = global_states(t_t, lp_t, le_t, torch.from_numpy(cap), f, scale, route)
+        out = {"s": s, "g": g, "f": f}
+        return out if route is None else {**out, "route": route}
 
     def own(self, s_BNS: torch.Tensor, jb: JointBatch) -> torch.Tensor:
         """(B, S): each row's own pursuer's state."""

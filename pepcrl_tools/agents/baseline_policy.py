@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -25,14 +26,17 @@ def local_states(
     f_BD: torch.Tensor,
     targets_BN: torch.Tensor,
     time_scale: float,
+    route_BN3: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """(B, N, S): s^n = [t / time_scale, loc_n, loc_target(n), F]; loc_target 0 with no target."""
+    """(B, N, S): s^n = [t / time_scale, loc_n, loc_target(n), F] (then pursuer n's route
+    features toward its target, ``route_BN3``, when given); loc_target 0 with no target."""
     b, n, d = loc_p_BNd.shape
     safe_BN = targets_BN.clamp(min=0)
     loc_t_BNd = torch.gather(loc_e_BMd, 1, safe_BN[..., None].expand(b, n, d))
     loc_t_BNd = loc_t_BNd * (targets_BN >= 0)[..., None].to(loc_t_BNd.dtype)
     t_BN1 = (t_B.to(torch.float32) / time_scale)[:, None, None].expand(b, n, 1)
-    return torch.cat([t_BN1, loc_p_BNd, loc_t_BNd, f_BD[:, None, :].expand(b, n, -1)], dim=2)
+    parts = [t_BN1, loc_p_BNd, loc_t_BNd, f_BD[:, None, :].expand(b, n, -1)]
+    return torch.cat(parts if route_BN3 is None else [*parts, route_BN3], dim=2)
 
 
 def global_states(
@@ -42,19 +46,21 @@ def global_states(
     captured_BM: torch.Tensor,
     f_BD: torch.Tensor,
     time_scale: float,
+    route_BN3: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """(B, G): g = [t / time_scale, every loc_n, every evader's loc, captured, F]."""
+    """(B, G): g = [t / time_scale, every loc_n, every evader's loc, captured, F] (then
+    every pursuer's route features, ``route_BN3`` flattened, when given)."""
     b = loc_p_BNd.shape[0]
-    return torch.cat(
-        [
-            (t_B.to(torch.float32) / time_scale)[:, None],
-            loc_p_BNd.reshape(b, -1),
-            loc_e_BMd.reshape(b, -1),
-            captured_BM.to(torch.float32),
-            f_BD,
-        ],
-        dim=1,
-    )
+    parts = [
+        (t_B.to(torch.float32) / time_scale)[:, None],
+        loc_p_BNd.reshape(b, -1),
+        loc_e_BMd.reshape(b, -1),
+        captured_BM.to(torch.float32),
+        f_BD,
+    ]
+    if route_BN3 is not None:
+        parts.append(route_BN3.reshape(b, -1))
+    return torch.cat(parts, dim=1)
 
 
 @dataclass(frozen=True)
@@ -74,18 +80,22 @@ class Obs:
     """bool (M,)."""
     lane_p: np.ndarray
     lane_e: np.ndarray
+    route: np.ndarray | None = None
+    """(N, 3) or None: each pursuer's route features toward its target (the last three
+    columns of ``states``), where the policy uses them."""
 
     def global_state(self, n: int, time_scale: float) -> np.ndarray:
         """(G,) float32: g of this frame."""
-        return np.concatenate(
-            [
-                [self.t / time_scale],
-                self.loc[:n].ravel(),
-                self.loc[n:].ravel(),
-                self.captured.astype(np.float32),
-                self.feature,
-            ]  # fmt: skip
-        ).astype(np.float32)
+        parts: list[Any] = [
+            [self.t / time_scale],
+            self.loc[:n].ravel(),
+            self.loc[n:].ravel(),
+            self.captured.astype(np.float32),
+            self.feature,
+        ]
+        if self.route is not None:
+            parts.append(self.route.ravel())
+        return np.concatenate(parts).astype(np.float32)
 
 
 def gumbel_max(logits_NA: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
@@ -117,7 +127,10 @@ class BaselinePolicy:
 
     ``act(frame, epsilon=, rngs=)`` explores only when given one RNG per pursuer (the
     training episodes): ε-greedy for the value-based, sampling for the actors. Greedy
-    otherwise (test and evaluation episodes)."""
+    otherwise (test and evaluation episodes).
+
+    ``route``: the states end with the route features (``BaselineConfig.route_features``;
+    the map must have a route table)."""
 
     name: str = "baseline"
 
@@ -130,8 +143,12 @@ class BaselinePolicy:
         algo: str,
         feature_net: CognitionNet,
         time_scale: float,
+        route: bool = False,
     ) -> None:
+        if route and map_enc.route is None:
+            raise ValueError("route features need a map with a route table")
         self.map = map_enc
+        self.route = route
         self.n_pursuers = n_pursuers
         self.n_evaders = n_evaders
         self.algo = algo
@@ -169,13 +186,15 @@ class BaselinePolicy:
         tgt = nearest_targets(frame)
         loc_t = loc[n + np.maximum(tgt, 0)] * (tgt >= 0)[:, None].astype(np.float32)
         t = int(frame.step)
-        s_NS = np.concatenate(
-            [np.full((n, 1), t / self.time_scale, np.float32), loc[:n], loc_t,
-             np.broadcast_to(f_D, (n, f_D.shape[0]))], axis=1,
-        ).astype(np.float32)  # fmt: skip
+        parts = [np.full((n, 1), t / self.time_scale, np.float32), loc[:n], loc_t,
+                 np.broadcast_to(f_D, (n, f_D.shape[0]))]  # fmt: skip
+        route = self.map.route_toward(lane_p, lane_e, tgt) if self.route else None
+        if route is not None:
+            parts.append(route)
+        s_NS = np.concatenate(parts, axis=1).astype(np.float32)
         return Obs(t=t, loc=loc, feature=f_D, targets=tgt, states=s_NS,
                    captured=np.asarray(frame.evader_captured, bool), lane_p=lane_p,
-                   lane_e=lane_e)  # fmt: skip
+                   lane_e=lane_e, route=route)  # fmt: skip
 
     def act(
         self,

@@ -114,9 +114,7 @@ class Learner(BaselineLearner):
         )
 
     def _make_policy(self) -> Policy:
-        return Policy(actor=self.actor, critic=self.critic, map_enc=self.map, n_pursuers=self.n,
-                      n_evaders=self.m, algo=self.algo, feature_net=self.feature_net,
-                      time_scale=self.cfg.time_scale)  # fmt: skip
+        return Policy(actor=self.actor, critic=self.critic, **self.policy_kwargs())
 
     def td_target(self, jb: JointBatch, bsz: int) -> torch.Tensor:
         """(N, B): y = r·scale + γ (1 - terminated) Q'_n(s', one-hot(argmax μ'_n(s')))."""

@@ -86,9 +86,7 @@ class Learner(BaselineLearner):
         self.networks = {"online": self.q_net, "target": self.q_target}
 
     def _make_policy(self) -> Policy:
-        return Policy(q_net=self.q_net, map_enc=self.map, n_pursuers=self.n, n_evaders=self.m,
-                      algo=self.algo, feature_net=self.feature_net,
-                      time_scale=self.cfg.time_scale)  # fmt: skip
+        return Policy(q_net=self.q_net, **self.policy_kwargs())
 
     def td_loss(self, jb: JointBatch, bsz: int) -> tuple[torch.Tensor, torch.Tensor]:
         """(L (N,), δ (N, B)) on a batch whose row block n is pursuer n's."""

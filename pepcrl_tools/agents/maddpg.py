@@ -121,9 +121,7 @@ class Learner(BaselineLearner):
         )
 
     def _make_policy(self) -> Policy:
-        return Policy(actor=self.actor, critic=self.critic, map_enc=self.map, n_pursuers=self.n,
-                      n_evaders=self.m, algo=self.algo, feature_net=self.feature_net,
-                      time_scale=self.cfg.time_scale)  # fmt: skip
+        return Policy(actor=self.actor, critic=self.critic, **self.policy_kwargs())
 
     def critic_inputs(self, jb: JointBatch, *, grad: bool) -> tuple[torch.Tensor, dict]:
         """((B, G + N·A) the critic's input at t0 with the logged joint turns, the t0 views)."""

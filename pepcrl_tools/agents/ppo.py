@@ -164,9 +164,7 @@ class Learner(BaselineLearner):
         self.networks = {"actor": self.actor, "critic": self.critic}
 
     def _make_policy(self) -> Policy:
-        return Policy(actor=self.actor, critic=self.critic, map_enc=self.map, n_pursuers=self.n,
-                      n_evaders=self.m, algo=self.algo, feature_net=self.feature_net,
-                      time_scale=self.cfg.time_scale)  # fmt: skip
+        return Policy(actor=self.actor, critic=self.critic, **self.policy_kwargs())
 
     def _forward(self, s_RS: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(logits (R, A), V (R,)) of the shared actor and critic."""

@@ -128,11 +128,12 @@ def entity_frames(
 
 def build_tokens(
     p_BHNx: np.ndarray, e_BHMx: np.ndarray, targets_BN: np.ndarray, t_B: np.ndarray,
-    time_scale: float,
+    time_scale: float, route_BN3: np.ndarray | None = None,
 ) -> np.ndarray:  # fmt: skip
     """float32 (B, N, N + M, H·x + 5): pursuer i's entity tokens (self, teammates in
     index order, evaders), each [history of features, type (self, teammate, evader),
-    is-target, t / time_scale]."""
+    is-target, t / time_scale]; with ``route_BN3`` (H·x + 8) three more columns, pursuer
+    i's route features toward its target in its self token and zeros in the others."""
     b, h, n, x = p_BHNx.shape
     m = e_BHMx.shape[2]
     p_BNX = p_BHNx.transpose(0, 2, 1, 3).reshape(b, n, h * x)
@@ -149,9 +150,12 @@ def build_tokens(
     t = np.broadcast_to((t_B / time_scale).astype(np.float32)[:, None, None, None],
                         (b, n, n + m, 1))  # fmt: skip
     ents = np.concatenate([mates, evaders], axis=2)
-    return np.concatenate(
-        [ents, np.broadcast_to(kind, (b, n, n + m, 3)), is_target, t], axis=3
-    ).astype(np.float32)
+    parts = [ents, np.broadcast_to(kind, (b, n, n + m, 3)), is_target, t]
+    if route_BN3 is not None:
+        route = np.zeros((b, n, n + m, 3), np.float32)
+        route[:, :, 0] = route_BN3
+        parts.append(route)
+    return np.concatenate(parts, axis=3).astype(np.float32)
 
 
 # ---------------------------------------------------------------------------- networks
@@ -229,7 +233,8 @@ class Policy(BaselinePolicy):
         idx = [max(0, len(self._hist) - 1 - k) for k in range(h)]
         p = np.stack([self._hist[i][0] for i in idx])[None]
         e = np.stack([self._hist[i][1] for i in idx])[None]
-        return build_tokens(p, e, obs.targets[None], np.array([obs.t]), self.time_scale)
+        route = None if obs.route is None else obs.route[None]
+        return build_tokens(p, e, obs.targets[None], np.array([obs.t]), self.time_scale, route)
 
     def _q(self, obs: Obs, per_agent: bool) -> np.ndarray:
         tok = torch.from_numpy(self.tokens(obs))
@@ -256,7 +261,7 @@ class Learner(BaselineLearner):
 
     def _build(self, gen: torch.Generator) -> None:
         cfg, d = self.cfg, self.map.loc_dim
-        token_dim = cfg.history * (d + 2) + 5
+        token_dim = cfg.history * (d + 2) + 5 + (3 if self.route else 0)
         f_dim = self.spec.cognition.feature_dim
 
         def agent() -> TransformerAgent:
@@ -285,12 +290,12 @@ class Learner(BaselineLearner):
         self.mixer_target.requires_grad_(False)
 
     def _make_policy(self) -> Policy:
-        return Policy(agent=self.agent, cfg=self.cfg, map_enc=self.map, n_pursuers=self.n,
-                      n_evaders=self.m, algo=self.algo, feature_net=self.feature_net,
-                      time_scale=self.cfg.time_scale)  # fmt: skip
+        return Policy(agent=self.agent, cfg=self.cfg, **self.policy_kwargs())
 
-    def batch_tokens(self, jb: JointBatch, *, next_state: bool) -> np.ndarray:
-        """(B, N, N + M, X): every pursuer's tokens at t0 (or t1) of each row."""
+    def batch_tokens(self, jb: JointBatch, *, next_state: bool,
+                     route: torch.Tensor | None = None) -> np.ndarray:  # fmt: skip
+        """(B, N, N + M, X): every pursuer's tokens at t0 (or t1) of each row (``route``:
+        that side's route features, :meth:`states`' 'route')."""
         t = jb.t1 if next_state else jb.t0
         bits = self.map.codes.shape[1]
         ps, es = [], []
@@ -301,21 +306,25 @@ class Learner(BaselineLearner):
             ps.append(p)
             es.append(e)
         tg = jb.rows.next_targets if next_state else jb.rows.targets
+        rt = None if route is None else route.numpy()
         return build_tokens(np.stack(ps, 1), np.stack(es, 1), tg.astype(np.int64), t,
-                            self.cfg.time_scale)  # fmt: skip
+                            self.cfg.time_scale, rt)  # fmt: skip
 
     def q_tot(self, jb: JointBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """(Q_tot (B,) of the logged joint turns at t0, target y (B,))."""
         with torch.no_grad():
             nxt = self.states(jb, next_state=True, grad=False)
-            tok2 = torch.from_numpy(self.batch_tokens(jb, next_state=True))
+            tok2 = torch.from_numpy(
+                self.batch_tokens(jb, next_state=True, route=nxt.get("route"))
+            )
             q2 = self.agent_target(tok2, nxt["f"]).max(dim=2).values
             team = torch.from_numpy(jb.joint_reward).mean(1) * self.spec.dqn.reward_scale
             y = team + self.discount(jb) * self.not_terminated(jb) * self.mixer_target(
                 q2, nxt["g"]
             )
         now = self.states(jb, next_state=False, grad=True)
-        q = self.agent(torch.from_numpy(self.batch_tokens(jb, next_state=False)), now["f"])
+        tok = self.batch_tokens(jb, next_state=False, route=now.get("route"))
+        q = self.agent(torch.from_numpy(tok), now["f"])
         chosen = q.gather(2, torch.from_numpy(jb.joint_action)[..., None])[..., 0]
         return self.mixer(chosen, now["g"]), y
 

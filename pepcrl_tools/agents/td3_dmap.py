@@ -165,9 +165,7 @@ class Learner(BaselineLearner):
         )
 
     def _make_policy(self) -> Policy:
-        return Policy(actor=self.actor, critic=self.critic, map_enc=self.map, n_pursuers=self.n,
-                      n_evaders=self.m, algo=self.algo, feature_net=self.feature_net,
-                      time_scale=self.cfg.time_scale)  # fmt: skip
+        return Policy(actor=self.actor, critic=self.critic, **self.policy_kwargs())
 
     def capture_distance(self, epoch: int, d_min: float) -> float:
         """The curriculum: the training episodes' capture distance at ``epoch``."""
