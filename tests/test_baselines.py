@@ -407,6 +407,59 @@ def test_t3omvp_team_merges_an_observation_constrained_view_on_a_small_map():
     assert e[0, -2] == 1.0 and (p[:, -2] == 1.0).all()
 
 
+def test_t3omvp_tokens_by_hand_and_the_frozen_agent_equals_the_module():
+    from pepcrl_tools.agents.t3omvp import Config, FrozenAgent, TransformerAgent, build_tokens
+
+    # one frame, 3 pursuers and 2 evaders, a history of 1 and 2 features per entity
+    p = np.array([[[[1, 2], [3, 4], [5, 6]]]], np.float32)  # (B, H, N, x)
+    e = np.array([[[[7, 8], [9, 10]]]], np.float32)
+    route = np.array([[[0.1, 0.2, 0.3], [0.4, 0.5, 0.6], [0.7, 0.8, 0.9]]], np.float32)
+    tok = build_tokens(p, e, np.array([[1, -1, 0]]), np.array([400]), 800.0, route)[0]
+    assert tok.shape == (3, 5, 2 + 3 + 1 + 1 + 3)
+    # pursuer 1's sequence: itself, teammates 0 and 2, evaders 0 and 1 (no target)
+    np.testing.assert_array_equal(tok[1, :, :2], [[3, 4], [1, 2], [5, 6], [7, 8], [9, 10]])
+    np.testing.assert_array_equal(tok[1, :, 2:5], [[1, 0, 0], [0, 1, 0], [0, 1, 0],
+                                                   [0, 0, 1], [0, 0, 1]])  # fmt: skip
+    np.testing.assert_array_equal(tok[:, :, 5], [[0, 0, 0, 0, 1], [0] * 5, [0, 0, 0, 1, 0]])
+    np.testing.assert_array_equal(tok[..., 6], 0.5)  # t / time_scale
+    np.testing.assert_array_equal(tok[:, 0, 7:], route[0])  # the self token's route
+    np.testing.assert_array_equal(tok[:, 1:, 7:], 0.0)
+    # the per-step decisions' frozen tensors give the module's Q-values, batched
+    # (decide, over the token table) and one sequence at a time
+    learner, env = filled_learner("t3omvp", episodes=1)
+    learner.update(1)  # weights away from their initial draw
+    policy = learner.policy
+    frame = env.reset(3)
+    policy.reset(3)
+    for _ in range(6):
+        frame = env.step(np.array([0, 1, 2]), np.zeros(3, np.int64))
+        obs = policy.observe(frame)
+    table, index = policy.table(obs)
+    tok_t = torch.from_numpy(table[0][index])
+    f = torch.from_numpy(obs.feature)
+    net = FrozenAgent(learner.agent)
+    with torch.no_grad():
+        want = learner.agent(tok_t, f[None])[0]
+    got = net.decide(torch.from_numpy(table[0]), torch.from_numpy(index[0]), f)
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(net(tok_t[:, 1:2], f[None])[0, 0], want[1], rtol=1e-5, atol=1e-5)
+    assert want.std(0).max() > 1e-3  # the pursuers' Q-values differ
+    cfg = Config(embed=8, heads=2, blocks=1)  # one block: the first is also the last
+    small = TransformerAgent(token_dim=tok.shape[-1], feature_dim=4, cfg=cfg,
+                             generator=torch.Generator().manual_seed(5))  # fmt: skip
+    tok3, f4 = torch.from_numpy(tok), torch.arange(4.0)
+    with torch.no_grad():
+        want3 = small(tok3[None], f4[None])[0]
+    table3, index3 = (torch.from_numpy(a[0]) for a in token_table_of(p, e, route))
+    torch.testing.assert_close(FrozenAgent(small).decide(table3, index3, f4), want3)
+
+
+def token_table_of(p, e, route):
+    from pepcrl_tools.agents.t3omvp import token_table
+
+    return token_table(p, e, np.array([[1, -1, 0]]), np.array([400]), 800.0, route)
+
+
 def test_qmix_weights_are_never_negative_and_q_tot_is_monotonic():
     from pepcrl_tools.agents.t3omvp import Config, QMixer
 

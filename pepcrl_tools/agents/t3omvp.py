@@ -126,36 +126,56 @@ def entity_frames(
     return p, e.astype(np.float32)
 
 
-def build_tokens(
+def token_table(
     p_BHNx: np.ndarray, e_BHMx: np.ndarray, targets_BN: np.ndarray, t_B: np.ndarray,
     time_scale: float, route_BN3: np.ndarray | None = None,
-) -> np.ndarray:  # fmt: skip
-    """float32 (B, N, N + M, H·x + 5): pursuer i's entity tokens (self, teammates in
-    index order, evaders), each [history of features, type (self, teammate, evader),
-    is-target, t / time_scale]; with ``route_BN3`` (H·x + 8) three more columns, pursuer
-    i's route features toward its target in its self token and zeros in the others."""
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Every distinct entity token of a frame and where each pursuer's sequence takes its
+    tokens from: (table (B, 2N + 2M, X), index (B, N, N + M)), with
+    ``table[b, index[b, i]]`` pursuer i's tokens (:func:`build_tokens`).
+
+    A token is [history of features, type (self, teammate, evader), is-target,
+    t / time_scale] (then, with ``route_BN3``, the route features: pursuer i's toward
+    its target in its self token, zeros elsewhere). The table holds each pursuer as
+    self (rows 0..N-1) and as teammate (N..2N-1), and each evader as nobody's target
+    (2N..2N+M-1) and as the target (2N+M..2N+2M-1); pursuer i's sequence is itself,
+    its teammates in index order, then the evaders."""
     b, h, n, x = p_BHNx.shape
     m = e_BHMx.shape[2]
     p_BNX = p_BHNx.transpose(0, 2, 1, 3).reshape(b, n, h * x)
     e_BMX = e_BHMx.transpose(0, 2, 1, 3).reshape(b, m, h * x)
+    t_B11 = (t_B / time_scale).astype(np.float32)[:, None, None]
+
+    def rows(ent: np.ndarray, kind: int, target: float, route: np.ndarray | None) -> np.ndarray:
+        k = ent.shape[1]
+        one_hot = np.zeros((b, k, 3), np.float32)
+        one_hot[..., kind] = 1.0
+        cols = [ent, one_hot, np.full((b, k, 1), target, np.float32),
+                np.broadcast_to(t_B11, (b, k, 1))]  # fmt: skip
+        if route_BN3 is not None:
+            cols.append(np.zeros((b, k, 3), np.float32) if route is None else route)
+        return np.concatenate(cols, axis=2)
+
+    table = np.concatenate(
+        [rows(p_BNX, 0, 0.0, route_BN3), rows(p_BNX, 1, 0.0, None), rows(e_BMX, 2, 0.0, None),
+         rows(e_BMX, 2, 1.0, None)], axis=1,
+    ).astype(np.float32)  # fmt: skip
     order = np.array([[i] + [j for j in range(n) if j != i] for i in range(n)])  # (N, N)
-    mates = p_BNX[:, order]  # (B, N, N, X)
-    evaders = np.broadcast_to(e_BMX[:, None], (b, n, m, h * x))
-    kind = np.zeros((n, n + m, 3), np.float32)
-    kind[:, 0, 0] = 1.0
-    kind[:, 1:n, 1] = 1.0
-    kind[:, n:, 2] = 1.0
-    is_target = np.zeros((b, n, n + m, 1), np.float32)
-    is_target[..., n:, 0] = targets_BN[:, :, None] == np.arange(m)[None, None, :]
-    t = np.broadcast_to((t_B / time_scale).astype(np.float32)[:, None, None, None],
-                        (b, n, n + m, 1))  # fmt: skip
-    ents = np.concatenate([mates, evaders], axis=2)
-    parts = [ents, np.broadcast_to(kind, (b, n, n + m, 3)), is_target, t]
-    if route_BN3 is not None:
-        route = np.zeros((b, n, n + m, 3), np.float32)
-        route[:, :, 0] = route_BN3
-        parts.append(route)
-    return np.concatenate(parts, axis=3).astype(np.float32)
+    mates = np.where(np.arange(n) == 0, order, n + order)  # self row, then teammate rows
+    hit = np.asarray(targets_BN)[:, :, None] == np.arange(m)[None, None, :]  # (B, N, M)
+    evaders = 2 * n + np.arange(m) + m * hit
+    index = np.concatenate([np.broadcast_to(mates, (b, n, n)), evaders], axis=2)
+    return table, index.astype(np.int64)
+
+
+def build_tokens(
+    p_BHNx: np.ndarray, e_BHMx: np.ndarray, targets_BN: np.ndarray, t_B: np.ndarray,
+    time_scale: float, route_BN3: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
+    """float32 (B, N, N + M, X): pursuer i's entity tokens (:func:`token_table`), X =
+    H·x + 5 (+ 3 with the route features)."""
+    table, index = token_table(p_BHNx, e_BHMx, targets_BN, t_B, time_scale, route_BN3)
+    return table[np.arange(table.shape[0])[:, None, None], index]
 
 
 # ---------------------------------------------------------------------------- networks
@@ -181,6 +201,104 @@ class TransformerAgent(nn.Module):
         f = self.embed_f(f_BD)[:, None, None, :].expand(b, n, 1, -1)
         seq = torch.cat([x, f], dim=2).reshape(b * n, t + 1, -1)
         return self.q_head(self.encoder(seq)[:, 0]).view(b, n, N_ACTIONS)
+
+
+class FrozenAgent:
+    """:class:`TransformerAgent`'s weights as detached tensors for the per-step decisions
+    (no autograd, no module dispatch; rebuilt by the policy after every weight change).
+    Each block runs one fused QKV product; the last block computes only the self token's
+    query, attention, output projection and feed-forward, the one output the Q head
+    reads (the keys and values still come from every token). The per-agent loop calls
+    it once per pursuer on that pursuer's tokens; the batched decision
+    (:meth:`decide`) runs every pursuer's sequence at once and, since the sequences are
+    made of the same few tokens (:func:`token_table`), embeds each distinct token and
+    takes its first-block QKV product once, not once per sequence that holds it."""
+
+    def __init__(self, agent: TransformerAgent) -> None:
+        def lin(m: nn.Linear) -> tuple[torch.Tensor, torch.Tensor]:
+            return m.weight.detach(), m.bias.detach()
+
+        def norm(m: nn.LayerNorm) -> tuple[torch.Tensor, torch.Tensor, float]:
+            return m.weight.detach(), m.bias.detach(), float(m.eps)
+
+        self.embed, self.embed_f = lin(agent.embed), lin(agent.embed_f)
+        self.q_head = lin(agent.q_head)
+        self.width = agent.embed.out_features
+        layers: Any = agent.encoder.layers
+        self.heads = int(layers[0].self_attn.num_heads)
+        self.blocks = [
+            ((ly.self_attn.in_proj_weight.detach(), ly.self_attn.in_proj_bias.detach()),
+             lin(ly.self_attn.out_proj), lin(ly.linear1), lin(ly.linear2), norm(ly.norm1),
+             norm(ly.norm2))
+            for ly in layers
+        ]  # fmt: skip
+
+    def __call__(self, tokens_BNTX: torch.Tensor, f_BD: torch.Tensor) -> torch.Tensor:
+        """(B, N, A): the same Q-values as :meth:`TransformerAgent.forward`."""
+        b, n, t, _ = tokens_BNTX.shape
+        e = self.width
+        x = nn.functional.linear(tokens_BNTX, *self.embed)
+        f = nn.functional.linear(f_BD, *self.embed_f)[:, None, None, :].expand(b, n, 1, e)
+        x_SLE = torch.cat([x, f], dim=2).reshape(b * n, t + 1, e)
+        last = len(self.blocks) - 1
+        for k, block in enumerate(self.blocks):
+            x_SLE = self._block(x_SLE, block, only_first=k == last)
+        return nn.functional.linear(x_SLE[:, 0], *self.q_head).view(b, n, N_ACTIONS)
+
+    def decide(self, table_KX: torch.Tensor, index_NT: torch.Tensor,
+               f_D: torch.Tensor) -> torch.Tensor:  # fmt: skip
+        """(N, A): Q_i of every pursuer of one frame from its token table and index
+        (:func:`token_table`), equal to ``self(table[index][None], f[None])[0]``."""
+        n, t = index_NT.shape
+        k = table_KX.shape[0]
+        emb = torch.cat([nn.functional.linear(table_KX, *self.embed),
+                         nn.functional.linear(f_D[None], *self.embed_f)])  # fmt: skip
+        qkv = nn.functional.linear(emb, *self.blocks[0][0])  # (K + 1, 3E): once per token
+        rows = torch.cat([index_NT, torch.full((n, 1), k, dtype=index_NT.dtype)], 1).view(-1)
+        last = len(self.blocks) - 1
+        x_SLE = self._block(emb.index_select(0, rows).view(n, t + 1, -1), self.blocks[0],
+                            only_first=last == 0,
+                            qkv_SL3E=qkv.index_select(0, rows).view(n, t + 1, -1))  # fmt: skip
+        for j in range(1, len(self.blocks)):
+            x_SLE = self._block(x_SLE, self.blocks[j], only_first=j == last)
+        return nn.functional.linear(x_SLE[:, 0], *self.q_head)
+
+    def _block(self, x_SLE: torch.Tensor, block: Any, *, only_first: bool,
+               qkv_SL3E: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+        """A post-norm encoder layer (ReLU, no dropout), for every token or the first
+        (``qkv_SL3E``: its input's QKV product, already taken)."""
+        (w_in, b_in), out, ff1, ff2, (n1w, n1b, n1e), (n2w, n2b, n2e) = block
+        s, length, e = x_SLE.shape
+        lin = nn.functional.linear
+        if only_first:
+            att = self._first_attention(x_SLE, w_in, b_in)
+            x_SLE = x_SLE[:, :1]
+        else:
+            qkv = lin(x_SLE, w_in, b_in) if qkv_SL3E is None else qkv_SL3E
+            q, k, v = qkv.view(s, length, 3, self.heads, -1).permute(2, 0, 3, 1, 4).unbind(0)
+            scores = torch.matmul(q, k.transpose(-1, -2)) * (e // self.heads) ** -0.5
+            att = torch.matmul(torch.softmax(scores, dim=-1), v)  # (S, h, L, e / h)
+            att = att.transpose(1, 2).reshape(s, length, e)
+        y = nn.functional.layer_norm(x_SLE + lin(att, *out), (e,), n1w, n1b, n1e)
+        z = lin(torch.relu_(lin(y, *ff1)), *ff2)
+        return nn.functional.layer_norm(y + z, (e,), n2w, n2b, n2e)
+
+    def _first_attention(
+        self, x_SLE: torch.Tensor, w_in: torch.Tensor, b_in: torch.Tensor
+    ) -> torch.Tensor:
+        """(S, 1, E): multi-head attention of the first token over all L, with the key
+        and value products moved to the one query (q·(W_k x + b_k) = (W_kᵀq)·x + q·b_k,
+        whose second term shifts a head's scores alike and leaves its softmax as it is;
+        Σ p (W_v x + b_v) = W_v (Σ p x) + b_v), so no token but the first is projected."""
+        s, _, e = x_SLE.shape
+        h = self.heads
+        d = e // h
+        q_hSd = nn.functional.linear(x_SLE[:, 0], w_in[:e], b_in[:e]).view(s, h, d).transpose(0, 1)
+        qk_ShE = torch.bmm(q_hSd, w_in[e : 2 * e].view(h, d, e)).transpose(0, 1) * d**-0.5
+        p_ShL = torch.softmax(torch.bmm(qk_ShE, x_SLE.transpose(1, 2)), dim=-1)
+        z_hSE = torch.bmm(p_ShL, x_SLE).transpose(0, 1)  # each head's weighted mean token
+        att_hSd = torch.bmm(z_hSE, w_in[2 * e :].view(h, d, e).transpose(1, 2))
+        return (att_hSd.transpose(0, 1).reshape(s, e) + b_in[2 * e :])[:, None, :]
 
 
 class QMixer(nn.Module):
@@ -219,13 +337,17 @@ class Policy(BaselinePolicy):
         self.agent, self.cfg = agent, cfg
         self.reach = reach_matrix(self.map.rt, cfg.view_hops)
         self._hist: list[tuple[np.ndarray, np.ndarray]] = []
+        self._net: FrozenAgent | None = None
+
+    def _refresh(self) -> None:
+        self._net = None
 
     def reset(self, seed: int | None = None) -> None:
         del seed
         self._hist = []
 
-    def tokens(self, obs: Obs) -> np.ndarray:
-        """(1, N, N + M, X): this frame's tokens, with the history kept since reset."""
+    def table(self, obs: Obs) -> tuple[np.ndarray, np.ndarray]:
+        """This frame's :func:`token_table` (B = 1), with the history kept since reset."""
         n = self.n_pursuers
         _, merged = team_view(self.reach, obs.lane_p, obs.lane_e, obs.captured)
         self._hist.append(entity_frames(obs.loc[:n], obs.loc[n:], merged, obs.captured))
@@ -234,16 +356,26 @@ class Policy(BaselinePolicy):
         p = np.stack([self._hist[i][0] for i in idx])[None]
         e = np.stack([self._hist[i][1] for i in idx])[None]
         route = None if obs.route is None else obs.route[None]
-        return build_tokens(p, e, obs.targets[None], np.array([obs.t]), self.time_scale, route)
+        return token_table(p, e, obs.targets[None], np.array([obs.t]), self.time_scale, route)
+
+    def tokens(self, obs: Obs) -> np.ndarray:
+        """(1, N, N + M, X): this frame's tokens (:meth:`table` gathered)."""
+        table, index = self.table(obs)
+        return table[0][index]
 
     def _q(self, obs: Obs, per_agent: bool) -> np.ndarray:
+        """(N, A): Q_i of every pursuer, in one call of the frozen agent or one per pursuer."""
+        if self._net is None:
+            self._net = FrozenAgent(self.agent)
+        net = self._net
+        f = torch.from_numpy(obs.feature)
+        if not per_agent:
+            table, index = self.table(obs)
+            return net.decide(torch.from_numpy(table[0]), torch.from_numpy(index[0]), f).numpy()
         tok = torch.from_numpy(self.tokens(obs))
-        f = torch.from_numpy(obs.feature)[None]
-        with torch.no_grad():
-            if not per_agent:
-                return self.agent(tok, f)[0].numpy()
-            n = self.n_pursuers
-            return torch.cat([self.agent(tok[:, i : i + 1], f)[0] for i in range(n)]).numpy()
+        return torch.cat(
+            [net(tok[:, i : i + 1], f[None])[0] for i in range(self.n_pursuers)]
+        ).numpy()
 
     def _outputs(self, obs: Obs, epsilon: float, rngs: Sequence[np.random.Generator] | None):
         q = self._q(obs, per_agent=False)
@@ -271,8 +403,8 @@ class Learner(BaselineLearner):
             return QMixer(n_agents=self.n, state_dim=self.g_dim, cfg=cfg, generator=gen)
 
         self.agent, self.agent_target = agent(), agent()
-        # eval mode changes nothing here (no dropout, no batch norm) but lets torch take
-        # its fused inference path for the per-step decisions, which run without grad
+        # eval mode changes nothing here (no dropout, no batch norm); the per-step
+        # decisions run FrozenAgent, not the module
         self.agent.eval()
         self.agent_target.eval()
         self.mixer, self.mixer_target = mixer(), mixer()
