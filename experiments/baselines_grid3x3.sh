@@ -1,43 +1,92 @@
 #!/usr/bin/env bash
-# Brief training of each baseline on grid3x3 P6-E3 and its evaluation under both
-# capture rules, beside random on the same episode seeds (issue 13, "Must show" 3).
-# The budget is what a shared 2-core machine allowed, not pepcrl's: see the README.
-#   experiments/baselines_grid3x3.sh OUT [EPOCHS] [EVAL_EPISODES]
-# Two chains of three algorithms run side by side (2 processes at a time).
+# Issue 13, must-show 3: train each baseline on grid3x3 P6-E3 with pepcrl's budget (the
+# README's training command: 40 epochs, seed 1, 2 workers), evaluate its final checkpoint
+# and its untrained one (epoch 0) over 100 episodes (--seed 7) under both capture rules,
+# beside random on the same episode seeds, then print `report --paper` and the paired
+# differences against random for each rule. Each algorithm in FIX (those that ended below
+# random) is trained once more with the fix tried, pepcrl's own `record --epochs`
+# defaults (lr 1e-3, tau 0.01, cognition lr 1e-3, |G| 240 entries; run name -fam; its
+# untrained checkpoint is the same as the first run's) and evaluated the same way.
+#
+#   experiments/baselines_grid3x3.sh [OUT_DIR] > experiments/baselines-logs/LOG 2>&1
+#   ALGOS="ddpg" TAG=-lr1e-4 EXTRA="--set dqn.lr=1e-4" experiments/baselines_grid3x3.sh runs/baselines
+#
+# One process at a time (each with --workers 2: 2 CPUs in all). A file OUT_DIR/HOLD
+# pauses the script before its next command until it is removed. Finished runs are kept,
+# so a rerun only adds what is missing and prints the reports again.
 set -euo pipefail
-OUT=${1:?usage: baselines_grid3x3.sh OUT [EPOCHS] [EVAL_EPISODES]}
-EPOCHS=${2:-10}
-EVAL=${3:-100}
-BIN=${BIN:-.venv/bin/pepcrl-tools}
+cd "$(dirname "$0")/.."
+OUT=${1:-runs/baselines}
+ALGOS=${ALGOS:-"dqn ppo ddpg maddpg td3-dmap t3omvp"}
+TAG=${TAG:-}       # suffix of the run names (a variant, e.g. -lr1e-4)
+EXTRA=${EXTRA:-}   # training overrides, e.g. EXTRA="--set dqn.lr=1e-4"
+FIX=${FIX:-"dqn"}
+FIX_ARGS=${FIX_ARGS:-"--max-cap 240 --set dqn.lr=1e-3 --set dqn.tau=0.01 --set cognition.lr=1e-3"}
+EPOCHS=${EPOCHS:-40}
+WORKERS=${WORKERS:-2}
+EVAL_EPISODES=${EVAL_EPISODES:-100}
+RULES=${RULES:-"swept point"}
+MAP=grid3x3
+SCENARIO=P6-E3
+ALSO=${ALSO:-}     # other swept eval runs for the reports (e.g. pepcrl's, same seeds)
+T=.venv/bin/pepcrl-tools
+export COLUMNS=${COLUMNS:-160}  # rich tables unwrapped in the log
 mkdir -p "$OUT"
 
-chain() {
-  for algo in "$@"; do
-    if [ "$algo" = random ]; then
-      for rule in swept point; do
-        rm -rf "$OUT/eval-random-$rule"
-        $BIN record --map grid3x3 --scenario P6-E3 --algo random --episodes "$EVAL" \
-          --seed 7 --capture "$rule" --detail agents --out "$OUT/eval-random-$rule"
-      done
-      continue
-    fi
-    # a finished training run is kept (the script can be rerun with other EVAL counts)
-    if [ ! -d "$OUT/train-$algo/checkpoints/epoch_$(printf %05d $((EPOCHS - 1)))" ]; then
-      rm -rf "$OUT/train-$algo"
-      $BIN record --map grid3x3 --scenario P6-E3 --algo "$algo" --epochs "$EPOCHS" --seed 1 \
-        --updates-per-epoch 50 --episodes-per-epoch 2 --test-episodes 1 --detail agents \
-        --out "$OUT/train-$algo"
-    fi
-    for rule in swept point; do
-      rm -rf "$OUT/eval-$algo-$rule"
-      $BIN record --map grid3x3 --scenario P6-E3 --checkpoint "$OUT/train-$algo" \
-        --episodes "$EVAL" --seed 7 --capture "$rule" --detail agents \
-        --out "$OUT/eval-$algo-$rule"
-    done
+hold() { while [ -e "$OUT/HOLD" ]; do sleep 5; done; }
+
+evaluate() {  # evaluate GROUP NAME ALGO_OR_CHECKPOINT_ARGS...: OUT/RULE<GROUP>/eval-NAME
+  local group=$1 name=$2 rule
+  shift 2
+  for rule in $RULES; do
+    local dir="$OUT/$rule$group/eval-$name"
+    mkdir -p "$(dirname "$dir")"
+    [ -d "$dir" ] && continue
+    hold
+    /usr/bin/time -f "eval $name $rule: %e s wall" \
+      $T record --map $MAP --scenario $SCENARIO --capture "$rule" --episodes "$EVAL_EPISODES" \
+        --workers "$WORKERS" --seed 7 --detail agents "$@" --out "$dir"
   done
 }
 
-chain dqn ddpg maddpg random > "$OUT/chain-a.log" 2>&1 &
-chain ppo td3-dmap t3omvp > "$OUT/chain-b.log" 2>&1 &
-wait
-echo "done: $OUT"
+train() {  # train NAME ALGO EXTRA_ARGS...
+  local run="$OUT/train-$1" algo=$2
+  shift 2
+  if [ ! -d "$run/checkpoints/epoch_$(printf %05d $((EPOCHS - 1)))" ]; then
+    rm -rf "$run"
+    hold
+    /usr/bin/time -f "train $(basename "$run"): %e s wall" \
+      $T record --map $MAP --scenario $SCENARIO --capture swept --algo "$algo" \
+        --epochs "$EPOCHS" --seed 1 --workers "$WORKERS" --detail agents "$@" --out "$run"
+  fi
+}
+
+evaluate "" random --algo random
+for algo in $ALGOS; do
+  # shellcheck disable=SC2086
+  train "$algo$TAG" "$algo" $EXTRA
+  evaluate "" "$algo$TAG" --checkpoint "$OUT/train-$algo$TAG"
+  evaluate "" "$algo$TAG-untrained" --checkpoint "$OUT/train-$algo$TAG/checkpoints/epoch_00000"
+  if [[ " $FIX " == *" $algo "* ]]; then
+    # shellcheck disable=SC2086
+    train "$algo-fam" "$algo" $FIX_ARGS
+    evaluate -fix "$algo-fam" --checkpoint "$OUT/train-$algo-fam"  # its own table: the
+    # report keys rows by algorithm, and would pool it with the first run
+  fi
+done
+for rule in $RULES; do
+  also=()
+  # shellcheck disable=SC2206
+  [ "$rule" = swept ] && also=($ALSO)
+  echo "== capture $rule: Table III beside the paper's"
+  $T report "$OUT/$rule"/eval-* "${also[@]}" --paper --format md --no-cache
+  echo "== capture $rule: paired differences (row - random) over the same episode seeds"
+  $T report "$OUT/$rule"/eval-* "${also[@]}" --paired eval-random --no-cache
+  [ -d "$OUT/$rule-fix" ] || continue
+  echo "== capture $rule: the fix tried ($FIX_ARGS) for $FIX, beside random"
+  $T report "$OUT/$rule-fix"/eval-* "$OUT/$rule/eval-random" --paper --format md --no-cache
+  $T report "$OUT/$rule-fix"/eval-* "$OUT/$rule/eval-random" --paired eval-random --no-cache
+done
+for run in "$OUT"/train-*; do
+  $T report "$run" --learning 10 --no-cache
+done
