@@ -6,7 +6,8 @@
 # differences against random for each rule. Each algorithm in FIX (those that ended below
 # random) is trained once more with the fix tried, pepcrl's own `record --epochs`
 # defaults (lr 1e-3, tau 0.01, cognition lr 1e-3, |G| 240 entries; run name -fam; its
-# untrained checkpoint is the same as the first run's) and evaluated the same way.
+# untrained checkpoint is the first run's: epoch 0 is saved before any update) and
+# evaluated the same way.
 #
 #   experiments/baselines_grid3x3.sh [OUT_DIR] > experiments/baselines-logs/LOG 2>&1
 #   ALGOS="ddpg" TAG=-lr1e-4 EXTRA="--set dqn.lr=1e-4" experiments/baselines_grid3x3.sh runs/baselines
@@ -61,18 +62,29 @@ train() {  # train NAME ALGO EXTRA_ARGS...
   fi
 }
 
+untrained() {  # untrained ALGO [RULES]: its epoch-0 checkpoint (saved before any update)
+  RULES=${2:-$RULES} evaluate "" "$1$TAG-untrained" \
+    --checkpoint "$OUT/train-$1$TAG/checkpoints/epoch_00000"
+}
+
+# most figures first (a shared machine may not give the whole list its time): each
+# algorithm trained, its final checkpoint under both rules and its untrained one under
+# the first; then the fixes; then the untrained ones under the other rules
 evaluate "" random --algo random
 for algo in $ALGOS; do
   # shellcheck disable=SC2086
   train "$algo$TAG" "$algo" $EXTRA
   evaluate "" "$algo$TAG" --checkpoint "$OUT/train-$algo$TAG"
-  evaluate "" "$algo$TAG-untrained" --checkpoint "$OUT/train-$algo$TAG/checkpoints/epoch_00000"
-  if [[ " $FIX " == *" $algo "* ]]; then
-    # shellcheck disable=SC2086
-    train "$algo-fam" "$algo" $FIX_ARGS
-    evaluate -fix "$algo-fam" --checkpoint "$OUT/train-$algo-fam"  # its own table: the
-    # report keys rows by algorithm, and would pool it with the first run
-  fi
+  untrained "$algo" "${RULES%% *}"
+done
+for algo in $FIX; do
+  # shellcheck disable=SC2086
+  train "$algo-fam" "$algo" $FIX_ARGS
+  # its own table: the report keys rows by algorithm and would pool it with the first run
+  evaluate -fix "$algo-fam" --checkpoint "$OUT/train-$algo-fam"
+done
+for algo in $ALGOS; do
+  untrained "$algo"
 done
 for rule in $RULES; do
   also=()
