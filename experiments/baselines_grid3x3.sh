@@ -68,20 +68,22 @@ untrained() {  # untrained ALGO [RULES]: its epoch-0 checkpoint (saved before an
 }
 
 # most figures first (a shared machine may not give the whole list its time): each
-# algorithm trained, its final checkpoint under both rules and its untrained one under
-# the first; then the fixes; then the untrained ones under the other rules
+# algorithm trained and its final checkpoint under both rules; then the fixes; then the
+# untrained checkpoints, under the first rule for all before the others
 evaluate "" random --algo random
 for algo in $ALGOS; do
   # shellcheck disable=SC2086
   train "$algo$TAG" "$algo" $EXTRA
   evaluate "" "$algo$TAG" --checkpoint "$OUT/train-$algo$TAG"
-  untrained "$algo" "${RULES%% *}"
 done
 for algo in $FIX; do
   # shellcheck disable=SC2086
   train "$algo-fam" "$algo" $FIX_ARGS
   # its own table: the report keys rows by algorithm and would pool it with the first run
   evaluate -fix "$algo-fam" --checkpoint "$OUT/train-$algo-fam"
+done
+for algo in $ALGOS; do
+  untrained "$algo" "${RULES%% *}"
 done
 for algo in $ALGOS; do
   untrained "$algo"
