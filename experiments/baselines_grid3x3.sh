@@ -70,6 +70,7 @@ untrained() {  # untrained ALGO [RULES]: its epoch-0 checkpoint (saved before an
 # most figures first (a shared machine may not give the whole list its time): each
 # algorithm trained and its final checkpoint under both rules; then the fixes; then the
 # untrained checkpoints, under the first rule for all before the others
+if [ -z "${REPORT_ONLY:-}" ]; then  # REPORT_ONLY=1: print the reports of what is there
 evaluate "" random --algo random
 for algo in $ALGOS; do
   # shellcheck disable=SC2086
@@ -88,6 +89,7 @@ done
 for algo in $ALGOS; do
   untrained "$algo"
 done
+fi
 for rule in $RULES; do
   also=()
   # shellcheck disable=SC2206
@@ -102,5 +104,5 @@ for rule in $RULES; do
   $T report "$OUT/$rule-fix"/eval-* "$OUT/$rule/eval-random" --paired eval-random --no-cache
 done
 for run in "$OUT"/train-*; do
-  $T report "$run" --learning 10 --no-cache
+  $T report "$run" --learning 10 --no-cache || true
 done
