@@ -53,6 +53,7 @@ from pepcrl_tools.agents.baseline import (
     seeded_init_all_,
 )
 from pepcrl_tools.agents.networks import N_ACTIONS
+from pepcrl_tools.agents.t3omvp_frozen import FrozenAgent
 from pepcrl_tools.sim.config import ConfigError
 
 DEFAULTS: dict[str, Any] = {"lr": 1e-3, "batch_size": 32, "gamma": 0.95, "eps_end": 0.01}
@@ -126,32 +127,56 @@ def entity_frames(
     return p, e.astype(np.float32)
 
 
-def build_tokens(
+def token_table(
     p_BHNx: np.ndarray, e_BHMx: np.ndarray, targets_BN: np.ndarray, t_B: np.ndarray,
-    time_scale: float,
-) -> np.ndarray:  # fmt: skip
-    """float32 (B, N, N + M, H·x + 5): pursuer i's entity tokens (self, teammates in
-    index order, evaders), each [history of features, type (self, teammate, evader),
-    is-target, t / time_scale]."""
+    time_scale: float, route_BN3: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Every distinct entity token of a frame and where each pursuer's sequence takes its
+    tokens from: (table (B, 2N + 2M, X), index (B, N, N + M)), with
+    ``table[b, index[b, i]]`` pursuer i's tokens (:func:`build_tokens`).
+
+    A token is [history of features, type (self, teammate, evader), is-target,
+    t / time_scale] (then, with ``route_BN3``, the route features: pursuer i's toward
+    its target in its self token, zeros elsewhere). The table holds each pursuer as
+    self (rows 0..N-1) and as teammate (N..2N-1), and each evader as nobody's target
+    (2N..2N+M-1) and as the target (2N+M..2N+2M-1); pursuer i's sequence is itself,
+    its teammates in index order, then the evaders."""
     b, h, n, x = p_BHNx.shape
     m = e_BHMx.shape[2]
     p_BNX = p_BHNx.transpose(0, 2, 1, 3).reshape(b, n, h * x)
     e_BMX = e_BHMx.transpose(0, 2, 1, 3).reshape(b, m, h * x)
+    t_B11 = (t_B / time_scale).astype(np.float32)[:, None, None]
+
+    def rows(ent: np.ndarray, kind: int, target: float, route: np.ndarray | None) -> np.ndarray:
+        k = ent.shape[1]
+        one_hot = np.zeros((b, k, 3), np.float32)
+        one_hot[..., kind] = 1.0
+        cols = [ent, one_hot, np.full((b, k, 1), target, np.float32),
+                np.broadcast_to(t_B11, (b, k, 1))]  # fmt: skip
+        if route_BN3 is not None:
+            cols.append(np.zeros((b, k, 3), np.float32) if route is None else route)
+        return np.concatenate(cols, axis=2)
+
+    table = np.concatenate(
+        [rows(p_BNX, 0, 0.0, route_BN3), rows(p_BNX, 1, 0.0, None), rows(e_BMX, 2, 0.0, None),
+         rows(e_BMX, 2, 1.0, None)], axis=1,
+    ).astype(np.float32)  # fmt: skip
     order = np.array([[i] + [j for j in range(n) if j != i] for i in range(n)])  # (N, N)
-    mates = p_BNX[:, order]  # (B, N, N, X)
-    evaders = np.broadcast_to(e_BMX[:, None], (b, n, m, h * x))
-    kind = np.zeros((n, n + m, 3), np.float32)
-    kind[:, 0, 0] = 1.0
-    kind[:, 1:n, 1] = 1.0
-    kind[:, n:, 2] = 1.0
-    is_target = np.zeros((b, n, n + m, 1), np.float32)
-    is_target[..., n:, 0] = targets_BN[:, :, None] == np.arange(m)[None, None, :]
-    t = np.broadcast_to((t_B / time_scale).astype(np.float32)[:, None, None, None],
-                        (b, n, n + m, 1))  # fmt: skip
-    ents = np.concatenate([mates, evaders], axis=2)
-    return np.concatenate(
-        [ents, np.broadcast_to(kind, (b, n, n + m, 3)), is_target, t], axis=3
-    ).astype(np.float32)
+    mates = np.where(np.arange(n) == 0, order, n + order)  # self row, then teammate rows
+    hit = np.asarray(targets_BN)[:, :, None] == np.arange(m)[None, None, :]  # (B, N, M)
+    evaders = 2 * n + np.arange(m) + m * hit
+    index = np.concatenate([np.broadcast_to(mates, (b, n, n)), evaders], axis=2)
+    return table, index.astype(np.int64)
+
+
+def build_tokens(
+    p_BHNx: np.ndarray, e_BHMx: np.ndarray, targets_BN: np.ndarray, t_B: np.ndarray,
+    time_scale: float, route_BN3: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
+    """float32 (B, N, N + M, X): pursuer i's entity tokens (:func:`token_table`), X =
+    H·x + 5 (+ 3 with the route features)."""
+    table, index = token_table(p_BHNx, e_BHMx, targets_BN, t_B, time_scale, route_BN3)
+    return table[np.arange(table.shape[0])[:, None, None], index]
 
 
 # ---------------------------------------------------------------------------- networks
@@ -215,13 +240,17 @@ class Policy(BaselinePolicy):
         self.agent, self.cfg = agent, cfg
         self.reach = reach_matrix(self.map.rt, cfg.view_hops)
         self._hist: list[tuple[np.ndarray, np.ndarray]] = []
+        self._net: FrozenAgent | None = None
+
+    def _refresh(self) -> None:
+        self._net = None
 
     def reset(self, seed: int | None = None) -> None:
         del seed
         self._hist = []
 
-    def tokens(self, obs: Obs) -> np.ndarray:
-        """(1, N, N + M, X): this frame's tokens, with the history kept since reset."""
+    def table(self, obs: Obs) -> tuple[np.ndarray, np.ndarray]:
+        """This frame's :func:`token_table` (B = 1), with the history kept since reset."""
         n = self.n_pursuers
         _, merged = team_view(self.reach, obs.lane_p, obs.lane_e, obs.captured)
         self._hist.append(entity_frames(obs.loc[:n], obs.loc[n:], merged, obs.captured))
@@ -229,16 +258,27 @@ class Policy(BaselinePolicy):
         idx = [max(0, len(self._hist) - 1 - k) for k in range(h)]
         p = np.stack([self._hist[i][0] for i in idx])[None]
         e = np.stack([self._hist[i][1] for i in idx])[None]
-        return build_tokens(p, e, obs.targets[None], np.array([obs.t]), self.time_scale)
+        route = None if obs.route is None else obs.route[None]
+        return token_table(p, e, obs.targets[None], np.array([obs.t]), self.time_scale, route)
+
+    def tokens(self, obs: Obs) -> np.ndarray:
+        """(1, N, N + M, X): this frame's tokens (:meth:`table` gathered)."""
+        table, index = self.table(obs)
+        return table[0][index]
 
     def _q(self, obs: Obs, per_agent: bool) -> np.ndarray:
+        """(N, A): Q_i of every pursuer, in one call of the frozen agent or one per pursuer."""
+        if self._net is None:
+            self._net = FrozenAgent(self.agent)
+        net = self._net
+        f = torch.from_numpy(obs.feature)
+        if not per_agent:
+            table, index = self.table(obs)
+            return net.decide(torch.from_numpy(table[0]), torch.from_numpy(index[0]), f).numpy()
         tok = torch.from_numpy(self.tokens(obs))
-        f = torch.from_numpy(obs.feature)[None]
-        with torch.no_grad():
-            if not per_agent:
-                return self.agent(tok, f)[0].numpy()
-            n = self.n_pursuers
-            return torch.cat([self.agent(tok[:, i : i + 1], f)[0] for i in range(n)]).numpy()
+        return torch.cat(
+            [net(tok[:, i : i + 1], f[None])[0] for i in range(self.n_pursuers)]
+        ).numpy()
 
     def _outputs(self, obs: Obs, epsilon: float, rngs: Sequence[np.random.Generator] | None):
         q = self._q(obs, per_agent=False)
@@ -256,7 +296,7 @@ class Learner(BaselineLearner):
 
     def _build(self, gen: torch.Generator) -> None:
         cfg, d = self.cfg, self.map.loc_dim
-        token_dim = cfg.history * (d + 2) + 5
+        token_dim = cfg.history * (d + 2) + 5 + (3 if self.route else 0)
         f_dim = self.spec.cognition.feature_dim
 
         def agent() -> TransformerAgent:
@@ -266,8 +306,8 @@ class Learner(BaselineLearner):
             return QMixer(n_agents=self.n, state_dim=self.g_dim, cfg=cfg, generator=gen)
 
         self.agent, self.agent_target = agent(), agent()
-        # eval mode changes nothing here (no dropout, no batch norm) but lets torch take
-        # its fused inference path for the per-step decisions, which run without grad
+        # eval mode changes nothing here (no dropout, no batch norm); the per-step
+        # decisions run FrozenAgent, not the module
         self.agent.eval()
         self.agent_target.eval()
         self.mixer, self.mixer_target = mixer(), mixer()
@@ -285,12 +325,12 @@ class Learner(BaselineLearner):
         self.mixer_target.requires_grad_(False)
 
     def _make_policy(self) -> Policy:
-        return Policy(agent=self.agent, cfg=self.cfg, map_enc=self.map, n_pursuers=self.n,
-                      n_evaders=self.m, algo=self.algo, feature_net=self.feature_net,
-                      time_scale=self.cfg.time_scale)  # fmt: skip
+        return Policy(agent=self.agent, cfg=self.cfg, **self.policy_kwargs())
 
-    def batch_tokens(self, jb: JointBatch, *, next_state: bool) -> np.ndarray:
-        """(B, N, N + M, X): every pursuer's tokens at t0 (or t1) of each row."""
+    def batch_tokens(self, jb: JointBatch, *, next_state: bool,
+                     route: torch.Tensor | None = None) -> np.ndarray:  # fmt: skip
+        """(B, N, N + M, X): every pursuer's tokens at t0 (or t1) of each row (``route``:
+        that side's route features, :meth:`states`' 'route')."""
         t = jb.t1 if next_state else jb.t0
         bits = self.map.codes.shape[1]
         ps, es = [], []
@@ -301,21 +341,25 @@ class Learner(BaselineLearner):
             ps.append(p)
             es.append(e)
         tg = jb.rows.next_targets if next_state else jb.rows.targets
+        rt = None if route is None else route.numpy()
         return build_tokens(np.stack(ps, 1), np.stack(es, 1), tg.astype(np.int64), t,
-                            self.cfg.time_scale)  # fmt: skip
+                            self.cfg.time_scale, rt)  # fmt: skip
 
     def q_tot(self, jb: JointBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """(Q_tot (B,) of the logged joint turns at t0, target y (B,))."""
         with torch.no_grad():
             nxt = self.states(jb, next_state=True, grad=False)
-            tok2 = torch.from_numpy(self.batch_tokens(jb, next_state=True))
+            tok2 = torch.from_numpy(
+                self.batch_tokens(jb, next_state=True, route=nxt.get("route"))
+            )
             q2 = self.agent_target(tok2, nxt["f"]).max(dim=2).values
             team = torch.from_numpy(jb.joint_reward).mean(1) * self.spec.dqn.reward_scale
             y = team + self.discount(jb) * self.not_terminated(jb) * self.mixer_target(
                 q2, nxt["g"]
             )
         now = self.states(jb, next_state=False, grad=True)
-        q = self.agent(torch.from_numpy(self.batch_tokens(jb, next_state=False)), now["f"])
+        tok = self.batch_tokens(jb, next_state=False, route=now.get("route"))
+        q = self.agent(torch.from_numpy(tok), now["f"])
         chosen = q.gather(2, torch.from_numpy(jb.joint_action)[..., None])[..., 0]
         return self.mixer(chosen, now["g"]), y
 
