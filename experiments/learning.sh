@@ -5,13 +5,13 @@
 # Table III and the paired differences.
 #
 #   experiments/learning.sh [OUT_DIR]          (defaults below; override with env vars)
-#   ALGO=b-mvp SEEDS="1 2 3" EPOCHS=40 experiments/learning.sh runs/learning
+#   ALGO=b-mvp SEEDS="1 2 3" EPOCHS=80 experiments/learning.sh runs/learning
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/learning}
 ALGO=${ALGO:-pepcrl}
 SEEDS=${SEEDS:-"1 2 3"}
-EPOCHS=${EPOCHS:-40}
+EPOCHS=${EPOCHS:-80}
 WORKERS=${WORKERS:-2}
 EVAL_EPISODES=${EVAL_EPISODES:-100}
 MAP=${MAP:-grid3x3}
