@@ -38,13 +38,7 @@ from pepcrl_tools.agents.train import NullRecorder, run_episode, train
 from pepcrl_tools.sim.config import Scenario
 from pepcrl_tools.testing.fake_world import CountingFakeWorld
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 SMALL_COG = CognitionConfig(

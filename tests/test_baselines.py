@@ -27,12 +27,7 @@ def only_in_default(keep: str) -> list:
     return [a if a == keep else pytest.param(a, marks=pytest.mark.slow) for a in ALGOS]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 SMALL_COG = CognitionConfig(conv_channels=(4,), feature_hidden=16, feature_dim=8)
