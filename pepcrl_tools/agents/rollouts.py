@@ -158,18 +158,12 @@ class RolloutPool:
                 workers, initializer=_init, initargs=(env_factory, os.getpid())
             )
 
-    def run(
-        self, key: Any, builder: PolicyBuilder, jobs: Sequence[RolloutJob]
-    ) -> Iterator[PackedEpisode]:
-        """The jobs' episodes, in job order, as they finish. ``key`` names the weights
-        (e.g. the epoch): a worker rebuilds its policy only when the key changes."""
-        yield from self._pool.imap(_run, [(key, builder, j) for j in jobs], chunksize=1)
-
     def submit(
         self, key: Any, builder: PolicyBuilder, jobs: Sequence[RolloutJob]
     ) -> Iterator[PackedEpisode]:
-        """:meth:`run`, with every job queued to the workers now (not at the first
-        ``next``): the caller may work while they play."""
+        """The jobs' episodes, in job order, as they finish; every job is queued to the
+        workers now, so the caller may work while they play. ``key`` names the weights
+        (e.g. the epoch): a worker rebuilds its policy only when the key changes."""
         return self._pool.imap(_run, [(key, builder, j) for j in jobs], chunksize=1)
 
     def close(self) -> None:

@@ -144,7 +144,7 @@ def run(
         with contextlib.ExitStack() as stack:
             for owner, name, part in hooks:
                 stack.enter_context(_timed(owner, name, part, acc))
-            stack.enter_context(_timed_generator(RolloutPool, "run", "rollouts (waiting)", acc))
+            stack.enter_context(_timed_generator(RolloutPool, "submit", "rollouts (waiting)", acc))
             t0 = time.perf_counter()
             training.record_training(
                 setup, out=out, algo=algo, epochs=epochs, resume=False,
