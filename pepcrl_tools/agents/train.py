@@ -390,8 +390,7 @@ def _train(
                 rec.on_pn_update(pn_record)
                 result.pn_updates.append(pn_record)
             if not remote:  # in-process, the test episodes need this epoch's weights now
-                tests = [s for _, s in played]
-                played = iter([(None, s) for s in tests])
+                played = iter(list(played))
             last = epoch == tc.epochs - 1
             every = tc.checkpoint_every > 0 and (epoch + 1) % tc.checkpoint_every == 0
             entries = None
