@@ -55,7 +55,8 @@ def importance_weights(
     every weight is <= 1; 'mean' divides by the expected weight under P, Σ_j P(j) ω_j,
     so a sampled row's weight is 1 on average (a departure: with 'max', min-max
     priorities with a small ζ make the weights of nearly every row tiny once β nears 1).
-    ``capacity`` is max_cap (G is full whenever Algorithm 1 runs).
+    ``capacity`` is max_cap. Before G is full (``TrainConfig.learn_start``) it exceeds
+    the entries held, but either normalisation divides the factor capacity^(-λ) out.
     """
     prob = np.asarray(p, dtype=np.float64)
     w = np.power(capacity * prob, -lam)

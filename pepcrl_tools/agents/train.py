@@ -152,10 +152,11 @@ def run_episode(
 class Algorithm2:
     """The learning side of Algorithm 2, apart from running episodes.
 
-    ``begin_epoch`` is lines 4-6 (Algorithm 1 when G is full); ``end_epoch`` takes the
-    epoch's test episodes and does lines 21-26 (store into G, per-step average reward,
-    Δr and the PN update, the k-epoch history). :func:`train` drives it with live
-    episodes; :func:`pepcrl_tools.agents.offline.replay` with logged ones.
+    ``begin_epoch`` is lines 4-6 (Algorithm 1 once G holds ``learn_start_entries``);
+    ``end_epoch`` takes the epoch's test episodes and does lines 21-26 (store into G,
+    per-step average reward, Δr and the PN update, the k-epoch history). :func:`train`
+    drives it with live episodes; :func:`pepcrl_tools.agents.offline.replay` with
+    logged ones.
     """
 
     def __init__(self, learner: PEPCRLLearner) -> None:
