@@ -20,16 +20,14 @@ import numpy as np
 
 import maps
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.heuristics import GreedyInterceptor, RandomPolicy
+from pepcrl_tools.agents.heuristics import RandomPolicy
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
-from pepcrl_tools.sim.targets import nearest_targets
+from pepcrl_tools.sim.targets import cover_targets, nearest_targets
 from pepcrl_tools.sim.world import PursuitWorld
 
 
-def _targets(
-    rule: str, frame: object, enc: MapEncoding, cover: GreedyInterceptor
-) -> np.ndarray:
+def _targets(rule: str, frame: object, enc: MapEncoding) -> np.ndarray:
     if rule == "nearest":
         return nearest_targets(frame)  # type: ignore[arg-type]
     dist = enc.route_distances(frame.pursuer_lane, frame.evader_lane).astype(np.float64)  # type: ignore[attr-defined]
@@ -39,7 +37,7 @@ def _targets(
     if rule == "road":
         return dist.argmin(axis=1).astype(np.int64)
     if rule == "cover":
-        return cover.assign(dist)
+        return cover_targets(dist)
     raise SystemExit(f"unknown target rule {rule!r}")
 
 
@@ -61,7 +59,6 @@ def main() -> None:
     assert enc.route is not None
     sc = Scenario.parse("P6-E3")
     world = PursuitWorld(net, sc, SimConfig(), n_background=n_bg)
-    cover = GreedyInterceptor(net, sc)
     lane_edge = np.array([ln.edge for ln in net.lanes])
     # the route table measures to the meeting edge; a lane whose meeting edge is its own
     # edge's reverse: map lane j to a lane of its meeting edge to undo that for 'tail'
@@ -83,7 +80,7 @@ def main() -> None:
                     d = rnd.act(frame)
                     actions, targets = d.actions, d.targets
                 else:
-                    targets = _targets(rule, frame, enc, cover)
+                    targets = _targets(rule, frame, enc)
                     lane_e = np.asarray(frame.evader_lane)
                     lane_t = np.where(targets >= 0, lane_e[np.maximum(targets, 0)], -1)
                     if name == "tail":
