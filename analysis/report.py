@@ -136,7 +136,30 @@ def keyed(episodes: pl.LazyFrame) -> tuple[pl.LazyFrame, list[str]]:
             pl.col("sim_setting").replace_strict(labels, default="", return_dtype=pl.String),
         )
     )
+    notes += pooled_runs(eps)
     return eps.lazy(), notes
+
+
+def pooled_runs(eps: pl.DataFrame) -> list[str]:
+    """One note per row that pools the episodes of several run folders (same algorithm,
+    map, scenario and setting: seeds of one configuration, or variants that the key does
+    not tell apart), naming the folders, so that pooling is never silent."""
+    runs = eps.with_columns(run=pl.col("file").str.replace(r"/[^/]*$", ""))
+    rows = (
+        runs.group_by(*GROUP, "setting", maintain_order=True)
+        .agg(pl.col("run").unique())
+        .filter(pl.col("run").list.len() > 1)
+    )
+    notes = []
+    for algo, map_name, scenario, _, folders in rows.iter_rows():
+        names = [Path(f).name for f in folders]
+        # a name shared by two folders is shown as its whole path
+        shown = sorted(f if names.count(Path(f).name) > 1 else Path(f).name for f in folders)
+        notes.append(
+            f"{algo} {map_name} {scenario} pools {len(folders)} runs ({', '.join(shown)}); "
+            "report them one at a time to compare them"
+        )
+    return notes
 
 
 def _value(v: object) -> str:

@@ -300,3 +300,22 @@ def test_same_settings_pool_into_one_row(tmp_path) -> None:  # type: ignore[no-u
     assert _rows(result.table) == [("grid3x3", "bg ?, swept")]
     assert result.table.filter(pl.col("metric") == "SR")["n"].to_list() == [4]
     assert not any("differ" in n for n in result.notes)
+
+
+def test_a_row_that_pools_several_runs_names_them(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from analysis import report as rep
+
+    # two seeds, and a third folder whose name clashes with the first's
+    for seed, folder in enumerate(("seeds/s1", "seeds/s2", "other/s1")):
+        write_run(tmp_path / folder, GRID, SyntheticRun(map_name="grid3x3", episodes=2,
+                                                        seed=seed))
+    one = rep.build([tmp_path / "seeds" / "s1"], cache_dir=tmp_path / "cache")
+    assert not any("pools" in n for n in one.notes)
+    both = rep.build([tmp_path / "seeds"], cache_dir=tmp_path / "cache")
+    assert [n for n in both.notes if "pools" in n] == [
+        "greedy grid3x3 P3-E1 pools 2 runs (s1, s2); report them one at a time to compare them"
+    ]
+    clash = rep.build([tmp_path / "seeds", tmp_path / "other" / "s1"], cache_dir=tmp_path / "c")
+    (note,) = [n for n in clash.notes if "pools" in n]
+    assert "pools 3 runs" in note
+    assert str((tmp_path / "other" / "s1").resolve()) in note and ", s2)" in note
