@@ -557,3 +557,11 @@ def test_joint_rewards_and_gae_discount_per_step_inside_a_transition():
     d1 = 2.0 + 0.25 * 3.0 - 1.0
     d0 = 1.0 + 0.5 * 1.0 - 0.5
     np.testing.assert_allclose(adv, [d0 + 0.5 * 0.5 * d1, d1], rtol=1e-6)
+
+
+def test_which_algorithms_use_attention_and_the_pn() -> None:
+    # the paper's ablations: a-mvp drops the PN, b-mvp the progression cognition's W_g
+    table = {a: (registry.uses_attention(a), registry.uses_pn(a)) for a in registry.PEPCRL_FAMILY}
+    assert table == {"pepcrl": (True, True), "a-mvp": (True, False), "b-mvp": (False, True)}
+    for algo in (*ALGOS, "greedy", "random"):
+        assert not registry.uses_attention(algo) and not registry.uses_pn(algo)

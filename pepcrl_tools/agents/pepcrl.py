@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from pepcrl_tools.agents import registry
 from pepcrl_tools.agents.buffer import GlobalBuffer, TransitionBatch
 from pepcrl_tools.agents.checkpoint import (
     CheckpointEntry,
@@ -87,7 +88,7 @@ class PEPCRLLearner:
 
     @property
     def uses_pn(self) -> bool:
-        return self.algo != "a-mvp"
+        return registry.uses_pn(self.algo)
 
     # -------------------------------------------------------------- exploration RNGs
     def explore_rngs(self, epoch: int = 0, episode: int = 0) -> list[np.random.Generator]:
@@ -121,15 +122,15 @@ class PEPCRLLearner:
         if self.policy.route:  # the lanes, read back from the loc codes
             lane_p, lane_e = self.map.lanes_of(arrays[0]), self.map.lanes_of(arrays[1])
             route = torch.from_numpy(self.map.route_toward(lane_p, lane_e, targets))
-            if self.algo != "b-mvp":  # W_g's route term (b-mvp has no attention)
+            if registry.uses_attention(self.algo):  # W_g's route term
                 dist = torch.from_numpy(self.map.route_distances(lane_p, lane_e))
         with torch.set_grad_enabled(grad):
             code = self.cognition.rt_code(self.policy.rt_LL)
             f_BD = self.cognition.feature(code, bv)
-            if self.algo == "b-mvp":
-                w_BNM = torch.from_numpy(one_hot_attention(targets, self.spec.n_evaders))
-            else:
+            if registry.uses_attention(self.algo):
                 w_BNM = self.cognition.attention(lp, le, f_BD, cap, dist)
+            else:
+                w_BNM = torch.from_numpy(one_hot_attention(targets, self.spec.n_evaders))
             s_BNS = assemble_states(lp, le, f_BD, w_BNM, tgt_BN, route)
             rows = torch.arange(s_BNS.shape[0])
             agent = torch.from_numpy(b.agent)
@@ -212,7 +213,7 @@ class PEPCRLLearner:
     def trains_targets(self) -> bool:
         """W_g gets the target-selection loss (attention trained, weight > 0)."""
         return (
-            self.algo != "b-mvp"
+            registry.uses_attention(self.algo)
             and self.train_cognition
             and self.spec.cognition.target_loss_weight > 0.0
         )

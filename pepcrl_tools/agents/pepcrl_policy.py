@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from pepcrl_tools.agents import registry
 from pepcrl_tools.agents.config import (
     Algo,
     DecisionMode,
@@ -142,15 +143,15 @@ class PEPCRLPolicy:
         cap = np.asarray(frame.evader_captured, dtype=bool)
         cog = self._frozen_cognition()
         f_D = cog.feature(bv)
-        if self.algo == "b-mvp":
-            tgt = nearest_targets(frame)
-            w_NM = one_hot_attention(tgt, self.n_evaders)
-        else:
+        if registry.uses_attention(self.algo):
             dist = None
             if self.route:
                 dist = self.map.route_distances(frame.pursuer_lane, frame.evader_lane)
             w_NM = cog.attention(loc, n, f_D, cap, dist)
             tgt = select_targets(w_NM, cap, self.target_rule)
+        else:
+            tgt = nearest_targets(frame)
+            w_NM = one_hot_attention(tgt, self.n_evaders)
         loc_t = loc[n + np.maximum(tgt, 0)]
         if (tgt < 0).any():
             loc_t = loc_t * (tgt >= 0)[:, None].astype(np.float32)

@@ -23,6 +23,12 @@ if TYPE_CHECKING:
     from pepcrl_tools.agents.encoding import MapEncoding
 
 PEPCRL_FAMILY: tuple[str, ...] = ("pepcrl", "a-mvp", "b-mvp")
+ATTENTION_ALGOS: frozenset[str] = frozenset({"pepcrl", "a-mvp"})
+"""Algorithms whose targets come from progression cognition's group attention W_g.
+b-mvp (the ablation without it) and every baseline target the nearest evader."""
+PN_ALGOS: frozenset[str] = frozenset({"pepcrl", "b-mvp"})
+"""Algorithms that draw their personal sets through the prioritization network (a-mvp is
+the ablation without it)."""
 BASELINES: dict[str, str] = {
     "dqn": "pepcrl_tools.agents.dqn",
     "ppo": "pepcrl_tools.agents.ppo",
@@ -46,6 +52,16 @@ CHECKPOINT_AGENT_IDS: dict[str, int] = {
 
 def is_baseline(algo: str) -> bool:
     return algo in BASELINES
+
+
+def uses_attention(algo: str) -> bool:
+    """True where W_g picks the targets (:data:`ATTENTION_ALGOS`)."""
+    return algo in ATTENTION_ALGOS
+
+
+def uses_pn(algo: str) -> bool:
+    """True where the PN draws the personal sets (:data:`PN_ALGOS`)."""
+    return algo in PN_ALGOS
 
 
 def module(algo: str) -> ModuleType:

@@ -62,6 +62,7 @@ def run(
     """Write (or take) runs, then time a report without and with the cache."""
     import maps
     from analysis.load import log_files
+    from pepcrl_tools.agents import registry
     from pepcrl_tools.testing.runs import SyntheticRun, write_run
 
     with tempfile.TemporaryDirectory(prefix="bench-report-", dir=work_dir) as tmp:
@@ -78,7 +79,7 @@ def run(
                 algo = ALGOS[i % len(ALGOS)]
                 spec = SyntheticRun(algo=algo, map_name="grid3x3", scenario="P6-E3",
                                     episodes=count, seed=1000 + i, max_steps=max_steps,
-                                    attention=algo in ("pepcrl", "a-mvp"))
+                                    attention=registry.uses_attention(algo))
                 runs.append(write_run(root / f"run-{i:03d}-{algo}", grid, spec))
             write_s = time.perf_counter() - t
         files = list(log_files(runs))

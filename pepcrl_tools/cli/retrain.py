@@ -143,6 +143,7 @@ def _fit_pn(
     counts: dict[str, int],
 ) -> tuple[Any, Any]:  # fmt: skip
     """Replay the training runs among ``sources`` for their PN triples; fit a fresh PN."""
+    from pepcrl_tools.agents import registry
     from pepcrl_tools.agents.pepcrl import build_networks
     from pepcrl_tools.offline.pn_fit import PNFitConfig, fit_pn
     from pepcrl_tools.offline.replay import replay_run
@@ -150,7 +151,7 @@ def _fit_pn(
     triples: list[Any] = []
     for src in sources:
         tc = src.manifest.get("train_config") or {}
-        if tc.get("algo") not in ("pepcrl", "b-mvp"):
+        if not registry.uses_pn(str(tc.get("algo"))):
             continue
 
         def on_episode(_ref: Any, name: str = src.path.name) -> None:

@@ -54,7 +54,7 @@ def target_rule(manifest: dict[str, Any]) -> str:
     """How a run's policy read its targets from W_g (see module): its cognition config's
     ``target_rule`` for pepcrl and a-mvp, 'argmax' for the rest."""
     tc = manifest.get("train_config") or {}
-    if tc.get("algo", "pepcrl") not in ("pepcrl", "a-mvp"):
+    if not registry.uses_attention(tc.get("algo", "pepcrl")):
         return "argmax"
     return CognitionConfig.from_dict(manifest.get("cognition_config") or {}).target_rule
 
