@@ -5,6 +5,7 @@ cluster) are in test_sweep_run.py, marked slow."""
 from __future__ import annotations
 
 import hashlib
+import re
 import sys
 import tomllib
 from pathlib import Path
@@ -151,13 +152,18 @@ def test_table3_spec_covers_every_map_scenario_and_algorithm() -> None:
     assert len(cells) == 3 * 3 * len(spec.algorithms) * len(spec.seeds) * len(spec.captures)
     assert len({c.id for c in cells}) == len(cells)
     learners = [c for c in cells if c.learns]
-    assert all(c.epochs == 100 for c in learners)
+    # the budget is the README's training command (its "Training, evaluation, resuming")
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("## Training, evaluation, resuming", 1)[1]
+    epochs = int(re.search(r"--algo pepcrl --epochs (\d+)", section).group(1))  # type: ignore[union-attr]
+    assert learners and all(c.epochs == epochs for c in learners)
     # the cost grows with the work: a grid4x5 cell costs more than the same on grid3x3
     by = {c.id: estimate(c) for c in cells}
     a, b = by["grid3x3_P6-E3_dqn_swept_s1"], by["grid4x5_P6-E3_dqn_swept_s1"]
-    assert a.episodes == b.episodes == 100 * 3 + 100 and b.seconds > a.seconds
+    # per epoch 2 training and 1 test episode, then 100 evaluation episodes
+    assert a.episodes == b.episodes == epochs * 3 + 100 and b.seconds > a.seconds
     assert by["grid3x3_P6-E3_greedy_swept_s1"].grad_steps == 0
-    assert a.grad_steps == 100 * 100
+    assert a.grad_steps == epochs * 100
 
 
 # --- the sweep folder -------------------------------------------------------------------
