@@ -64,7 +64,7 @@ def test_lane_codes_read_back_to_lane_indices(tiny: RoadNetwork):
 
 
 def _learner(
-    net: RoadNetwork, algo: str, route: bool, teacher: str = "route"
+    net: RoadNetwork, algo: str, route: bool, teacher: str = "route", head: bool = False
 ) -> PEPCRLLearner:
     # decision 'step': transition t starts at frame t, so row 0 is the reset frame
     spec = LearnerSpec(
@@ -74,7 +74,8 @@ def _learner(
             conv_channels=(4,), feature_hidden=16, feature_dim=8, n_heads=2, key_dim=4,
             target_teacher=teacher,
         ),  # type: ignore[arg-type]
-        dqn=DQNConfig(hidden=(16,), batch_size=8, route_features=route, decision="step"),
+        dqn=DQNConfig(hidden=(16,), batch_size=8, route_features=route, decision="step",
+                      route_head=head),
         pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=3, k=2),
         train=TrainConfig(algo=algo, epochs=2, max_cap=6, updates_per_epoch=2, seed=4),
     )  # type: ignore[arg-type]
@@ -209,3 +210,66 @@ def test_route_term_lowers_w_g_by_lambda_times_the_road_distance(tiny):
     np.testing.assert_allclose(w, biased[0].numpy(), rtol=1e-5, atol=1e-5)
     # and the policy's W_g is the biased one
     np.testing.assert_allclose(learner.policy.states(frame)[2].numpy(), w, rtol=1e-5, atol=1e-5)
+
+
+def test_route_head_inputs_pair_each_turn_with_its_own_route_feature():
+    from pepcrl_tools.agents.networks import route_head_inputs
+
+    x = torch.tensor([[[1.0, 2.0, 0.1, 0.2, 0.3]]])  # (N=1, B=1, S=5): 2 shared, 3 route
+    want = torch.tensor([
+        [1.0, 2.0, 0.1, 1.0, 0.0, 0.0],
+        [1.0, 2.0, 0.2, 0.0, 1.0, 0.0],
+        [1.0, 2.0, 0.3, 0.0, 0.0, 1.0],
+    ])  # fmt: skip
+    torch.testing.assert_close(route_head_inputs(x), want[None])
+    # rows of several agents and batch rows stay apart
+    x2 = torch.arange(2 * 3 * 5, dtype=torch.float32).view(2, 3, 5)
+    out = route_head_inputs(x2).view(2, 3, 3, 6)
+    torch.testing.assert_close(out[1, 2, 0, :3], torch.tensor([25.0, 26.0, 27.0]))
+    torch.testing.assert_close(out[0, 1, 2, :3], torch.tensor([5.0, 6.0, 9.0]))
+
+
+def test_route_head_scores_each_turn_through_one_network(tiny, tmp_path):
+    from pepcrl_tools.agents.networks import RouteHeadQNet, route_head_inputs
+
+    torch.set_num_threads(1)
+    learner = _learner(tiny, "pepcrl", route=True, head=True)
+    q = learner.q_net
+    assert isinstance(q, RouteHeadQNet) and q.sizes[-1] == 1
+    n = learner.spec.n_pursuers
+    x = torch.randn(n, 4, q.sizes[0] - 1, generator=torch.Generator().manual_seed(0))
+    out = q(x)
+    assert out.shape == (n, 4, 3)
+    # turn a of agent i is agent i's network on [shared, route_a, e_a], by hand
+    for i in range(n):
+        w = [(wt[i], bt[i, 0]) for wt, bt in zip(q.weights, q.biases, strict=True)]
+        for a in range(3):
+            h = route_head_inputs(x)[i].view(4, 3, -1)[:, a]
+            h = torch.relu(h @ w[0][0] + w[0][1]) @ w[1][0] + w[1][1]
+            torch.testing.assert_close(out[i, :, a], h[:, 0])
+    # a turn's score moves with its own route feature only
+    y = x.clone()
+    y[..., -1] += 1.0
+    moved = (q(y) - out).abs().amax(dim=(0, 1))
+    assert moved[2] > 0 and moved[0] == 0 and moved[1] == 0
+    # acting: batched, per agent and reloaded agree
+    world = PursuitWorld(tiny, Scenario(n_pursuers=3, n_evaders=2), SimConfig(max_steps=30))
+    try:
+        res = run_episode(world, learner.policy, seed=11)
+        frame = world.reset(seed=11)
+    finally:
+        world.close()
+    one, per = learner.policy.act(frame), learner.policy.act_per_agent(frame)
+    np.testing.assert_allclose(one.q_values, per.q_values, atol=1e-6)
+    learner.buffer.add_episode(res.arrays)
+    learner.update(epoch=0)
+    learner.save_checkpoint(tmp_path, 0)
+    again = load_policy(tmp_path / "epoch_00000")
+    np.testing.assert_array_equal(again.act(frame).q_values, learner.policy.act(frame).q_values)
+
+
+def test_route_head_without_route_features_is_a_one_line_config_error(tiny):
+    from pepcrl_tools.sim.config import ConfigError
+
+    with pytest.raises(ConfigError, match="route_head needs the route features"):
+        _learner(tiny, "pepcrl", route=False, head=True)

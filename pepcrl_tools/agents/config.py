@@ -206,6 +206,13 @@ class DQNConfig(_Serializable):
     geometry, so without it each agent must learn which turn leads where for every pair
     of lanes from a few hundred junction transitions. Maps without a turn table (the
     test fakes) go without."""
+    route_head: bool = False
+    """With the route features: one network per agent scores each turn from the state
+    shared by the turns plus that turn's own route feature and a one-hot of the turn,
+    Q(s, a) = f_n([s without the route features, route_a, e_a]), instead of reading all
+    three route features at once and giving three outputs. What the network learns of
+    "a shorter road through this turn" is then learned once for the three turns (a
+    departure; the paper's head is a plain MLP over s). Needs ``route_features``."""
 
     def __post_init__(self) -> None:
         if self.decision not in DECISION_MODES:

@@ -312,7 +312,14 @@ class StackedQNet(nn.Module):
 
     def forward(self, x_NBS: torch.Tensor) -> torch.Tensor:
         """(N, B, S) -> (N, B, A) Q-values, agent n's rows through agent n's network."""
-        return stacked_mlp(self._layers, x_NBS)
+        return self.q_values(self._layers, x_NBS)
+
+    def q_values(
+        self, layers: tuple[tuple[torch.Tensor, torch.Tensor], ...], x_NBS: torch.Tensor
+    ) -> torch.Tensor:
+        """(N, B, S) -> (N, B, A) through ``layers`` (this network's, or
+        :meth:`frozen_layers`, or one agent's slices of them)."""
+        return stacked_mlp(layers, x_NBS)
 
     def frozen_layers(self) -> tuple[tuple[torch.Tensor, torch.Tensor], ...]:
         """The layers as detached tensors (they share storage with the parameters), for
@@ -351,6 +358,45 @@ class StackedQNet(nn.Module):
             own = self.state_dict()
             for k, v in state.items():
                 own[k][n].copy_(v)
+
+
+def route_head_inputs(x_NBS: torch.Tensor) -> torch.Tensor:
+    """(N, B, S) states ending with the 3 route features -> (N, B·3, S + 1): for each
+    turn a, [the state without the route features, route_a, one-hot(a)]."""
+    n, b, s = x_NBS.shape
+    common = x_NBS[..., None, : s - ROUTE_DIM].expand(n, b, N_ACTIONS, s - ROUTE_DIM)
+    route = x_NBS[..., s - ROUTE_DIM :, None]
+    turn = torch.eye(N_ACTIONS, dtype=x_NBS.dtype).expand(n, b, N_ACTIONS, N_ACTIONS)
+    return torch.cat([common, route, turn], dim=3).reshape(n, b * N_ACTIONS, s + 1)
+
+
+class RouteHeadQNet(StackedQNet):
+    """``DQNConfig.route_head``: N stacked networks of one output, each run once per turn
+    on :func:`route_head_inputs`; Q(s, a) = f_n([s without the route features, route_a,
+    e_a]). ``in_dim`` is the state's size S (route features included)."""
+
+    def __init__(
+        self, *, n_agents: int, in_dim: int, hidden: tuple[int, ...], generator: torch.Generator
+    ) -> None:
+        super().__init__(
+            n_agents=n_agents, in_dim=in_dim + 1, hidden=hidden, n_actions=1, generator=generator
+        )
+
+    def q_values(
+        self, layers: tuple[tuple[torch.Tensor, torch.Tensor], ...], x_NBS: torch.Tensor
+    ) -> torch.Tensor:
+        n, b, _ = x_NBS.shape
+        return stacked_mlp(layers, route_head_inputs(x_NBS)).view(n, b, N_ACTIONS)
+
+    def agent_module(self, n: int) -> nn.Sequential:
+        return nn.Sequential(_RouteHead(), super().agent_module(n), nn.Flatten(-2))
+
+
+class _RouteHead(nn.Module):
+    """(B, S) -> (B, 3, S + 1): :func:`route_head_inputs` for one agent's rows."""
+
+    def forward(self, x_BS: torch.Tensor) -> torch.Tensor:
+        return route_head_inputs(x_BS[None]).view(x_BS.shape[0], N_ACTIONS, -1)
 
 
 @torch.no_grad()

@@ -23,11 +23,13 @@ from pepcrl_tools.agents.config import (
 from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.networks import (
     CognitionNet,
+    RouteHeadQNet,
     StackedQNet,
     state_dim,
 )
 from pepcrl_tools.agents.pepcrl_policy import PEPCRLPolicy
 from pepcrl_tools.agents.pn import PrioritizationNet
+from pepcrl_tools.sim.config import ConfigError
 
 CHECKPOINT_FORMAT = 1
 """Version of the checkpoint files' layout (their ``format`` field)."""
@@ -103,13 +105,16 @@ def build_networks(
         spec.n_evaders,
         route=uses_route(spec, map_enc),
     )
-    q = StackedQNet(
+    if spec.dqn.route_head and not uses_route(spec, map_enc):
+        raise ConfigError("dqn.route_head needs the route features (dqn.route_features)")
+    net_class = RouteHeadQNet if spec.dqn.route_head else StackedQNet
+    q = net_class(
         n_agents=spec.n_pursuers,
         in_dim=s_dim,
         hidden=spec.dqn.hidden,
         generator=torch.Generator().manual_seed(_seed_for(seed, 2)),
     )
-    q_target = StackedQNet(
+    q_target = net_class(
         n_agents=spec.n_pursuers,
         in_dim=s_dim,
         hidden=spec.dqn.hidden,

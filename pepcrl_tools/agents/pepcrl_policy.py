@@ -23,7 +23,6 @@ from pepcrl_tools.agents.networks import (
     StackedQNet,
     one_hot_attention,
     select_targets,
-    stacked_mlp,
 )
 from pepcrl_tools.policy import Decision as BaseDecision
 from pepcrl_tools.sim.targets import nearest_targets
@@ -177,7 +176,7 @@ class PEPCRLPolicy:
         s_NS, tgt_N, w_NM, f_D = self.states(frame)
         if self._q_layers is None:
             self._q_layers = self.q_net.frozen_layers()
-        q_NA = stacked_mlp(self._q_layers, s_NS[:, None, :])[:, 0, :]
+        q_NA = self.q_net.q_values(self._q_layers, s_NS[:, None, :])[:, 0, :]
         return self._decide(q_NA, tgt_N, w_NM, f_D, epsilon, rngs, frame)
 
     def act_per_agent(self, frame: StepFrame) -> Decision:

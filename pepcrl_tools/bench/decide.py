@@ -26,7 +26,6 @@ import typer
 
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.networks import stacked_mlp
 from pepcrl_tools.agents.pepcrl import LearnerSpec, PEPCRLLearner
 from pepcrl_tools.sim.config import Scenario
 from pepcrl_tools.testing.fake_world import CountingFakeWorld
@@ -125,8 +124,10 @@ def run(
             layers = pol.q_net.frozen_layers()
             singles = [pol.q_net.agent_module(i).requires_grad_(False) for i in range(n)]
 
-            def q_batched(s_NS=s_NS, layers=layers) -> None:
-                stacked_mlp(layers, s_NS[:, None, :])
+            q_of = pol.q_net.q_values  # the network's own head (plain or per-turn)
+
+            def q_batched(s_NS=s_NS, layers=layers, q_of=q_of) -> None:
+                q_of(layers, s_NS[:, None, :])
 
             def q_loop(s_NS=s_NS, singles=singles) -> None:
                 torch.stack([net(s_NS[i : i + 1])[0] for i, net in enumerate(singles)])
@@ -134,16 +135,16 @@ def run(
             # agent i's slices of the same frozen stacked layers: views, no copies
             per_layers = [tuple((w[i : i + 1], b[i : i + 1]) for w, b in layers) for i in range(n)]
 
-            def q_frozen(s_NS=s_NS, per_layers=per_layers) -> torch.Tensor:
+            def q_frozen(s_NS=s_NS, per_layers=per_layers, q_of=q_of) -> torch.Tensor:
                 return torch.cat(
-                    [stacked_mlp(lay, s_NS[i : i + 1, None, :])[:, 0, :]
+                    [q_of(lay, s_NS[i : i + 1, None, :])[:, 0, :]
                      for i, lay in enumerate(per_layers)]
                 )  # fmt: skip
 
-            def act_frozen(pol=pol, f=frame, per_layers=per_layers):  # type: ignore[no-untyped-def]
+            def act_frozen(pol=pol, f=frame, per_layers=per_layers, q_of=q_of):  # type: ignore[no-untyped-def]
                 s, tgt, w, feat = pol.states(f)
                 q = torch.cat(
-                    [stacked_mlp(lay, s[i : i + 1, None, :])[:, 0, :]
+                    [q_of(lay, s[i : i + 1, None, :])[:, 0, :]
                      for i, lay in enumerate(per_layers)]
                 )  # fmt: skip
                 return pol._decide(q, tgt, w, feat, 0.0, None, f)
