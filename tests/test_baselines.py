@@ -449,6 +449,25 @@ def test_t3omvp_tokens_by_hand_and_the_frozen_agent_equals_the_module():
     torch.testing.assert_close(FrozenAgent(small).decide(table3, index3, f4), want3)
 
 
+@pytest.mark.parametrize("n", [1, 2, 5, 8])
+def test_t3omvp_token_index_is_self_then_teammates_in_order_then_evaders(n):
+    from pepcrl_tools.agents.t3omvp import token_table
+
+    m = 3
+    p = np.arange(2 * n * 4, dtype=np.float32).reshape(1, 2, n, 4)
+    e = -np.arange(2 * m * 4, dtype=np.float32).reshape(1, 2, m, 4)
+    targets = np.array([[i % (m + 1) - 1 for i in range(n)]])  # -1: no target
+    table, index = token_table(p, e, targets, np.array([8]), 16.0)
+    for i in range(n):
+        want = [i] + [n + j for j in range(n) if j != i]
+        want += [2 * n + j + (m if targets[0, i] == j else 0) for j in range(m)]
+        assert index[0, i].tolist() == want
+    np.testing.assert_array_equal(table[0, :n, :8], table[0, n : 2 * n, :8])
+    np.testing.assert_array_equal(table[0, :, 8:11].argmax(1), [0] * n + [1] * n + [2] * 2 * m)
+    np.testing.assert_array_equal(table[0, :, 11], [0] * (2 * n + m) + [1] * m)
+    np.testing.assert_array_equal(table[0, :, 12], 0.5)
+
+
 def token_table_of(p, e, route):
     from pepcrl_tools.agents.t3omvp import token_table
 

@@ -33,6 +33,7 @@ in total, drawn evenly from the pursuers.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -143,30 +144,34 @@ def token_table(
     its teammates in index order, then the evaders."""
     b, h, n, x = p_BHNx.shape
     m = e_BHMx.shape[2]
-    p_BNX = p_BHNx.transpose(0, 2, 1, 3).reshape(b, n, h * x)
-    e_BMX = e_BHMx.transpose(0, 2, 1, 3).reshape(b, m, h * x)
-    t_B11 = (t_B / time_scale).astype(np.float32)[:, None, None]
-
-    def rows(ent: np.ndarray, kind: int, target: float, route: np.ndarray | None) -> np.ndarray:
-        k = ent.shape[1]
-        one_hot = np.zeros((b, k, 3), np.float32)
-        one_hot[..., kind] = 1.0
-        cols = [ent, one_hot, np.full((b, k, 1), target, np.float32),
-                np.broadcast_to(t_B11, (b, k, 1))]  # fmt: skip
-        if route_BN3 is not None:
-            cols.append(np.zeros((b, k, 3), np.float32) if route is None else route)
-        return np.concatenate(cols, axis=2)
-
-    table = np.concatenate(
-        [rows(p_BNX, 0, 0.0, route_BN3), rows(p_BNX, 1, 0.0, None), rows(e_BMX, 2, 0.0, None),
-         rows(e_BMX, 2, 1.0, None)], axis=1,
-    ).astype(np.float32)  # fmt: skip
-    order = np.array([[i] + [j for j in range(n) if j != i] for i in range(n)])  # (N, N)
-    mates = np.where(np.arange(n) == 0, order, n + order)  # self row, then teammate rows
+    hx = h * x
+    table = np.zeros((b, 2 * n + 2 * m, hx + 5 + (0 if route_BN3 is None else 3)), np.float32)
+    p_BNX = p_BHNx.transpose(0, 2, 1, 3).reshape(b, n, hx)
+    e_BMX = e_BHMx.transpose(0, 2, 1, 3).reshape(b, m, hx)
+    table[:, :n, :hx] = table[:, n : 2 * n, :hx] = p_BNX  # as self and as teammate
+    table[:, 2 * n : 2 * n + m, :hx] = table[:, 2 * n + m :, :hx] = e_BMX
+    table[:, :n, hx] = 1.0  # the one-hot kind: self, teammate, evader
+    table[:, n : 2 * n, hx + 1] = 1.0
+    table[:, 2 * n :, hx + 2] = 1.0
+    table[:, 2 * n + m :, hx + 3] = 1.0  # is the target
+    table[:, :, hx + 4] = (t_B / time_scale).astype(np.float32)[:, None]
+    if route_BN3 is not None:
+        table[:, :n, hx + 5 :] = route_BN3
     hit = np.asarray(targets_BN)[:, :, None] == np.arange(m)[None, None, :]  # (B, N, M)
-    evaders = 2 * n + np.arange(m) + m * hit
-    index = np.concatenate([np.broadcast_to(mates, (b, n, n)), evaders], axis=2)
-    return table, index.astype(np.int64)
+    index = np.empty((b, n, n + m), np.int64)
+    index[:, :, :n] = _mates(n)
+    index[:, :, n:] = 2 * n + np.arange(m) + m * hit
+    return table, index
+
+
+@functools.cache
+def _mates(n: int) -> np.ndarray:
+    """int64 (N, N): pursuer i's self row i, then its teammates' rows N + j (j != i, in
+    order), of :func:`token_table`."""
+    c = np.arange(n)
+    mates = np.where(c == 0, c[:, None], n + c - (c <= c[:, None])).astype(np.int64)
+    mates.setflags(write=False)
+    return mates
 
 
 def build_tokens(
