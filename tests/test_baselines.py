@@ -468,6 +468,52 @@ def test_t3omvp_token_index_is_self_then_teammates_in_order_then_evaders(n):
     np.testing.assert_array_equal(table[0, :, 12], 0.5)
 
 
+def sequence_wise_decide(net, table_KX, index_NT, f_D):
+    """FrozenAgent.decide as it ran before its per-shape workspaces: every pursuer's
+    sequence gathered, then FrozenAgent._block over all of them at once (the first
+    block's QKV product taken once per token and gathered), the reference the recorded
+    Q-values were made with."""
+    n, t = index_NT.shape
+    emb = torch.cat([torch.nn.functional.linear(table_KX, *net.embed),
+                     torch.nn.functional.linear(f_D[None], *net.embed_f)])  # fmt: skip
+    rows = torch.cat([index_NT, torch.full((n, 1), table_KX.shape[0])], 1).view(-1)
+    x = emb.index_select(0, rows).view(n, t + 1, -1)
+    last = len(net.blocks) - 1
+    qkv = torch.nn.functional.linear(emb, *net.blocks[0][0]).index_select(0, rows)
+    x = net._block(x, net.blocks[0], only_first=last == 0, qkv_SL3E=qkv.view(n, t + 1, -1))
+    for j in range(1, last + 1):
+        x = net._block(x, net.blocks[j], only_first=j == last)
+    return torch.nn.functional.linear(x[:, 0], *net.q_head)
+
+
+@pytest.mark.parametrize("blocks", [1, 2, 3])
+def test_t3omvp_batched_decision_is_bit_for_bit_the_sequence_wise_one(blocks):
+    from pepcrl_tools.agents.t3omvp import Config, FrozenAgent, TransformerAgent
+
+    # T3OMVP's width and heads (and 1 or 3 blocks: the first block is also the last, or
+    # one runs between them), weights away from their initial draw; N = 8, M = 5
+    gen = torch.Generator().manual_seed(blocks)
+    agent = TransformerAgent(token_dim=55, feature_dim=32, cfg=Config(blocks=blocks),
+                             generator=gen)  # fmt: skip
+    with torch.no_grad():
+        for p in agent.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=gen))
+    net = FrozenAgent(agent)
+    got = []
+    for _ in range(3):  # the same workspaces again, on another frame
+        table, f = torch.randn(26, 55, generator=gen), torch.randn(32, generator=gen)
+        index = torch.randint(0, 26, (8, 13), generator=gen)
+        want = sequence_wise_decide(net, table, index, f)
+        q = net.decide(table, index, f)
+        assert torch.equal(q, want)  # bit for bit, not just close
+        got.append((q, q.clone()))
+    for q, kept in got:  # no call overwrote an earlier call's Q-values
+        assert torch.equal(q, kept)
+    with torch.no_grad():
+        module = agent(table[index][None], f[None])[0]
+    torch.testing.assert_close(q, module, rtol=1e-5, atol=1e-5)
+
+
 def token_table_of(p, e, route):
     from pepcrl_tools.agents.t3omvp import token_table
 
