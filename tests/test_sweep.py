@@ -160,8 +160,9 @@ def test_table3_spec_covers_every_map_scenario_and_algorithm() -> None:
     # the cost grows with the work: a grid4x5 cell costs more than the same on grid3x3
     by = {c.id: estimate(c) for c in cells}
     a, b = by["grid3x3_P6-E3_dqn_swept_s1"], by["grid4x5_P6-E3_dqn_swept_s1"]
-    # per epoch 2 training and 1 test episode, then 100 evaluation episodes
-    assert a.episodes == b.episodes == epochs * 3 + 100 and b.seconds > a.seconds
+    # per epoch 2 training and 1 test episode, then 100 evaluation episodes per rule
+    assert a.episodes == b.episodes == epochs * 3 + 100 * 2 and b.seconds > a.seconds
+    assert all(c.rules == ("swept", "point") for c in cells)
     assert by["grid3x3_P6-E3_greedy_swept_s1"].grad_steps == 0
     assert a.grad_steps == epochs * 100
 
@@ -254,3 +255,64 @@ def test_ray_address_that_answers_nothing_is_one_line(capsys, tmp_path: Path) ->
     one_line(cli(capsys, "sweep", TINY, "--out", out, "--ray", "nowhere"),
              "HOST:PORT" if ray_available() else "pip install")  # fmt: skip
     assert not out.exists()
+
+
+def test_eval_capture_rules_add_one_evaluation_per_rule_and_keep_old_cells() -> None:
+    import hashlib
+    import json
+
+    plain = parse_spec(tomllib.loads(GREEDY_SPEC))
+    (cell,) = plain.cells()
+    # a cell of a spec without [eval] capture is what it was before the key existed
+    assert cell.rules == ("swept",) and "eval_rules" not in cell.to_dict()
+    old = hashlib.sha256(json.dumps([cell.train_args, cell.eval_args]).encode()).hexdigest()
+    assert cell.fingerprint == old[:16]
+    both = parse_spec(tomllib.loads(GREEDY_SPEC + 'capture = ["swept", "point"]\n'))
+    (two,) = both.cells()
+    assert two.id == cell.id and two.rules == ("swept", "point")
+    assert two.fingerprint != cell.fingerprint  # a changed spec for a folder of the old one
+    assert two.eval_args_for("swept") == cell.eval_args
+    point = two.eval_args_for("point")
+    assert point[point.index("--capture") + 1] == "point"
+    assert [a for a in point if a != "point"] == [a for a in cell.eval_args if a != "swept"]
+    from pepcrl_tools.sweep.cell import eval_dirs
+    from pepcrl_tools.sweep.spec import Cell
+
+    names = [p.name for p in eval_dirs(Path("D"), two)]
+    assert names == [f"{cell.id}.eval", f"{cell.id}.eval-point"]
+    assert Cell.from_dict(two.to_dict()) == two and Cell.from_dict(cell.to_dict()) == cell
+    assert estimate(two).episodes == 2 * estimate(cell).episodes
+    # a learning cell trains under its grid rule whatever the evaluation rules
+    tiny = load_spec(TINY, ['eval.capture=["point"]'])
+    learner = next(c for c in tiny.cells() if c.learns)
+    assert learner.train_args is not None
+    assert learner.train_args[learner.train_args.index("--capture") + 1] == "swept"
+    assert [p.name for p in eval_dirs(Path("D"), learner)] == [f"{learner.id}.eval-point"]
+
+
+@pytest.mark.parametrize(
+    ("value", "needle"),
+    [('["swept", "nope"]', "[eval] capture rule 'nope'"), ("[]", "[eval] capture is empty"),
+     ('["point", "point"]', "[eval] capture lists a rule twice")],
+)  # fmt: skip
+def test_bad_eval_capture_names_the_problem(value: str, needle: str) -> None:
+    with pytest.raises(SpecError, match=re.escape(needle)):
+        parse_spec(tomllib.loads(GREEDY_SPEC + f"capture = {value}\n"))
+
+
+def test_status_counts_a_cell_finished_only_with_every_evaluation(tmp_path: Path) -> None:
+    import maps
+    from pepcrl_tools.testing.runs import SyntheticRun, write_run
+
+    spec = parse_spec(tomllib.loads(GREEDY_SPEC + 'capture = ["swept", "point"]\n'))
+    out = tmp_path / "sweep"
+    out.mkdir()
+    driver.write_manifest(out, spec, spec.cells(), "spec.toml")
+    write_run(out / "tiny_P3-E1_greedy_swept_s0.eval", maps.net_path("tiny"), SyntheticRun())
+    (row,) = driver.status(out)
+    assert row.status == "pending"
+    assert [c.id for c in driver.plan(spec, out).todo] == ["tiny_P3-E1_greedy_swept_s0"]
+    write_run(out / "tiny_P3-E1_greedy_swept_s0.eval-point", maps.net_path("tiny"),
+              SyntheticRun(sim_fields=(("capture_rule", "point"),)))  # fmt: skip
+    (row,) = driver.status(out)
+    assert row.status == "finished" and driver.plan(spec, out).todo == []

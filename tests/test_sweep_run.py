@@ -305,3 +305,23 @@ def test_sigterm_stops_the_sweep_and_a_rerun_finishes_it(
     train_key, eval_key = uninterrupted
     assert log_key(out / f"{CELL}.train") == train_key
     assert log_key(out / f"{CELL}.eval") == eval_key
+
+
+def test_one_training_evaluated_under_both_capture_rules(tmp_path: Path) -> None:
+    spec_file = tmp_path / "both.toml"
+    spec_file.write_text(
+        KILL_SPEC.replace("epochs = 5", "epochs = 2") + 'capture = ["swept", "point"]\n'
+    )
+    out = tmp_path / "sweep"
+    res = runner.invoke(app, ["sweep", str(spec_file), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    train = open_run(out / f"{CELL}.train")
+    assert {e.kind for e in train.episodes} <= {"train", "test"}
+    rules = {}
+    for suffix in ("", "-point"):
+        run = open_run(out / f"{CELL}.eval{suffix}")
+        assert len(run.episodes) == 3
+        rules[suffix] = run.manifest["sim_config"]["capture_rule"]
+    assert rules == {"": "swept", "-point": "point"}
+    res = runner.invoke(app, ["sweep", str(spec_file), "--out", str(out)])
+    assert res.exit_code == 0 and "nothing to do" in res.output

@@ -9,7 +9,9 @@ Where a cell stands is read from its folders, with the rules of ``record --resum
   logged, the run continues with ``record --resume`` (which sets the unfinished
   epoch's parts aside under ``superseded/``); a folder with no completed epoch is moved
   to ``BASE/.superseded/`` (never deleted) and the run starts afresh;
-* evaluation ``BASE/<id>.eval``: it exists only once finished. It is recorded in
+* evaluation ``BASE/<id>.eval`` (under the cell's own capture rule; ``<id>.eval-<rule>``
+  under each further rule of ``[eval] capture``, one after another): it exists only once
+  finished. It is recorded in
   ``BASE/.staging/<id>.eval`` and renamed into place when the child exits with 0; a
   staging folder that a kill left behind goes to ``BASE/.superseded/``.
 
@@ -80,8 +82,22 @@ def train_dir(base: Path, cell: Cell) -> Path:
     return base / f"{cell.id}.train"
 
 
-def eval_dir(base: Path, cell: Cell) -> Path:
-    return base / f"{cell.id}.eval"
+def eval_dir(base: Path, cell: Cell, rule: str | None = None) -> Path:
+    """The evaluation folder under ``rule`` (None: the cell's first): ``<id>.eval`` under
+    the cell's own capture rule, ``<id>.eval-<rule>`` under another (``[eval] capture``)."""
+    rule = cell.rules[0] if rule is None else rule
+    suffix = "" if rule == cell.capture else f"-{rule}"
+    return base / f"{cell.id}.eval{suffix}"
+
+
+def eval_dirs(base: Path, cell: Cell) -> list[Path]:
+    """Every evaluation folder of the cell, one per capture rule it is evaluated under."""
+    return [eval_dir(base, cell, rule) for rule in cell.rules]
+
+
+def finished(base: Path, cell: Cell) -> bool:
+    """Every evaluation folder of the cell is in place (each is renamed there complete)."""
+    return all(p.is_dir() for p in eval_dirs(base, cell))
 
 
 def training_state(run: Path, epochs: int) -> tuple[TrainState, int]:
@@ -257,33 +273,50 @@ def run_cell(
             if code != 0:
                 log.warning("%s: training child exited with %s; resuming", cell.id, code)
         result.checkpoints = last_checkpoints(train)
-    final = eval_dir(base, cell)
+    for rule in cell.rules:
+        _evaluate(cell, base, rule, train, result, attempts, on_child)
+    return result
+
+
+def _evaluate(
+    cell: Cell,
+    base: Path,
+    rule: str,
+    train: Path,
+    result: CellResult,
+    attempts: int,
+    on_child: ChildHook | None,
+) -> None:
+    """The cell's evaluation under ``rule``, unless its folder is in place already."""
+    final = eval_dir(base, cell, rule)
     if final.is_dir():
-        return result
+        return
+    logs = base / LOGS
+    log_path = logs / f"{final.name}.log"
     staging = base / STAGING / final.name
     tries = 0
     while True:
         if staging.exists():
             _set_aside(staging, base)
         staging.parent.mkdir(parents=True, exist_ok=True)
-        args = [*cell.eval_args, "--workers", str(cell.eval_workers), "--out", str(staging)]
+        args = [*cell.eval_args_for(rule), "--workers", str(cell.eval_workers),
+                "--out", str(staging)]  # fmt: skip
         if cell.learns:
             args += ["--checkpoint", str(train)]
         t0 = time.monotonic()
         tries += 1
         result.attempts += 1
-        code = _run_child(args, logs / f"{cell.id}.eval.log", "eval", on_child)
+        code = _run_child(args, log_path, "eval", on_child)
         result.eval_s += time.monotonic() - t0
         if code == 0:
             break
         if code in STOPPED:
             raise CellFailed(f"{cell.id}: stopped (evaluation exit code {code})")
         if code == USAGE_EXIT or tries >= attempts:
-            raise CellFailed(f"{cell.id}: {_last_line(logs / f'{cell.id}.eval.log')}")
-        log.warning("%s: evaluation child exited with %s; running it again", cell.id, code)
+            raise CellFailed(f"{cell.id}: {_last_line(log_path)}")
+        log.warning("%s: evaluation child exited with %s; running it again", final.name, code)
     result.episodes += _episodes(staging)
     os.replace(staging, final)
-    return result
 
 
 def folder_files(folder: Path) -> dict[str, bytes]:

@@ -67,7 +67,10 @@ def estimate(cell: Cell) -> Cost:
     n = Scenario.parse(cell.scenario).n_pursuers
     step_s = STEP_S.get(cell.map_name, STEP_S["city"]) * (0.7 + 0.05 * n)
     eval_eps = _opt(cell.eval_args, "--episodes", 1)
-    seconds = START_S + eval_eps * max_steps * (step_s + (DECIDE_S if cell.learns else 0.0))
+    eval_eps *= len(cell.rules)  # one evaluation run per capture rule
+    seconds = START_S * len(cell.rules) + eval_eps * max_steps * (
+        step_s + (DECIDE_S if cell.learns else 0.0)
+    )
     train_eps = grad = 0
     if cell.learns:
         t = cell.train_args

@@ -4,9 +4,10 @@ hands pending cells to an executor.
 ``DIR/sweep.json`` lists every cell ever planned into DIR (id, fingerprint, its two
 ``record`` commands) and the last spec run there. ``DIR/.cells/<id>.json`` holds a
 cell's state as the driver last wrote it (running, finished or failed, with times and
-the error). The run folders themselves, ``DIR/<id>.train`` and ``DIR/<id>.eval``, are
-the truth: a cell is finished when its evaluation folder exists (it is renamed into
-place only when complete). One driver at a time holds ``DIR/.sweep.lock``; a cell
+the error). The run folders themselves, ``DIR/<id>.train`` and ``DIR/<id>.eval`` (and
+``DIR/<id>.eval-<rule>`` for each further ``[eval] capture`` rule), are the truth: a cell
+is finished when all its evaluation folders exist (each is renamed into place only when
+complete). One driver at a time holds ``DIR/.sweep.lock``; a cell
 marked running while no driver holds the lock was interrupted and is pending again.
 """
 
@@ -25,6 +26,7 @@ from typing import Any, Literal, Protocol
 from pepcrl_tools.sweep.cell import (
     CellResult,
     eval_dir,
+    finished,
     train_dir,
     training_state,
 )
@@ -104,7 +106,7 @@ def plan(spec: SweepSpec, out: Path) -> Plan:
                 "restore the spec or use a new --out"
             )
     new = [c for c in cells if c.id not in old]
-    todo = [c for c in cells if not eval_dir(out, c).is_dir()]
+    todo = [c for c in cells if not finished(out, c)]
     return Plan(cells=cells, todo=todo, new=new)
 
 
@@ -229,7 +231,7 @@ def status(out: Path) -> list[CellRow]:
             training_state(train_dir(out, cell), cell.epochs) if cell.learns else ("done", -1)
         )
         epochs = f"epoch {last + 1}/{cell.epochs}" if cell.learns else "no training"
-        if eval_dir(out, cell).is_dir():
+        if finished(out, cell):
             took = state.get("result", {})
             secs = float(took.get("train_s", 0)) + float(took.get("eval_s", 0))
             rows.append(
@@ -248,7 +250,10 @@ def status(out: Path) -> list[CellRow]:
             if not cell.learns or train_state in ("none",):
                 what = ""
             elif train_state == "done":
+                left = [r for r in cell.rules if not eval_dir(out, cell, r).is_dir()]
                 what = "trained, not evaluated"
+                if len(left) < len(cell.rules):
+                    what += " under " + ", ".join(left)
             rows.append(CellRow(cell=cell, status="pending", detail=what))
     return rows
 

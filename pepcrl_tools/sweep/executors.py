@@ -131,7 +131,7 @@ def _cell_task(
     reply = {
         "result": result.to_dict(),
         "train": folder_files(train) if cell.learns else None,
-        "eval": folder_files(eval_dir(base, cell)),
+        "eval": {rule: folder_files(eval_dir(base, cell, rule)) for rule in cell.rules},
         "logs": _logs(base),
     }
     shutil.rmtree(base, ignore_errors=True)
@@ -261,7 +261,7 @@ class RayExecutor:
 
     def _land(self, cell: Cell, out: Path, reply: dict[str, Any]) -> Done:
         """Write a task's files into DIR: the training folder (replacing the unfinished
-        one it started from, whose files it holds), then the evaluation folder."""
+        one it started from, whose files it holds), then the evaluation folders."""
         logs = out / LOGS
         logs.mkdir(parents=True, exist_ok=True)
         for name, data in reply.get("logs", {}).items():
@@ -271,6 +271,7 @@ class RayExecutor:
             return cell, None, str(reply["error"])
         if reply.get("train") is not None:
             write_folder(train_dir(out, cell), reply["train"])
-        write_folder(eval_dir(out, cell), reply["eval"])
+        for rule, files in reply["eval"].items():
+            write_folder(eval_dir(out, cell, rule), files)
         result = CellResult(**reply["result"])
         return cell, result, None

@@ -13,7 +13,8 @@ The spec's tables (every key optional except the grid's lists)::
     [world]      max_steps, detail, background
     [train]      epochs, episodes_per_epoch, updates_per_epoch, test_episodes, max_cap,
                  workers, set (record --set items for every training run)
-    [eval]       episodes, seed, workers
+    [eval]       episodes, seed, workers, capture (the rules each cell is evaluated
+                 under; default: the cell's own, under which it trains)
     [algorithms.NAME]  set (record --set items for that algorithm's training runs)
 
 ``--set KEY=VALUE`` overrides a key of these tables (``train.epochs=2``,
@@ -77,6 +78,11 @@ class EvalPlan:
     """Evaluation seed, the same for every cell, so cells are paired episode by episode."""
     workers: int = 1
     """Processes inside one evaluation run (never changes its result)."""
+    captures: tuple[str, ...] | None = None
+    """Capture rules every cell is evaluated under, one evaluation run each (None: the
+    cell's own rule only). A learning cell still trains under its grid rule, so
+    ``capture = ["swept"]`` in [grid] with ``capture = ["swept", "point"]`` here trains
+    once and evaluates the checkpoint under both rules."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -150,6 +156,8 @@ class SweepSpec:
             epochs=self.train.epochs if train is not None else 0,
             train_workers=self.train.workers,
             eval_workers=self.eval.workers,
+            # empty: the cell's own rule (as cells from before [eval] capture)
+            eval_rules=() if self.eval.captures in (None, (rule,)) else self.eval.captures,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -182,6 +190,20 @@ class Cell:
     """``--workers`` of the training run."""
     eval_workers: int = 1
     """``--workers`` of the evaluation run."""
+    eval_rules: tuple[str, ...] = ()
+    """Capture rules the cell is evaluated under, one run each (empty: its own rule).
+    ``eval_args`` holds the cell's own rule; :meth:`eval_args_for` gives the others."""
+
+    @property
+    def rules(self) -> tuple[str, ...]:
+        """The capture rules of the cell's evaluation runs."""
+        return self.eval_rules or (self.capture,)
+
+    def eval_args_for(self, rule: str) -> tuple[str, ...]:
+        """``eval_args`` with ``--capture`` set to ``rule``."""
+        args = list(self.eval_args)
+        args[args.index("--capture") + 1] = rule
+        return tuple(args)
 
     @property
     def id(self) -> str:
@@ -190,9 +212,13 @@ class Cell:
 
     @property
     def fingerprint(self) -> str:
-        """sha256 (16 hex digits) of what decides the cell's result: its two commands."""
-        text = json.dumps([self.train_args, self.eval_args])
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        """sha256 (16 hex digits) of what decides the cell's result: its commands (the
+        evaluation rules only where they are not just the cell's own, so a cell of a
+        spec from before ``[eval] capture`` keeps its fingerprint)."""
+        parts: list[Any] = [self.train_args, self.eval_args]
+        if self.rules != (self.capture,):
+            parts.append(list(self.rules))
+        return hashlib.sha256(json.dumps(parts).encode()).hexdigest()[:16]
 
     @property
     def learns(self) -> bool:
@@ -200,6 +226,8 @@ class Cell:
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
+        if self.rules == (self.capture,):
+            del d["eval_rules"]  # as manifests from before the field
         d["id"] = self.id
         d["fingerprint"] = self.fingerprint
         return d
@@ -210,6 +238,7 @@ class Cell:
         kw = {k: v for k, v in d.items() if k in names}
         kw["train_args"] = tuple(kw["train_args"]) if kw.get("train_args") else None
         kw["eval_args"] = tuple(kw["eval_args"])
+        kw["eval_rules"] = tuple(kw.get("eval_rules") or ())
         return cls(**kw)
 
 
@@ -221,7 +250,7 @@ _GRID: dict[str, type] = {
 _WORLD: dict[str, type] = {"max_steps": int, "detail": str, "background": int}
 _TRAIN: dict[str, type] = {"epochs": int, "episodes_per_epoch": int, "updates_per_epoch": int,
           "test_episodes": int, "max_cap": int, "workers": int, "set": list}  # fmt: skip
-_EVAL: dict[str, type] = {"episodes": int, "seed": int, "workers": int}
+_EVAL: dict[str, type] = {"episodes": int, "seed": int, "workers": int, "capture": list}
 _TABLES: dict[str, dict[str, type]] = {
     "grid": _GRID, "world": _WORLD, "train": _TRAIN, "eval": _EVAL,
 }  # fmt: skip
@@ -287,8 +316,16 @@ def parse_spec(
     train = {k: _scalar(train_raw, k, t, where) for k, t in _TRAIN.items()
              if k in train_raw and k != "set"}  # fmt: skip
     sets = tuple(_sets(train_raw.get("set", []), f"{where}: [train] set")) + tuple(passed)
-    evaluation = {k: _scalar(raw["eval"], k, t, where) for k, t in _EVAL.items()
-                  if k in raw["eval"]}  # fmt: skip
+    evaluation: dict[str, Any] = {k: _scalar(raw["eval"], k, t, where) for k, t in _EVAL.items()
+                                  if k in raw["eval"] and k != "capture"}  # fmt: skip
+    if "capture" in raw["eval"]:
+        rules = _list(raw["eval"], "capture", str, where, "eval")
+        for rule in rules:
+            if rule not in CAPTURE_RULES:
+                raise SpecError(f"{where}: [eval] capture rule {rule!r}: expected swept or point")
+        if len(set(rules)) != len(rules):
+            raise SpecError(f"{where}: [eval] capture lists a rule twice")
+        evaluation["captures"] = tuple(rules)
     algo_sets = []
     for name, table in (raw.get("algorithms") or {}).items():
         if not isinstance(table, dict) or set(table) - {"set"}:
@@ -342,15 +379,17 @@ def _toml_value(text: str) -> Any:
         return text  # a bare word: a string
 
 
-def _list(table: dict[str, Any], key: str, kind: type, where: str) -> list[Any]:
+def _list(
+    table: dict[str, Any], key: str, kind: type, where: str, name: str = "grid"
+) -> list[Any]:
     value = table[key]
     if not isinstance(value, list):
         value = [value]
     if not value:
-        raise SpecError(f"{where}: [grid] {key} is empty")
+        raise SpecError(f"{where}: [{name}] {key} is empty")
     for v in value:
         if not isinstance(v, kind) or isinstance(v, bool):
-            raise SpecError(f"{where}: [grid] {key}: {v!r} is not a {kind.__name__}")
+            raise SpecError(f"{where}: [{name}] {key}: {v!r} is not a {kind.__name__}")
     return value
 
 
