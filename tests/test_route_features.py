@@ -82,18 +82,22 @@ def _learner(
     return PEPCRLLearner(spec, MapEncoding.from_network(net))
 
 
+def _episode_and_reset(net: RoadNetwork, learner: PEPCRLLearner):  # type: ignore[no-untyped-def]
+    """One 30-step episode of the learner's policy on seed 11, and that seed's reset frame."""
+    world = PursuitWorld(net, Scenario(n_pursuers=3, n_evaders=2), SimConfig(max_steps=30))
+    try:
+        return run_episode(world, learner.policy, seed=11), world.reset(seed=11)
+    finally:
+        world.close()
+
+
 @pytest.mark.parametrize("algo", ["pepcrl", "b-mvp"])
 def test_acting_and_training_states_carry_the_same_route_features(tiny, algo, tmp_path):
     torch.set_num_threads(1)
     learner = _learner(tiny, algo, route=True)
     plain = _learner(tiny, algo, route=False)
     assert learner.q_net.params_per_agent > plain.q_net.params_per_agent  # 3 more inputs
-    world = PursuitWorld(tiny, Scenario(n_pursuers=3, n_evaders=2), SimConfig(max_steps=30))
-    try:
-        res = run_episode(world, learner.policy, seed=11)
-        frame = world.reset(seed=11)
-    finally:
-        world.close()
+    res, frame = _episode_and_reset(tiny, learner)
     s_NS, tgt_N, _, _ = learner.policy.states(frame)
     lane_e = np.asarray(frame.evader_lane)
     tgt = tgt_N.numpy()
@@ -253,12 +257,7 @@ def test_route_head_scores_each_turn_through_one_network(tiny, tmp_path):
     moved = (q(y) - out).abs().amax(dim=(0, 1))
     assert moved[2] > 0 and moved[0] == 0 and moved[1] == 0
     # acting: batched, per agent and reloaded agree
-    world = PursuitWorld(tiny, Scenario(n_pursuers=3, n_evaders=2), SimConfig(max_steps=30))
-    try:
-        res = run_episode(world, learner.policy, seed=11)
-        frame = world.reset(seed=11)
-    finally:
-        world.close()
+    res, frame = _episode_and_reset(tiny, learner)
     one, per = learner.policy.act(frame), learner.policy.act_per_agent(frame)
     np.testing.assert_allclose(one.q_values, per.q_values, atol=1e-6)
     learner.buffer.add_episode(res.arrays)
