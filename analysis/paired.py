@@ -7,9 +7,10 @@ two AR intervals keeps: a paired 95 % t interval on the per-seed differences of 
 per-step reward (AR), the steps (ATS, a failure counting at the step limit as the
 report does) and success (SR, as a mean of 0/1 differences).
 
-Runs are told apart by their folder (``file``'s parent) and labelled ``algo [run]``.
-Only seeds present in both runs (same map and scenario) are compared; the number of
-pairs is reported.
+Runs are told apart by their folder (``file``'s parent) and labelled ``algo [run]``,
+``run`` being the folder's name, or as many of its last path parts as tell it apart from
+another folder of the same name (``probe-a/eval-pepcrl-s3``). Only seeds present in both
+runs (same map and scenario) are compared; the number of pairs is reported.
 """
 
 from __future__ import annotations
@@ -25,9 +26,28 @@ from analysis.stats import t_critical
 PAIRED_METRICS = ("AR", "ATS", "SR")
 
 
+def run_names(folders: list[str]) -> dict[str, str]:
+    """Each run folder's shortest trailing path (its name, then parent/name, ...) that no
+    other folder among ``folders`` shares."""
+    parts = {f: Path(f).parts for f in set(folders)}
+    out = {}
+    for f, p in parts.items():
+        k = 1
+        while k < len(p) and any(q[-k:] == p[-k:] for g, q in parts.items() if g != f):
+            k += 1
+        out[f] = "/".join(p[-k:])
+    return out
+
+
+def _runs(frame: pl.DataFrame) -> list[str]:
+    folders = [str(Path(f).parent) for f in frame["file"].to_list()]
+    names = run_names(folders)
+    return [names[f] for f in folders]
+
+
 def run_label(frame: pl.DataFrame) -> pl.Series:
-    """``algo [run folder name]`` per row."""
-    names = [Path(f).parent.name for f in frame["file"].to_list()]
+    """``algo [run]`` per row (module doc)."""
+    names = _runs(frame)
     return pl.Series("label", [f"{a} [{n}]" for a, n in zip(frame["algo"], names, strict=True)])
 
 
@@ -44,9 +64,7 @@ def paired_table(episodes: pl.DataFrame, reference: str) -> pl.DataFrame:
     """One row per (other run, metric): mean paired difference (other − reference), its
     95 % t interval and the number of pairs. ``reference`` is a run folder name (or a
     label ``algo [name]``) among the episodes' runs."""
-    eps = episodes.with_columns(run_label(episodes), run=pl.Series(
-        [Path(f).parent.name for f in episodes["file"].to_list()]
-    ))  # fmt: skip
+    eps = episodes.with_columns(run_label(episodes), run=pl.Series(_runs(episodes)))
     eps = eps.with_columns(
         _steps=pl.when(pl.col("success")).then(pl.col("steps")).otherwise(pl.col("step_limit")),
         _ar=pl.col("reward_mean").cast(pl.Float64),

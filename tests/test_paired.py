@@ -66,3 +66,32 @@ def test_report_paired_cli(tmp_path):
     assert all(ln.endswith(",3") for ln in lines[1:])
     res = runner.invoke(app, ["report", str(tmp_path / "greedy"), "--paired", "random"])
     assert res.exit_code == 2 and "not among the runs" in res.output
+
+
+def test_two_runs_of_one_name_are_told_apart_by_their_parent():
+    from analysis.paired import run_names
+
+    names = run_names(["/r/a/eval-x", "/r/b/eval-x", "/r/b/eval-y", "/q/a/eval-x"])
+    assert names == {"/r/a/eval-x": "r/a/eval-x", "/q/a/eval-x": "q/a/eval-x",
+                     "/r/b/eval-x": "b/eval-x", "/r/b/eval-y": "eval-y"}  # fmt: skip
+    plain = _eps("a/s3", "pepcrl", [1, 2], [1.0, 2.0], [10, 20], [True, True])
+    head = _eps("b/s3", "pepcrl", [1, 2], [2.0, 4.0], [10, 20], [True, True])
+    table = paired_table(pl.concat([plain, head]), "a/s3")
+    rows = {r["metric"]: r for r in table.iter_rows(named=True)}
+    assert rows["ΔAR"]["run"] == "pepcrl [b/s3]" and rows["ΔAR"]["vs"] == "pepcrl [a/s3]"
+    assert rows["ΔAR"]["mean"] == pytest.approx(1.5)
+
+
+def test_paired_table_shows_the_run_names(tmp_path):
+    # the labels "algo [run]" hold brackets, which rich would read as markup and drop
+    import maps
+    from pepcrl_tools.testing.runs import SyntheticRun, write_run
+
+    for name, seed in (("base", 1), ("other", 2)):
+        write_run(tmp_path / name, maps.net_path("tiny"), SyntheticRun(episodes=3, seed=seed))
+    res = CliRunner().invoke(
+        app, ["report", str(tmp_path / "other"), str(tmp_path / "base"), "--paired", "base",
+              "--no-cache"], env={"COLUMNS": "160"},
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "[other]" in res.output and "[base]" in res.output

@@ -163,6 +163,7 @@ def _mark_missing_cells(runs: list[Path], paper: bool) -> None:
 
 def _print_paired(result: Report, reference: str, format: str) -> None:
     import polars as pl
+    from rich.markup import escape
     from rich.table import Table
 
     from analysis.paired import paired_table
@@ -182,8 +183,8 @@ def _print_paired(result: Report, reference: str, format: str) -> None:
         )
     for r in table.iter_rows(named=True):
         out.add_row(
-            r["run"],
-            r["vs"],
+            escape(r["run"]),  # "algo [run]": brackets are not rich markup here
+            escape(r["vs"]),
             r["metric"],
             f"{r['mean']:+.3f}",
             f"[{r['ci_low']:+.3f}, {r['ci_high']:+.3f}]",
