@@ -27,6 +27,11 @@ for name in random greedy; do
 done
 for s in $SEEDS; do
   run="$OUT/$ALGO-s$s"
+  # a run killed before its last epoch is set aside and trained again (an evaluation of
+  # a partial run would read its last checkpoint as the final one)
+  if [ -d "$run" ] && [ ! -d "$run/checkpoints/epoch_$(printf %05d $((EPOCHS - 1)))" ]; then
+    mv "$run" "$run.partial-$(date +%s)"
+  fi
   if [ ! -d "$run" ]; then
     # shellcheck disable=SC2086
     /usr/bin/time -f "train $ALGO seed $s: %e s wall" \
