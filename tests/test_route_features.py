@@ -267,8 +267,11 @@ def test_route_head_scores_each_turn_through_one_network(tiny, tmp_path):
     np.testing.assert_array_equal(again.act(frame).q_values, learner.policy.act(frame).q_values)
 
 
-def test_route_head_without_route_features_is_a_one_line_config_error(tiny):
-    from pepcrl_tools.sim.config import ConfigError
+def test_route_head_without_route_features_is_the_plain_head(tiny):
+    from pepcrl_tools.agents.networks import RouteHeadQNet
 
-    with pytest.raises(ConfigError, match="route_head needs the route features"):
-        _learner(tiny, "pepcrl", route=False, head=True)
+    plain = _learner(tiny, "pepcrl", route=False, head=True).q_net
+    assert not isinstance(plain, RouteHeadQNet) and plain.sizes[-1] == 3
+    # and a run from before the field reads as the plain head
+    assert DQNConfig.from_dict({"lr": 1e-3}).route_head is False
+    assert DQNConfig().route_head is True

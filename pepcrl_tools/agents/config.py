@@ -156,6 +156,7 @@ class DQNConfig(_Serializable):
         "decision": "step",
         "reward_scale": 1.0,
         "route_features": False,  # before the route features
+        "route_head": False,  # before the per-turn head
         "discount": "decision",  # before the field (the same as its default)
     }
 
@@ -206,13 +207,16 @@ class DQNConfig(_Serializable):
     geometry, so without it each agent must learn which turn leads where for every pair
     of lanes from a few hundred junction transitions. Maps without a turn table (the
     test fakes) go without."""
-    route_head: bool = False
+    route_head: bool = True
     """With the route features: one network per agent scores each turn from the state
     shared by the turns plus that turn's own route feature and a one-hot of the turn,
     Q(s, a) = f_n([s without the route features, route_a, e_a]), instead of reading all
     three route features at once and giving three outputs. What the network learns of
     "a shorter road through this turn" is then learned once for the three turns (a
-    departure; the paper's head is a plain MLP over s). Needs ``route_features``."""
+    departure; the paper's head is a plain MLP over s). Without the route features
+    (``route_features`` off, or a map without a turn table) the head is the plain one.
+    On grid3x3 P6-E3 at the README's training command, seed 3: SR 1.00 over 100
+    episodes against 0.93 with the plain head (``experiments/probe-logs/``)."""
 
     def __post_init__(self) -> None:
         if self.decision not in DECISION_MODES:

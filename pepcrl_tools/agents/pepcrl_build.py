@@ -29,7 +29,6 @@ from pepcrl_tools.agents.networks import (
 )
 from pepcrl_tools.agents.pepcrl_policy import PEPCRLPolicy
 from pepcrl_tools.agents.pn import PrioritizationNet
-from pepcrl_tools.sim.config import ConfigError
 
 CHECKPOINT_FORMAT = 1
 """Version of the checkpoint files' layout (their ``format`` field)."""
@@ -105,9 +104,8 @@ def build_networks(
         spec.n_evaders,
         route=uses_route(spec, map_enc),
     )
-    if spec.dqn.route_head and not uses_route(spec, map_enc):
-        raise ConfigError("dqn.route_head needs the route features (dqn.route_features)")
-    net_class = RouteHeadQNet if spec.dqn.route_head else StackedQNet
+    # the per-turn head reads the route features: without them, the plain head
+    net_class = RouteHeadQNet if spec.dqn.route_head and uses_route(spec, map_enc) else StackedQNet
     q = net_class(
         n_agents=spec.n_pursuers,
         in_dim=s_dim,
