@@ -30,6 +30,7 @@ RULES=${RULES:-"swept point"}
 MAP=grid3x3
 SCENARIO=P6-E3
 ALSO=${ALSO:-}     # other swept eval runs for the reports (e.g. pepcrl's, same seeds)
+UNTRAINED=${UNTRAINED:-1}  # 0: leave the untrained checkpoints' evaluations for a later call
 T=.venv/bin/pepcrl-tools
 export COLUMNS=${COLUMNS:-160}  # rich tables unwrapped in the log
 mkdir -p "$OUT"
@@ -83,12 +84,14 @@ for algo in $FIX; do
   # its own table: the report keys rows by algorithm and would pool it with the first run
   evaluate -fix "$algo-fam" --checkpoint "$OUT/train-$algo-fam"
 done
+if [ "$UNTRAINED" = 1 ]; then
 for algo in $ALGOS; do
   untrained "$algo" "${RULES%% *}"
 done
 for algo in $ALGOS; do
   untrained "$algo"
 done
+fi
 fi
 for rule in $RULES; do
   also=()
