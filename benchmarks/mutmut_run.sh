@@ -4,26 +4,34 @@
 # It works on a copy of the committed tree in a temporary folder, so the checkout is never
 # mutated. Needs `pip install mutmut` (3.x) in .venv.
 #   benchmarks/mutmut_run.sh [OUT_DIR]
+#   SOURCES="pepcrl_tools/agents/pepcrl.py" TESTS="test_learning_maths.py test_agents.py" \
+#     benchmarks/mutmut_run.sh OUT_DIR        (other files, other tests from tests/)
+# Only tests that run in this process count (a CLI test's child imports the checkout, not
+# the mutants), so the selection is the in-process learning, agent, reward and world tests.
 set -euo pipefail
+SOURCES=${SOURCES:-"pepcrl_tools/agents/priorities.py pepcrl_tools/sim/reward.py"}
+CHILDREN=${CHILDREN:-2}
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 OUT=${1:-$(mktemp -d)}
 mkdir -p "$OUT/repo"
 git -C "$ROOT" archive HEAD | tar -x -C "$OUT/repo"
 cd "$OUT/repo"
 mv tests all-tests && mkdir tests
-cp all-tests/test_learning_maths.py all-tests/test_agents.py all-tests/test_sim_rules.py \
-   all-tests/test_world.py tests/
-cat > setup.cfg <<'CFG'
-[mutmut]
-source_paths=pepcrl_tools/agents/priorities.py
-    pepcrl_tools/sim/reward.py
+TESTS=${TESTS:-"test_learning_maths.py test_agents.py test_sim_rules.py test_world.py"}
+cp all-tests/conftest.py tests/
+for t in $TESTS; do cp "all-tests/$t" tests/; done
+{
+echo "[mutmut]"
+echo "source_paths=$(echo $SOURCES | sed 's/ /\n    /g')"
+cat <<'CFG'
 also_copy=pepcrl_tools/
     recorders/
     analysis/
     maps/
 pytest_add_cli_args_test_selection=tests/
 CFG
-"$ROOT/.venv/bin/mutmut" run --max-children 2 > "$OUT/run.log" 2>&1 || true
+} > setup.cfg
+"$ROOT/.venv/bin/mutmut" run --max-children "$CHILDREN" > "$OUT/run.log" 2>&1 || true
 "$ROOT/.venv/bin/mutmut" results > "$OUT/survivors.txt" 2>/dev/null || true
 for m in $(awk -F: '/survived/ {gsub(/ /, "", $1); print $1}' "$OUT/survivors.txt"); do
   echo "== $m"; "$ROOT/.venv/bin/mutmut" show "$m" 2>/dev/null | grep '^[-+] '

@@ -24,6 +24,16 @@ if [ ! -d "$t3/checkpoints/epoch_00079" ]; then
       --capture swept --algo t3omvp --epochs 80 --seed 1 --workers 1 --detail agents \
       --out "$t3" > "$OUT/t3omvp.log" 2>&1 ) &
 fi
+fixes() {  # what was tried for the baselines below random at 80 epochs (PPO, MADDPG):
+  # one variant each, same budget, in folders of their own (the report keys rows by
+  # algorithm and would pool a variant with the first run), beside random
+  ALGOS=ppo TAG=-lr1e-3-ep10 EXTRA="--set dqn.lr=1e-3 --set algo.update_epochs=10" EPOCHS=80 \
+    WORKERS=2 FIX=" " UNTRAINED=0 experiments/baselines_grid3x3.sh "$1/base80-ppo-fix" \
+    > "$1/base80-ppo-fix.log" 2>&1
+  ALGOS=maddpg TAG=-l2e-2 EXTRA="--set algo.logit_l2=0.01" EPOCHS=80 WORKERS=2 FIX=" " \
+    UNTRAINED=0 experiments/baselines_grid3x3.sh "$1/base80-maddpg-fix" \
+    > "$1/base80-maddpg-fix.log" 2>&1
+}
 learn() {  # learn ALGO SEEDS [CAPTURE]
   ALGO=$1 SEEDS=$2 CAPTURE=${3:-swept} EPOCHS=80 WORKERS=2 experiments/learning.sh \
     "$OUT/rh${3:+-$3}" >> "$OUT/rh-$1${3:+-$3}.log" 2>&1
@@ -43,4 +53,5 @@ for a in pepcrl a-mvp b-mvp; do
 done
 experiments/nine_grid3x3.sh "$OUT/base80" "$OUT/rh" "$OUT/rh-point" > "$OUT/nine-80.log" 2>&1
 learn pepcrl "1 2 3"
+fixes "$OUT"
 echo "queue done"
