@@ -1,11 +1,20 @@
 """What a cell will cost, for ``sweep --dry-run``: episodes, simulated steps, gradient
-steps, and CPU seconds at rough rates for one idle core, set from `record` runs on the
-shared 2-core machine (2 random episodes per standard map, and the grid3x3 P6-E3 smoke
-sweep of experiments/table3.toml); ``sweep --dry-run`` sets what a folder's finished
-cells took beside their estimate, which is the better guide on a given machine.
+steps, and CPU seconds at rates for one idle core; ``sweep --dry-run`` sets what a
+folder's finished cells took beside their estimate, which is the better guide on a given
+machine.
 
-The estimate is an upper bound on steps (every episode counted at the step limit) and
-a rough guide on seconds: a loaded machine is slower, an idle one faster."""
+The rates were measured on the 2-core machine while it ran nothing else (session 7):
+``bench train`` (env 1.1 ms and decisions 0.4 ms per step, a pepcrl gradient step of
+all six pursuers 19 ms; experiments/bench-logs/train-3rounds.log), 100 random episodes
+on grid3x3 P6-E3 (64,200 steps in 35 s on 2 workers), and the 80-epoch trainings of
+experiments/session_queue.sh (T3OMVP's learner about 0.3 s a step). Each algorithm's
+gradient-step rate beside pepcrl's is the ratio measured before (a shared machine, every
+rate then about 3x slower).
+
+The estimate's ``steps`` is an upper bound (every episode counted at the step limit);
+its seconds count episodes at ``FILL`` of the limit, what training and evaluation
+episodes took on average on grid3x3 P6-E3 (a trained pursuit ends sooner, random and
+untrained play later)."""
 
 from __future__ import annotations
 
@@ -13,17 +22,19 @@ from dataclasses import dataclass
 
 from pepcrl_tools.sweep.spec import Cell
 
-STEP_S = {"tiny": 0.0015, "grid3x3": 0.0045, "grid4x5": 0.0065, "city": 0.0045}
+STEP_S = {"tiny": 0.0004, "grid3x3": 0.0011, "grid4x5": 0.0016, "city": 0.0011}
 """Seconds per simulated 1 s step of one episode under a heuristic, by map (random on
 P6-E3 with its background)."""
-DECIDE_S = 0.0015
+DECIDE_S = 0.0004
 """Extra seconds per step for a learner's batched decision (all pursuers, one call)."""
 GRAD_S = {
-    "pepcrl": 0.060, "a-mvp": 0.050, "b-mvp": 0.055, "dqn": 0.012, "ddpg": 0.020,
-    "maddpg": 0.030, "td3-dmap": 0.030, "ppo": 0.020, "t3omvp": 0.080,
+    "pepcrl": 0.020, "a-mvp": 0.017, "b-mvp": 0.018, "dqn": 0.004, "ddpg": 0.007,
+    "maddpg": 0.010, "td3-dmap": 0.010, "ppo": 0.007, "t3omvp": 0.30,
 }  # fmt: skip
 """Seconds per gradient step of all pursuers together (Algorithm 1's inner step), by
 algorithm, at P6-E3 (scaled by N / 6 for other scenarios)."""
+FILL = 0.65
+"""Average episode length as a fraction of the step limit (module doc)."""
 START_S = 4.0
 """Seconds a ``record`` child needs before its first episode (imports, the map, SUMO)."""
 
@@ -68,7 +79,7 @@ def estimate(cell: Cell) -> Cost:
     step_s = STEP_S.get(cell.map_name, STEP_S["city"]) * (0.7 + 0.05 * n)
     eval_eps = _opt(cell.eval_args, "--episodes", 1)
     eval_eps *= len(cell.rules)  # one evaluation run per capture rule
-    seconds = START_S * len(cell.rules) + eval_eps * max_steps * (
+    seconds = START_S * len(cell.rules) + eval_eps * FILL * max_steps * (
         step_s + (DECIDE_S if cell.learns else 0.0)
     )
     train_eps = grad = 0
@@ -81,7 +92,7 @@ def estimate(cell: Cell) -> Cost:
         updates = int(sets.get("train.updates_per_epoch", _opt(t, "--updates-per-epoch", 100)))
         train_eps = epochs * (per_epoch + tests)
         grad = epochs * updates  # an upper bound: none before G is full
-        seconds += START_S + train_eps * max_steps * (step_s + DECIDE_S)
+        seconds += START_S + train_eps * FILL * max_steps * (step_s + DECIDE_S)
         seconds += grad * GRAD_S.get(cell.algo, 0.05) * n / 6
     episodes = train_eps + eval_eps
     return Cost(episodes=episodes, steps=episodes * max_steps, grad_steps=grad, seconds=seconds)
