@@ -39,8 +39,11 @@ from pepcrl_tools.agents.baseline import (
 from pepcrl_tools.agents.networks import StackedQNet, stacked_mlp
 from pepcrl_tools.sim.config import ConfigError
 
-DEFAULTS: dict[str, Any] = {"lr": 3e-4}
-"""Adam 3e-4, the usual PPO step size (the paper gives none)."""
+DEFAULTS: dict[str, Any] = {"lr": 1e-3}
+"""Adam 1e-3 (the paper gives none). With the usual 3e-4 and 4 passes per update, 80
+epochs on grid3x3 P6-E3 ended below random (AR 6.49, SR 0.10: a nearly state-blind
+policy whose argmax was always the same turn); 1e-3 with 10 passes reached AR 20.96,
+SR 0.88 (experiments/session_queue.sh, fixes())."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -55,8 +58,9 @@ class Config(BaselineConfig):
     """c_e: weight of the entropy bonus."""
     vf_coef: float = 0.5
     """c_v: weight of the value loss."""
-    update_epochs: int = 4
-    """Passes over G per update."""
+    update_epochs: int = 10
+    """Passes over G per update (10, as Stable-Baselines3's PPO; G holds only the last
+    epoch's few episodes, and 4 passes at lr 3e-4 barely moved the policy)."""
     minibatches: int = 4
     """Minibatches per pass."""
     norm_adv: bool = True
