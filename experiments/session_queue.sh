@@ -33,6 +33,10 @@ fixes() {  # what was tried for the baselines below random at 80 epochs (PPO, MA
   ALGOS=maddpg TAG=-l2e-2 EXTRA="--set algo.logit_l2=0.01" EPOCHS=80 WORKERS=2 FIX=" " \
     UNTRAINED=0 experiments/baselines_grid3x3.sh "$1/base80-maddpg-fix" \
     > "$1/base80-maddpg-fix.log" 2>&1
+  # the L2 fix left maddpg level with random: a tenth of the step size beside it
+  ALGOS=maddpg TAG=-l2e-2-lr1e-4 EXTRA="--set algo.logit_l2=0.01 --set dqn.lr=1e-4" EPOCHS=80 \
+    WORKERS=2 FIX=" " UNTRAINED=0 experiments/baselines_grid3x3.sh "$1/base80-maddpg-fix2" \
+    > "$1/base80-maddpg-fix2.log" 2>&1
 }
 learn() {  # learn ALGO SEEDS [CAPTURE]
   ALGO=$1 SEEDS=$2 CAPTURE=${3:-swept} EPOCHS=80 WORKERS=2 experiments/learning.sh \
