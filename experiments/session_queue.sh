@@ -25,11 +25,13 @@ if [ ! -d "$t3/checkpoints/epoch_00079" ]; then
       --out "$t3" > "$OUT/t3omvp.log" 2>&1 ) &
 fi
 fixes() {  # what was tried for the baselines below random at 80 epochs (PPO, MADDPG):
-  # one variant each, same budget, in folders of their own (the report keys rows by
-  # algorithm and would pool a variant with the first run), beside random
-  ALGOS=ppo TAG=-lr1e-3-ep10 EXTRA="--set dqn.lr=1e-3 --set algo.update_epochs=10" EPOCHS=80 \
-    WORKERS=2 FIX=" " UNTRAINED=0 experiments/baselines_grid3x3.sh "$1/base80-ppo-fix" \
-    > "$1/base80-ppo-fix.log" 2>&1
+  # variants at the same budget, in folders of their own (the report keys rows by
+  # algorithm and would pool a variant with the first run), beside random.
+  # PPO's defaults before session 7 (lr 3e-4, 4 passes per update): below random. The
+  # variant that fixed it (lr 1e-3, 10 passes) is its default since, the run in OUT/base80.
+  ALGOS=ppo TAG=-lr3e-4-ep4 EXTRA="--set dqn.lr=3e-4 --set algo.update_epochs=4" EPOCHS=80 \
+    WORKERS=2 FIX=" " UNTRAINED=0 experiments/baselines_grid3x3.sh "$1/base80-ppo-old" \
+    > "$1/base80-ppo-old.log" 2>&1
   ALGOS=maddpg TAG=-l2e-2 EXTRA="--set algo.logit_l2=0.01" EPOCHS=80 WORKERS=2 FIX=" " \
     UNTRAINED=0 experiments/baselines_grid3x3.sh "$1/base80-maddpg-fix" \
     > "$1/base80-maddpg-fix.log" 2>&1
