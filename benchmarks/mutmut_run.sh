@@ -34,6 +34,8 @@ CFG
 "$ROOT/.venv/bin/mutmut" run --max-children "$CHILDREN" > "$OUT/run.log" 2>&1 || true
 "$ROOT/.venv/bin/mutmut" results > "$OUT/survivors.txt" 2>/dev/null || true
 for m in $(awk -F: '/survived/ {gsub(/ /, "", $1); print $1}' "$OUT/survivors.txt"); do
-  echo "== $m"; "$ROOT/.venv/bin/mutmut" show "$m" 2>/dev/null | grep '^[-+] '
+  # a mutant whose diff has no +/- line (a removed argument on a line of its own) must not
+  # end the loop: grep finding nothing is not an error here
+  echo "== $m"; "$ROOT/.venv/bin/mutmut" show "$m" 2>/dev/null | grep '^[-+] ' || true
 done > "$OUT/survivor-diffs.txt"
 echo "$(grep -c survived "$OUT/survivors.txt") survivors; diffs in $OUT/survivor-diffs.txt"

@@ -345,3 +345,75 @@ def test_priorities_and_max_weights_work_row_by_row_and_on_small_spans():
     w = importance_weights(p, capacity=3, lam=0.5, normalization="max")
     np.testing.assert_allclose(w.max(axis=1), 1.0)
     np.testing.assert_allclose(w[1], importance_weights(p[1], 3, 0.5, "max"))
+
+
+# --- cases a mutation run over agents/pepcrl.py showed no test held (benchmarks/mutmut_run.sh)
+def test_pn_loss_is_eq7_at_its_target_scale():
+    """(1/N) Σ_n mean_i [(PN(E_i, θ_n) - Δr_n)·scale]², from the logged predictions and
+    Δr; a second PN step recomputes the loss (a second backward through the first
+    step's graph would fail) and lowers it."""
+    pn = PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=5, k=2,
+                  target_scale=0.5, lr=1e-2)  # fmt: skip
+    learner, env = _learner(pn=pn)
+    _filled(learner, env)
+    learner.update(1)
+    before = [p.detach().clone() for p in learner.pn.parameters()]
+    test = np.array([3.0, -1.0, 0.5])
+    base = np.array([1.0, 1.0, 1.0])
+    rec = learner.update_pn(test, base, steps=2)
+    assert rec is not None
+    np.testing.assert_allclose(rec.delta_r, test - base)
+    err = (rec.predictions - rec.delta_r[:, None]) * 0.5
+    assert rec.loss == pytest.approx(float((err**2).mean(axis=1).mean()), rel=1e-5)
+    assert rec.loss_after < rec.loss
+    moved = [not torch.equal(a, b) for a, b in zip(before, learner.pn.parameters(), strict=True)]
+    assert any(moved)
+
+
+def test_gradient_clip_is_per_agent_to_its_norm():
+    """Agent n's gradient over all its parameters is scaled to norm min(|g_n|, clip); an
+    agent under the clip keeps its gradient as it is."""
+    learner, _ = _learner(dqn=DQNConfig(hidden=(8,), batch_size=B, lr=1e-2, grad_clip=1.0))
+    g = torch.Generator().manual_seed(4)
+    params = list(learner.q_net.parameters())
+    for p in params:
+        p.grad = torch.randn(p.shape, generator=g)
+    # agent 0 far above the clip, agent 1 below it, agent 2 a little above
+    for p in params:
+        p.grad[0] *= 10.0
+        p.grad[1] *= 0.01
+    raw = [p.grad.clone() for p in params]
+    norm = torch.stack([sum(r[n].pow(2).sum() for r in raw) for n in range(N)]).sqrt()
+    assert norm[0] > 1.0 > norm[1] and norm[2] > 1.0
+    learner._clip_per_agent()
+    after = torch.stack([sum(p.grad[n].pow(2).sum() for p in params) for n in range(N)]).sqrt()
+    expected = torch.minimum(norm, torch.ones(N))
+    np.testing.assert_allclose(after.numpy(), expected.numpy(), rtol=1e-4)
+    for p, r in zip(params, raw, strict=True):  # the direction stays
+        np.testing.assert_allclose(p.grad[1].numpy(), r[1].numpy(), rtol=1e-6)
+        np.testing.assert_allclose(
+            (p.grad[0] * norm[0]).numpy(), r[0].numpy(), rtol=1e-3, atol=1e-6
+        )
+
+
+def test_training_rows_are_drawn_across_each_entrys_transitions(monkeypatch):
+    """Algorithm 1's rows: a transition index uniform in [0, length) of the chosen entry,
+    never past it, and not just the first."""
+    learner, env = _learner(updates_per_epoch=6)
+    _filled(learner, env)
+    lengths = learner.buffer.entry_lengths()
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+    real = learner.buffer.gather
+
+    def gather(positions, steps):
+        seen.append((np.asarray(positions).copy(), np.asarray(steps).copy()))
+        return real(positions, steps)
+
+    monkeypatch.setattr(learner.buffer, "gather", gather)
+    learner.update(1)
+    pos = np.concatenate([p for p, _ in seen])
+    t = np.concatenate([s for _, s in seen])
+    assert len(pos) == 6 * N * B
+    assert (t >= 0).all() and (t < lengths[pos]).all()
+    long = lengths[pos] >= 3
+    assert long.any() and (t[long] > 0).mean() > 0.3
