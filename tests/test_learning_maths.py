@@ -417,3 +417,40 @@ def test_training_rows_are_drawn_across_each_entrys_transitions(monkeypatch):
     assert (t >= 0).all() and (t < lengths[pos]).all()
     long = lengths[pos] >= 3
     assert long.any() and (t[long] > 0).mean() > 0.3
+
+
+def test_gradient_step_adds_the_weighted_target_loss(monkeypatch):
+    """The step's gradient is that of Σ_n L_TD,n + w·Σ_n L_target,n (w = 2 here), for
+    the Q-networks and the cognition module alike (no clip, optimizers held still)."""
+    cog = dataclasses.replace(SMALL_COG, target_loss_weight=2.0)
+    env = CountingFakeWorld(max_steps=12)
+    spec = LearnerSpec(
+        n_pursuers=env.scenario.n_pursuers, n_evaders=env.scenario.n_evaders, cognition=cog,
+        dqn=DQNConfig(hidden=(8,), batch_size=B, gamma=0.7, tau=0.3, lr=1e-2, grad_clip=None),
+        pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=5, k=2),
+        train=TrainConfig(algo="pepcrl", epochs=5, max_cap=6, updates_per_epoch=3, seed=3),
+    )  # fmt: skip
+    learner = PEPCRLLearner(spec, MapEncoding.from_network(env.network))
+    assert learner.trains_targets
+    _filled(learner, env)
+    batch = _batch(learner)
+    w = torch.rand(N, B, generator=torch.Generator().manual_seed(2)) + 0.5
+    monkeypatch.setattr(learner.q_opt, "step", lambda: None)
+    monkeypatch.setattr(learner.cog_opt, "step", lambda: None)
+    params = [*learner.q_net.parameters(), *learner.cognition.parameters()]
+    learner.gradient_step(batch, w)
+    got = [None if p.grad is None else p.grad.clone() for p in params]
+    for p in params:
+        p.grad = None
+    loss_N, _, tgt_N = learner._losses(batch, w, grad=True, targets=True)
+    assert tgt_N is not None and float(tgt_N.detach().sum()) > 0
+    (loss_N.sum() + 2.0 * tgt_N.sum()).backward()
+    # (θ' = θ at initialisation and θ is held still, so the soft update moved nothing)
+    for p, g in zip(params, got, strict=True):
+        if p.grad is None:
+            assert g is None or not g.any()
+            continue
+        assert g is not None
+        torch.testing.assert_close(g, p.grad, rtol=1e-5, atol=1e-7)
+    n_q = len(list(learner.q_net.parameters()))
+    assert any(g is not None and bool(g.any()) for g in got[n_q:])  # the cognition's too
