@@ -50,7 +50,10 @@ def _save(fig: Any, path: Path) -> Path:
 def _panel_grid(n: int) -> tuple[Any, Any]:
     cols = min(3, n)
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.8 * rows), squeeze=False)
+    # constrained: a panel's x label and the title of the panel below it do not overlap
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(5.2 * cols, 3.8 * rows), squeeze=False, layout="constrained"
+    )
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     return fig, axes.flat
