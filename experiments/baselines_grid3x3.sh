@@ -85,12 +85,12 @@ for algo in $FIX; do
   evaluate -fix "$algo-fam" --checkpoint "$OUT/train-$algo-fam"
 done
 if [ "$UNTRAINED" = 1 ]; then
-for algo in $ALGOS; do
-  untrained "$algo" "${RULES%% *}"
-done
-for algo in $ALGOS; do
-  untrained "$algo"
-done
+  for algo in $ALGOS; do
+    untrained "$algo" "${RULES%% *}"
+  done
+  for algo in $ALGOS; do
+    untrained "$algo"
+  done
 fi
 fi
 for rule in $RULES; do

@@ -31,7 +31,12 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _learner(
-    algo: str = "pepcrl", *, dqn: DQNConfig | None = None, pn: PNConfig | None = None, **train
+    algo: str = "pepcrl",
+    *,
+    dqn: DQNConfig | None = None,
+    pn: PNConfig | None = None,
+    cognition: CognitionConfig = SMALL_COG,
+    **train,
 ) -> tuple[PEPCRLLearner, CountingFakeWorld]:
     env = CountingFakeWorld(max_steps=12)
     args = dict(algo=algo, epochs=5, max_cap=6, updates_per_epoch=3, seed=3)
@@ -39,7 +44,7 @@ def _learner(
     spec = LearnerSpec(
         n_pursuers=env.scenario.n_pursuers,
         n_evaders=env.scenario.n_evaders,
-        cognition=SMALL_COG,
+        cognition=cognition,
         dqn=dqn or DQNConfig(hidden=(8,), batch_size=B, gamma=0.7, tau=0.3, lr=1e-2),
         pn=pn or PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=5, k=2),
         train=TrainConfig(**args),
@@ -422,15 +427,10 @@ def test_training_rows_are_drawn_across_each_entrys_transitions(monkeypatch):
 def test_gradient_step_adds_the_weighted_target_loss(monkeypatch):
     """The step's gradient is that of Σ_n L_TD,n + w·Σ_n L_target,n (w = 2 here), for
     the Q-networks and the cognition module alike (no clip, optimizers held still)."""
-    cog = dataclasses.replace(SMALL_COG, target_loss_weight=2.0)
-    env = CountingFakeWorld(max_steps=12)
-    spec = LearnerSpec(
-        n_pursuers=env.scenario.n_pursuers, n_evaders=env.scenario.n_evaders, cognition=cog,
+    learner, env = _learner(
+        cognition=dataclasses.replace(SMALL_COG, target_loss_weight=2.0),
         dqn=DQNConfig(hidden=(8,), batch_size=B, gamma=0.7, tau=0.3, lr=1e-2, grad_clip=None),
-        pn=PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=5, k=2),
-        train=TrainConfig(algo="pepcrl", epochs=5, max_cap=6, updates_per_epoch=3, seed=3),
-    )  # fmt: skip
-    learner = PEPCRLLearner(spec, MapEncoding.from_network(env.network))
+    )
     assert learner.trains_targets
     _filled(learner, env)
     batch = _batch(learner)

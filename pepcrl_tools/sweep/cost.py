@@ -79,7 +79,8 @@ def estimate(cell: Cell) -> Cost:
     step_s = STEP_S.get(cell.map_name, STEP_S["city"]) * (0.7 + 0.05 * n)
     eval_eps = _opt(cell.eval_args, "--episodes", 1)
     eval_eps *= len(cell.rules)  # one evaluation run per capture rule
-    seconds = START_S * len(cell.rules) + eval_eps * FILL * max_steps * (
+    episode_steps = FILL * max_steps  # what an episode takes on average (FILL)
+    seconds = START_S * len(cell.rules) + eval_eps * episode_steps * (
         step_s + (DECIDE_S if cell.learns else 0.0)
     )
     train_eps = grad = 0
@@ -92,7 +93,7 @@ def estimate(cell: Cell) -> Cost:
         updates = int(sets.get("train.updates_per_epoch", _opt(t, "--updates-per-epoch", 100)))
         train_eps = epochs * (per_epoch + tests)
         grad = epochs * updates  # an upper bound: none before G is full
-        seconds += START_S + train_eps * FILL * max_steps * (step_s + DECIDE_S)
+        seconds += START_S + train_eps * episode_steps * (step_s + DECIDE_S)
         seconds += grad * GRAD_S.get(cell.algo, 0.05) * n / 6
     episodes = train_eps + eval_eps
     return Cost(episodes=episodes, steps=episodes * max_steps, grad_steps=grad, seconds=seconds)
