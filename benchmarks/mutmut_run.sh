@@ -16,10 +16,9 @@ OUT=${1:-$(mktemp -d)}
 mkdir -p "$OUT/repo"
 git -C "$ROOT" archive HEAD | tar -x -C "$OUT/repo"
 cd "$OUT/repo"
-mv tests all-tests && mkdir tests
 TESTS=${TESTS:-"test_learning_maths.py test_agents.py test_sim_rules.py test_world.py"}
-cp all-tests/conftest.py tests/
-for t in $TESTS; do cp "all-tests/$t" tests/; done
+# the whole tests/ folder is there (some tests import helpers from other test modules);
+# only the selected files run
 {
 echo "[mutmut]"
 echo "source_paths=$(echo $SOURCES | sed 's/ /\n    /g')"
@@ -28,8 +27,8 @@ also_copy=pepcrl_tools/
     recorders/
     analysis/
     maps/
-pytest_add_cli_args_test_selection=tests/
 CFG
+echo "pytest_add_cli_args_test_selection=$(for t in $TESTS; do printf 'tests/%s\n    ' "$t"; done)"
 } > setup.cfg
 "$ROOT/.venv/bin/mutmut" run --max-children "$CHILDREN" > "$OUT/run.log" 2>&1 || true
 "$ROOT/.venv/bin/mutmut" results > "$OUT/survivors.txt" 2>/dev/null || true

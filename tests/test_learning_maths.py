@@ -313,6 +313,18 @@ def test_a_mvp_own_pool_is_uniform_over_each_agents_entries():
     for n in range(N):
         assert set(record.chosen_ids[n].tolist()) <= set(ids[agents == n].tolist())
 
+    # an agent with no entry of its own in G draws from all of G
+    real_agents = learner.buffer.entry_agents
+    none_of_2 = np.where(agents == 2, 0, agents)
+    learner.buffer.entry_agents = lambda: none_of_2  # type: ignore[method-assign]
+    try:
+        record = learner.update(0)
+    finally:
+        learner.buffer.entry_agents = real_agents  # type: ignore[method-assign]
+    np.testing.assert_allclose(record.probabilities[2], 1.0 / len(agents))
+    mine = none_of_2 == 0
+    np.testing.assert_allclose(record.probabilities[0][mine], 1.0 / mine.sum())
+
 
 def test_priority_edge_cases_mutmut_left_open():
     """Cases a mutation run showed no test held (benchmarks/mutmut_run.sh)."""
@@ -454,3 +466,51 @@ def test_gradient_step_adds_the_weighted_target_loss(monkeypatch):
         torch.testing.assert_close(g, p.grad, rtol=1e-5, atol=1e-7)
     n_q = len(list(learner.q_net.parameters()))
     assert any(g is not None and bool(g.any()) for g in got[n_q:])  # the cognition's too
+
+
+@pytest.mark.parametrize("algo", ["pepcrl", "a-mvp"])
+def test_update_record_holds_what_each_gradient_step_returned(monkeypatch, algo):
+    """The logged update is the learner's own: first, last and mean TD loss, mean |δ| and
+    target loss over the steps as ``gradient_step`` returned them, per agent; the chosen
+    ids are G's ids at the drawn positions, the same ones the PN update is armed with."""
+    learner, env = _learner(algo, updates_per_epoch=4)
+    _filled(learner, env)
+    returned: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    real_step = learner.gradient_step
+
+    def step(batch, w_NB):
+        out = real_step(batch, w_NB)
+        returned.append(out)
+        return out
+
+    monkeypatch.setattr(learner, "gradient_step", step)
+    record = learner.update(2)
+    assert len(returned) == record.gradient_steps == 4
+    loss = np.stack([r[0] for r in returned])
+    td = np.stack([r[1] for r in returned])
+    tgt = np.stack([r[2] for r in returned])
+    assert not np.allclose(loss[0], loss[-1])  # the steps moved θ: first ≠ last
+    np.testing.assert_array_equal(record.dqn_loss_first, loss[0])
+    np.testing.assert_array_equal(record.dqn_loss_last, loss[-1])
+    np.testing.assert_allclose(record.dqn_loss, loss.mean(axis=0), rtol=1e-6)
+    np.testing.assert_allclose(record.td_abs_mean, td.mean(axis=0), rtol=1e-6)
+    np.testing.assert_allclose(record.target_loss, tgt.mean(axis=0), rtol=1e-6)
+    for a in (record.dqn_loss, record.td_abs_mean, record.target_loss, record.dqn_loss_first):
+        assert a.shape == (N,) and a.dtype == np.float32
+    assert record.algo == algo and record.epoch == 2
+    np.testing.assert_array_equal(record.entry_agents, learner.buffer.entry_agents())
+    ids = learner.buffer.entry_ids()
+    assert set(record.chosen_ids.ravel().tolist()) <= set(ids.tolist())
+    assert record.pn_scores.shape == (N, len(ids)) and record.pn_scores.dtype == np.float32
+    if algo == "a-mvp":
+        assert np.isnan(record.pn_scores).all() and learner._pending is None
+        return
+    assert np.isfinite(record.pn_scores).all()
+    p = learner._pending
+    assert p is not None and p.epoch == 2
+    np.testing.assert_array_equal(p.chosen_ids_NK, record.chosen_ids)
+    np.testing.assert_array_equal(ids[p.chosen_pos_NK], record.chosen_ids)
+    # each (agent, draw) points at its own entry's PN features
+    uniq = np.unique(p.chosen_pos_NK)
+    assert p.n_unique == len(uniq)
+    np.testing.assert_array_equal(uniq[p.pair_index_NK], p.chosen_pos_NK)
