@@ -316,3 +316,42 @@ def test_status_counts_a_cell_finished_only_with_every_evaluation(tmp_path: Path
               SyntheticRun(sim_fields=(("capture_rule", "point"),)))  # fmt: skip
     (row,) = driver.status(out)
     assert row.status == "finished" and driver.plan(spec, out).todo == []
+
+
+def test_cells_run_longest_first_and_the_dry_run_times_that_order(capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The sweep hands out its cells by estimated cost, the longest first (ties in the
+    spec's order), and --dry-run's wall time is that order's on K workers, not CPU / K."""
+    from pepcrl_tools.sweep.cost import longest_first, makespan
+
+    assert makespan([4.0, 1.0, 1.0, 1.0, 1.0], 2) == 4.0  # 4 | 1+1+1+1
+    assert makespan([1.0, 1.0, 1.0, 1.0, 4.0], 2) == 6.0  # the long one last: 1+1+4 | 1+1
+    assert makespan([5.0, 1.0], 1) == 6.0 and makespan([5.0, 1.0], 4) == 5.0
+    spec = load_spec(TABLE3, ['grid.maps=["grid3x3"]'])
+    cells = spec.cells()
+    order = longest_first(cells)
+    secs = [estimate(c).seconds for c in order]
+    assert sorted(c.id for c in order) == sorted(c.id for c in cells)
+    assert secs == sorted(secs, reverse=True) and order[0].algo == "t3omvp"
+    spec_order = [estimate(c).seconds for c in cells]
+    assert makespan(secs, 2) < makespan(spec_order, 2)
+    assert makespan(secs, 2) <= 4 / 3 * max(sum(secs) / 2, max(secs))
+    # ties keep the spec's order
+    same = [c for c in cells if c.scenario == "P6-E3" and c.algo in ("random", "greedy")]
+    assert len(same) == 2 and estimate(same[0]).seconds == estimate(same[1]).seconds
+    assert [c.id for c in longest_first(same)] == [c.id for c in same]
+
+    handed: list[str] = []
+
+    class Recording:
+        name = "local"
+
+        def run(self, todo, out, on_start=None):  # type: ignore[no-untyped-def]
+            handed.extend(c.id for c in todo)
+            return iter(())
+
+    driver.run_sweep(spec, tmp_path / "out", Recording())
+    assert handed == [c.id for c in order]
+    code, stdout, _ = cli(capsys, "sweep", TABLE3, "--out", tmp_path / "dry", "--dry-run",
+                          "--workers", "2", "--set", 'grid.maps=["grid3x3"]')  # fmt: skip
+    h, m, s = map(int, re.search(r"\((\d+):(\d\d):(\d\d) on 2 workers, longest", stdout).groups())
+    assert code == 0 and abs(h * 3600 + m * 60 + s - makespan(secs, 2)) < 1.5

@@ -84,7 +84,7 @@ def sweep(
     spec = load_spec(target, set_)
     plan = driver.plan(spec, out)
     if dry_run:
-        _print_plan(plan, out)
+        _print_plan(plan, out, workers)
         return
     if not plan.todo:
         console.print(
@@ -175,11 +175,11 @@ def _clock(seconds: float) -> str:
     return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
-def _print_plan(plan: Any, out: Path) -> None:
+def _print_plan(plan: Any, out: Path, workers: int) -> None:
     from rich.table import Table
 
     from pepcrl_tools.sweep.cell import eval_dir
-    from pepcrl_tools.sweep.cost import estimate
+    from pepcrl_tools.sweep.cost import estimate, longest_first, makespan
     from pepcrl_tools.sweep.driver import read_state
 
     table = Table(title=f"cells of the sweep into {out}")
@@ -209,10 +209,13 @@ def _print_plan(plan: Any, out: Path) -> None:
             _clock(cost.seconds), took,
         )  # fmt: skip
     console.print(table)
+    # the wall time of the order the sweep runs them in (longest first), on K workers
+    todo_s = [estimate(c).seconds for c in longest_first(plan.todo)]
+    k = f"{workers} worker{'s' if workers != 1 else ''}"
     console.print(
         f"{len(plan.todo)} of {len(plan.cells)} cells to run: {episodes} episodes, about "
-        f"{_clock(total)} of CPU time ({_clock(total / 2)} on 2 workers) at the rates of "
-        "pepcrl_tools/sweep/cost.py",
+        f"{_clock(total)} of CPU time ({_clock(makespan(todo_s, workers))} on {k}, longest "
+        "first) at the rates of pepcrl_tools/sweep/cost.py",
         highlight=False,
         soft_wrap=True,
     )
@@ -220,8 +223,8 @@ def _print_plan(plan: Any, out: Path) -> None:
         ratio = took_s / estimated_s
         console.print(
             f"the finished cells took {ratio:.2f}x their estimate here: the cells to run "
-            f"would take about {_clock(total * ratio)} ({_clock(total * ratio / 2)} on 2 "
-            "workers) at that pace",
+            f"would take about {_clock(total * ratio)} "
+            f"({_clock(makespan([s * ratio for s in todo_s], workers))} on {k}) at that pace",
             highlight=False,
             soft_wrap=True,
         )

@@ -97,3 +97,24 @@ def estimate(cell: Cell) -> Cost:
         seconds += grad * GRAD_S.get(cell.algo, 0.05) * n / 6
     episodes = train_eps + eval_eps
     return Cost(episodes=episodes, steps=episodes * max_steps, grad_steps=grad, seconds=seconds)
+
+
+def longest_first(cells: list[Cell]) -> list[Cell]:
+    """``cells`` by estimated seconds, the longest first (ties keep the spec's order).
+
+    A pool of K workers that takes cells in this order finishes within 4/3 of the best
+    possible time (Graham's bound for longest-processing-time-first); in the spec's order
+    a long cell that comes last (T3OMVP's, at the end of a scenario) runs alone while the
+    other workers sit idle: grid3x3's 33 cells at 2 workers take 3:25 at this module's rates
+    in the spec's order and 3:01 longest first (the bound: 3:01)."""
+    return sorted(cells, key=lambda c: -estimate(c).seconds)
+
+
+def makespan(seconds: list[float], workers: int) -> float:
+    """Wall seconds for K workers that each take the next of ``seconds`` (in that order)
+    as soon as they are free."""
+    free = [0.0] * max(1, workers)
+    for s in seconds:
+        i = free.index(min(free))
+        free[i] += s
+    return max(free)

@@ -30,6 +30,7 @@ from pepcrl_tools.sweep.cell import (
     train_dir,
     training_state,
 )
+from pepcrl_tools.sweep.cost import longest_first
 from pepcrl_tools.sweep.spec import Cell, SpecError, SweepSpec
 
 log = logging.getLogger(__name__)
@@ -294,7 +295,7 @@ def run_sweep(
 
         t0 = time.monotonic()
         try:
-            for cell, result, error in executor.run(p.todo, out, started):
+            for cell, result, error in executor.run(longest_first(p.todo), out, started):
                 if result is not None:
                     write_state(out, cell, "finished", ended=time.time(), result=result.to_dict())
                     outcome.finished.append(result)
