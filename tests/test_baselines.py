@@ -203,6 +203,31 @@ def test_dqn_td_target_uses_the_target_network_gamma_and_termination(discount):
     assert abs(delta_NB[0, 0].item() - (r[0] - q_sa[0])) < 1e-5  # no γ·3 on row 0
 
 
+
+def test_dqn_td_error_reads_q_on_s_and_the_target_on_s_prime():
+    """The same δ with networks that do depend on their input (the constant heads above
+    cannot tell s from s'): r + γ^K (1 - term) max_a Q'(s', a) - Q(s, a), with θ' ≠ θ."""
+    learner, _ = filled_learner("dqn")
+    g = torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        for p in learner.q_target.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * 0.3)
+    pos, t = learner.buffer.draw(learner.rng, 3, 8)
+    jb = learner.buffer.sample_rows(pos, t)
+    _, delta_NB = learner.td_loss(jb, 8)
+    with torch.no_grad():
+        s = learner.own(learner.states(jb, next_state=False, grad=False)["s"], jb).view(3, 8, -1)
+        s2 = learner.own(learner.states(jb, next_state=True, grad=False)["s"], jb).view(3, 8, -1)
+        assert not torch.allclose(s, s2)
+        q_sa = learner.q_net(s).gather(2, torch.from_numpy(jb.rows.action).view(3, 8, 1))[..., 0]
+        boot = learner.q_target(s2).max(dim=2).values
+        for wrong in (learner.q_net(s2).max(dim=2).values, learner.q_target(s).max(dim=2).values):
+            assert not torch.allclose(wrong, boot)
+    r = torch.from_numpy(jb.rows.reward).view(3, 8) * learner.spec.dqn.reward_scale
+    keep = torch.from_numpy(_disc(learner, jb) * ~jb.rows.terminated).float().view(3, 8)
+    torch.testing.assert_close(delta_NB, r + keep * boot - q_sa, rtol=1e-5, atol=1e-6)
+
+
 def test_draw_is_uniform_over_each_pursuers_own_transitions():
     learner, _ = filled_learner("dqn")
     pos, t = learner.buffer.draw(np.random.default_rng(0), 3, 4000)

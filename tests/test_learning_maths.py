@@ -373,13 +373,19 @@ def test_pn_loss_is_eq7_at_its_target_scale():
                   target_scale=0.5, lr=1e-2)  # fmt: skip
     learner, env = _learner(pn=pn)
     _filled(learner, env)
-    learner.update(1)
+    upd = learner.update(1)
     before = [p.detach().clone() for p in learner.pn.parameters()]
     test = np.array([3.0, -1.0, 0.5])
     base = np.array([1.0, 1.0, 1.0])
     rec = learner.update_pn(test, base, steps=2)
-    assert rec is not None
+    assert rec is not None and rec.epoch == 1
     np.testing.assert_allclose(rec.delta_r, test - base)
+    np.testing.assert_array_equal(rec.test_reward, test)
+    np.testing.assert_array_equal(rec.base_reward, base)
+    np.testing.assert_array_equal(rec.chosen_ids, upd.chosen_ids)
+    assert rec.predictions.shape == upd.chosen_ids.shape and rec.predictions.dtype == np.float32
+    # the update is attributed once: a second call has nothing pending
+    assert learner.update_pn(test, base) is None
     err = (rec.predictions - rec.delta_r[:, None]) * 0.5
     assert rec.loss == pytest.approx(float((err**2).mean(axis=1).mean()), rel=1e-5)
     assert rec.loss_after < rec.loss
@@ -514,3 +520,37 @@ def test_update_record_holds_what_each_gradient_step_returned(monkeypatch, algo)
     uniq = np.unique(p.chosen_pos_NK)
     assert p.n_unique == len(uniq)
     np.testing.assert_array_equal(uniq[p.pair_index_NK], p.chosen_pos_NK)
+
+
+def test_pn_experience_code_is_the_mean_of_each_entrys_encoded_transitions():
+    """E_i: the mean over entry i's rows of the encoder's output (entries of 1, 2 and 3
+    rows, one with none: zeros), so an entry's length does not scale its code."""
+    learner, _ = _learner()
+    pn = learner.pn
+    g = torch.Generator().manual_seed(4)
+    feats = torch.randn(6, pn.exp_encoder[0].in_features, generator=g)
+    seg = torch.tensor([0, 2, 2, 3, 3, 3])
+    with torch.no_grad():
+        e = pn.encode_experiences(feats, seg, 5)
+        z = pn.exp_encoder(feats)
+    assert e.shape == (5, z.shape[1])
+    torch.testing.assert_close(e[0], z[0])
+    torch.testing.assert_close(e[2], z[1:3].mean(0))
+    torch.testing.assert_close(e[3], z[3:6].mean(0))
+    assert not e[1].any() and not e[4].any()
+
+
+def test_pn_scores_are_in_reward_units_whatever_its_target_scale():
+    """The PN's head works at Δr·target_scale; its scores are divided back to Δr, so the
+    same weights with half the scale score twice as much (and eq. 7 compares them with
+    Δr in its own units)."""
+    def scores(scale: float) -> np.ndarray:
+        pn = PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=5, k=2,
+                      target_scale=scale)  # fmt: skip
+        learner, env = _learner(pn=pn)
+        _filled(learner, env)
+        return learner.score_buffer()
+
+    one, half = scores(1.0), scores(0.5)
+    assert np.abs(one).max() > 1e-4
+    np.testing.assert_allclose(half, 2.0 * one, rtol=1e-5, atol=1e-7)
