@@ -203,7 +203,6 @@ def test_dqn_td_target_uses_the_target_network_gamma_and_termination(discount):
     assert abs(delta_NB[0, 0].item() - (r[0] - q_sa[0])) < 1e-5  # no γ·3 on row 0
 
 
-
 def test_dqn_td_error_reads_q_on_s_and_the_target_on_s_prime():
     """The same δ with networks that do depend on their input (the constant heads above
     cannot tell s from s'): r + γ^K (1 - term) max_a Q'(s', a) - Q(s, a), with θ' ≠ θ."""

@@ -544,6 +544,7 @@ def test_pn_scores_are_in_reward_units_whatever_its_target_scale():
     """The PN's head works at Δr·target_scale; its scores are divided back to Δr, so the
     same weights with half the scale score twice as much (and eq. 7 compares them with
     Δr in its own units)."""
+
     def scores(scale: float) -> np.ndarray:
         pn = PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=5, k=2,
                       target_scale=scale)  # fmt: skip
