@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Issue 12, must-show 2: what the Table III sweep's trained cells are compared with. For
+# each of the nine cells, random, greedy and pepcrl's untrained checkpoint (its epoch 0,
+# saved before G first fills) are evaluated over the sweep's 100 episode seeds (--seed 7)
+# under each rule, and every trained cell (pepcrl, a-mvp, b-mvp) is paired against random
+# and against the untrained checkpoint (row - reference, 95 % t intervals).
+#
+#   experiments/table3_context.sh [SWEEP_DIR] [OUT_DIR]
+#   RULES=point MAPS=grid3x3 experiments/table3_context.sh runs/table3-mvp runs/t3ctx
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SWEEP=${1:-runs/table3-mvp}
+OUT=${2:-runs/table3-context}
+RULES=${RULES:-"point swept"}
+MAPS=${MAPS:-"grid3x3 grid4x5 city"}
+SCENARIOS=${SCENARIOS:-"P6-E3 P7-E4 P8-E5"}
+WORKERS=${WORKERS:-2}
+EPISODES=${EPISODES:-100}   # fewer only for a smoke run: the claims need 100
+T=.venv/bin/pepcrl-tools
+export COLUMNS=${COLUMNS:-200}   # the paired tables on one line each in a log
+mkdir -p "$OUT"
+for map in $MAPS; do
+  for sc in $SCENARIOS; do
+    for rule in $RULES; do
+      cell="${map}_${sc}"
+      EVAL=(--map "$map" --scenario "$sc" --capture "$rule" --detail agents --max-steps 800
+            --episodes "$EPISODES" --seed 7 --workers "$WORKERS")
+      for name in random greedy; do
+        d="$OUT/${cell}_${name}_${rule}"
+        [ -d "$d" ] || $T record "${EVAL[@]}" --algo "$name" --out "$d" > /dev/null
+      done
+      d="$OUT/${cell}_pepcrl-untrained_${rule}"
+      [ -d "$d" ] || $T record "${EVAL[@]}" --out "$d" \
+          --checkpoint "$SWEEP/${cell}_pepcrl_swept_s1.train/checkpoints/epoch_00000" > /dev/null
+      # the sweep's evaluations: <cell>.eval is the training rule (swept), .eval-point the other
+      suffix=$([ "$rule" = swept ] && echo eval || echo "eval-$rule")
+      trained=()
+      for algo in pepcrl a-mvp b-mvp; do
+        e="$SWEEP/${cell}_${algo}_swept_s1.$suffix"
+        [ -d "$e" ] && trained+=("$e")
+      done
+      for ref in "${cell}_random_${rule}" "${cell}_pepcrl-untrained_${rule}"; do
+        echo "## $map $sc, $rule capture: paired against $ref"
+        $T report "${trained[@]}" "$OUT/${cell}_pepcrl-untrained_${rule}" \
+            "$OUT/${cell}_random_${rule}" "$OUT/${cell}_greedy_${rule}" \
+            --paired "$ref" --no-cache
+      done
+    done
+  done
+done
