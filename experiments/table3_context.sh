@@ -15,6 +15,7 @@ RULES=${RULES:-"point swept"}
 MAPS=${MAPS:-"grid3x3 grid4x5 city"}
 SCENARIOS=${SCENARIOS:-"P6-E3 P7-E4 P8-E5"}
 WORKERS=${WORKERS:-2}
+HEURISTICS=${HEURISTICS:-"random greedy"}
 EPISODES=${EPISODES:-100}   # fewer only for a smoke run: the claims need 100
 T=.venv/bin/pepcrl-tools
 export COLUMNS=${COLUMNS:-200}   # the paired tables on one line each in a log
@@ -25,7 +26,7 @@ for map in $MAPS; do
       cell="${map}_${sc}"
       EVAL=(--map "$map" --scenario "$sc" --capture "$rule" --detail agents --max-steps 800
             --episodes "$EPISODES" --seed 7 --workers "$WORKERS")
-      for name in random greedy; do
+      for name in $HEURISTICS; do
         d="$OUT/${cell}_${name}_${rule}"
         [ -d "$d" ] || $T record "${EVAL[@]}" --algo "$name" --out "$d" > /dev/null
       done
@@ -41,9 +42,9 @@ for map in $MAPS; do
       done
       for ref in "${cell}_random_${rule}" "${cell}_pepcrl-untrained_${rule}"; do
         echo "## $map $sc, $rule capture: paired against $ref"
-        $T report "${trained[@]}" "$OUT/${cell}_pepcrl-untrained_${rule}" \
-            "$OUT/${cell}_random_${rule}" "$OUT/${cell}_greedy_${rule}" \
-            --paired "$ref" --no-cache
+        refs=("$OUT/${cell}_pepcrl-untrained_${rule}")
+        for name in $HEURISTICS; do refs+=("$OUT/${cell}_${name}_${rule}"); done
+        $T report "${trained[@]}" "${refs[@]}" --paired "$ref" --no-cache
       done
     done
   done
