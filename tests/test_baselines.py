@@ -227,6 +227,80 @@ def test_dqn_td_error_reads_q_on_s_and_the_target_on_s_prime():
     torch.testing.assert_close(delta_NB, r + keep * boot - q_sa, rtol=1e-5, atol=1e-6)
 
 
+
+def test_dqn_explores_with_each_pursuers_own_rng():
+    """ε = 1: every pursuer's turn is its RNG's uniform draw (after the ε draw), flagged
+    as explored; ε = 0 or no RNGs: the greedy turn."""
+    learner, env = filled_learner("dqn", episodes=1)
+    frame = env.reset(3)
+    learner.policy.reset(3)
+    greedy = learner.policy.act(frame)
+    assert not greedy.explored.any()
+    rngs = learner.explore_rngs(1, 0)
+    twins = learner.explore_rngs(1, 0)
+    explored = learner.policy.act(frame, epsilon=1.0, rngs=rngs)
+    assert explored.explored.all()
+    want = []
+    for r in twins:
+        r.random()  # the ε draw
+        want.append(int(r.integers(3)))
+    np.testing.assert_array_equal(explored.actions, want)
+    again = learner.policy.act(frame, epsilon=1.0, rngs=None)
+    np.testing.assert_array_equal(again.actions, greedy.actions)
+
+
+def test_dqn_clips_each_pursuers_gradient_to_its_own_norm(monkeypatch):
+    """grad_clip: after a step, pursuer n's gradient over its own slices of the stacked
+    parameters has norm min(|g_n|, clip); without a clip it is the loss's gradient."""
+    def grads(clip):  # type: ignore[no-untyped-def]
+        learner, _ = filled_learner("dqn", dqn_kw={"grad_clip": clip})
+        monkeypatch.setattr(learner.opt, "step", lambda: None)
+        pos, t = learner.buffer.draw(np.random.default_rng(5), 3, 8)
+        learner.gradient_step(learner.buffer.sample_rows(pos, t), 8)
+        ps = [p for p in learner.q_net.parameters() if p.grad is not None]
+        return torch.sqrt(sum(p.grad.reshape(3, -1).pow(2).sum(1) for p in ps))
+
+    free = grads(None)
+    clip = float(free.median())
+    clipped = grads(clip)
+    assert (free > clip * 1.01).any() and (free < clip * 0.99).any()
+    want = torch.minimum(free, torch.tensor(clip))
+    torch.testing.assert_close(clipped, want, rtol=1e-4, atol=1e-6)
+
+
+def test_baseline_update_record_holds_the_update_it_logs():
+    """A baseline's logged update: its epoch and ε, per-agent first, last and mean loss
+    and mean |δ| of the steps, the ids of the entries its rows came from (each agent's
+    own), draw probabilities by entry length over each agent's own entries."""
+    learner, _ = filled_learner("dqn", updates_per_epoch=3)
+    steps: list[tuple[np.ndarray, np.ndarray]] = []
+    real = learner.gradient_step
+
+    def step(jb, bsz):  # type: ignore[no-untyped-def]
+        out = real(jb, bsz)
+        steps.append(out)
+        return out
+
+    learner.gradient_step = step  # type: ignore[method-assign]
+    rec = learner.update(2, epsilon=0.25)
+    assert rec.epoch == 2 and rec.epsilon == 0.25 and rec.gradient_steps == 3 == len(steps)
+    loss = np.stack([s[0] for s in steps])
+    td = np.stack([s[1] for s in steps])
+    np.testing.assert_array_equal(rec.dqn_loss_first, loss[0])
+    np.testing.assert_array_equal(rec.dqn_loss_last, loss[-1])
+    np.testing.assert_allclose(rec.dqn_loss, loss.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(rec.td_abs_mean, td.mean(0), rtol=1e-6)
+    assert td.shape == (3, 3) and len(set(td[0].tolist())) == 3  # per agent
+    ids, agents = learner.buffer.entry_ids(), learner.buffer.entry_agents()
+    assert rec.chosen_ids.shape[0] == 3
+    for n in range(3):
+        assert set(rec.chosen_ids[n].tolist()) <= set(ids[agents == n].tolist())
+    lengths = learner.buffer.entry_lengths().astype(float)
+    own = agents == 0
+    np.testing.assert_allclose(rec.probabilities[0, own], lengths[own] / lengths[own].sum())
+    assert (rec.probabilities[0, ~own] == 0).all()
+
+
 def test_draw_is_uniform_over_each_pursuers_own_transitions():
     learner, _ = filled_learner("dqn")
     pos, t = learner.buffer.draw(np.random.default_rng(0), 3, 4000)

@@ -456,12 +456,17 @@ def test_gradient_step_adds_the_weighted_target_loss(monkeypatch):
     monkeypatch.setattr(learner.q_opt, "step", lambda: None)
     monkeypatch.setattr(learner.cog_opt, "step", lambda: None)
     params = [*learner.q_net.parameters(), *learner.cognition.parameters()]
-    learner.gradient_step(batch, w)
+    ret_loss, ret_td, ret_tgt = learner.gradient_step(batch, w)
     got = [None if p.grad is None else p.grad.clone() for p in params]
     for p in params:
         p.grad = None
-    loss_N, _, tgt_N = learner._losses(batch, w, grad=True, targets=True)
+    loss_N, delta_NB, tgt_N = learner._losses(batch, w, grad=True, targets=True)
     assert tgt_N is not None and float(tgt_N.detach().sum()) > 0
+    # what the step returns for the log: per agent, its loss, mean |δ| and target loss
+    np.testing.assert_allclose(ret_loss, loss_N.detach().numpy(), rtol=1e-6)
+    np.testing.assert_allclose(ret_td, delta_NB.abs().mean(1).numpy(), rtol=1e-6)
+    np.testing.assert_allclose(ret_tgt, tgt_N.detach().numpy(), rtol=1e-6)
+    assert len(set(ret_td.tolist())) == N  # one figure per agent, not one for all
     (loss_N.sum() + 2.0 * tgt_N.sum()).backward()
     # (θ' = θ at initialisation and θ is held still, so the soft update moved nothing)
     for p, g in zip(params, got, strict=True):
@@ -474,12 +479,12 @@ def test_gradient_step_adds_the_weighted_target_loss(monkeypatch):
     assert any(g is not None and bool(g.any()) for g in got[n_q:])  # the cognition's too
 
 
-@pytest.mark.parametrize("algo", ["pepcrl", "a-mvp"])
-def test_update_record_holds_what_each_gradient_step_returned(monkeypatch, algo):
+@pytest.mark.parametrize(("algo", "steps"), [("pepcrl", 4), ("a-mvp", 4), ("pepcrl", 1)])
+def test_update_record_holds_what_each_gradient_step_returned(monkeypatch, algo, steps):
     """The logged update is the learner's own: first, last and mean TD loss, mean |δ| and
     target loss over the steps as ``gradient_step`` returned them, per agent; the chosen
     ids are G's ids at the drawn positions, the same ones the PN update is armed with."""
-    learner, env = _learner(algo, updates_per_epoch=4)
+    learner, env = _learner(algo, updates_per_epoch=steps)
     _filled(learner, env)
     returned: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     real_step = learner.gradient_step
@@ -491,11 +496,11 @@ def test_update_record_holds_what_each_gradient_step_returned(monkeypatch, algo)
 
     monkeypatch.setattr(learner, "gradient_step", step)
     record = learner.update(2)
-    assert len(returned) == record.gradient_steps == 4
+    assert len(returned) == record.gradient_steps == steps
     loss = np.stack([r[0] for r in returned])
     td = np.stack([r[1] for r in returned])
     tgt = np.stack([r[2] for r in returned])
-    assert not np.allclose(loss[0], loss[-1])  # the steps moved θ: first ≠ last
+    assert steps == 1 or not np.allclose(loss[0], loss[-1])  # the steps moved θ
     np.testing.assert_array_equal(record.dqn_loss_first, loss[0])
     np.testing.assert_array_equal(record.dqn_loss_last, loss[-1])
     np.testing.assert_allclose(record.dqn_loss, loss.mean(axis=0), rtol=1e-6)
@@ -555,3 +560,21 @@ def test_pn_scores_are_in_reward_units_whatever_its_target_scale():
     one, half = scores(1.0), scores(0.5)
     assert np.abs(one).max() > 1e-4
     np.testing.assert_allclose(half, 2.0 * one, rtol=1e-5, atol=1e-7)
+
+
+def test_exploration_streams_differ_by_agent_epoch_episode_and_seed():
+    """Each pursuer's ε-greedy RNG for one episode is its own: the same arguments give the
+    same stream (a resumed run explores as the uninterrupted one), and changing the
+    agent, the epoch, the episode or the master seed changes it."""
+    learner, _ = _learner(seed=3)
+    other, _ = _learner(seed=4)
+
+    def draws(rngs: list[np.random.Generator]) -> list[tuple[float, ...]]:
+        return [tuple(r.random(4).tolist()) for r in rngs]
+
+    base = draws(learner.explore_rngs(2, 1))
+    assert base == draws(learner.explore_rngs(2, 1))
+    assert len(set(base)) == N  # one stream per agent
+    for changed in (learner.explore_rngs(3, 1), learner.explore_rngs(2, 0),
+                    other.explore_rngs(2, 1)):  # fmt: skip
+        assert not set(draws(changed)) & set(base)

@@ -130,50 +130,55 @@ def test_target_loss_values_each_evader_with_its_own_route(tiny, teacher):
     finally:
         world.close()
     learner.buffer.add_episode(res.arrays)
-    # a target network that values a turn by its route alone: Q'_a = -route_a, so the
-    # best evader is the one nearest by road, which only the route features tell
+    # a target network that values a turn by its route alone, Q'_a = +route_a: only the
+    # route features tell the evaders apart, and it prefers the one *farthest* by road,
+    # so the 'value' teacher and the 'route' one (nearest by road) disagree on some rows
     with torch.no_grad():
         for w_, b_ in zip(learner.q_target.weights, learner.q_target.biases, strict=True):
             w_.zero_()
             b_.zero_()
         for a in range(3):
             learner.q_target.weights[0][:, -3 + a, a] = 1.0
-            learner.q_target.weights[1][:, a, a] = -1.0
+            learner.q_target.weights[1][:, a, a] = 1.0
     n, bsz = 3, 8
     pos = np.repeat(np.arange(n), bsz)
     t = np.random.default_rng(2).integers(learner.buffer.entry_lengths()[pos])
     batch = learner.buffer.gather(pos, t)
     s, w, le, cap = learner._batch_cognition(batch, next_state=False, grad=False)
+    cap = cap.clone()
+    cap[1] = True  # a row of agent 0 with every evader caught: it counts 0
     loss_N = learner.target_loss(s, w, le, cap)
+    assert torch.isfinite(loss_N).all()
     d, m = le.shape[2], le.shape[1]
     enc = learner.map
     want = np.zeros(n)
-    checked = 0
+    checked = disagree = 0
     teachers: set[int] = set()
     with torch.no_grad():
         for r in range(n * bsz):
             agent = r // bsz
             own_lane = enc.lanes_of(s[r, :d].numpy())
-            v = []
+            v, nearest = [], []
             for j in range(m):
                 x = s[r].clone()
                 x[d : 2 * d] = le[r, j]
                 lane_j = enc.lanes_of(le[r, j].numpy())
                 x[-3:] = torch.from_numpy(enc.route[own_lane, lane_j])
                 checked += int(not torch.equal(x[-3:], s[r, -3:]))
-                if teacher == "value":
-                    value = float(learner.q_target(x.expand(n, 1, -1))[agent, 0].max())
-                else:
-                    value = -float(x[-3:].min())
-                v.append(-np.inf if cap[r, j] else value)
+                by_value = float(learner.q_target(x.expand(n, 1, -1))[agent, 0].max())
+                by_route = -float(x[-3:].min())
+                v.append(-np.inf if cap[r, j] else (by_value if teacher == "value" else by_route))
+                nearest.append(-np.inf if cap[r, j] else by_route)
             if cap[r].all():
                 continue
+            disagree += int(np.argmax(v) != np.argmax(nearest))
             logits = np.where(cap[r].numpy(), -np.inf, w[r].numpy().astype(np.float64))
             logp = logits - np.log(np.exp(logits - logits.max()).sum()) - logits.max()
             want[agent] -= logp[int(np.argmax(v))] / bsz
             teachers.add(int(np.argmax(v)))
     assert checked > 0  # some candidate's route differs from the stored target's
     assert len(teachers) > 1  # the teacher does not always name the same evader
+    assert (disagree > 0) == (teacher == "value")  # the two teachers are told apart
     np.testing.assert_allclose(loss_N.numpy(), want, rtol=1e-4, atol=1e-5)
 
 

@@ -72,7 +72,7 @@ from pepcrl_tools.agents.checkpoint import (
 )
 from pepcrl_tools.agents.config import _Serializable
 from pepcrl_tools.agents.encoding import MapEncoding
-from pepcrl_tools.agents.networks import ROUTE_DIM, CognitionNet
+from pepcrl_tools.agents.networks import ROUTE_DIM, CognitionNet, clip_stacked_
 from pepcrl_tools.agents.pepcrl import LearnerSpec, UpdateRecord, _seed_for
 from pepcrl_tools.agents.pepcrl_build import discounts
 from pepcrl_tools.sim.config import ConfigError
@@ -132,19 +132,6 @@ class BaselineUpdateRecord(UpdateRecord):
     """float32 (N,): mean policy entropy on pursuer n's rows (0 without an actor)."""
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     """Named float32 (N,) figures (e.g. PPO's clip fraction, QMIX's mean Q_tot)."""
-
-
-def clip_stacked_(params: Sequence[nn.Parameter], n_agents: int, clip: float) -> None:
-    """Clip the gradient norm of each of ``n_agents`` stacked networks on its own (the
-    leading axis of every parameter is the agent), so independent agents stay
-    independent; ``n_agents`` = 1 is the usual global clip."""
-    grads = [p.grad for p in params if p.grad is not None]
-    if not grads:
-        return
-    sq = torch.stack([g.reshape(n_agents, -1).pow(2).sum(1) for g in grads]).sum(0)
-    coef = (clip / (torch.sqrt(sq) + 1e-6)).clamp(max=1.0)
-    for g in grads:
-        g.mul_(coef.view(n_agents, *([1] * (g.dim() - 1))))
 
 
 # ---------------------------------------------------------------------------- learner

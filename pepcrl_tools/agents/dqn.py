@@ -28,10 +28,9 @@ from pepcrl_tools.agents.baseline import (
     BaselineUpdateRecord,
     JointBatch,
     Obs,
-    clip_stacked_,
     epsilon_greedy,
 )
-from pepcrl_tools.agents.networks import StackedQNet, soft_update_, stacked_mlp
+from pepcrl_tools.agents.networks import StackedQNet, clip_stacked_, soft_update_, stacked_mlp
 
 DEFAULTS: dict[str, Any] = {}
 """DQN keeps Table II's learning settings (α 1e-4, γ 0.9, τ 0.001, batch 64)."""

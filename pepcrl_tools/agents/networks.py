@@ -9,6 +9,7 @@ gives the same bytes. Tensor names carry their shape: ``B`` batch, ``N`` pursuer
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import cast
 
 import numpy as np
@@ -404,3 +405,16 @@ def soft_update_(target: nn.Module, online: nn.Module, tau: float) -> None:
     """Eq. 19: θ' <- τθ + (1 - τ)θ' for every parameter."""
     for p_t, p_o in zip(target.parameters(), online.parameters(), strict=True):
         p_t.mul_(1.0 - tau).add_(p_o, alpha=tau)
+
+
+def clip_stacked_(params: Sequence[nn.Parameter], n_agents: int, clip: float) -> None:
+    """Clip the gradient norm of each of ``n_agents`` stacked networks on its own (the
+    leading axis of every parameter is the agent), so independent agents stay
+    independent; ``n_agents`` = 1 is the usual global clip."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return
+    sq = torch.stack([g.reshape(n_agents, -1).pow(2).sum(1) for g in grads]).sum(0)
+    coef = (clip / (torch.sqrt(sq) + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(coef.view(n_agents, *([1] * (g.dim() - 1))))

@@ -40,6 +40,7 @@ from pepcrl_tools.agents.encoding import MapEncoding
 from pepcrl_tools.agents.networks import (
     ROUTE_DIM,
     assemble_states,
+    clip_stacked_,
     one_hot_attention,
     soft_update_,
 )
@@ -220,14 +221,8 @@ class PEPCRLLearner:
 
     def _clip_per_agent(self) -> None:
         clip = self.spec.dqn.grad_clip
-        if clip is None:
-            return
-        n = self.spec.n_pursuers
-        grads = [p.grad for p in self.q_net.parameters() if p.grad is not None]
-        sq_N = torch.stack([g.reshape(n, -1).pow(2).sum(1) for g in grads]).sum(0)
-        coef_N = (clip / (torch.sqrt(sq_N) + 1e-6)).clamp(max=1.0)
-        for g in grads:
-            g.mul_(coef_N.view(n, *([1] * (g.dim() - 1))))
+        if clip is not None:
+            clip_stacked_(list(self.q_net.parameters()), self.spec.n_pursuers, clip)
 
     def gradient_step(
         self, batch: TransitionBatch, weights_NB: torch.Tensor
