@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# mutmut over the learning maths that has no SUMO in it (eq. 8-10 and Δr in
-# agents/priorities.py, eq. 14 in sim/reward.py), against the learning and world tests.
+# mutmut over the learning maths (by default eq. 8-10 and Δr in agents/priorities.py and
+# eq. 14 in sim/reward.py; SOURCES for others), against the learning, agent and world tests.
 # It works on a copy of the committed tree in a temporary folder, so the checkout is never
 # mutated. Needs `pip install mutmut` (3.x) in .venv.
 #   benchmarks/mutmut_run.sh [OUT_DIR]
-#   SOURCES="pepcrl_tools/agents/pepcrl.py" TESTS="test_learning_maths.py test_agents.py" \
-#     benchmarks/mutmut_run.sh OUT_DIR        (other files, other tests from tests/)
+#   SOURCES="pepcrl_tools/agents pepcrl_tools/sim/reward.py" CHILDREN=2 \
+#     benchmarks/mutmut_run.sh OUT_DIR        (issue 12: all of agents/ and the reward)
+#   then: .venv/bin/python benchmarks/mutmut_groups.py OUT_DIR/survivor-diffs.txt
 # Only tests that run in this process count (a CLI test's child imports the checkout, not
 # the mutants), so the selection is the in-process learning, agent, reward and world tests.
 set -euo pipefail
@@ -16,7 +17,11 @@ OUT=${1:-$(mktemp -d)}
 mkdir -p "$OUT/repo"
 git -C "$ROOT" archive HEAD | tar -x -C "$OUT/repo"
 cd "$OUT/repo"
-TESTS=${TESTS:-"test_learning_maths.py test_agents.py test_sim_rules.py test_world.py"}
+# every in-process test of the learners, the reward and the world that takes seconds, not
+# minutes (test_learning_floor.py's 90 s would run again for each mutant it reaches)
+TESTS=${TESTS:-"test_learning_maths.py test_agents.py test_route_features.py test_baselines.py
+  test_baselines_route.py test_targets.py test_heuristics.py test_retrain_offline.py
+  test_sim_rules.py test_world.py"}
 # the whole tests/ folder is there (some tests import helpers from other test modules);
 # only the selected files run
 {
