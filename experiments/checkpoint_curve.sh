@@ -19,6 +19,9 @@ WORKERS=${WORKERS:-2}
 T=.venv/bin/pepcrl-tools
 export COLUMNS=${COLUMNS:-200}
 mkdir -p "$OUT"
+# recorded into DIR.part and renamed when finished (a killed run leaves no false folder)
+ev() { local d=$1; shift; [ -d "$d" ] && return; rm -rf "$d.part"
+       $T record "$@" --out "$d.part" > /dev/null && mv "$d.part" "$d"; }
 final=$(basename "$(ls -d "$RUN"/checkpoints/epoch_* | sort | tail -1)")
 for rule in $RULES; do
   EVAL=(--map "$MAP" --scenario "$SCENARIO" --capture "$rule" --detail agents --max-steps 800
@@ -27,11 +30,11 @@ for rule in $RULES; do
   for e in $EPOCHS_AT; do
     ep=epoch_$(printf %05d "$e")
     d="$OUT/${ep}_${rule}"
-    [ -d "$d" ] || $T record "${EVAL[@]}" --checkpoint "$RUN/checkpoints/$ep" --out "$d" > /dev/null
+    ev "$d" "${EVAL[@]}" --checkpoint "$RUN/checkpoints/$ep"
     runs+=("$d")
   done
   d="$OUT/${final}_${rule}"
-  [ -d "$d" ] || $T record "${EVAL[@]}" --checkpoint "$RUN/checkpoints/$final" --out "$d" > /dev/null
+  ev "$d" "${EVAL[@]}" --checkpoint "$RUN/checkpoints/$final"
   echo "## $MAP $SCENARIO, $rule capture: epochs $EPOCHS_AT against the final one ($final)"
   $T report "${runs[@]}" "$d" --paired "$(basename "$d")" --no-cache
 done

@@ -20,6 +20,10 @@ EPISODES=${EPISODES:-100}   # fewer only for a smoke run: the claims need 100
 T=.venv/bin/pepcrl-tools
 export COLUMNS=${COLUMNS:-200}   # the paired tables on one line each in a log
 mkdir -p "$OUT"
+# an evaluation is recorded into DIR.part and renamed when it finished, so a killed run
+# leaves no folder that a second run would take for a finished one
+ev() { local d=$1; shift; [ -d "$d" ] && return; rm -rf "$d.part"
+       $T record "$@" --out "$d.part" > /dev/null && mv "$d.part" "$d"; }
 for map in $MAPS; do
   for sc in $SCENARIOS; do
     for rule in $RULES; do
@@ -27,12 +31,10 @@ for map in $MAPS; do
       EVAL=(--map "$map" --scenario "$sc" --capture "$rule" --detail agents --max-steps 800
             --episodes "$EPISODES" --seed 7 --workers "$WORKERS")
       for name in $HEURISTICS; do
-        d="$OUT/${cell}_${name}_${rule}"
-        [ -d "$d" ] || $T record "${EVAL[@]}" --algo "$name" --out "$d" > /dev/null
+        ev "$OUT/${cell}_${name}_${rule}" "${EVAL[@]}" --algo "$name"
       done
-      d="$OUT/${cell}_pepcrl-untrained_${rule}"
-      [ -d "$d" ] || $T record "${EVAL[@]}" --out "$d" \
-          --checkpoint "$SWEEP/${cell}_pepcrl_swept_s1.train/checkpoints/epoch_00000" > /dev/null
+      ev "$OUT/${cell}_pepcrl-untrained_${rule}" "${EVAL[@]}" \
+          --checkpoint "$SWEEP/${cell}_pepcrl_swept_s1.train/checkpoints/epoch_00000"
       # the sweep's evaluations: <cell>.eval is the training rule (swept), .eval-point the other
       suffix=$([ "$rule" = swept ] && echo eval || echo "eval-$rule")
       trained=()
