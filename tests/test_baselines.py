@@ -387,6 +387,91 @@ def test_ddpg_critic_target_uses_the_target_actors_argmax_and_the_target_critic(
     assert learner.spec.dqn.lr == 1e-3 and learner.spec.dqn.tau == 0.01
 
 
+
+@pytest.mark.parametrize("algo", ["ddpg", "maddpg"])
+def test_actor_critic_losses_by_hand(algo, monkeypatch):
+    """One DDPG / MADDPG step with the networks held still: the critic's loss is
+    mean ½(y - Q(x, a))² with y = r + γ^K (1 - term) Q'(x', μ'(s')) (MADDPG: the joint
+    next turns of every target actor, on the global state), the actor's is
+    -Q(x, sample) + logit_l2 · mean logit² (MADDPG: only the row's own turn replaced by
+    its sample), and the critic's step trains the feature net, the actor's does not."""
+    import importlib
+
+    mod = importlib.import_module(f"pepcrl_tools.agents.{algo}")
+    learner, _ = filled_learner(algo, algo_cfg=mod.Config(logit_l2=0.5))
+    g = torch.Generator().manual_seed(9)
+    with torch.no_grad():  # targets that differ from the online networks
+        for net in (learner.critic_target, learner.actor_target):
+            for prm in net.parameters():
+                prm.add_(torch.randn(prm.shape, generator=g) * 0.3)
+    steps: list[tuple[float, dict]] = []
+    monkeypatch.setattr(learner, "step_", lambda loss, params, opt, **kw: steps.append(
+        (float(loss.detach()), kw)))
+    samples: list[torch.Tensor] = []
+    real_gumbel = mod.hard_gumbel_softmax
+
+    def gumbel(logits, gen):  # type: ignore[no-untyped-def]
+        out = real_gumbel(logits, gen)
+        samples.append(out.detach().clone())
+        return out
+
+    monkeypatch.setattr(mod, "hard_gumbel_softmax", gumbel)
+    monkeypatch.setattr(mod, "soft_update_", lambda *a: None)
+    n, bsz = 3, 8
+    pos, t = learner.buffer.draw(learner.rng, n, bsz)
+    jb = learner.buffer.sample_rows(pos, t)
+    out = learner.gradient_step(jb, bsz)
+    one_hot = mod.one_hot if algo == "ddpg" else importlib.import_module(
+        "pepcrl_tools.agents.ddpg").one_hot
+    r = torch.from_numpy(jb.rows.reward).view(n, bsz) * learner.spec.dqn.reward_scale
+    keep = torch.from_numpy(_disc(learner, jb) * ~jb.rows.terminated).float().view(n, bsz)
+    with torch.no_grad():
+        now = learner.states(jb, next_state=False, grad=False)
+        nxt = learner.states(jb, next_state=True, grad=False)
+        if algo == "ddpg":
+            s = learner.own(now["s"], jb).view(n, bsz, -1)
+            s2 = learner.own(nxt["s"], jb).view(n, bsz, -1)
+            a2 = one_hot(learner.actor_target(s2).argmax(2))
+            y = r + keep * learner.critic_target(torch.cat([s2, a2], 2))[..., 0]
+            a = one_hot(torch.from_numpy(jb.rows.action).view(n, bsz))
+            q = learner.critic(torch.cat([s, a], 2))[..., 0]
+            logits = learner.actor(s)
+            q_pi = learner.critic(torch.cat([s, samples[0]], 2))[..., 0]
+            l2 = logits.pow(2).mean(dim=(1, 2))
+            actor = -q_pi.mean(1) + 0.5 * l2
+            p = torch.softmax(logits, 2)
+            entropy = -(p * torch.log(p + 1e-12)).sum(2).mean(1)
+        else:
+            b = nxt["s"].shape[0]
+            a2 = one_hot(learner.actor_target(nxt["s"].reshape(1, b * n, -1))[0].argmax(1))
+            x2 = mod.critic_input(nxt["g"], a2.view(b, n, 3))
+            y = r + keep * learner.critic_target(x2.view(n, bsz, -1))[..., 0]
+            joint = one_hot(torch.from_numpy(jb.joint_action))
+            q = learner.critic(mod.critic_input(now["g"], joint).view(n, bsz, -1))[..., 0]
+            own = learner.own(now["s"], jb)
+            logits = learner.actor(own[None])[0]
+            rows = torch.arange(b)
+            joint[rows, torch.from_numpy(jb.rows.agent)] = samples[0]
+            q_pi = learner.critic(mod.critic_input(now["g"], joint).view(n, bsz, -1))[..., 0]
+            actor = (-q_pi + 0.5 * logits.pow(2).mean(1).view(n, bsz)).mean(1)
+            p = torch.softmax(logits, 1)
+            entropy = -(p * torch.log(p + 1e-12)).sum(1).view(n, bsz).mean(1)
+    critic = (0.5 * (y - q).pow(2)).mean(1)
+    assert (critic > 0).all() and not torch.allclose(q_pi, q)
+    close = dict(rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(out["critic"], critic.numpy(), **close)
+    np.testing.assert_allclose(out["td_abs"], (y - q).abs().mean(1).numpy(), **close)
+    np.testing.assert_allclose(out["actor"], actor.numpy(), **close)
+    np.testing.assert_allclose(out["entropy"], entropy.numpy(), **close)
+    (critic_loss, critic_kw), (actor_loss, actor_kw) = steps
+    assert critic_loss == pytest.approx(float(critic.sum()), rel=1e-5)
+    per = 1 if algo == "ddpg" else n  # MADDPG's actor loss: the mean over the pursuers
+    assert actor_loss == pytest.approx(float(actor.sum()) / per, rel=1e-5)
+    assert critic_kw == {"features": True, "stacked": n}
+    # DDPG's actors are N stacked networks, clipped each on its own; MADDPG's is shared
+    assert actor_kw["features"] is False and actor_kw.get("stacked", 1) == n // per
+
+
 def test_hard_gumbel_softmax_is_one_hot_with_the_soft_gradient():
     from pepcrl_tools.agents.baseline import hard_gumbel_softmax
 
