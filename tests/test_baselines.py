@@ -529,6 +529,76 @@ def test_td3_target_takes_the_smaller_twin_and_the_smoothed_target_policy():
     assert (p[0] - torch.tensor([1.0, 0.0, 0.0])).abs().max() <= 1.0  # noise clipped
 
 
+
+def test_td3_step_by_hand_and_the_exact_smoothing_noise(monkeypatch):
+    """One TD3-DMAP step, networks held still and θ' ≠ θ: y = own + w·team reward (scaled)
+    + γ^K (1 - term) min(Q1', Q2')(s', p̃') with p̃' the smoothed target policy; the
+    critic's loss is mean ½[(y - Q1)² + (y - Q2)²], the actor's -Q1(s, μ(s)) (policy
+    delay 1: every step), and p̃ = normalise(clamp(p + clamp(σ·N(0, 1), -c, c), 1e-6, 1))
+    with the generator's own draws."""
+    from pepcrl_tools.agents import td3_dmap as mod
+
+    learner, _ = filled_learner("td3-dmap", algo_cfg=mod.Config(policy_delay=1))
+    g = torch.Generator().manual_seed(9)
+    with torch.no_grad():
+        for net in (learner.critic_target, learner.actor_target):
+            for prm in net.parameters():
+                prm.add_(torch.randn(prm.shape, generator=g) * 0.3)
+    steps: list[tuple[float, dict]] = []
+    monkeypatch.setattr(learner, "step_", lambda loss, params, opt, **kw: steps.append(
+        (float(loss.detach()), kw)))
+    monkeypatch.setattr(mod, "soft_update_", lambda *a: None)
+    smoothed: list[tuple[torch.Tensor, torch.Tensor]] = []
+    real_smooth = mod.smoothed_probs
+
+    def smooth(p_BA, sigma, clip, gen):  # type: ignore[no-untyped-def]
+        out = real_smooth(p_BA, sigma, clip, gen)
+        smoothed.append((p_BA.clone(), out.clone()))
+        return out
+
+    monkeypatch.setattr(mod, "smoothed_probs", smooth)
+    pos, t = learner.buffer.draw(learner.rng, 3, 8)
+    jb = learner.buffer.sample_rows(pos, t)
+    out = learner.gradient_step(jb)
+    (p2_in, p2), = smoothed
+    cat = torch.cat
+    with torch.no_grad():
+        s = learner.own(learner.states(jb, next_state=False, grad=False)["s"], jb)
+        s2 = learner.own(learner.states(jb, next_state=True, grad=False)["s"], jb)
+        torch.testing.assert_close(p2_in, torch.softmax(learner.actor_target(s2[None])[0], 1))
+        q2 = learner.critic_target(cat([s2, p2], 1)[None].expand(2, -1, -1))[..., 0]
+        assert not torch.allclose(q2[0], q2[1])
+        team = torch.from_numpy(jb.joint_reward).mean(1)
+        r = (torch.from_numpy(jb.rows.reward) + 0.5 * team) * learner.spec.dqn.reward_scale
+        keep = torch.from_numpy(_disc(learner, jb) * ~jb.rows.terminated).float()
+        y = r + keep * torch.minimum(q2[0], q2[1])
+        a = torch.nn.functional.one_hot(torch.from_numpy(jb.rows.action), 3).float()
+        q = learner.critic(cat([s, a], 1)[None].expand(2, -1, -1))[..., 0]
+        p = torch.softmax(learner.actor(s[None])[0], 1)
+        actor = -learner.critic(cat([s, p], 1)[None].expand(2, -1, -1))[0, :, 0]
+        entropy = -(p * torch.log(p + 1e-12)).sum(1)
+    critic = 0.5 * ((y - q[0]).pow(2) + (y - q[1]).pow(2))
+
+    def per(x):  # type: ignore[no-untyped-def]
+        return x.view(3, -1).mean(1).numpy()
+
+    close = dict(rtol=1e-5, atol=1e-6)
+    for key, want in (("q_min_target", y), ("critic", critic), ("actor", actor),
+                      ("entropy", entropy), ("td_abs", (y - q[0]).abs())):  # fmt: skip
+        np.testing.assert_allclose(out[key], per(want), **close, err_msg=key)
+    (c_loss, c_kw), (a_loss, a_kw) = steps
+    assert c_loss == pytest.approx(float(critic.mean()), rel=1e-5) and c_kw == {"features": True}
+    assert a_loss == pytest.approx(float(actor.mean()), rel=1e-5) and a_kw == {"features": False}
+    assert learner.grad_steps == 1
+    # the smoothing, draw for draw
+    probs = torch.tensor([[0.7, 0.2, 0.1], [0.0, 0.5, 0.5]])
+    noise = (torch.randn(probs.shape, generator=torch.Generator().manual_seed(5)) * 0.4)
+    want = (probs + noise.clamp(-0.3, 0.3)).clamp(1e-6, 1.0)
+    got = real_smooth(probs, 0.4, 0.3, torch.Generator().manual_seed(5))
+    assert (noise.abs() > 0.3).any() and (noise.abs() < 0.3).any()  # both sides of the clip
+    torch.testing.assert_close(got, want / want.sum(1, keepdim=True))
+
+
 def _changed(before, params) -> bool:
     return any(not torch.equal(a, b) for a, b in zip(before, params, strict=True))
 
