@@ -1,0 +1,96 @@
+"""Where one PursuitWorld.step goes, without a profiler's distortion (issue 17).
+
+cProfile (``bench env --profile``) charges its own cost to every Python call, which
+inflates the Python side of a step. Here each part of the step is wrapped in a
+perf_counter pair instead (about 0.2 us per wrapped call): SUMO's simulationStep, the
+lane counts, the background upkeep, reading the subscriptions, the observation, the
+captures and rewards (observe.score) and the route changes; "rest of step" is what the
+step spends outside them. 300 steps of P6-E3 with every pursuer driving straight and
+its nearest evader as target (chosen outside the timed call), 3 rounds (episodes from
+seeds 0, 1 and 2): the median per step and the range over the rounds.
+
+    .venv/bin/python benchmarks/step_sections.py [MAP] [DETAIL]
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import libsumo
+import numpy as np
+
+import maps
+from pepcrl_tools.agents.heuristics import nearest_targets
+from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig, observe
+from pepcrl_tools.sim import world as W
+
+STEPS, ROUNDS = 300, 3
+
+
+def _wrap(owner: Any, name: str, label: str, acc: dict[str, float]) -> None:
+    f: Callable[..., Any] = getattr(owner, name)
+
+    def timed(*a: Any, **k: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            acc[label] = acc.get(label, 0.0) + time.perf_counter() - t0
+
+    setattr(owner, name, timed)
+
+
+def main() -> None:
+    map_name = sys.argv[1] if len(sys.argv) > 1 else "grid3x3"
+    detail = sys.argv[2] if len(sys.argv) > 2 else "agents"
+    acc: dict[str, float] = {}
+    for owner, name, label in (
+        (W.PursuitWorld, "_sim_step", "sumo step"),
+        (W.PursuitWorld, "_count_lanes", "lane counts"),
+        (W.PursuitWorld, "_maintain_background", "background"),
+        (libsumo.vehicle, "getAllSubscriptionResults", "subscription results"),
+        (W.PursuitWorld, "_observe", "observe"),
+        (observe, "score", "captures and rewards"),
+        (W.PursuitWorld, "_set_route", "route changes"),
+    ):
+        _wrap(owner, name, label, acc)
+    path, n_bg, _ = maps.resolve(map_name)
+    sc = Scenario.parse("P6-E3")
+    world = W.PursuitWorld(
+        RoadNetwork.from_file(path), sc, SimConfig(detail=detail), n_background=n_bg or 0
+    )
+    straight = np.ones(sc.n_pursuers, np.int64)
+    rounds = []
+    try:
+        for r in range(ROUNDS):
+            frame = world.reset(seed=r)
+            acc.clear()
+            total, n = 0.0, 0
+            for _ in range(STEPS):
+                targets = nearest_targets(frame)
+                t0 = time.perf_counter()
+                frame = world.step(straight, targets)
+                total += time.perf_counter() - t0
+                n += 1
+                if frame.terminated or frame.truncated:
+                    break
+            row = {k: v / n * 1e6 for k, v in acc.items()}
+            row["rest of step"] = total / n * 1e6 - sum(row.values())
+            row["TOTAL"] = total / n * 1e6
+            rounds.append(row)
+    finally:
+        world.close()
+    print(f"{map_name}, detail {detail}: us per world step, median of {ROUNDS} rounds (range)")
+    for key in rounds[0]:
+        vals = [r[key] for r in rounds]
+        print(f"  {key:22s} {statistics.median(vals):7.1f}  ({min(vals):.1f}-{max(vals):.1f})")
+    sumo = statistics.median(r["sumo step"] for r in rounds)
+    print(f"  world / bare = {sumo / statistics.median(r['TOTAL'] for r in rounds):.3f}")
+
+
+if __name__ == "__main__":
+    main()
