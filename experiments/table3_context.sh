@@ -2,8 +2,8 @@
 # Issue 12, must-show 2: what the Table III sweep's trained cells are compared with. For
 # each of the nine cells, random, greedy and pepcrl's untrained checkpoint (its epoch 0,
 # saved before G first fills) are evaluated over the sweep's 100 episode seeds (--seed 7)
-# under each rule, and every trained cell (pepcrl, a-mvp, b-mvp) is paired against random
-# and against the untrained checkpoint (row - reference, 95 % t intervals).
+# under each rule, and every trained cell (pepcrl, a-mvp, b-mvp) is paired against random,
+# the untrained checkpoint and a-mvp (row - reference, 95 % t intervals).
 #
 #   experiments/table3_context.sh [SWEEP_DIR] [OUT_DIR]
 #   RULES=point MAPS=grid3x3 experiments/table3_context.sh runs/table3-mvp runs/t3ctx
@@ -42,7 +42,10 @@ for map in $MAPS; do
         e="$SWEEP/${cell}_${algo}_swept_s1.$suffix"
         [ -d "$e" ] && trained+=("$e")
       done
-      for ref in "${cell}_random_${rule}" "${cell}_pepcrl-untrained_${rule}"; do
+      # and pepcrl against a-mvp (the same learner with uniform sampling: the PN's effect)
+      pair=("${cell}_random_${rule}" "${cell}_pepcrl-untrained_${rule}")
+      [ -d "$SWEEP/${cell}_a-mvp_swept_s1.$suffix" ] && pair+=("${cell}_a-mvp_swept_s1.$suffix")
+      for ref in "${pair[@]}"; do
         echo "## $map $sc, $rule capture: paired against $ref"
         refs=("$OUT/${cell}_pepcrl-untrained_${rule}")
         for name in $HEURISTICS; do refs+=("$OUT/${cell}_${name}_${rule}"); done
