@@ -356,6 +356,77 @@ def test_ppo_clears_its_buffer_after_each_update_and_learns_only_fresh_episodes(
     assert not set(learner.buffer.entry_ids().tolist()) & ids_before
 
 
+
+def test_ppo_update_assembles_its_loss_by_hand(monkeypatch):
+    """PPO's update with the optimizer held still (every minibatch sees the same
+    networks, so ρ = 1): GAE over each entry's transitions in order (its last one marked),
+    advantages normalised per minibatch, and per minibatch the loss
+    mean(clipped PG) + vf·mean ½(V - R)² - ent·mean H, whose gradient the learner's is;
+    the logged figures are each pursuer's row means."""
+    import copy
+
+    from pepcrl_tools.agents import ppo as mod
+
+    cfg = mod.Config(update_epochs=2, minibatches=2, ent_coef=0.05, vf_coef=0.7,
+                     max_grad_norm=1e9)  # fmt: skip
+    learner, _ = filled_learner("ppo", algo_cfg=cfg)
+    monkeypatch.setattr(learner.opt, "step", lambda: None)
+    monkeypatch.setattr(learner.feature_opt, "step", lambda: None)
+    buf = learner.buffer
+    lengths = buf.entry_lengths()
+    pos = np.concatenate([np.full(n, i) for i, n in enumerate(lengths)])
+    k = np.concatenate([np.arange(n) for n in lengths])
+    last = np.concatenate([np.arange(n) == n - 1 for n in lengths])
+    jb = buf.sample_rows(pos, k)
+    rng = copy.deepcopy(learner.rng)
+    params = [*learner.actor.parameters(), *learner.critic.parameters()]
+    with torch.no_grad():
+        s = learner.own(learner.states(jb, next_state=False, grad=False)["s"], jb)
+        s2 = learner.own(learner.states(jb, next_state=True, grad=False)["s"], jb)
+        v2 = learner.critic(s2[None])[0, :, 0].numpy()
+        v0 = learner.critic(s[None])[0, :, 0].numpy()
+    r = jb.rows.reward.astype(np.float64) * learner.spec.dqn.reward_scale
+    gam = _disc(learner, jb)
+    adv_all = np.zeros(len(r))
+    run = 0.0
+    for i in range(len(r) - 1, -1, -1):  # GAE, written out
+        keep = 0.0 if jb.rows.terminated[i] else 1.0
+        run = 0.0 if last[i] else run
+        run = r[i] + gam[i] * keep * v2[i] - v0[i] + gam[i] * 0.95 * keep * run
+        adv_all[i] = run
+    ret_all = adv_all + v0
+    sums = {key: np.zeros(3) for key in ("critic", "actor", "entropy")}
+    counts = np.zeros(3)
+    act = torch.from_numpy(jb.rows.action)
+    for _ in range(2):
+        for mb in np.array_split(rng.permutation(len(pos)), 2):
+            logits = learner.actor(s[mb][None])[0]
+            value = learner.critic(s[mb][None])[0, :, 0]
+            logp_all = torch.log_softmax(logits, 1)
+            ent = -(logp_all.exp() * logp_all).sum(1)
+            adv = torch.from_numpy(adv_all[mb]).float()
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            logp = logp_all.gather(1, act[mb][:, None])[:, 0]
+            pg = -adv * torch.exp(logp - logp.detach())  # ρ = 1, with ρ's gradient ∇logp
+            v_loss = 0.5 * (value - torch.from_numpy(ret_all[mb]).float()).pow(2)
+            loss = pg.mean() + 0.7 * v_loss.mean() - 0.05 * ent.mean()
+            for key, val in (("critic", v_loss), ("actor", pg), ("entropy", ent)):
+                np.add.at(sums[key], jb.rows.agent[mb], val.detach().numpy())
+            np.add.at(counts, jb.rows.agent[mb], 1.0)
+    want_grads = torch.autograd.grad(loss, params, allow_unused=True)
+    rec = learner.update(1)
+    close = dict(rtol=1e-4, atol=1e-5)
+    for prm, want in zip(params, want_grads, strict=True):
+        if want is not None:
+            torch.testing.assert_close(prm.grad, want, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(rec.dqn_loss, sums["critic"] / counts, **close)
+    np.testing.assert_allclose(rec.actor_loss, sums["actor"] / counts, **close)
+    np.testing.assert_allclose(rec.entropy, sums["entropy"] / counts, **close)
+    np.testing.assert_allclose(rec.extra["clip_fraction"], 0.0)
+    np.testing.assert_allclose(rec.extra["approx_kl"], 0.0, atol=1e-6)
+    assert rec.gradient_steps == 4 and np.abs(sums["actor"]).max() > 1e-3
+
+
 def _linear_in_action(net, s_dim: int, v, c: float, agents=slice(None)) -> None:
     """Make a 3-layer StackedQNet critic Q(s, a) = c + v·a exactly, for a one-hot or
     probability vector a appended to s (weights on the action inputs only, ReLU-safe
