@@ -7,6 +7,8 @@
 #   SOURCES="pepcrl_tools/agents pepcrl_tools/sim/reward.py" CHILDREN=2 \
 #     benchmarks/mutmut_run.sh OUT_DIR        (issue 12: all of agents/ and the reward)
 #   then: .venv/bin/python benchmarks/mutmut_groups.py OUT_DIR/survivor-diffs.txt
+#   MUTANTS="$(awk -F: '/survived/ {gsub(/ /, "", $1); print $1}' OLD/survivors.txt)" \
+#     SOURCES=... benchmarks/mutmut_run.sh NEW_DIR   (an earlier run's survivors, new tests)
 # Only tests that run in this process count (a CLI test's child imports the checkout, not
 # the mutants), so the selection is the in-process learning, agent, reward and world tests.
 set -euo pipefail
@@ -35,7 +37,10 @@ also_copy=pepcrl_tools/
 CFG
 echo "pytest_add_cli_args_test_selection=$(for t in $TESTS; do printf 'tests/%s\n    ' "$t"; done)"
 } > setup.cfg
-"$ROOT/.venv/bin/mutmut" run --max-children "$CHILDREN" > "$OUT/run.log" 2>&1 || true
+# MUTANTS (names, as mutmut prints them): check only those, e.g. an earlier run's survivors
+# against tests added since (a mutant the old tests killed, the new ones kill too)
+# shellcheck disable=SC2086
+"$ROOT/.venv/bin/mutmut" run --max-children "$CHILDREN" ${MUTANTS:-} > "$OUT/run.log" 2>&1 || true
 "$ROOT/.venv/bin/mutmut" results > "$OUT/survivors.txt" 2>/dev/null || true
 for m in $(awk -F: '/survived/ {gsub(/ /, "", $1); print $1}' "$OUT/survivors.txt"); do
   # a mutant whose diff has no +/- line (a removed argument on a line of its own) must not
