@@ -6,7 +6,7 @@
 # the untrained checkpoint and a-mvp (row - reference, 95 % t intervals).
 #
 #   experiments/table3_context.sh [SWEEP_DIR] [OUT_DIR]
-#   RULES=point MAPS=grid3x3 experiments/table3_context.sh runs/table3-mvp runs/t3ctx
+#   RULES=point HEURISTICS= MAPS=grid3x3 experiments/table3_context.sh runs/table3-mvp runs/t3ctx
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SWEEP=${1:-runs/table3-mvp}
@@ -15,7 +15,8 @@ RULES=${RULES:-"point swept"}
 MAPS=${MAPS:-"grid3x3 grid4x5 city"}
 SCENARIOS=${SCENARIOS:-"P6-E3 P7-E4 P8-E5"}
 WORKERS=${WORKERS:-2}
-HEURISTICS=${HEURISTICS:-"random greedy"}
+HEURISTICS=${HEURISTICS-greedy}   # beside random, which is always evaluated (the reference)
+NAMES=$(echo random $HEURISTICS | tr ' ' '\n' | awk 'NF && !seen[$0]++')
 EPISODES=${EPISODES:-100}   # fewer only for a smoke run: the claims need 100
 T=.venv/bin/pepcrl-tools
 export COLUMNS=${COLUMNS:-200}   # the paired tables on one line each in a log
@@ -30,7 +31,7 @@ for map in $MAPS; do
       cell="${map}_${sc}"
       EVAL=(--map "$map" --scenario "$sc" --capture "$rule" --detail agents --max-steps 800
             --episodes "$EPISODES" --seed 7 --workers "$WORKERS")
-      for name in $HEURISTICS; do
+      for name in $NAMES; do
         ev "$OUT/${cell}_${name}_${rule}" "${EVAL[@]}" --algo "$name"
       done
       ev "$OUT/${cell}_pepcrl-untrained_${rule}" "${EVAL[@]}" \
@@ -48,7 +49,7 @@ for map in $MAPS; do
       for ref in "${pair[@]}"; do
         echo "## $map $sc, $rule capture: paired against $ref"
         refs=("$OUT/${cell}_pepcrl-untrained_${rule}")
-        for name in $HEURISTICS; do refs+=("$OUT/${cell}_${name}_${rule}"); done
+        for name in $NAMES; do refs+=("$OUT/${cell}_${name}_${rule}"); done
         $T report "${trained[@]}" "${refs[@]}" --paired "$ref" --no-cache
       done
     done
