@@ -558,6 +558,9 @@ def test_buffer_gathers_segment_transitions_from_segment_start_to_end():
     np.testing.assert_array_equal(b.loc_p[:, 0, 0], [0, 2, 0])
     np.testing.assert_array_equal(b.next_loc_p[:, 0, 0], [2, 3, 3])
     np.testing.assert_array_equal(b.reward, [3.0, 3.0, 6.0])
+    # each transition's length in steps, end - start: what γ^K is raised to
+    np.testing.assert_array_equal(b.next_loc_p[:, 0, 0] - b.loc_p[:, 0, 0], [2, 1, 3])
+    np.testing.assert_array_equal(b.duration, [2, 1, 3])
     assert buf.pn_features()[0].shape[0] == 3
 
 
