@@ -564,6 +564,27 @@ def test_buffer_gathers_segment_transitions_from_segment_start_to_end():
     assert buf.pn_features()[0].shape[0] == 3
 
 
+
+def test_pn_features_hold_the_targets_loc_even_for_evader_0_and_zeros_for_none():
+    """The PN's transition features [loc_n, loc_target, one-hot a, r·scale, terminated]:
+    a pursuer targeting evader 0 sees evader 0's loc (index 0 is a target, not "none"),
+    one with no target (-1) sees zeros, and the reward is scaled by ``reward_scale``."""
+    from pepcrl_tools.agents.buffer import decision_segments, pn_transition_features
+
+    ep = _toy_episode([[4, 4], [5, 5], [6, 6]], [[1, 1], [2, 2]], False)
+    ep.loc_e[:, 0] = [[0.25, 0.75]] * 3
+    ep.loc_p[:, :, 0] = 0.5
+    ep.targets[:, 1] = -1  # pursuer 1 targets no one; pursuer 0 evader 0
+    for agent, want in ((0, [0.25, 0.75]), (1, [0.0, 0.0])):
+        seg = decision_segments(ep, agent, "step")
+        f = pn_transition_features(ep, agent, seg, reward_scale=0.5)
+        np.testing.assert_array_equal(f[:, 0:2], [[0.5, 0.0]] * len(seg.start))
+        np.testing.assert_array_equal(f[:, 2:4], [want] * len(seg.start))
+        np.testing.assert_array_equal(f[:, 4:7], np.eye(3)[seg.action.astype(int)])
+        np.testing.assert_allclose(f[:, 7], seg.reward * 0.5)
+        np.testing.assert_array_equal(f[:, 8], seg.terminated)
+
+
 def test_lane_decisions_hold_the_turn_until_the_next_lane():
     learner, env = make_learner(dqn=DQNConfig(hidden=(16, 16), decision="lane"))
     pol = learner.policy
