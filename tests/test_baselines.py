@@ -459,6 +459,20 @@ def test_ddpg_critic_target_uses_the_target_actors_argmax_and_the_target_critic(
 
 
 
+def _held_still_actor_critic(algo: str, cfg, monkeypatch):  # type: ignore[no-untyped-def]
+    """A filled actor-critic learner whose target networks differ from the online ones
+    and whose optimizer steps only record (loss, keyword arguments): nothing moves."""
+    learner, _ = filled_learner(algo, algo_cfg=cfg)
+    g = torch.Generator().manual_seed(9)
+    with torch.no_grad():
+        for net in (learner.critic_target, learner.actor_target):
+            for prm in net.parameters():
+                prm.add_(torch.randn(prm.shape, generator=g) * 0.3)
+    steps: list[tuple[float, dict]] = []
+    monkeypatch.setattr(learner, "step_", lambda loss, params, opt, **kw: steps.append(
+        (float(loss.detach()), kw)))
+    return learner, steps
+
 @pytest.mark.parametrize("algo", ["ddpg", "maddpg"])
 def test_actor_critic_losses_by_hand(algo, monkeypatch):
     """One DDPG / MADDPG step with the networks held still: the critic's loss is
@@ -469,15 +483,7 @@ def test_actor_critic_losses_by_hand(algo, monkeypatch):
     import importlib
 
     mod = importlib.import_module(f"pepcrl_tools.agents.{algo}")
-    learner, _ = filled_learner(algo, algo_cfg=mod.Config(logit_l2=0.5))
-    g = torch.Generator().manual_seed(9)
-    with torch.no_grad():  # targets that differ from the online networks
-        for net in (learner.critic_target, learner.actor_target):
-            for prm in net.parameters():
-                prm.add_(torch.randn(prm.shape, generator=g) * 0.3)
-    steps: list[tuple[float, dict]] = []
-    monkeypatch.setattr(learner, "step_", lambda loss, params, opt, **kw: steps.append(
-        (float(loss.detach()), kw)))
+    learner, steps = _held_still_actor_critic(algo, mod.Config(logit_l2=0.5), monkeypatch)
     samples: list[torch.Tensor] = []
     real_gumbel = mod.hard_gumbel_softmax
 
@@ -609,15 +615,7 @@ def test_td3_step_by_hand_and_the_exact_smoothing_noise(monkeypatch):
     with the generator's own draws."""
     from pepcrl_tools.agents import td3_dmap as mod
 
-    learner, _ = filled_learner("td3-dmap", algo_cfg=mod.Config(policy_delay=1))
-    g = torch.Generator().manual_seed(9)
-    with torch.no_grad():
-        for net in (learner.critic_target, learner.actor_target):
-            for prm in net.parameters():
-                prm.add_(torch.randn(prm.shape, generator=g) * 0.3)
-    steps: list[tuple[float, dict]] = []
-    monkeypatch.setattr(learner, "step_", lambda loss, params, opt, **kw: steps.append(
-        (float(loss.detach()), kw)))
+    learner, steps = _held_still_actor_critic("td3-dmap", mod.Config(policy_delay=1), monkeypatch)
     monkeypatch.setattr(mod, "soft_update_", lambda *a: None)
     smoothed: list[tuple[torch.Tensor, torch.Tensor]] = []
     real_smooth = mod.smoothed_probs
