@@ -19,9 +19,8 @@ WORKERS=${WORKERS:-2}
 T=.venv/bin/pepcrl-tools
 export COLUMNS=${COLUMNS:-200}
 mkdir -p "$OUT"
-# recorded into DIR.part and renamed when finished (a killed run leaves no false folder)
-ev() { local d=$1; shift; [ -d "$d" ] && return; rm -rf "$d.part"
-       $T record "$@" --out "$d.part" > /dev/null && mv "$d.part" "$d"; }
+# shellcheck source=experiments/record_once.sh
+. experiments/record_once.sh
 final=$(basename "$(ls -d "$RUN"/checkpoints/epoch_* | sort | tail -1)")
 for rule in $RULES; do
   EVAL=(--map "$MAP" --scenario "$SCENARIO" --capture "$rule" --detail agents --max-steps 800
@@ -30,11 +29,11 @@ for rule in $RULES; do
   for e in $EPOCHS_AT; do
     ep=epoch_$(printf %05d "$e")
     d="$OUT/${ep}_${rule}"
-    ev "$d" "${EVAL[@]}" --checkpoint "$RUN/checkpoints/$ep"
+    record_once "$d" "${EVAL[@]}" --checkpoint "$RUN/checkpoints/$ep"
     runs+=("$d")
   done
   d="$OUT/${final}_${rule}"
-  ev "$d" "${EVAL[@]}" --checkpoint "$RUN/checkpoints/$final"
+  record_once "$d" "${EVAL[@]}" --checkpoint "$RUN/checkpoints/$final"
   echo "## $MAP $SCENARIO, $rule capture: epochs $EPOCHS_AT against the final one ($final)"
   $T report "${runs[@]}" "$d" --paired "$(basename "$d")" --no-cache
 done

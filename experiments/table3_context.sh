@@ -21,10 +21,8 @@ EPISODES=${EPISODES:-100}   # fewer only for a smoke run: the claims need 100
 T=.venv/bin/pepcrl-tools
 export COLUMNS=${COLUMNS:-200}   # the paired tables on one line each in a log
 mkdir -p "$OUT"
-# an evaluation is recorded into DIR.part and renamed when it finished, so a killed run
-# leaves no folder that a second run would take for a finished one
-ev() { local d=$1; shift; [ -d "$d" ] && return; rm -rf "$d.part"
-       $T record "$@" --out "$d.part" > /dev/null && mv "$d.part" "$d"; }
+# shellcheck source=experiments/record_once.sh
+. experiments/record_once.sh
 for map in $MAPS; do
   for sc in $SCENARIOS; do
     for rule in $RULES; do
@@ -32,9 +30,9 @@ for map in $MAPS; do
       EVAL=(--map "$map" --scenario "$sc" --capture "$rule" --detail agents --max-steps 800
             --episodes "$EPISODES" --seed 7 --workers "$WORKERS")
       for name in $NAMES; do
-        ev "$OUT/${cell}_${name}_${rule}" "${EVAL[@]}" --algo "$name"
+        record_once "$OUT/${cell}_${name}_${rule}" "${EVAL[@]}" --algo "$name"
       done
-      ev "$OUT/${cell}_pepcrl-untrained_${rule}" "${EVAL[@]}" \
+      record_once "$OUT/${cell}_pepcrl-untrained_${rule}" "${EVAL[@]}" \
           --checkpoint "$SWEEP/${cell}_pepcrl_swept_s1.train/checkpoints/epoch_00000"
       # the sweep's evaluations: <cell>.eval is the training rule (swept), .eval-point the other
       suffix=$([ "$rule" = swept ] && echo eval || echo "eval-$rule")
@@ -46,10 +44,10 @@ for map in $MAPS; do
       # and pepcrl against a-mvp (the same learner with uniform sampling: the PN's effect)
       pair=("${cell}_random_${rule}" "${cell}_pepcrl-untrained_${rule}")
       [ -d "$SWEEP/${cell}_a-mvp_swept_s1.$suffix" ] && pair+=("${cell}_a-mvp_swept_s1.$suffix")
+      refs=("$OUT/${cell}_pepcrl-untrained_${rule}")
+      for name in $NAMES; do refs+=("$OUT/${cell}_${name}_${rule}"); done
       for ref in "${pair[@]}"; do
         echo "## $map $sc, $rule capture: paired against $ref"
-        refs=("$OUT/${cell}_pepcrl-untrained_${rule}")
-        for name in $NAMES; do refs+=("$OUT/${cell}_${name}_${rule}"); done
         $T report "${trained[@]}" "${refs[@]}" --paired "$ref" --no-cache
       done
     done
