@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from spies import spy
 
 from pepcrl_tools.agents import registry
 from pepcrl_tools.agents.buffer import EpisodeBuilder
@@ -268,21 +269,14 @@ def test_dqn_clips_each_pursuers_gradient_to_its_own_norm(monkeypatch):
     torch.testing.assert_close(clipped, want, rtol=1e-4, atol=1e-6)
 
 
-def test_baseline_update_record_holds_the_update_it_logs():
+def test_baseline_update_record_holds_the_update_it_logs(monkeypatch):
     """A baseline's logged update: its epoch and ε, per-agent first, last and mean loss
     and mean |δ| of the steps, the ids of the entries its rows came from (each agent's
     own), draw probabilities by entry length over each agent's own entries."""
     learner, _ = filled_learner("dqn", updates_per_epoch=3)
-    steps: list[tuple[np.ndarray, np.ndarray]] = []
-    real = learner.gradient_step
-
-    def step(jb, bsz):  # type: ignore[no-untyped-def]
-        out = real(jb, bsz)
-        steps.append(out)
-        return out
-
-    learner.gradient_step = step  # type: ignore[method-assign]
+    calls = spy(monkeypatch, learner, "gradient_step")
     rec = learner.update(2, epsilon=0.25)
+    steps = [out for _, out in calls]
     assert rec.epoch == 2 and rec.epsilon == 0.25 and rec.gradient_steps == 3 == len(steps)
     loss = np.stack([s[0] for s in steps])
     td = np.stack([s[1] for s in steps])
@@ -484,15 +478,7 @@ def test_actor_critic_losses_by_hand(algo, monkeypatch):
 
     mod = importlib.import_module(f"pepcrl_tools.agents.{algo}")
     learner, steps = _held_still_actor_critic(algo, mod.Config(logit_l2=0.5), monkeypatch)
-    samples: list[torch.Tensor] = []
-    real_gumbel = mod.hard_gumbel_softmax
-
-    def gumbel(logits, gen):  # type: ignore[no-untyped-def]
-        out = real_gumbel(logits, gen)
-        samples.append(out.detach().clone())
-        return out
-
-    monkeypatch.setattr(mod, "hard_gumbel_softmax", gumbel)
+    gumbel = spy(monkeypatch, mod, "hard_gumbel_softmax")
     monkeypatch.setattr(mod, "soft_update_", lambda *a: None)
     n, bsz = 3, 8
     pos, t = learner.buffer.draw(learner.rng, n, bsz)
@@ -513,7 +499,7 @@ def test_actor_critic_losses_by_hand(algo, monkeypatch):
             a = one_hot(torch.from_numpy(jb.rows.action).view(n, bsz))
             q = learner.critic(torch.cat([s, a], 2))[..., 0]
             logits = learner.actor(s)
-            q_pi = learner.critic(torch.cat([s, samples[0]], 2))[..., 0]
+            q_pi = learner.critic(torch.cat([s, gumbel[0][1].detach()], 2))[..., 0]
             l2 = logits.pow(2).mean(dim=(1, 2))
             actor = -q_pi.mean(1) + 0.5 * l2
             p = torch.softmax(logits, 2)
@@ -528,7 +514,7 @@ def test_actor_critic_losses_by_hand(algo, monkeypatch):
             own = learner.own(now["s"], jb)
             logits = learner.actor(own[None])[0]
             rows = torch.arange(b)
-            joint[rows, torch.from_numpy(jb.rows.agent)] = samples[0]
+            joint[rows, torch.from_numpy(jb.rows.agent)] = gumbel[0][1].detach()
             q_pi = learner.critic(mod.critic_input(now["g"], joint).view(n, bsz, -1))[..., 0]
             actor = (-q_pi + 0.5 * logits.pow(2).mean(1).view(n, bsz)).mean(1)
             p = torch.softmax(logits, 1)
@@ -617,19 +603,12 @@ def test_td3_step_by_hand_and_the_exact_smoothing_noise(monkeypatch):
 
     learner, steps = _held_still_actor_critic("td3-dmap", mod.Config(policy_delay=1), monkeypatch)
     monkeypatch.setattr(mod, "soft_update_", lambda *a: None)
-    smoothed: list[tuple[torch.Tensor, torch.Tensor]] = []
     real_smooth = mod.smoothed_probs
-
-    def smooth(p_BA, sigma, clip, gen):  # type: ignore[no-untyped-def]
-        out = real_smooth(p_BA, sigma, clip, gen)
-        smoothed.append((p_BA.clone(), out.clone()))
-        return out
-
-    monkeypatch.setattr(mod, "smoothed_probs", smooth)
+    smoothed = spy(monkeypatch, mod, "smoothed_probs")
     pos, t = learner.buffer.draw(learner.rng, 3, 8)
     jb = learner.buffer.sample_rows(pos, t)
     out = learner.gradient_step(jb)
-    (p2_in, p2), = smoothed
+    ((p2_in, *_), p2), = smoothed
     cat = torch.cat
     with torch.no_grad():
         s = learner.own(learner.states(jb, next_state=False, grad=False)["s"], jb)

@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from spies import spy
 
 from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 from pepcrl_tools.agents.encoding import MapEncoding
@@ -486,16 +487,9 @@ def test_update_record_holds_what_each_gradient_step_returned(monkeypatch, algo,
     ids are G's ids at the drawn positions, the same ones the PN update is armed with."""
     learner, env = _learner(algo, updates_per_epoch=steps)
     _filled(learner, env)
-    returned: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    real_step = learner.gradient_step
-
-    def step(batch, w_NB):
-        out = real_step(batch, w_NB)
-        returned.append(out)
-        return out
-
-    monkeypatch.setattr(learner, "gradient_step", step)
+    calls = spy(monkeypatch, learner, "gradient_step")
     record = learner.update(2)
+    returned = [out for _, out in calls]
     assert len(returned) == record.gradient_steps == steps
     loss = np.stack([r[0] for r in returned])
     td = np.stack([r[1] for r in returned])
