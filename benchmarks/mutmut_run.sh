@@ -17,6 +17,7 @@ CHILDREN=${CHILDREN:-2}
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 OUT=${1:-$(mktemp -d)}
 mkdir -p "$OUT/repo"
+OUT=$(cd "$OUT" && pwd)  # the run below works inside $OUT/repo: a relative OUT must not break
 git -C "$ROOT" archive HEAD | tar -x -C "$OUT/repo"
 cd "$OUT/repo"
 # every in-process test of the learners, the reward and the world that takes seconds, not

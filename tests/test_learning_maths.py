@@ -441,6 +441,15 @@ def test_training_rows_are_drawn_across_each_entrys_transitions(monkeypatch):
     assert (t >= 0).all() and (t < lengths[pos]).all()
     long = lengths[pos] >= 3
     assert long.any() and (t[long] > 0).mean() > 0.3
+    # each row draws its own offset: rows of one step on entries of the same length do
+    # not all sit at the same transition (one shared uniform draw would put them there)
+    spread = 0
+    for p, s in seen:
+        for length in np.unique(lengths[p]):
+            same = lengths[p] == length
+            if length >= 3 and same.sum() >= 2:
+                spread += len(np.unique(s[same])) > 1
+    assert spread >= 3
 
 
 def test_gradient_step_adds_the_weighted_target_loss(monkeypatch):
