@@ -269,24 +269,39 @@ def test_dqn_clips_each_pursuers_gradient_to_its_own_norm(monkeypatch):
     torch.testing.assert_close(clipped, want, rtol=1e-4, atol=1e-6)
 
 
-def test_baseline_update_record_holds_the_update_it_logs(monkeypatch):
-    """A baseline's logged update: its epoch and ε, per-agent first, last and mean loss
-    and mean |δ| of the steps, the ids of the entries its rows came from (each agent's
-    own), draw probabilities by entry length over each agent's own entries."""
-    learner, _ = filled_learner("dqn", updates_per_epoch=3)
+@pytest.mark.parametrize("algo", [a for a in ALGOS if a != "ppo"])  # PPO's: below
+def test_baseline_update_record_holds_the_update_it_logs(monkeypatch, algo):
+    """An off-policy baseline's logged update: its epoch and ε, per-agent first, last and
+    mean loss, mean |δ|, actor loss, entropy and any other figure of the steps, as each
+    ``gradient_step`` returned them; the ids of the entries its rows came from (each
+    agent's own, in the order drawn); draw probabilities by entry length over each
+    agent's own entries."""
+    learner, _ = filled_learner(algo, updates_per_epoch=3)
     calls = spy(monkeypatch, learner, "gradient_step")
+    draws = spy(monkeypatch, learner.buffer, "draw")
     rec = learner.update(2, epsilon=0.25)
     steps = [out for _, out in calls]
     assert rec.epoch == 2 and rec.epsilon == 0.25 and rec.gradient_steps == 3 == len(steps)
-    loss = np.stack([s[0] for s in steps])
-    td = np.stack([s[1] for s in steps])
+    per = learner.draw_size()
+    assert [args[1:] for args, _ in calls] == [(per,)] * 3  # rows per pursuer
+    fig = {key: np.stack([s[key] for s in steps]) for key in steps[0]}
+    loss, td = fig.pop("critic"), fig.pop("td_abs")
+    assert not np.allclose(loss[0], loss[-1])  # the steps moved the networks
     np.testing.assert_array_equal(rec.dqn_loss_first, loss[0])
     np.testing.assert_array_equal(rec.dqn_loss_last, loss[-1])
     np.testing.assert_allclose(rec.dqn_loss, loss.mean(0), rtol=1e-6)
     np.testing.assert_allclose(rec.td_abs_mean, td.mean(0), rtol=1e-6)
     assert td.shape == (3, 3) and len(set(td[0].tolist())) == 3  # per agent
+    for key, name in (("actor", "actor_loss"), ("entropy", "entropy")):
+        want = fig.pop(key).mean(0) if key in fig else np.zeros(3)
+        np.testing.assert_allclose(getattr(rec, name), want, rtol=1e-6)
+    assert set(rec.extra) == {"td_abs", *fig}
+    for key, val in fig.items():  # e.g. TD3-DMAP's q_min_target, T3OMVP's q_tot
+        np.testing.assert_allclose(rec.extra[key], val.mean(0), rtol=1e-6)
     ids, agents = learner.buffer.entry_ids(), learner.buffer.entry_agents()
-    assert rec.chosen_ids.shape[0] == 3
+    drawn = np.concatenate([out[0] for _, out in draws], axis=1)  # (N, steps x rows)
+    assert drawn.shape == (3, 3 * per)
+    np.testing.assert_array_equal(rec.chosen_ids, ids[drawn])
     for n in range(3):
         assert set(rec.chosen_ids[n].tolist()) <= set(ids[agents == n].tolist())
     lengths = learner.buffer.entry_lengths().astype(float)
@@ -607,7 +622,7 @@ def test_td3_step_by_hand_and_the_exact_smoothing_noise(monkeypatch):
     smoothed = spy(monkeypatch, mod, "smoothed_probs")
     pos, t = learner.buffer.draw(learner.rng, 3, 8)
     jb = learner.buffer.sample_rows(pos, t)
-    out = learner.gradient_step(jb)
+    out = learner.gradient_step(jb, 8)
     ((p2_in, *_), p2), = smoothed
     cat = torch.cat
     with torch.no_grad():
@@ -659,7 +674,7 @@ def test_td3_actor_and_targets_move_only_every_second_critic_step():
         nets = (learner.actor, learner.critic_target, learner.critic)
         before = [[p.detach().clone() for p in net.parameters()] for net in nets]
         pos, t = learner.buffer.draw(learner.rng, 3, 8)
-        learner.gradient_step(learner.buffer.sample_rows(pos, t))
+        learner.gradient_step(learner.buffer.sample_rows(pos, t), 8)
         moved, moved_t, moved_c = (
             _changed(b, n.parameters()) for b, n in zip(before, nets, strict=True)
         )

@@ -196,11 +196,12 @@ class BaselineLearner:
                 "time_scale": self.cfg.time_scale, "route": self.route}  # fmt: skip
 
     def update(self, epoch: int, *, epsilon: float = 0.0) -> BaselineUpdateRecord:
-        """The off-policy update (DDPG, MADDPG): ``updates_per_epoch`` steps, each on a
-        fresh uniform draw from every pursuer's own transitions; the per-step figures
-        become the update record. Algorithms with another schedule override it. It calls
-        the subclass's ``gradient_step(joint batch, bsz) -> {name: (N,) figures}``."""
-        steps, bsz = self.spec.train.updates_per_epoch, self.spec.dqn.batch_size
+        """The off-policy update (DQN, DDPG, MADDPG, TD3-DMAP, T3OMVP): ``updates_per_epoch``
+        steps, each on a fresh uniform draw of ``draw_size()`` rows from every pursuer's
+        own transitions; the per-step figures become the update record. PPO, on-policy,
+        overrides it. It calls the subclass's ``gradient_step(joint batch, rows per
+        pursuer) -> {name: (N,) figures}``."""
+        steps, bsz = self.spec.train.updates_per_epoch, self.draw_size()
         figures: dict[str, list[np.ndarray]] = {}
         chosen = []
         for _ in range(steps):
@@ -212,6 +213,10 @@ class BaselineLearner:
         self.policy.refresh()
         arrays = {k: np.stack(v) for k, v in figures.items()}
         return self.record(epoch, epsilon, np.concatenate(chosen, axis=1), arrays, steps)
+
+    def draw_size(self) -> int:
+        """Rows drawn from each pursuer's transitions for one gradient step."""
+        return self.spec.dqn.batch_size
 
     # -------------------------------------------------------------- exploration RNGs
     def explore_rngs(self, epoch: int = 0, episode: int = 0) -> list[np.random.Generator]:

@@ -25,7 +25,6 @@ from pepcrl_tools.agents.baseline import (
     BaselineConfig,
     BaselineLearner,
     BaselinePolicy,
-    BaselineUpdateRecord,
     JointBatch,
     Obs,
     epsilon_greedy,
@@ -101,7 +100,7 @@ class Learner(BaselineLearner):
         delta = y - q_sa
         return (0.5 * delta.pow(2)).mean(dim=1), delta.detach()
 
-    def gradient_step(self, jb: JointBatch, bsz: int) -> tuple[np.ndarray, np.ndarray]:
+    def gradient_step(self, jb: JointBatch, bsz: int) -> dict[str, np.ndarray]:
         loss_N, delta = self.td_loss(jb, bsz)
         self.opt.zero_grad(set_to_none=True)
         self.feature_opt.zero_grad(set_to_none=True)
@@ -116,17 +115,4 @@ class Learner(BaselineLearner):
                 )
             self.feature_opt.step()
         soft_update_(self.q_target, self.q_net, self.spec.dqn.tau)
-        return loss_N.detach().numpy(), delta.abs().mean(1).numpy()
-
-    def update(self, epoch: int, *, epsilon: float = 0.0) -> BaselineUpdateRecord:
-        steps, bsz = self.spec.train.updates_per_epoch, self.spec.dqn.batch_size
-        loss = np.zeros((max(1, steps), self.n), np.float32)
-        td = np.zeros_like(loss)
-        chosen = []
-        for it in range(steps):
-            pos, t = self.buffer.draw(self.rng, self.n, bsz)
-            chosen.append(pos)
-            loss[it], td[it] = self.gradient_step(self.buffer.sample_rows(pos, t), bsz)
-        self.policy.refresh()
-        return self.record(epoch, epsilon, np.concatenate(chosen, axis=1),
-                           {"critic": loss, "td_abs": td}, steps)  # fmt: skip
+        return {"critic": loss_N.detach().numpy(), "td_abs": delta.abs().mean(1).numpy()}

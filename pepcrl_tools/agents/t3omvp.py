@@ -47,7 +47,6 @@ from pepcrl_tools.agents.baseline import (
     BaselineConfig,
     BaselineLearner,
     BaselinePolicy,
-    BaselineUpdateRecord,
     JointBatch,
     Obs,
     epsilon_greedy,
@@ -368,7 +367,8 @@ class Learner(BaselineLearner):
         chosen = q.gather(2, torch.from_numpy(jb.joint_action)[..., None])[..., 0]
         return self.mixer(chosen, now["g"]), y
 
-    def gradient_step(self, jb: JointBatch) -> dict[str, np.ndarray]:
+    def gradient_step(self, jb: JointBatch, bsz: int) -> dict[str, np.ndarray]:
+        """One QMIX step on the joint rows (``bsz`` per pursuer, unused here)."""
         qt, y = self.q_tot(jb)
         rows = 0.5 * (y - qt).pow(2)
         self.step_(rows.mean(), self.params, self.opt, features=True)
@@ -382,16 +382,6 @@ class Learner(BaselineLearner):
         return {"critic": per_agent(rows), "td_abs": per_agent((y - qt).abs()),
                 "q_tot": per_agent(qt)}  # fmt: skip
 
-    def update(self, epoch: int, *, epsilon: float = 0.0) -> BaselineUpdateRecord:
-        steps = self.spec.train.updates_per_epoch
-        per = max(1, math.ceil(self.spec.dqn.batch_size / self.n))
-        figures: dict[str, list[np.ndarray]] = {}
-        chosen = []
-        for _ in range(steps):
-            pos, t = self.buffer.draw(self.rng, self.n, per)
-            chosen.append(pos)
-            for key, val in self.gradient_step(self.buffer.sample_rows(pos, t)).items():
-                figures.setdefault(key, []).append(val)
-        self.policy.refresh()
-        arrays = {k: np.stack(v) for k, v in figures.items()}
-        return self.record(epoch, epsilon, np.concatenate(chosen, axis=1), arrays, steps)
+    def draw_size(self) -> int:
+        """A joint sample: batch_size rows in all, split over the pursuers."""
+        return max(1, math.ceil(self.spec.dqn.batch_size / self.n))

@@ -39,7 +39,6 @@ from pepcrl_tools.agents.baseline import (
     BaselineConfig,
     BaselineLearner,
     BaselinePolicy,
-    BaselineUpdateRecord,
     JointBatch,
     Obs,
     actor_critic_parts,
@@ -191,7 +190,9 @@ class Learner(BaselineLearner):
             q_min = clipped_double_q(q2[0], q2[1])
             return self.mixed_reward(jb) + self.discount(jb) * self.not_terminated(jb) * q_min
 
-    def gradient_step(self, jb: JointBatch) -> dict[str, np.ndarray]:
+    def gradient_step(self, jb: JointBatch, bsz: int) -> dict[str, np.ndarray]:
+        """One critic step (and, every ``policy_delay``-th, the actor's and the targets');
+        the rows are flat (``bsz`` per pursuer, unused here)."""
         n = self.n
         y = self.td_target(jb)
         s = self.own(self.states(jb, next_state=False, grad=True)["s"], jb)
@@ -221,16 +222,3 @@ class Learner(BaselineLearner):
         return {"critic": per_agent(critic_rows), "actor": per_agent(actor_rows),
                 "entropy": per_agent(entropy), "td_abs": per_agent((y - q[0]).abs()),
                 "q_min_target": per_agent(y)}  # fmt: skip
-
-    def update(self, epoch: int, *, epsilon: float = 0.0) -> BaselineUpdateRecord:
-        steps, bsz = self.spec.train.updates_per_epoch, self.spec.dqn.batch_size
-        figures: dict[str, list[np.ndarray]] = {}
-        chosen = []
-        for _ in range(steps):
-            pos, t = self.buffer.draw(self.rng, self.n, bsz)
-            chosen.append(pos)
-            for key, val in self.gradient_step(self.buffer.sample_rows(pos, t)).items():
-                figures.setdefault(key, []).append(val)
-        self.policy.refresh()
-        arrays = {k: np.stack(v) for k, v in figures.items()}
-        return self.record(epoch, epsilon, np.concatenate(chosen, axis=1), arrays, steps)
