@@ -366,7 +366,8 @@ def test_ppo_clears_its_buffer_after_each_update_and_learns_only_fresh_episodes(
 
 
 
-def test_ppo_update_assembles_its_loss_by_hand(monkeypatch):
+@pytest.mark.parametrize("discount", ["step", "decision"])
+def test_ppo_update_assembles_its_loss_by_hand(monkeypatch, discount):
     """PPO's update with the optimizer held still (every minibatch sees the same
     networks, so ρ = 1): GAE over each entry's transitions in order (its last one marked),
     advantages normalised per minibatch, and per minibatch the loss
@@ -378,7 +379,8 @@ def test_ppo_update_assembles_its_loss_by_hand(monkeypatch):
 
     cfg = mod.Config(update_epochs=2, minibatches=2, ent_coef=0.05, vf_coef=0.7,
                      max_grad_norm=1e9)  # fmt: skip
-    learner, _ = filled_learner("ppo", algo_cfg=cfg)
+    learner, _ = filled_learner("ppo", algo_cfg=cfg, dqn_kw={"discount": discount})
+    assert learner.spec.dqn.discount == discount
     monkeypatch.setattr(learner.opt, "step", lambda: None)
     monkeypatch.setattr(learner.feature_opt, "step", lambda: None)
     buf = learner.buffer

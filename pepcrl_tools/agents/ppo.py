@@ -110,6 +110,17 @@ def clipped_policy_loss(
     return torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - clip, 1.0 + clip))
 
 
+def ratio_diagnostics(
+    logp: torch.Tensor, logp_old: torch.Tensor, clip: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per row, for the log: whether ρ = exp(logp - logp_old) lies outside [1-ε, 1+ε]
+    (1.0 or 0.0; its mean is the clip fraction), and the estimate (ρ - 1) - log ρ of the
+    KL divergence from the old policy (≥ 0, its mean is the approx KL)."""
+    log_ratio = logp - logp_old
+    ratio = torch.exp(log_ratio)
+    return ((ratio - 1.0).abs() > clip).to(torch.float32), (ratio - 1.0) - log_ratio
+
+
 # ---------------------------------------------------------------------------- policy
 class Policy(BaselinePolicy):
     def __init__(self, *, actor: StackedQNet, critic: StackedQNet, **kw: Any) -> None:
@@ -227,12 +238,9 @@ class Learner(BaselineLearner):
                     self.feature_opt.step()
                 steps += 1
                 with torch.no_grad():
-                    ratio = torch.exp(logp - logp_old[mb])
-                    per_row = {
-                        "critic": v_loss, "actor": pg, "entropy": ent,
-                        "clip_fraction": ((ratio - 1.0).abs() > cfg.clip).to(torch.float32),
-                        "approx_kl": (ratio - 1.0) - (logp - logp_old[mb]),
-                    }  # fmt: skip
+                    clipped, kl = ratio_diagnostics(logp, logp_old[mb], cfg.clip)
+                    per_row = {"critic": v_loss, "actor": pg, "entropy": ent,
+                               "clip_fraction": clipped, "approx_kl": kl}  # fmt: skip
                 a_mb = agent[mb]
                 for key, val in per_row.items():
                     np.add.at(sums[key], a_mb, val.detach().numpy().astype(np.float64))
