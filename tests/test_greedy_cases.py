@@ -206,7 +206,12 @@ def test_act_steers_every_assigned_pursuer_evader_0_included(grid):
     """Each pursuer with a target (0 included) takes next_action to its spread edge."""
     g = _greedy(grid)
     ev, meet = _head_on(grid)
-    far = [e for e in range(grid.n_edges) if e not in (ev, meet)][:2]
+    g.update_times(SimpleNamespace(bv=np.zeros(grid.n_lanes, np.int16)))
+    # two pursuers whose way to the meeting edge starts with a turn (not STRAIGHT, the
+    # action of a pursuer without a target)
+    far = [e for e in range(grid.n_edges)
+           if e not in (ev, meet) and g.next_action(e, meet) != STRAIGHT][:2]  # fmt: skip
+    assert len(far) == 2
     frame = _frame(grid, far, [0.0, 0.0], [ev], [10.0])
     d = g.act(frame)
     assert d.targets.tolist() == [0, 0]
@@ -214,9 +219,7 @@ def test_act_steers_every_assigned_pursuer_evader_0_included(grid):
     dest = g.spread(frame, cost, goals, d.targets)
     want = [g.next_action(e, int(x)) for e, x in zip(far, dest, strict=True)]
     assert d.actions.tolist() == want and d.actions.dtype == np.int64
-    assert any(a != STRAIGHT for a in want) or all(
-        g.next_action(e, meet) == STRAIGHT for e in far
-    )
+    assert dest.tolist() == [meet, meet] and STRAIGHT not in want
 
 
 def _spread_case(grid):
