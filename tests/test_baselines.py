@@ -948,3 +948,62 @@ def test_which_algorithms_use_attention_and_the_pn() -> None:
     assert table == {"pepcrl": (True, True), "a-mvp": (True, False), "b-mvp": (False, True)}
     for algo in (*ALGOS, "greedy", "random"):
         assert not registry.uses_attention(algo) and not registry.uses_pn(algo)
+
+
+def test_t3omvp_qmix_loss_by_hand_and_the_hard_target_copy(monkeypatch):
+    """T3OMVP's step with the optimizer held still and target networks unlike the online
+    ones: y = mean_n(r_n)·scale + γ^K·(1 - done)·Q'_tot(max_a Q'_n(s', a), g'), Q_tot of
+    the logged joint turns from the online agent and mixer, loss mean ½(y - Q_tot)², whose
+    gradient the learner's is; the figures are each pursuer's row-block means. The
+    targets are copied from the online networks every ``target_update_every`` steps and
+    left alone in between."""
+    from pepcrl_tools.agents import t3omvp as mod
+
+    learner, _ = filled_learner("t3omvp", algo_cfg=mod.Config(target_update_every=3),
+                                dqn_kw={"grad_clip": None})
+    g = torch.Generator().manual_seed(4)
+    with torch.no_grad():
+        for net in (learner.agent_target, learner.mixer_target):
+            for p in net.parameters():
+                p.add_(torch.randn(p.shape, generator=g) * 0.3)
+    monkeypatch.setattr(learner.opt, "step", lambda: None)
+    monkeypatch.setattr(learner.feature_opt, "step", lambda: None)
+    n, per = 3, learner.draw_size()
+    pos, t = learner.buffer.draw(learner.rng, n, per)
+    jb = learner.buffer.sample_rows(pos, t)
+    jb.rows.terminated[1] = True
+    with torch.no_grad():
+        nxt = learner.states(jb, next_state=True, grad=False)
+        tok2 = torch.from_numpy(learner.batch_tokens(jb, next_state=True, route=nxt.get("route")))
+        q2 = learner.agent_target(tok2, nxt["f"]).max(dim=2).values
+        boot = learner.mixer_target(q2, nxt["g"]).numpy().astype(np.float64)
+    team = jb.joint_reward.astype(np.float64).mean(1) * learner.spec.dqn.reward_scale
+    y = team + _disc(learner, jb) * (~jb.rows.terminated) * boot
+    assert y[1] == pytest.approx(team[1])
+    now = learner.states(jb, next_state=False, grad=True)
+    tok = torch.from_numpy(learner.batch_tokens(jb, next_state=False, route=now.get("route")))
+    q = learner.agent(tok, now["f"])
+    chosen = q.gather(2, torch.from_numpy(jb.joint_action)[..., None])[..., 0]
+    q_tot = learner.mixer(chosen, now["g"])
+    rows = 0.5 * (torch.from_numpy(y).float() - q_tot).pow(2)
+    want = torch.autograd.grad(rows.mean(), learner.params, allow_unused=True)
+    target_before = [p.clone() for p in learner.agent_target.parameters()]
+    out = learner.gradient_step(jb, per)
+    for prm, w in zip(learner.params, want, strict=True):
+        if w is not None:
+            torch.testing.assert_close(prm.grad, w, rtol=1e-4, atol=1e-5)
+    by_agent = rows.detach().numpy().reshape(n, per).mean(1)
+    np.testing.assert_allclose(out["critic"], by_agent, rtol=1e-4, atol=1e-6)
+    td = np.abs(y - q_tot.detach().numpy()).reshape(n, per).mean(1)
+    np.testing.assert_allclose(out["td_abs"], td, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(out["q_tot"], q_tot.detach().numpy().reshape(n, per).mean(1),
+                               rtol=1e-5, atol=1e-6)  # fmt: skip
+    # steps 1 and 2 leave the targets alone, step 3 copies the online networks
+    for k in (2, 3):
+        learner.gradient_step(jb, per)
+        same = all(torch.equal(a, b) for a, b in
+                   zip(learner.agent_target.parameters(), target_before, strict=True))  # fmt: skip
+        copied = all(torch.equal(a, b) for a, b in zip(
+            [*learner.agent_target.parameters(), *learner.mixer_target.parameters()],
+            [*learner.agent.parameters(), *learner.mixer.parameters()], strict=True))  # fmt: skip
+        assert (same, copied) == ((True, False) if k == 2 else (False, True))
