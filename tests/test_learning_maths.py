@@ -581,3 +581,33 @@ def test_exploration_streams_differ_by_agent_epoch_episode_and_seed():
     for changed in (learner.explore_rngs(3, 1), learner.explore_rngs(2, 0),
                     other.explore_rngs(2, 1)):  # fmt: skip
         assert not set(draws(changed)) & set(base)
+
+
+@pytest.mark.parametrize("discount", ["step", "decision"])
+def test_learners_buffer_sums_rewards_with_its_discount_and_scales_the_pn_rewards(discount):
+    """The learner's G: a transition's reward is Σ_j γ^j r_(t0+j) over its steps under
+    discount 'step' (then γ^K on the bootstrap) and the plain sum under 'decision'; the
+    PN's reward feature is that sum times ``PNConfig.reward_scale`` (0.5 here, not the
+    default), worked out from the episode's per-step rewards."""
+    dqn = DQNConfig(hidden=(8,), batch_size=B, gamma=0.7, tau=0.3, lr=1e-2, discount=discount)
+    pn = PNConfig(hidden=16, embed_dim=8, theta_proj_dim=16, personal_set_size=5, k=2,
+                  reward_scale=0.5)  # fmt: skip
+    learner, env = _learner(dqn=dqn, pn=pn)
+    res = run_episode(env, learner.policy, seed=10, epsilon=1.0, rngs=learner.explore_rngs(0, 0))
+    learner.buffer.add_episode(res.arrays)
+    rewards = res.arrays.rewards  # (T, N) per step
+    lengths = learner.buffer.entry_lengths()
+    feats, seg = learner.buffer.pn_features()
+    long = 0
+    for pos in range(len(lengths)):
+        steps = np.arange(lengths[pos])
+        batch = learner.buffer.gather(np.full(len(steps), pos), steps)
+        t0 = learner.buffer._entries[pos].segments.start
+        agent = int(learner.buffer.entry_agents()[pos])
+        for k, (a, d) in enumerate(zip(t0.tolist(), batch.duration.tolist(), strict=True)):
+            r = rewards[a : a + d, agent].astype(np.float64)
+            w = 0.7 ** np.arange(d) if discount == "step" else np.ones(d)
+            assert batch.reward[k] == pytest.approx(float((w * r).sum()), rel=1e-5, abs=1e-6)
+            long += d > 1 and bool(np.abs(r[1:]).sum() > 0)
+        np.testing.assert_allclose(feats[seg == pos, -2], batch.reward * 0.5, rtol=1e-6)
+    assert long > 0  # some multi-step transition with rewards after its first step
