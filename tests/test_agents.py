@@ -586,15 +586,27 @@ def test_pn_features_hold_the_targets_loc_even_for_evader_0_and_zeros_for_none()
 
 
 def test_lane_decisions_hold_the_turn_until_the_next_lane():
+    """A pursuer decides afresh on entering a lane and holds its turn until the next one;
+    a fresh decision explores with probability ε (0.5 here) from the pursuer's own RNG
+    (a uniform, then the turn), a held one draws nothing."""
     learner, env = make_learner(dqn=DQNConfig(hidden=(16, 16), decision="lane"))
     pol = learner.policy
     frame = env.reset(seed=3)
     pol.reset()
     rngs = learner.explore_rngs(0, 0)
+    twins = learner.explore_rngs(0, 0)
     prev_lane, prev_act = None, None
-    fresh_seen = held_seen = 0
+    fresh_seen = held_seen = explored_seen = greedy_seen = 0
     for _ in range(30):
         d = pol.act(frame, epsilon=0.5, rngs=rngs)
+        assert d.q_values is not None
+        for n in np.flatnonzero(d.fresh):
+            if twins[n].random() < 0.5:
+                assert d.explored[n] and d.actions[n] == int(twins[n].integers(3))
+                explored_seen += 1
+            else:
+                assert not d.explored[n] and d.actions[n] == int(d.q_values[n].argmax())
+                greedy_seen += 1
         if prev_lane is not None:
             same = frame.pursuer_lane == prev_lane
             np.testing.assert_array_equal(d.fresh, ~same)
@@ -606,7 +618,7 @@ def test_lane_decisions_hold_the_turn_until_the_next_lane():
         if frame.terminated or frame.truncated:
             break
         frame = env.step(d.actions, d.targets)
-    assert fresh_seen > 3 and held_seen > 3
+    assert fresh_seen > 3 and held_seen > 3 and explored_seen > 2 and greedy_seen > 2
 
 
 def test_old_dqn_configs_read_as_per_step_unscaled():
@@ -666,3 +678,21 @@ def test_algorithm_1_starts_at_learn_start_before_g_is_full():
             alg.end_epoch(epoch, [ep])
         assert ran == want, (learn_start, ran)
         assert learner.buffer.full
+
+
+def test_only_the_pursuers_that_entered_a_new_lane_decide_afresh():
+    """decision 'lane', one pursuer on a new lane and the others where they were: the
+    newcomer takes its greedy turn, the others keep the turn they hold."""
+    learner, env = make_learner(dqn=DQNConfig(hidden=(16, 16), decision="lane"))
+    pol = learner.policy
+    pol.reset()
+    first = pol.act(env.reset(seed=3))
+    frame = env.step(first.actions, first.targets)
+    greedy = int(pol.act(frame).q_values[0].argmax())  # the network's turn for pursuer 0
+    held = (greedy + 1) % 3
+    pol._held_lane = frame.pursuer_lane.copy()  # as if the others had just decided here,
+    pol._held_lane[0] = (frame.pursuer_lane[0] + 1) % env.network.n_lanes  # 0 elsewhere
+    pol._held_action = np.full(3, held, np.int64)
+    d = pol.act(frame)
+    assert d.fresh.tolist() == [True, False, False]
+    assert d.actions.tolist() == [greedy, held, held]
