@@ -28,3 +28,24 @@ def test_training_progress_moves_within_an_epoch(capsys, tmp_path, monkeypatch) 
     assert "epoch 1: episode 1/3" in counts[0][1] and "epoch 2: episode 2/3" in counts[4][1]
     assert all("ETA" in rest for _, rest in counts[:-1]) and "ETA" not in counts[-1][1]
     assert "updates" in counts[2][1]  # the epoch's line keeps its update count
+
+
+def test_a_progress_line_shows_the_callers_eta_where_it_gives_one() -> None:
+    """LineProgress's ETA is elapsed / done x left, unless the caller gives its own
+    (``eta_s``, the sweep's cost-model clock); no ETA once everything is done."""
+    import io
+
+    from rich.console import Console
+
+    from pepcrl_tools.cli.common import LineProgress
+
+    buf = io.StringIO()
+    with LineProgress(Console(file=buf, width=200), every_s=0.0) as bar:
+        task = bar.add_task("cells", total=4, status="", eta_s=None)
+        bar.update(task, advance=1, eta_s=3725.0)
+        bar.update(task, advance=1, eta_s=None)
+        bar.update(task, advance=2, eta_s=10.0)
+    lines = buf.getvalue().splitlines()
+    assert lines[0].startswith("cells: 1/4") and lines[0].endswith("ETA 1:02:05")
+    assert "ETA" in lines[1] and "ETA 1:02:05" not in lines[1]  # proportional again
+    assert lines[2].startswith("cells: 4/4") and "ETA" not in lines[2]

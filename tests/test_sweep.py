@@ -355,3 +355,33 @@ def test_cells_run_longest_first_and_the_dry_run_times_that_order(capsys, tmp_pa
                           "--workers", "2", "--set", 'grid.maps=["grid3x3"]')  # fmt: skip
     h, m, s = map(int, re.search(r"\((\d+):(\d\d):(\d\d) on 2 workers, longest", stdout).groups())
     assert code == 0 and abs(h * 3600 + m * 60 + s - makespan(secs, 2)) < 1.5
+
+
+def test_the_sweeps_eta_is_the_cost_model_at_the_pace_so_far() -> None:
+    """Time left = the cells not finished, at the cost model's seconds times the pace of
+    the finished ones (actual / estimated), running cells counted from their start, the
+    queue taken longest first by the free workers. A proportion of cells done would
+    say 32x one T3OMVP cell's time after the first one."""
+    from pepcrl_tools.sweep.cost import SweepClock, longest_first, makespan
+
+    assert makespan([3.0], 2, busy=[5.0, 1.0]) == 5.0  # 5 | 1+3
+    assert makespan([3.0, 3.0], 2, busy=[-2.0]) == 3.0  # an overdue cell counts 0
+    cells = load_spec(TABLE3, ['grid.maps=["grid3x3"]']).cells()
+    order = longest_first(cells)
+    est = {c.id: estimate(c).seconds for c in cells}
+    clock = SweepClock(cells, 2)
+    assert clock.pace == 1.0
+    assert clock.left(0.0) == pytest.approx(makespan([est[c.id] for c in order], 2))
+    a, b = order[0].id, order[1].id  # the two longest start first
+    clock.start(a, 0.0)
+    clock.start(b, 0.0)
+    rest = [est[c.id] for c in order[2:]]
+    assert clock.left(100.0) == pytest.approx(
+        makespan(rest, 2, busy=[est[a] - 100.0, est[b] - 100.0])
+    )
+    clock.finish(b, 1.2 * est[b])  # 20 % slower than the model
+    assert clock.pace == pytest.approx(1.2)
+    now = 1.2 * est[b]
+    want = makespan([1.2 * s for s in rest], 2, busy=[1.2 * est[a] - now])
+    assert clock.left(now) == pytest.approx(want)
+    assert clock.left(now) < 0.2 * (len(cells) - 1) * now  # not 32 x the first cell

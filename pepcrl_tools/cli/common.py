@@ -158,8 +158,11 @@ class LineProgress:
         shown = f"{done:g}" if float(done).is_integer() else f"{done:.1f}"
         count = shown + (f"/{total:g}" if total is not None else "")
         eta = ""
-        if total is not None and made > 0 and t["completed"] < total:
-            eta = f", ETA {_clock(elapsed / made * (total - t['completed']))}"
+        left = t["fields"].get("eta_s")  # a caller's own estimate of the time left
+        if left is None and total is not None and made > 0 and t["completed"] < total:
+            left = elapsed / made * (total - t["completed"])
+        if left is not None and t["completed"] != total:
+            eta = f", ETA {_clock(left)}"
         status = str(t["fields"].get("status") or "")
         self.out.print(
             f"{t['description']}: {count}{' ' + status if status else ''}, "

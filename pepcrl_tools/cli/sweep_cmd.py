@@ -5,6 +5,7 @@ where it stands."""
 from __future__ import annotations
 
 import hashlib
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -104,6 +105,7 @@ def sweep(
     startup = 0.0
     from contextlib import ExitStack
 
+    from pepcrl_tools.sweep.cost import SweepClock
     from pepcrl_tools.sweep.executors import LocalExecutor, RayExecutor, RayOptions
 
     with ExitStack() as stack:
@@ -124,8 +126,14 @@ def sweep(
             soft_wrap=True,
         )
         bar = stack.enter_context(_progress())
-        task = bar.add_task("cells", total=len(plan.todo), status="")
+        task = bar.add_task("cells", total=len(plan.todo), status="", eta_s=None)
         failed = 0
+        # the ETA of a proportion of cells done misleads (a T3OMVP cell is 20 of the
+        # others): it comes from the cost model, at the pace of the finished cells
+        clock = SweepClock(plan.todo, workers)
+
+        def on_start(cell: Cell) -> None:
+            clock.start(cell.id, time.monotonic())
 
         def on_done(cell: Cell, result: CellResult | None, error: str | None) -> None:
             nonlocal failed
@@ -140,9 +148,15 @@ def sweep(
                     highlight=False,
                     soft_wrap=True,
                 )
-            bar.update(task, advance=1, status=f"{failed} failed" if failed else "")
+            now = time.monotonic()
+            clock.finish(cell.id, now)
+            left = clock.left(now)
+            status = f"{failed} failed, " if failed else ""
+            bar.update(task, advance=1, eta_s=left,
+                       status=f"{status}pace {clock.pace:.2f}x the cost model")  # fmt: skip
 
-        outcome = driver.run_sweep(spec, out, executor, spec_file=str(target), on_done=on_done)
+        outcome = driver.run_sweep(spec, out, executor, spec_file=str(target), on_done=on_done,
+                                   on_start=on_start)  # fmt: skip
     rate = outcome.episodes / outcome.wall_s if outcome.wall_s > 0 else 0.0
     extra = f" (Ray start-up {startup:.1f} s not counted)" if ray is not None else ""
     console.print(

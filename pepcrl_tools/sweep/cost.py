@@ -99,6 +99,43 @@ def estimate(cell: Cell) -> Cost:
     return Cost(episodes=episodes, steps=episodes * max_steps, grad_steps=grad, seconds=seconds)
 
 
+class SweepClock:
+    """The time left of a running sweep, for its progress line: the cost model's
+    estimates scaled by the pace of the cells finished so far (actual / estimated
+    seconds; 1 before the first), the running cells counted from their start, the rest
+    taken longest first by the free workers (:func:`makespan`)."""
+
+    def __init__(self, cells: list[Cell], workers: int) -> None:
+        self.workers = workers
+        self._est = {c.id: estimate(c).seconds for c in cells}
+        self._queued = [c.id for c in longest_first(cells)]
+        self._started: dict[str, float] = {}
+        self._spent = self._planned = 0.0
+
+    def start(self, cell_id: str, now: float) -> None:
+        if cell_id in self._queued:
+            self._queued.remove(cell_id)
+        self._started[cell_id] = now
+
+    def finish(self, cell_id: str, now: float) -> None:
+        t0 = self._started.pop(cell_id, None)
+        if cell_id in self._queued:
+            self._queued.remove(cell_id)
+        if t0 is not None:
+            self._spent += now - t0
+            self._planned += self._est[cell_id]
+
+    @property
+    def pace(self) -> float:
+        return self._spent / self._planned if self._planned > 0 else 1.0
+
+    def left(self, now: float) -> float:
+        """Seconds until the last cell ends, at the pace so far."""
+        k = self.pace
+        busy = [self._est[c] * k - (now - t0) for c, t0 in self._started.items()]
+        return makespan([self._est[c] * k for c in self._queued], self.workers, busy)
+
+
 def longest_first(cells: list[Cell]) -> list[Cell]:
     """``cells`` by estimated seconds, the longest first (ties keep the spec's order).
 
@@ -110,10 +147,13 @@ def longest_first(cells: list[Cell]) -> list[Cell]:
     return sorted(cells, key=lambda c: -estimate(c).seconds)
 
 
-def makespan(seconds: list[float], workers: int) -> float:
+def makespan(seconds: list[float], workers: int, busy: list[float] | None = None) -> float:
     """Wall seconds for K workers that each take the next of ``seconds`` (in that order)
-    as soon as they are free."""
+    as soon as they are free; ``busy``: seconds each of the first workers still needs
+    for the cell it is on."""
     free = [0.0] * max(1, workers)
+    for i, b in enumerate((busy or [])[: len(free)]):
+        free[i] = max(0.0, b)
     for s in seconds:
         i = free.index(min(free))
         free[i] += s

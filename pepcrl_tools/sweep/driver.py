@@ -280,8 +280,10 @@ def run_sweep(
     *,
     spec_file: str = "",
     on_done: Callable[[Cell, CellResult | None, str | None], None] | None = None,
+    on_start: Callable[[Cell], None] | None = None,
 ) -> Outcome:
-    """Run every unfinished cell of ``spec`` in ``out`` on ``executor``."""
+    """Run every unfinished cell of ``spec`` in ``out`` on ``executor``; ``on_start`` and
+    ``on_done`` are told as each cell starts and ends."""
     with sweep_lock(out):
         p = plan(spec, out)
         write_manifest(out, spec, p.cells, spec_file)
@@ -292,6 +294,8 @@ def run_sweep(
         def started(cell: Cell) -> None:
             write_state(out, cell, "running", executor=executor.name, started=time.time(),
                         error=None)  # fmt: skip
+            if on_start is not None:
+                on_start(cell)
 
         t0 = time.monotonic()
         try:
