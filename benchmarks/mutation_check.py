@@ -1,9 +1,19 @@
-"""Do the tests catch the five learning-maths bugs of issue 12? Reapplies each one-line
-mutation to ``pepcrl_tools/agents/pepcrl.py`` in turn, runs the learning tests, and
-prints whether they failed (killed) or passed (survived). The file is restored after
-each run, also on Ctrl-C.
+"""Do the tests catch these bugs? Reapplies one-line mutations in turn, runs the tests
+that should catch each, and prints whether they failed (killed) or passed (survived).
+Each file is restored after each run, also on Ctrl-C.
 
-    .venv/bin/python benchmarks/mutation_check.py
+Two sets:
+
+* ``issue`` (the default): the five learning-maths bugs of issue 12 in
+  ``pepcrl_tools/agents/pepcrl.py``, against the learning and agent tests;
+* ``gaps``: mutmut survivors that session 8's run named as gaps in the tests
+  (benchmarks/mutmut-agents-session8.md), reapplied by hand against the tests written
+  for them in session 9: pepcrl's row offsets, discount and PN reward scale, its
+  held lane decisions; the baselines' update record; PPO's sampling, ratio diagnostics
+  and 'decision' discount; Gumbel-max and the NumPy softmax; T3OMVP's QMIX loss; the
+  greedy interceptor case by case.
+
+    .venv/bin/python benchmarks/mutation_check.py [issue|gaps|all]
 """
 
 from __future__ import annotations
@@ -13,61 +23,146 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TARGET = ROOT / "pepcrl_tools" / "agents" / "pepcrl.py"
-TESTS = ["tests/test_learning_maths.py", "tests/test_agents.py"]
+AGENTS = "pepcrl_tools/agents/"
+LEARNING = ("tests/test_learning_maths.py", "tests/test_agents.py")
+BASELINES = ("tests/test_baselines.py", "tests/test_stochastic_acting.py")
+GREEDY = ("tests/test_greedy_cases.py", "tests/test_heuristics.py")
 
-MUTATIONS: list[tuple[str, str, str]] = [
-    (
-        "online network in the bootstrap",
-        "q_next_NBA = self.q_target(s_next",
-        "q_next_NBA = self.q_net(s_next",
-    ),
-    (
-        "IS weights dropped from the loss",
-        "(0.5 * weights_NB * delta_NB.pow(2))",
-        "(0.5 * delta_NB.pow(2))",
-    ),
-    (
-        "soft target update removed",
-        "soft_update_(self.q_target, self.q_net, self.spec.dqn.tau)",
-        "pass",
-    ),
-    (
-        "uniform draws instead of the PN's probabilities",
-        "replace=True, p=probs[n]",
-        "replace=True, p=None",
-    ),
-    (
-        "bootstrap sign flipped",
-        "y_NB = reward + disc * not_term",
-        "y_NB = reward - disc * not_term",
-    ),
-]
+# (name, file, line as it is, line mutated, tests)
+Mutation = tuple[str, str, str, str, tuple[str, ...]]
+
+ISSUE: list[Mutation] = [
+    ("online network in the bootstrap", "pepcrl.py",
+     "q_next_NBA = self.q_target(s_next", "q_next_NBA = self.q_net(s_next", LEARNING),
+    ("IS weights dropped from the loss", "pepcrl.py",
+     "(0.5 * weights_NB * delta_NB.pow(2))", "(0.5 * delta_NB.pow(2))", LEARNING),
+    ("soft target update removed", "pepcrl.py",
+     "soft_update_(self.q_target, self.q_net, self.spec.dqn.tau)", "pass", LEARNING),
+    ("uniform draws instead of the PN's probabilities", "pepcrl.py",
+     "replace=True, p=probs[n]", "replace=True, p=None", LEARNING),
+    ("bootstrap sign flipped", "pepcrl.py",
+     "y_NB = reward + disc * not_term", "y_NB = reward - disc * not_term", LEARNING),
+]  # fmt: skip
+
+GAPS: list[Mutation] = [
+    ("one offset for every row of a step", "pepcrl.py",
+     "np.floor(self.rng.random((n_agents, bsz)) * lengths[pick])",
+     "np.floor(self.rng.random(None) * lengths[pick])", LEARNING),
+    ("G summed without the per-step discount", "pepcrl.py",
+     'step_gamma=spec.dqn.gamma if spec.dqn.discount == "step" else None,', "step_gamma=None,",
+     LEARNING),
+    ("PN rewards at the DQN's scale", "pepcrl.py",
+     "reward_scale=spec.pn.reward_scale,", "reward_scale=spec.dqn.reward_scale,", LEARNING),
+    ("exploration only above epsilon 1", "pepcrl_policy.py",
+     "if epsilon > 0.0:", "if epsilon > 1.0:", LEARNING),
+    ("explored flag never set", "pepcrl_policy.py",
+     "                explored[n] = True", "                explored[n] = False", LEARNING),
+    ("held turn for every pursuer", "pepcrl_policy.py",
+     "actions = np.where(fresh, actions, self._held_action)",
+     "actions = np.where(None, actions, self._held_action)", LEARNING),
+    ("baseline record: epoch lost", "baseline.py",
+     "epoch=epoch, algo=self.algo", "epoch=0, algo=self.algo", BASELINES),
+    ("baseline record: chosen ids of the last step only", "baseline.py",
+     "np.concatenate(chosen, axis=1), arrays, steps)", "chosen[-1], arrays, steps)",
+     BASELINES),
+    ("Gumbel noise sign", "baseline_policy.py",
+     "g = -np.log(-np.log(", "g = np.log(-np.log(", BASELINES),
+    ("softmax without the max shift", "baseline_policy.py",
+     "e = np.exp(x_NA - x_NA.max(axis=1, keepdims=True))", "e = np.exp(x_NA)", BASELINES),
+    ("PPO explored flag inverted", "ppo.py",
+     "explored = actions != probs.argmax(axis=1)",
+     "explored = actions == probs.argmax(axis=1)", BASELINES),
+    ("PPO clip edge counted as clipped", "ppo.py",
+     "return ((ratio - 1.0).abs() > clip)", "return ((ratio - 1.0).abs() >= clip)", BASELINES),
+    ("PPO approx KL sign", "ppo.py",
+     "(ratio - 1.0) - log_ratio", "(ratio - 1.0) + log_ratio", BASELINES),
+    ("PPO figures swapped", "ppo.py",
+     '"clip_fraction": clipped, "approx_kl": kl}', '"clip_fraction": kl, "approx_kl": clipped}',
+     BASELINES),
+    ("PPO decision discount squared", "ppo.py",
+     'gamma = dqn.gamma if dqn.discount == "decision" else',
+     'gamma = dqn.gamma ** 2 if dqn.discount == "decision" else', BASELINES),
+    ("T3OMVP team reward summed", "t3omvp.py",
+     "team = torch.from_numpy(jb.joint_reward).mean(1)",
+     "team = torch.from_numpy(jb.joint_reward).sum(1)", BASELINES),
+    ("T3OMVP bootstrap from the online agent", "t3omvp.py",
+     'q2 = self.agent_target(tok2, nxt["f"])', 'q2 = self.agent(tok2, nxt["f"])', BASELINES),
+    ("T3OMVP target copy one step early", "t3omvp.py",
+     "if self.grad_steps % self.cfg.target_update_every == 0:",
+     "if self.grad_steps % self.cfg.target_update_every == 1:", BASELINES),
+    ("greedy queue per lane multiplied", "heuristics.py",
+     "QUEUE_DELAY_S * per_edge / self._lane_count",
+     "QUEUE_DELAY_S * per_edge * self._lane_count", GREEDY),
+    ("greedy Dijkstra stops at a stale entry", "heuristics.py",
+     "                continue\n            nd = d + float(w[x])",
+     "                break\n            nd = d + float(w[x])", GREEDY),
+    ("greedy cost: the rest of the edge divided", "heuristics.py",
+     "/ self._edge_len[pe] * self._time[pe]\n            for j",
+     "/ self._edge_len[pe] / self._time[pe]\n            for j", GREEDY),
+    ("greedy cost: captured evader ends the row", "heuristics.py",
+     "                    continue\n                g = int(goals[j])",
+     "                    break\n                g = int(goals[j])", GREEDY),
+    ("greedy head-on ahead of the evader", "heuristics.py",
+     "self._edge_len[g] - float(frame.evader_pos[j])",
+     "self._edge_len[g] + float(frame.evader_pos[j])", GREEDY),
+    ("greedy one-way rule", "heuristics.py",
+     "if pe == g and (g == e_edge[j] or pos <= ahead):",
+     "if pe == g and (g == e_edge[j] and pos <= ahead):", GREEDY),
+    ("greedy turn: edge 0 skipped", "heuristics.py",
+     "            if x < 0:\n                continue",
+     "            if x <= 0:\n                continue", GREEDY),
+    ("greedy turn: ties to the last", "heuristics.py",
+     "if c < best_cost - 1e-9:", "if c < best_cost + 1e-9:", GREEDY),
+    ("greedy: evader 0's pursuers unsteered", "heuristics.py",
+     "            if t >= 0:\n                actions[i]",
+     "            if t > 0:\n                actions[i]", GREEDY),
+    ("greedy spread from four pursuers", "heuristics.py",
+     "if len(mine) < 3 or g0 == ev:", "if len(mine) <= 3 or g0 == ev:", GREEDY),
+    ("greedy spread: pursuer position added", "heuristics.py",
+     "rest = max(0.0, self._edge_len[pe] - float(frame.pursuer_pos[i]))",
+     "rest = max(0.0, self._edge_len[pe] + float(frame.pursuer_pos[i]))", GREEDY),
+    ("greedy spread: on its exit, stays there", "heuristics.py",
+     "dest[i] = g0 if int(p_edge[i]) == c else c", "dest[i] = c", GREEDY),
+]  # fmt: skip
+
+SETS = {"issue": ISSUE, "gaps": GAPS, "all": ISSUE + GAPS}
 
 
-def main() -> int:
-    original = TARGET.read_text()
+def check(mutations: list[Mutation]) -> int:
+    """Runs each mutation; returns how many survived (or could not be applied)."""
     survived = 0
-    try:
-        for name, old, new in MUTATIONS:
-            if original.count(old) != 1:
-                print(f"{name}: the line to mutate is not found once (code changed?)")
-                survived += 1
-                continue
-            TARGET.write_text(original.replace(old, new))
+    for name, file, old, new, tests in mutations:
+        target = ROOT / AGENTS / file
+        original = target.read_text()
+        if original.count(old) != 1:
+            print(f"{name}: the line to mutate is not found once in {file} (code changed?)")
+            survived += 1
+            continue
+        try:
+            target.write_text(original.replace(old, new))
             proc = subprocess.run(
-                [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *TESTS],
+                [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests],
                 cwd=ROOT,
                 capture_output=True,
                 text=True,
             )
-            killed = proc.returncode != 0
-            survived += not killed
-            lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("FAILED")]
-            print(f"{'killed  ' if killed else 'SURVIVED'} {name}: {lines[0] if lines else ''}")
-    finally:
-        TARGET.write_text(original)
-    print(f"{len(MUTATIONS) - survived} of {len(MUTATIONS)} mutations killed")
+        finally:
+            target.write_text(original)
+        killed = proc.returncode != 0
+        survived += not killed
+        lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("FAILED")]
+        print(f"{'killed  ' if killed else 'SURVIVED'} {name}: {lines[0] if lines else ''}")
+    return survived
+
+
+def main() -> int:
+    which = sys.argv[1] if len(sys.argv) > 1 else "issue"
+    if which not in SETS:
+        print(f"unknown set {which!r}; known: {', '.join(SETS)}")
+        return 2
+    mutations = SETS[which]
+    survived = check(mutations)
+    print(f"{len(mutations) - survived} of {len(mutations)} mutations killed")
     return 1 if survived else 0
 
 
