@@ -385,3 +385,9 @@ def test_the_sweeps_eta_is_the_cost_model_at_the_pace_so_far() -> None:
     want = makespan([1.2 * s for s in rest], 2, busy=[1.2 * est[a] - now])
     assert clock.left(now) == pytest.approx(want)
     assert clock.left(now) < 0.2 * (len(cells) - 1) * now  # not 32 x the first cell
+    # Ray hands out every cell at once: only the first two started count as running
+    ray = SweepClock(cells, 2)
+    for i, c in enumerate(order):
+        ray.start(c.id, float(i))
+    assert ray.left(10.0) == pytest.approx(makespan(
+        [est[c.id] for c in order[2:]], 2, busy=[est[a] - 10.0, est[b] - 9.0]))  # fmt: skip

@@ -130,10 +130,15 @@ class SweepClock:
         return self._spent / self._planned if self._planned > 0 else 1.0
 
     def left(self, now: float) -> float:
-        """Seconds until the last cell ends, at the pace so far."""
+        """Seconds until the last cell ends, at the pace so far. Of the cells started, the
+        ``workers`` earliest count as running; any more were only handed out (Ray submits
+        every task at once) and wait in the queue at their whole estimate."""
         k = self.pace
-        busy = [self._est[c] * k - (now - t0) for c, t0 in self._started.items()]
-        return makespan([self._est[c] * k for c in self._queued], self.workers, busy)
+        started = sorted(self._started.items(), key=lambda item: item[1])
+        running, waiting = started[: self.workers], [c for c, _ in started[self.workers :]]
+        busy = [self._est[c] * k - (now - t0) for c, t0 in running]
+        queue = sorted(waiting, key=lambda c: -self._est[c]) + self._queued
+        return makespan([self._est[c] * k for c in queue], self.workers, busy)
 
 
 def longest_first(cells: list[Cell]) -> list[Cell]:
