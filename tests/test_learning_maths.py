@@ -611,3 +611,15 @@ def test_learners_buffer_sums_rewards_with_its_discount_and_scales_the_pn_reward
             long += d > 1 and bool(np.abs(r[1:]).sum() > 0)
         np.testing.assert_allclose(feats[seg == pos, -2], batch.reward * 0.5, rtol=1e-6)
     assert long > 0  # some multi-step transition with rewards after its first step
+
+
+def test_epsilon_falls_linearly_to_its_floor_over_the_decay_epochs():
+    """ε(e) = start + min(1, e / decay)·(end - start): by hand at, before, past and beyond
+    the decay (mutmut: no test read the schedule's values); decay 0 or 1: the floor from
+    the epoch it reaches."""
+    d = DQNConfig(eps_start=0.9, eps_end=0.1, eps_decay_epochs=4)
+    got = [d.epsilon(e) for e in (0, 1, 2, 4, 9)]
+    assert got == pytest.approx([0.9, 0.7, 0.5, 0.1, 0.1])
+    assert DQNConfig(eps_start=0.9, eps_end=0.1, eps_decay_epochs=0).epsilon(0) == 0.1
+    one = DQNConfig(eps_start=0.9, eps_end=0.1, eps_decay_epochs=1)
+    assert [one.epsilon(0), one.epsilon(1)] == pytest.approx([0.9, 0.1])
