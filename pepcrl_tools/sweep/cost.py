@@ -108,7 +108,9 @@ class SweepClock:
     def __init__(self, cells: list[Cell], workers: int) -> None:
         self.workers = workers
         self._est = {c.id: estimate(c).seconds for c in cells}
-        self._queued = [c.id for c in longest_first(cells)]
+        # longest_first's order, from the estimates just made (a stable sort: ties keep
+        # the spec's order)
+        self._queued = sorted(self._est, key=lambda c: -self._est[c])
         self._started: dict[str, float] = {}
         self._spent = self._planned = 0.0
 
