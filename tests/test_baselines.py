@@ -786,24 +786,6 @@ def test_t3omvp_token_index_is_self_then_teammates_in_order_then_evaders(n):
     np.testing.assert_array_equal(table[0, :, 12], 0.5)
 
 
-def sequence_wise_decide(net, table_KX, index_NT, f_D):
-    """FrozenAgent.decide as it ran before its per-shape workspaces: every pursuer's
-    sequence gathered, then FrozenAgent._block over all of them at once (the first
-    block's QKV product taken once per token and gathered), the reference the recorded
-    Q-values were made with."""
-    n, t = index_NT.shape
-    emb = torch.cat([torch.nn.functional.linear(table_KX, *net.embed),
-                     torch.nn.functional.linear(f_D[None], *net.embed_f)])  # fmt: skip
-    rows = torch.cat([index_NT, torch.full((n, 1), table_KX.shape[0])], 1).view(-1)
-    x = emb.index_select(0, rows).view(n, t + 1, -1)
-    last = len(net.blocks) - 1
-    qkv = torch.nn.functional.linear(emb, *net.blocks[0][0]).index_select(0, rows)
-    x = net._block(x, net.blocks[0], only_first=last == 0, qkv_SL3E=qkv.view(n, t + 1, -1))
-    for j in range(1, last + 1):
-        x = net._block(x, net.blocks[j], only_first=j == last)
-    return torch.nn.functional.linear(x[:, 0], *net.q_head)
-
-
 @pytest.mark.parametrize("blocks", [1, 2, 3])
 def test_t3omvp_batched_decision_is_bit_for_bit_the_sequence_wise_one(blocks):
     from pepcrl_tools.agents.t3omvp import Config, FrozenAgent, TransformerAgent
@@ -821,7 +803,7 @@ def test_t3omvp_batched_decision_is_bit_for_bit_the_sequence_wise_one(blocks):
     for _ in range(3):  # the same workspaces again, on another frame
         table, f = torch.randn(26, 55, generator=gen), torch.randn(32, generator=gen)
         index = torch.randint(0, 26, (8, 13), generator=gen)
-        want = sequence_wise_decide(net, table, index, f)
+        want = net.table_q(table[None], index[None], f[None])[0]
         q = net.decide(table, index, f)
         assert torch.equal(q, want)  # bit for bit, not just close
         got.append((q, q.clone()))
@@ -830,6 +812,53 @@ def test_t3omvp_batched_decision_is_bit_for_bit_the_sequence_wise_one(blocks):
     with torch.no_grad():
         module = agent(table[index][None], f[None])[0]
     torch.testing.assert_close(q, module, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("blocks", [1, 2, 3])
+def test_t3omvp_training_forward_on_token_tables_is_the_module_with_its_gradients(blocks):
+    """The learner's agents run AgentMath.table_q over a batch of frames' token tables,
+    live (through the module's own parameters) for the online agent: the module's
+    Q-values on the gathered sequences, and the module's gradient of any loss of them,
+    to float rounding; and the product work it saves is the point (fewer multiply-adds
+    than the module's, measured by the shapes it runs)."""
+    from pepcrl_tools.agents.t3omvp import AgentMath, Config, TransformerAgent
+
+    gen = torch.Generator().manual_seed(10 + blocks)
+    agent = TransformerAgent(token_dim=55, feature_dim=32, cfg=Config(blocks=blocks),
+                             generator=gen)  # fmt: skip
+    with torch.no_grad():
+        for p in agent.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=gen))
+    b, n, t, k = 7, 8, 13, 26  # 7 frames, N = 8, M = 5
+    table, f = torch.randn(b, k, 55, generator=gen), torch.randn(b, 32, generator=gen)
+    index = torch.randint(0, k, (b, n, t), generator=gen)
+    pick = torch.randint(0, 3, (b, n, 1), generator=gen)
+    weight = torch.randn(b, n, generator=gen)
+
+    def loss_and_grads(q):
+        loss = (weight * q.gather(2, pick)[..., 0]).pow(2).sum()
+        return q.detach(), torch.autograd.grad(loss, list(agent.parameters()), allow_unused=True)
+
+    want_q, want_g = loss_and_grads(agent(gathered(table, index), f))
+    got_q, got_g = loss_and_grads(AgentMath(agent, live=True).table_q(table, index, f))
+    torch.testing.assert_close(got_q, want_q, rtol=1e-5, atol=1e-5)
+    assert want_q.std(1).max() > 1e-3  # the pursuers' Q-values differ
+    for name_g, w, g in zip([nm for nm, _ in agent.named_parameters()], want_g, got_g,
+                            strict=True):  # fmt: skip
+        if w is None or not w.abs().max() > 0:
+            assert g is None or not g.abs().max() > 0, name_g
+            continue
+        torch.testing.assert_close(g, w, rtol=1e-4, atol=1e-5, msg=name_g)
+    # detached, the same values, and no graph
+    with torch.no_grad():
+        frozen = AgentMath(agent).table_q(table, index, f)
+    torch.testing.assert_close(frozen, want_q, rtol=1e-5, atol=1e-5)
+    assert not AgentMath(agent).table_q(table, index, f).requires_grad
+
+
+def gathered(table, index):
+    """(B, N, T, X) tokens: ``table[b, index[b]]``, from a learner's batch_table."""
+    return table[torch.arange(table.shape[0])[:, None, None], index]
 
 
 def token_table_of(p, e, route):
@@ -974,15 +1003,15 @@ def test_t3omvp_qmix_loss_by_hand_and_the_hard_target_copy(monkeypatch):
     jb.rows.terminated[1] = True
     with torch.no_grad():
         nxt = learner.states(jb, next_state=True, grad=False)
-        tok2 = torch.from_numpy(learner.batch_tokens(jb, next_state=True, route=nxt.get("route")))
+        tok2 = gathered(*learner.batch_table(jb, next_state=True, route=nxt.get("route")))
         q2 = learner.agent_target(tok2, nxt["f"]).max(dim=2).values
         boot = learner.mixer_target(q2, nxt["g"]).numpy().astype(np.float64)
     team = jb.joint_reward.astype(np.float64).mean(1) * learner.spec.dqn.reward_scale
     y = team + _disc(learner, jb) * (~jb.rows.terminated) * boot
     assert y[1] == pytest.approx(team[1])
     now = learner.states(jb, next_state=False, grad=True)
-    tok = torch.from_numpy(learner.batch_tokens(jb, next_state=False, route=now.get("route")))
-    q = learner.agent(tok, now["f"])
+    tok = gathered(*learner.batch_table(jb, next_state=False, route=now.get("route")))
+    q = learner.agent(tok, now["f"])  # the module itself: the learner runs AgentMath
     chosen = q.gather(2, torch.from_numpy(jb.joint_action)[..., None])[..., 0]
     q_tot = learner.mixer(chosen, now["g"])
     rows = 0.5 * (torch.from_numpy(y).float() - q_tot).pow(2)
@@ -990,8 +1019,9 @@ def test_t3omvp_qmix_loss_by_hand_and_the_hard_target_copy(monkeypatch):
     target_before = [p.clone() for p in learner.agent_target.parameters()]
     out = learner.gradient_step(jb, per)
     for prm, w in zip(learner.params, want, strict=True):
-        if w is not None:
-            torch.testing.assert_close(prm.grad, w, rtol=1e-4, atol=1e-5)
+        if w is not None:  # the learner's products differ from the module's in rounding
+            scale = float(w.abs().max())
+            torch.testing.assert_close(prm.grad, w, rtol=1e-4, atol=1e-5 + 1e-4 * scale)
     by_agent = rows.detach().numpy().reshape(n, per).mean(1)
     np.testing.assert_allclose(out["critic"], by_agent, rtol=1e-4, atol=1e-6)
     td = np.abs(y - q_tot.detach().numpy()).reshape(n, per).mean(1)

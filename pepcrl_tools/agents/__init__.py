@@ -14,7 +14,8 @@ Importing this package imports no torch. PEPCRL-MVP's modules:
   networks and load_policy (all re-exported by ``pepcrl``)
 * ``baseline`` (with ``baseline_buffer``, ``baseline_policy``) and one module per
   baseline (``dqn``, ``ddpg``, ``maddpg``, ``td3_dmap``, ``ppo``, ``t3omvp``; T3OMVP's
-  per-step decisions in ``t3omvp_frozen``), found through ``registry``
+  transformer as plain tensors, for its decisions and its gradient steps, in
+  ``t3omvp_frozen``), found through ``registry``
 * ``heuristics``: random and the greedy interceptor; ``rollouts``: the training
   loop's worker pool
 * ``train``: train (Algorithm 2), Algorithm2, run_episode, evaluate, recorder hooks

@@ -53,7 +53,7 @@ from pepcrl_tools.agents.baseline import (
     seeded_init_all_,
 )
 from pepcrl_tools.agents.networks import N_ACTIONS
-from pepcrl_tools.agents.t3omvp_frozen import FrozenAgent
+from pepcrl_tools.agents.t3omvp_frozen import AgentMath, FrozenAgent
 from pepcrl_tools.sim.config import ConfigError
 
 DEFAULTS: dict[str, Any] = {"lr": 1e-3, "batch_size": 32, "gamma": 0.95, "eps_end": 0.01}
@@ -331,10 +331,12 @@ class Learner(BaselineLearner):
     def _make_policy(self) -> Policy:
         return Policy(agent=self.agent, cfg=self.cfg, **self.policy_kwargs())
 
-    def batch_tokens(self, jb: JointBatch, *, next_state: bool,
-                     route: torch.Tensor | None = None) -> np.ndarray:  # fmt: skip
-        """(B, N, N + M, X): every pursuer's tokens at t0 (or t1) of each row (``route``:
-        that side's route features, :meth:`states`' 'route')."""
+    def batch_table(
+        self, jb: JointBatch, *, next_state: bool, route: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(table (B, 2N + 2M, X), index (B, N, N + M)): every pursuer's tokens at t0 (or
+        t1) of each row, as :func:`token_table` (``route``: that side's route features,
+        :meth:`states`' 'route')."""
         t = jb.t1 if next_state else jb.t0
         bits = self.map.codes.shape[1]
         ps, es = [], []
@@ -346,24 +348,24 @@ class Learner(BaselineLearner):
             es.append(e)
         tg = jb.rows.next_targets if next_state else jb.rows.targets
         rt = None if route is None else route.numpy()
-        return build_tokens(np.stack(ps, 1), np.stack(es, 1), tg.astype(np.int64), t,
-                            self.cfg.time_scale, rt)  # fmt: skip
+        table, index = token_table(np.stack(ps, 1), np.stack(es, 1), tg.astype(np.int64), t,
+                                   self.cfg.time_scale, rt)  # fmt: skip
+        return torch.from_numpy(table), torch.from_numpy(index)
 
     def q_tot(self, jb: JointBatch) -> tuple[torch.Tensor, torch.Tensor]:
-        """(Q_tot (B,) of the logged joint turns at t0, target y (B,))."""
+        """(Q_tot (B,) of the logged joint turns at t0, target y (B,)). The agents run
+        :meth:`AgentMath.table_q`: the module's function, on each frame's distinct tokens."""
         with torch.no_grad():
             nxt = self.states(jb, next_state=True, grad=False)
-            tok2 = torch.from_numpy(
-                self.batch_tokens(jb, next_state=True, route=nxt.get("route"))
-            )
-            q2 = self.agent_target(tok2, nxt["f"]).max(dim=2).values
+            table2, index2 = self.batch_table(jb, next_state=True, route=nxt.get("route"))
+            q2 = AgentMath(self.agent_target).table_q(table2, index2, nxt["f"])
             team = torch.from_numpy(jb.joint_reward).mean(1) * self.spec.dqn.reward_scale
             y = team + self.discount(jb) * self.not_terminated(jb) * self.mixer_target(
-                q2, nxt["g"]
+                q2.max(dim=2).values, nxt["g"]
             )
         now = self.states(jb, next_state=False, grad=True)
-        tok = self.batch_tokens(jb, next_state=False, route=now.get("route"))
-        q = self.agent(torch.from_numpy(tok), now["f"])
+        table, index = self.batch_table(jb, next_state=False, route=now.get("route"))
+        q = AgentMath(self.agent, live=True).table_q(table, index, now["f"])
         chosen = q.gather(2, torch.from_numpy(jb.joint_action)[..., None])[..., 0]
         return self.mixer(chosen, now["g"]), y
 

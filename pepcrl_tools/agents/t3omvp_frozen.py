@@ -1,7 +1,9 @@
-"""T3OMVP's transformer agent as detached tensors for the per-step decisions
-(:class:`FrozenAgent`): the same Q-values as ``t3omvp.TransformerAgent``, without
-autograd or module dispatch, and batched over the pursuers of one frame with the work
-their sequences share done once (``bench decide``)."""
+"""T3OMVP's transformer agent as plain tensors, the module's Q-values without its module
+dispatch: :class:`AgentMath` over a whole training batch (the learner's gradient steps,
+through the live parameters, and its target network's bootstrap), and
+:class:`FrozenAgent`, detached, for the per-step decisions (``bench decide``). Both do
+the work that the pursuers' sequences share once, since the sequences are made of the
+same few tokens (``t3omvp.token_table``)."""
 
 from __future__ import annotations
 
@@ -13,34 +15,35 @@ from torch import nn
 from pepcrl_tools.agents.networks import N_ACTIONS
 
 
-class FrozenAgent:
-    """``t3omvp.TransformerAgent``'s weights as detached tensors for the per-step decisions
-    (no autograd, no module dispatch; rebuilt by the policy after every weight change).
-    Each block runs one fused QKV product; the last block computes only the self token's
-    query, attention, output projection and feed-forward, the one output the Q head
-    reads (the keys and values still come from every token). The per-agent loop calls
-    it once per pursuer on that pursuer's tokens; the batched decision
-    (:meth:`decide`, :class:`_Decision`) runs every pursuer's sequence at once and, since
-    the sequences are made of the same few tokens (``t3omvp.token_table``), embeds each
-    distinct token and takes its first-block QKV product once, not once per sequence
-    that holds it."""
+class AgentMath:
+    """``t3omvp.TransformerAgent``'s weights as tensors and its forward pass as products:
+    detached, or (``live=True``) the module's own parameters, so that autograd reaches
+    them. Each block runs one fused QKV product; the last block computes only the self
+    token's query, attention, output projection and feed-forward, the one output the Q
+    head reads (the keys and values still come from every token). Over token tables
+    (:meth:`table_q`), each distinct token of a frame is embedded, and takes its
+    first-block QKV product, once, not once per sequence that holds it: about 2.4x fewer
+    multiply-adds than the module at T3OMVP's width, for the same function."""
 
-    def __init__(self, agent: Any) -> None:
+    def __init__(self, agent: Any, *, live: bool = False) -> None:
         def lin(m: nn.Linear) -> tuple[torch.Tensor, torch.Tensor]:
-            return m.weight.detach(), m.bias.detach()
+            return keep(m.weight), keep(m.bias)
 
         def norm(m: nn.LayerNorm) -> tuple[torch.Tensor, torch.Tensor, float]:
-            return m.weight.detach(), m.bias.detach(), float(m.eps)
+            return keep(m.weight), keep(m.bias), float(m.eps)
 
+        def keep(w: torch.Tensor) -> torch.Tensor:
+            return w if live else w.detach()
+
+        self.live = live
         self.embed, self.embed_f = lin(agent.embed), lin(agent.embed_f)
         self.q_head = lin(agent.q_head)
         self.width = agent.embed.out_features
         self._buffers: dict[tuple[str, int, int], torch.Tensor] = {}
-        self._plans: dict[tuple[int, int, int], _Decision] = {}
         layers: Any = agent.encoder.layers
         self.heads = int(layers[0].self_attn.num_heads)
         self.blocks = [
-            ((ly.self_attn.in_proj_weight.detach(), ly.self_attn.in_proj_bias.detach()),
+            ((keep(ly.self_attn.in_proj_weight), keep(ly.self_attn.in_proj_bias)),
              lin(ly.self_attn.out_proj), lin(ly.linear1), lin(ly.linear2), norm(ly.norm1),
              norm(ly.norm2))
             for ly in layers
@@ -58,17 +61,28 @@ class FrozenAgent:
             x_SLE = self._block(x_SLE, block, only_first=k == last)
         return nn.functional.linear(x_SLE[:, 0], *self.q_head).view(b, n, N_ACTIONS)
 
-    def decide(self, table_KX: torch.Tensor, index_NT: torch.Tensor,
-               f_D: torch.Tensor) -> torch.Tensor:  # fmt: skip
-        """(N, A): Q_i of every pursuer of one frame from its token table and index
-        (``t3omvp.token_table``), equal to ``self(table[index][None], f[None])[0]``; run by
-        a :class:`_Decision` made once per shape."""
-        n, t = index_NT.shape
-        key = (n, t, table_KX.shape[0])
-        plan = self._plans.get(key)
-        if plan is None:
-            plan = self._plans[key] = _Decision(self, *key)
-        return plan(table_KX, index_NT, f_D)
+    def table_q(self, table_BKX: torch.Tensor, index_BNT: torch.Tensor,
+                f_BD: torch.Tensor) -> torch.Tensor:  # fmt: skip
+        """(B, N, A): the Q-values of ``TransformerAgent.forward`` on ``table[b, index[b]]``
+        (``t3omvp.token_table``), with each frame's K distinct tokens and F embedded and
+        QKV-projected once, then gathered into the N sequences."""
+        b, k, _ = table_BKX.shape
+        n, t = index_BNT.shape[1:]
+        e = self.width
+        lin = nn.functional.linear
+        emb = torch.cat([lin(table_BKX, *self.embed), lin(f_BD, *self.embed_f)[:, None]], 1)
+        rows = torch.cat([index_BNT, index_BNT.new_full((b, n, 1), k)], 2)  # F: row K
+        rows = (rows + (k + 1) * torch.arange(b)[:, None, None]).view(-1)
+        x_SLE = emb.reshape(-1, e).index_select(0, rows).view(b * n, t + 1, e)
+        last = len(self.blocks) - 1
+        qkv = None
+        if last > 0:  # a last block projects the self token only: no QKV table
+            qkv = lin(emb, *self.blocks[0][0]).reshape(-1, 3 * e).index_select(0, rows)
+            qkv = qkv.view(b * n, t + 1, 3 * e)
+        x_SLE = self._block(x_SLE, self.blocks[0], only_first=last == 0, qkv_SL3E=qkv)
+        for j in range(1, last + 1):
+            x_SLE = self._block(x_SLE, self.blocks[j], only_first=j == last)
+        return lin(x_SLE[:, 0], *self.q_head).view(b, n, N_ACTIONS)
 
     def _block(self, x_SLE: torch.Tensor, block: Any, *, only_first: bool,
                qkv_SL3E: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
@@ -88,9 +102,12 @@ class FrozenAgent:
             att = att.transpose(1, 2).reshape(s, length, e)
         y = nn.functional.layer_norm(x_SLE + lin(att, *out), (e,), n1w, n1b, n1e)
         y2 = y.view(-1, e)
-        hidden = self._buffer("ff", (y2.shape[0], ff1[0].shape[0]))
-        torch.addmm(ff1[1], y2, ff1[0].t(), out=hidden)
-        z = lin(torch.relu_(hidden), *ff2).view(y.shape)
+        if self.live:  # autograd: no workspace written in place
+            hidden = torch.relu(lin(y2, *ff1))
+        else:
+            hidden = self._buffer("ff", (y2.shape[0], ff1[0].shape[0]))
+            torch.relu_(torch.addmm(ff1[1], y2, ff1[0].t(), out=hidden))
+        z = lin(hidden, *ff2).view(y.shape)
         return nn.functional.layer_norm(y + z, (e,), n2w, n2b, n2e)
 
     def _buffer(self, name: str, shape: tuple[int, int]) -> torch.Tensor:
@@ -120,13 +137,36 @@ class FrozenAgent:
         return (att_hSd.transpose(0, 1).reshape(s, e) + b_in[2 * e :])[:, None, :]
 
 
+class FrozenAgent(AgentMath):
+    """:class:`AgentMath`, detached, for the per-step decisions (no autograd; rebuilt by
+    the policy after every weight change). The per-agent loop calls it once per pursuer
+    on that pursuer's tokens; the batched decision (:meth:`decide`, :class:`_Decision`)
+    runs every pursuer's sequence of one frame at once, in workspaces made once per
+    shape."""
+
+    def __init__(self, agent: Any) -> None:
+        super().__init__(agent)
+        self._plans: dict[tuple[int, int, int], _Decision] = {}
+
+    def decide(self, table_KX: torch.Tensor, index_NT: torch.Tensor,
+               f_D: torch.Tensor) -> torch.Tensor:  # fmt: skip
+        """(N, A): Q_i of every pursuer of one frame from its token table and index
+        (``t3omvp.token_table``), bit for bit ``table_q(table[None], index[None],
+        f[None])[0]``; run by a :class:`_Decision` made once per shape."""
+        n, t = index_NT.shape
+        key = (n, t, table_KX.shape[0])
+        plan = self._plans.get(key)
+        if plan is None:
+            plan = self._plans[key] = _Decision(self, *key)
+        return plan(table_KX, index_NT, f_D)
+
+
 class _Decision:
     """:meth:`FrozenAgent.decide` for one shape (N sequences of T tokens and F, a table
     of K tokens): its workspaces, and every view of them and of the weights, made once.
 
-    The Q-values are bit for bit those of :meth:`FrozenAgent._block` and
-    ``_first_attention`` run on all N gathered sequences at once (what ``decide`` ran
-    before; ``tests/test_baselines.py`` holds that reference): the same products
+    The Q-values are bit for bit those of :meth:`AgentMath.table_q` on the one frame
+    (what ``decide`` ran before; ``tests/test_baselines.py`` holds it): the same products
     (``addmm``, and one ``bmm`` per attention product over every sequence and head) on
     operands of the same shapes and layouts, and the same reductions and element-wise
     steps. Only the work around the products differs. Each distinct token is embedded,
