@@ -20,11 +20,14 @@ mkdir -p "$OUT/repo"
 OUT=$(cd "$OUT" && pwd)  # the run below works inside $OUT/repo: a relative OUT must not break
 git -C "$ROOT" archive HEAD | tar -x -C "$OUT/repo"
 cd "$OUT/repo"
-# every in-process test of the learners, the reward and the world that takes seconds, not
-# minutes (test_learning_floor.py's 90 s would run again for each mutant it reaches)
+# every in-process test of the learners, the training loop, the reward and the world that
+# takes seconds, not minutes (test_learning_floor.py's 90 s would run again for each
+# mutant it reaches); session 10 added the last eight, which runs before it lacked
 TESTS=${TESTS:-"test_learning_maths.py test_agents.py test_route_features.py test_baselines.py
   test_baselines_route.py test_targets.py test_heuristics.py test_retrain_offline.py
-  test_sim_rules.py test_world.py"}
+  test_sim_rules.py test_world.py test_stochastic_acting.py test_greedy_cases.py
+  test_training_honesty.py test_training_record.py test_layers.py test_agents_sumo.py
+  test_retrain_replay.py test_baselines_record.py"}
 # the whole tests/ folder is there (some tests import helpers from other test modules);
 # only the selected files run
 {
