@@ -13,7 +13,11 @@ Two sets:
   and 'decision' discount; Gumbel-max and the NumPy softmax; T3OMVP's QMIX loss; the
   greedy interceptor case by case.
 
-    .venv/bin/python benchmarks/mutation_check.py [issue|gaps|all]
+* ``gaps10``: survivors of session 10's mutmut run over ``baseline`` and
+  ``baseline_policy`` (benchmarks/mutmut-gaps-session10.md), against
+  tests/test_baseline_states.py.
+
+    .venv/bin/python benchmarks/mutation_check.py [issue|gaps|gaps10|all]
 """
 
 from __future__ import annotations
@@ -130,7 +134,38 @@ GAPS: list[Mutation] = [
      "dest[i] = g0 if int(p_edge[i]) == c else c", "dest[i] = c", GREEDY),
 ]  # fmt: skip
 
-SETS = {"issue": ISSUE, "gaps": GAPS, "all": ISSUE + GAPS}
+STATES = ("tests/test_baseline_states.py",)
+# session 10: mutmut survivors in baseline and baseline_policy (benchmarks/mutmut-gaps-session10.md)
+GAPS10: list[Mutation] = [
+    ("acting state: target loc from a pursuer's row", "baseline_policy.py",
+     "loc_t = loc[n + np.maximum(tgt, 0)]", "loc_t = loc[n - np.maximum(tgt, 0)]", STATES),
+    ("acting state: evader 0's loc dropped", "baseline_policy.py",
+     "loc_t = loc[n + np.maximum(tgt, 0)] * (tgt >= 0)",
+     "loc_t = loc[n + np.maximum(tgt, 0)] * (tgt > 0)", STATES),
+    ("acting state: t times the time scale", "baseline_policy.py",
+     "parts = [np.full((n, 1), t / self.time_scale, np.float32)",
+     "parts = [np.full((n, 1), t * self.time_scale, np.float32)", STATES),
+    ("acting global state: t times the time scale", "baseline_policy.py",
+     "[self.t / time_scale],", "[self.t * time_scale],", STATES),
+    ("torch state: evader 0's loc dropped", "baseline_policy.py",
+     "loc_t_BNd * (targets_BN >= 0)", "loc_t_BNd * (targets_BN > 0)", STATES),
+    ("torch state: no-target rows take evader 1", "baseline_policy.py",
+     "safe_BN = targets_BN.clamp(min=0)", "safe_BN = targets_BN.clamp(min=1)", STATES),
+    ("LayerNorm weights initialised to 2", "baseline.py", "p.fill_(1.0)", "p.fill_(2.0)", STATES),
+    ("actor's Adam at its default lr", "baseline.py",
+     "torch.optim.Adam(actor.parameters(), lr=lr)", "torch.optim.Adam(actor.parameters())", STATES),
+    ("actor-critic targets take gradients", "baseline.py",
+     "target.requires_grad_(False)\n    networks",
+     "target.requires_grad_(True)\n    networks", STATES),
+    ("baseline step never clips", "baseline.py",
+     "clip = self.spec.dqn.grad_clip\n        if clip is not None:\n            clip_stacked_",
+     "clip = None\n        if clip is not None:\n            clip_stacked_", STATES),
+    ("feature net stepped without features", "baseline.py",
+     "if features and self.spec.cognition.train_cognition:",
+     "if features or self.spec.cognition.train_cognition:", STATES),
+]  # fmt: skip
+
+SETS = {"issue": ISSUE, "gaps": GAPS, "gaps10": GAPS10, "all": ISSUE + GAPS + GAPS10}
 
 
 def check(mutations: list[Mutation]) -> int:
