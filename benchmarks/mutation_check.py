@@ -135,6 +135,7 @@ GAPS: list[Mutation] = [
 ]  # fmt: skip
 
 STATES = ("tests/test_baseline_states.py",)
+TRAIN = ("tests/test_agents.py::test_algorithm_2_r_n_is_the_epochs_per_step_reward_and_delta_r_its_rise",)  # noqa: E501
 # session 10: mutmut survivors in baseline and baseline_policy (benchmarks/mutmut-gaps-session10.md)
 GAPS10: list[Mutation] = [
     ("acting state: target loc from a pursuer's row", "baseline_policy.py",
@@ -160,6 +161,13 @@ GAPS10: list[Mutation] = [
     ("baseline step never clips", "baseline.py",
      "clip = self.spec.dqn.grad_clip\n        if clip is not None:\n            clip_stacked_",
      "clip = None\n        if clip is not None:\n            clip_stacked_", STATES),
+    ("Algorithm 2: r_n times the steps", "train.py",
+     "r_n = reward_sum / max(1, steps)", "r_n = reward_sum * max(1, steps)", TRAIN),
+    ("Algorithm 2: r_n from the last episode only", "train.py",
+     "reward_sum += ep.rewards.sum(axis=0, dtype=np.float64)",
+     "reward_sum = ep.rewards.sum(axis=0, dtype=np.float64)", TRAIN),
+    ("Algorithm 2: steps of the last episode only", "train.py",
+     "steps += ep.n_steps", "steps = ep.n_steps", TRAIN),
     ("feature net stepped without features", "baseline.py",
      "if features and self.spec.cognition.train_cognition:",
      "if features or self.spec.cognition.train_cognition:", STATES),

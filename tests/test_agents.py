@@ -680,6 +680,39 @@ def test_algorithm_1_starts_at_learn_start_before_g_is_full():
         assert learner.buffer.full
 
 
+def test_algorithm_2_r_n_is_the_epochs_per_step_reward_and_delta_r_its_rise(monkeypatch):
+    """Algorithm 2 lines 21-26: r_n is each pursuer's reward summed over the epoch's
+    episodes over their steps together; once Algorithm 1 has run in the epoch, the PN is
+    told r_n and the mean of the last k epochs' r_n (zeros before any), and every
+    epoch's r_n joins that history; an epoch without an update tells the PN nothing."""
+    from pepcrl_tools.agents.train import Algorithm2
+
+    learner, env = make_learner(max_cap=6)
+    calls: list[tuple[np.ndarray, np.ndarray]] = []
+    monkeypatch.setattr(learner, "update_pn", lambda r, base, **kw: calls.append((r, base)))
+    alg = Algorithm2(learner)
+    history, unequal, updates = [], 0, []
+    for epoch in range(5):  # 3 pursuers, two episodes an epoch: G (6) is full from epoch 1
+        updated = alg.begin_epoch(epoch) is not None
+        updates.append(updated)
+        eps = [run_episode(env, learner.policy, seed=10 * epoch + i).arrays for i in range(2)]
+        r_n, _ = alg.end_epoch(epoch, eps)
+        steps = [e.n_steps for e in eps]
+        want = sum(e.rewards.sum(0, dtype=np.float64) for e in eps) / sum(steps)
+        np.testing.assert_allclose(r_n, want, rtol=1e-12)
+        unequal += steps[0] != steps[1]  # pooled over steps, not a mean of episode means
+        if updated:
+            got_r, got_base = calls.pop()
+            base = np.mean(history[-2:], axis=0) if history else np.zeros(3)
+            np.testing.assert_allclose(got_r, want, rtol=1e-12)
+            np.testing.assert_allclose(got_base, base, rtol=1e-12)
+        assert not calls
+        history.append(want)
+        assert len(alg.history) == epoch + 1
+    assert unequal and not np.allclose(history[-1], history[-2])
+    assert updates == [False, True, True, True, True]
+
+
 def test_only_the_pursuers_that_entered_a_new_lane_decide_afresh():
     """decision 'lane', one pursuer on a new lane and the others where they were: the
     newcomer takes its greedy turn, the others keep the turn they hold."""
