@@ -135,6 +135,7 @@ GAPS: list[Mutation] = [
 ]  # fmt: skip
 
 STATES = ("tests/test_baseline_states.py",)
+SCHEDULE = ("tests/test_training_schedule.py",)
 TRAIN = ("tests/test_agents.py::test_algorithm_2_r_n_is_the_epochs_per_step_reward_and_delta_r_its_rise",)  # noqa: E501
 # session 10: mutmut survivors in baseline and baseline_policy (benchmarks/mutmut-gaps-session10.md)
 GAPS10: list[Mutation] = [
@@ -168,6 +169,24 @@ GAPS10: list[Mutation] = [
      "reward_sum = ep.rewards.sum(axis=0, dtype=np.float64)", TRAIN),
     ("Algorithm 2: steps of the last episode only", "train.py",
      "steps += ep.n_steps", "steps = ep.n_steps", TRAIN),
+    ("training: test episodes explore, training ones do not", "train.py",
+     'explore = kind == "train"', 'explore = kind != "train"', SCHEDULE),
+    ("training: no episode explores", "train.py",
+     "epsilon=eps if explore else 0.0,", "epsilon=eps if explore and False else 0.0,", SCHEDULE),
+    ("training: tests one epoch early", "train.py",
+     "testing = tc.eval_every > 0 and (epoch + 1) % tc.eval_every == 0",
+     "testing = tc.eval_every > 0 and (epoch - 1) % tc.eval_every == 0", SCHEDULE),
+    ("training: checkpoints two epochs early", "train.py",
+     "every = tc.checkpoint_every > 0 and (epoch + 1) % tc.checkpoint_every == 0",
+     "every = tc.checkpoint_every > 0 and (epoch - 1) % tc.checkpoint_every == 0", SCHEDULE),
+    ("training: episode numbers restart each epoch", "train.py",
+     "episode_counter += len(metas)", "episode_counter = len(metas)", SCHEDULE),
+    ("training: tests at the curriculum's distance", "train.py",
+     "capture_distance=d_train if explore else None,",
+     "capture_distance=d_train if explore or True else None,", SCHEDULE),
+    ("training: curriculum at epoch 0 throughout", "train.py",
+     "return float(schedule(epoch, config.capture_distance))",
+     "return float(schedule(0, config.capture_distance))", SCHEDULE),
     ("feature net stepped without features", "baseline.py",
      "if features and self.spec.cognition.train_cognition:",
      "if features or self.spec.cognition.train_cognition:", STATES),
