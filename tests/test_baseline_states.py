@@ -148,3 +148,20 @@ def test_baseline_step_clips_the_gradient_and_steps_the_feature_net_only_when_as
     norm = torch.sqrt(sum(p.grad.pow(2).sum() for p in params))
     assert float(norm) == pytest.approx(0.05, rel=1e-3)  # far above 0.05 before the clip
     assert stepped == (["actor", "features"] if features else ["actor"])
+
+
+def test_buffer_frames_come_from_each_rows_own_episode_clamped_at_frame_0():
+    """BaselineBuffer.frames (T3OMVP's history): each row's arrays at its own episode and
+    frame, a frame before 0 read as frame 0, for a batch that mixes episodes."""
+    learner, _ = filled_learner("t3omvp", episodes=2)
+    buf = learner.buffer
+    e0, e1 = sorted(buf._episodes)[:2]
+    episode, frame = np.array([e0, e1, e0, e1, e1]), np.array([3, 2, -2, 0, -1])
+    out = buf.frames(episode, frame)
+    for k, (eid, f) in enumerate(zip(episode.tolist(), frame.tolist(), strict=True)):
+        ep = buf._episodes[eid]
+        for got, arr in zip(out, (ep.loc_p, ep.loc_e, ep.lane_p, ep.captured, ep.bv), strict=True):
+            np.testing.assert_array_equal(got[k], arr[max(f, 0)])
+    ep0, ep1 = buf._episodes[e0], buf._episodes[e1]
+    assert not np.array_equal(ep0.loc_p[3], ep1.loc_p[2])  # the episodes are told apart
+    assert not np.array_equal(ep1.loc_p[0], ep1.loc_p[1])  # and frame 0 from frame 1
