@@ -165,3 +165,39 @@ def test_buffer_frames_come_from_each_rows_own_episode_clamped_at_frame_0():
     ep0, ep1 = buf._episodes[e0], buf._episodes[e1]
     assert not np.array_equal(ep0.loc_p[3], ep1.loc_p[2])  # the episodes are told apart
     assert not np.array_equal(ep1.loc_p[0], ep1.loc_p[1])  # and frame 0 from frame 1
+
+
+@pytest.mark.parametrize("algo", ["dqn", "t3omvp"])  # per-pursuer files, shared files
+def test_baseline_checkpoint_entries_name_their_files_and_load_back(algo, tmp_path):
+    """save_checkpoint: one entry per file written (its agent name, the file's sha256,
+    its path), each file's metadata naming its epoch and agent; load_checkpoint restores
+    every network of another learner to these weights, and refuses a set whose pursuer
+    files come from another epoch than its cognition file, naming both."""
+    from pepcrl_tools.agents.checkpoint import CheckpointError, file_sha256, read_state_file
+
+    learner, _ = filled_learner(algo)
+    learner.update(0)
+    entries = learner.save_checkpoint(tmp_path, 4)
+    folder = tmp_path / "epoch_00004"
+    assert sorted(p.name for p in folder.iterdir()) == sorted(e.path.name for e in entries)
+    for agent, sha, path in entries:
+        assert path.name == f"{agent}.ckpt" and sha == file_sha256(path)
+        _, meta = read_state_file(path)
+        assert (meta["epoch"], meta["agent"]) == (4, agent)
+    want = {"cognition", *(["pursuer_0", "pursuer_1", "pursuer_2"] if algo == "dqn" else
+                           ["agent", "mixer"])}  # fmt: skip
+    assert {e.agent for e in entries} == want
+    other, _ = filled_learner(algo, seed=9)
+    key0 = next(iter(learner.networks))
+    first = next(iter(learner.networks[key0].state_dict().values()))
+    assert not torch.equal(first, next(iter(other.networks[key0].state_dict().values())))
+    other.load_checkpoint(folder)
+    for key, net in learner.networks.items():
+        for (k, a), b in zip(net.state_dict().items(), other.networks[key].state_dict().values(),
+                             strict=True):  # fmt: skip
+            assert torch.equal(a, b), (key, k)
+    if algo == "dqn":
+        learner.save_checkpoint(tmp_path, 5)
+        (tmp_path / "epoch_00005" / "pursuer_1.ckpt").replace(folder / "pursuer_1.ckpt")
+        with pytest.raises(CheckpointError, match="pursuer_1.ckpt is from epoch 5, not 4"):
+            other.load_checkpoint(folder)
