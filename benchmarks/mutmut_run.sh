@@ -22,12 +22,15 @@ git -C "$ROOT" archive HEAD | tar -x -C "$OUT/repo"
 cd "$OUT/repo"
 # every in-process test of the learners, the training loop, the reward and the world that
 # takes seconds, not minutes (test_learning_floor.py's 90 s would run again for each
-# mutant it reaches); session 10 added the last eight, which runs before it lacked
+# mutant it reaches); session 10 added the last nine, which runs before it lacked.
+# test_training_record.py is left out: its --workers runs start a process pool inside
+# mutmut's forked test process, which deadlocks (a futex wait, no CPU), so every mutant
+# it reaches would hang until killed and count as a kill it is not.
 TESTS=${TESTS:-"test_learning_maths.py test_agents.py test_route_features.py test_baselines.py
   test_baselines_route.py test_targets.py test_heuristics.py test_retrain_offline.py
   test_sim_rules.py test_world.py test_stochastic_acting.py test_greedy_cases.py
-  test_training_honesty.py test_training_record.py test_layers.py test_agents_sumo.py
-  test_retrain_replay.py test_baselines_record.py"}
+  test_training_honesty.py test_layers.py test_agents_sumo.py test_retrain_replay.py
+  test_baselines_record.py test_baseline_states.py test_training_schedule.py"}
 # the whole tests/ folder is there (some tests import helpers from other test modules);
 # only the selected files run
 {
