@@ -4,8 +4,9 @@ cProfile (``bench env --profile``) charges its own cost to every Python call, wh
 inflates the Python side of a step. Here each part of the step is wrapped in a
 perf_counter pair instead (about 0.2 us per wrapped call): SUMO's simulationStep, the
 lane counts, the background upkeep, reading the subscriptions, the observation, the
-captures and rewards (observe.score) and the route changes; "rest of step" is what the
-step spends outside them. 300 steps of P6-E3 with every pursuer driving straight and
+captures and rewards (observe.score, with its capture test, target distances and eq. 14
+shown inside it) and the route changes; "rest of step" is what the step spends outside
+them. 300 steps of P6-E3 with every pursuer driving straight and
 its nearest evader as target (chosen outside the timed call), 3 rounds (episodes from
 seeds 0, 1 and 2): the median per step and the range over the rounds.
 
@@ -56,6 +57,10 @@ def main() -> None:
         (W.PursuitWorld, "_observe", "observe"),
         (observe, "score", "captures and rewards"),
         (W.PursuitWorld, "_set_route", "route changes"),
+        # inside "captures and rewards" (indented: not counted again in the rest)
+        (observe, "capture_matrix", "  capture test"),
+        (observe, "target_distances", "  target distances"),
+        (observe.reward, "pursuit_rewards", "  eq. 14"),
     ):
         _wrap(owner, name, label, acc)
     path, n_bg, _ = maps.resolve(map_name)
@@ -79,7 +84,9 @@ def main() -> None:
                 if frame.terminated or frame.truncated:
                     break
             row = {k: v / n * 1e6 for k, v in acc.items()}
-            row["rest of step"] = total / n * 1e6 - sum(row.values())
+            row["rest of step"] = total / n * 1e6 - sum(
+                v for k, v in row.items() if not k.startswith(" ")
+            )
             row["TOTAL"] = total / n * 1e6
             rounds.append(row)
     finally:
