@@ -308,6 +308,17 @@ def test_baseline_update_record_holds_the_update_it_logs(monkeypatch, algo):
     own = agents == 0
     np.testing.assert_allclose(rec.probabilities[0, own], lengths[own] / lengths[own].sum())
     assert (rec.probabilities[0, ~own] == 0).all()
+    # the fields a baseline has no use for, as the log's readers expect them: no PN
+    # (scores NaN, IS weights 1, β 0, no target loss), G's entries as they stand
+    g = len(ids)
+    assert rec.algo == algo and rec.beta == 0.0
+    np.testing.assert_array_equal(rec.entry_ids, ids)
+    np.testing.assert_array_equal(rec.entry_agents, agents)
+    assert rec.pn_scores.shape == (3, g) and np.isnan(rec.pn_scores).all()
+    np.testing.assert_array_equal(rec.is_weights, np.ones((3, g)))
+    np.testing.assert_array_equal(rec.target_loss, np.zeros(3, np.float32))
+    for name in ("dqn_loss", "dqn_loss_first", "td_abs_mean", "actor_loss", "entropy"):
+        assert getattr(rec, name).dtype == np.float32, name
 
 
 def test_draw_is_uniform_over_each_pursuers_own_transitions():
