@@ -27,12 +27,19 @@ STEP_S = {"tiny": 0.0004, "grid3x3": 0.0011, "grid4x5": 0.0016, "city": 0.0011}
 P6-E3 with its background)."""
 DECIDE_S = 0.0004
 """Extra seconds per step for a learner's batched decision (all pursuers, one call)."""
+DECIDE_S_BY_ALGO = {"t3omvp": 0.0012}
+"""Where a learner's decision costs more than :data:`DECIDE_S`: T3OMVP's transformer
+(0.9-1.1 ms a step on grid3x3 P6-E3, benchmarks/t3omvp_step_ab.sh, on one idle core)."""
 GRAD_S = {
     "pepcrl": 0.020, "a-mvp": 0.017, "b-mvp": 0.018, "dqn": 0.004, "ddpg": 0.007,
-    "maddpg": 0.010, "td3-dmap": 0.010, "ppo": 0.007, "t3omvp": 0.30,
+    "maddpg": 0.010, "td3-dmap": 0.010, "ppo": 0.007, "t3omvp": 0.18,
 }  # fmt: skip
 """Seconds per gradient step of all pursuers together (Algorithm 1's inner step), by
-algorithm, at P6-E3 (scaled by N / 6 for other scenarios)."""
+algorithm, at P6-E3 (scaled by N / 6 for other scenarios). T3OMVP's: session 9's sweep
+cells put its step at about 0.36 s under two workers (they ran at 1.17x to 1.30x the
+0.30 s the model had, once its decisions are counted at their own rate); session 10's
+table path (``AgentMath.table_q``) halves it: 211-231 ms against 100-105 ms a step on one
+idle core (benchmarks/t3omvp_step_ab.sh, log t3omvp-step-ab-session10.log)."""
 FILL = 0.65
 """Average episode length as a fraction of the step limit (module doc)."""
 START_S = 4.0
@@ -80,9 +87,8 @@ def estimate(cell: Cell) -> Cost:
     eval_eps = _opt(cell.eval_args, "--episodes", 1)
     eval_eps *= len(cell.rules)  # one evaluation run per capture rule
     episode_steps = FILL * max_steps  # what an episode takes on average (FILL)
-    seconds = START_S * len(cell.rules) + eval_eps * episode_steps * (
-        step_s + (DECIDE_S if cell.learns else 0.0)
-    )
+    decide_s = DECIDE_S_BY_ALGO.get(cell.algo, DECIDE_S) if cell.learns else 0.0
+    seconds = START_S * len(cell.rules) + eval_eps * episode_steps * (step_s + decide_s)
     train_eps = grad = 0
     if cell.learns:
         t = cell.train_args
@@ -93,7 +99,7 @@ def estimate(cell: Cell) -> Cost:
         updates = int(sets.get("train.updates_per_epoch", _opt(t, "--updates-per-epoch", 100)))
         train_eps = epochs * (per_epoch + tests)
         grad = epochs * updates  # an upper bound: none before G is full
-        seconds += START_S + train_eps * episode_steps * (step_s + DECIDE_S)
+        seconds += START_S + train_eps * episode_steps * (step_s + decide_s)
         seconds += grad * GRAD_S.get(cell.algo, 0.05) * n / 6
     episodes = train_eps + eval_eps
     return Cost(episodes=episodes, steps=episodes * max_steps, grad_steps=grad, seconds=seconds)
