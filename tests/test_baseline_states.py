@@ -201,3 +201,93 @@ def test_baseline_checkpoint_entries_name_their_files_and_load_back(algo, tmp_pa
         (tmp_path / "epoch_00005" / "pursuer_1.ckpt").replace(folder / "pursuer_1.ckpt")
         with pytest.raises(CheckpointError, match="pursuer_1.ckpt is from epoch 5, not 4"):
             other.load_checkpoint(folder)
+
+
+@pytest.mark.parametrize("discount", ["step", "decision"])
+def test_baseline_rows_sum_their_segments_rewards_under_the_configured_discount(discount):
+    """A baseline's G: each row's reward, and every pursuer's joint reward beside it, is
+    Σ_j γ^j r_(t0+j) over the row's steps under discount 'step' and the plain sum under
+    'decision', from the episode's per-step rewards."""
+    learner, _ = filled_learner("dqn", dqn_kw={"discount": discount, "gamma": 0.7})
+    buf = learner.buffer
+    pos, t = buf.draw(np.random.default_rng(1), 3, 40)
+    jb = buf.sample_rows(pos, t)
+    long = 0
+    for i in range(len(jb.t0)):
+        ep = buf._episodes[int(jb.episode[i])]
+        t0, t1 = int(jb.t0[i]), int(jb.t1[i])
+        w = 0.7 ** np.arange(t1 - t0) if discount == "step" else np.ones(t1 - t0)
+        want = (w[:, None] * ep.rewards[t0:t1].astype(np.float64)).sum(0)
+        np.testing.assert_allclose(jb.joint_reward[i], want, rtol=1e-5, atol=1e-5)
+        agent = int(jb.rows.agent[i])
+        assert jb.rows.reward[i] == pytest.approx(want[agent], rel=1e-5, abs=1e-5)
+        long += t1 - t0 > 1 and bool(np.abs(ep.rewards[t0 + 1 : t1]).sum() > 0)
+    assert long > 0  # rows whose later steps carry rewards: the weights are told apart
+
+
+def test_epsilon_greedy_draws_once_per_pursuer_and_only_when_exploring():
+    """epsilon_greedy: argmax Q; with ε > 0 and RNGs, pursuer n's turn is uniform when its
+    own RNG's first draw is below ε (then one integer draw); ε = 0 draws nothing."""
+    from pepcrl_tools.agents.baseline_policy import epsilon_greedy
+
+    q = np.array([[0.0, 2.0, 1.0], [3.0, 0.0, 0.0], [0.0, 0.0, 5.0], [1.0, 4.0, 0.0],
+                  [2.0, 1.0, 0.0]])  # fmt: skip
+    rngs = [np.random.default_rng(s) for s in range(5)]
+    acts, explored = epsilon_greedy(q, 0.0, rngs)
+    assert acts.tolist() == [1, 0, 2, 1, 0] and explored.tolist() == [False] * 5
+    fresh = [np.random.default_rng(s) for s in range(5)]
+    assert [r.random() for r in rngs] == [r.random() for r in fresh]  # no draw at ε = 0
+    acts, explored = epsilon_greedy(q, 0.5, [np.random.default_rng(s) for s in range(5)])
+    for s in range(5):
+        rng = np.random.default_rng(s)
+        if rng.random() < 0.5:
+            assert explored[s] and acts[s] == int(rng.integers(3))
+        else:
+            assert not explored[s] and acts[s] == q[s].argmax()
+    assert 0 < explored.sum() < 5
+
+
+def test_hard_gumbel_softmax_samples_the_softmax_and_passes_the_soft_gradient():
+    """hard_gumbel_softmax: one-hot rows whose frequencies are softmax(logits) (20,000
+    rows), whose values equal the hard sample and whose gradient is the soft sample's."""
+    from pepcrl_tools.agents.baseline_policy import hard_gumbel_softmax
+
+    # softmax (0.59, 0.36, 0.05); noise of the wrong sign gives (0.61, 0.37, 0.02)
+    logits = torch.tensor([[0.5, 0.0, -2.0]]).repeat(20000, 1).requires_grad_(True)
+    out = hard_gumbel_softmax(logits, torch.Generator().manual_seed(0))
+    assert torch.equal(out.detach().sum(1), torch.ones(20000))
+    assert set(out.detach().unique().tolist()) == {0.0, 1.0}
+    freq = out.detach().mean(0)
+    torch.testing.assert_close(freq, torch.softmax(logits[0].detach(), 0), atol=0.012, rtol=0)
+    (out[:, 0]).sum().backward()
+    assert logits.grad is not None and logits.grad.abs().sum() > 0
+
+
+def test_run_episode_reports_its_steps_rewards_and_hooks(monkeypatch):
+    """train.run_episode: the recorder sees every frame and the summary; the result holds
+    the episode's arrays, its summary, each pursuer's reward summed over its steps and
+    the step count; ε reaches the policy (ε = 1 explores every fresh turn)."""
+    from pepcrl_tools.agents.train import NullRecorder, run_episode
+
+    learner, env = filled_learner("dqn", episodes=0)
+
+    class Rec(NullRecorder):
+        def __init__(self) -> None:
+            self.steps, self.summaries, self.explored = 0, [], 0
+
+        def on_step(self, frame, decision) -> None:
+            self.steps += 1
+            self.explored += int(np.asarray(decision.explored).sum())
+
+        def on_episode_end(self, summary) -> None:
+            self.summaries.append(summary)
+
+    rec = Rec()
+    res = run_episode(env, learner.policy, seed=4, epsilon=1.0, rngs=learner.explore_rngs(0, 0),
+                      recorder=rec)  # fmt: skip
+    assert res.steps == res.arrays.n_steps == rec.steps - 1 > 1  # and the reset's frame
+    assert rec.summaries == [res.summary]
+    np.testing.assert_allclose(res.reward_sum, res.arrays.rewards.sum(0, dtype=np.float64))
+    assert res.reward_sum.shape == (3,) and rec.explored > 0
+    decision = learner.policy.act_per_agent(env.reset(2))
+    assert decision.epsilon == 0.0 and decision.fresh.all()
