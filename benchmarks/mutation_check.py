@@ -13,7 +13,7 @@ Two sets:
   and 'decision' discount; Gumbel-max and the NumPy softmax; T3OMVP's QMIX loss; the
   greedy interceptor case by case.
 
-* ``gaps10``: survivors of session 10's mutmut run over ``baseline`` and
+* ``gaps10``: 35 survivors of session 10's mutmut run over ``baseline`` and
   ``baseline_policy`` (benchmarks/mutmut-gaps-session10.md), against
   tests/test_baseline_states.py.
 
