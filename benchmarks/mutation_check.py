@@ -13,9 +13,11 @@ Two sets:
   and 'decision' discount; Gumbel-max and the NumPy softmax; T3OMVP's QMIX loss; the
   greedy interceptor case by case.
 
-* ``gaps10``: 35 survivors of session 10's mutmut run over ``baseline`` and
-  ``baseline_policy`` (benchmarks/mutmut-gaps-session10.md), against
-  tests/test_baseline_states.py.
+* ``gaps10``: 48 survivors of session 10's mutmut run over ``train``, ``baseline``,
+  ``baseline_buffer`` and ``baseline_policy``, and of the config range checks
+  (benchmarks/mutmut-gaps-session10.md), against the tests written for them
+  (test_baseline_states, test_training_schedule, test_config_edges, two in test_agents
+  and test_baselines).
 
     .venv/bin/python benchmarks/mutation_check.py [issue|gaps|gaps10|all]
 """
@@ -136,6 +138,7 @@ GAPS: list[Mutation] = [
 
 STATES = ("tests/test_baseline_states.py",)
 SCHEDULE = ("tests/test_training_schedule.py",)
+CONFIG = ("tests/test_config_edges.py",)
 TRAIN = ("tests/test_agents.py::test_algorithm_2_r_n_is_the_epochs_per_step_reward_and_delta_r_its_rise",)  # noqa: E501
 # session 10: mutmut survivors in baseline and baseline_policy (benchmarks/mutmut-gaps-session10.md)
 GAPS10: list[Mutation] = [
@@ -228,6 +231,35 @@ GAPS10: list[Mutation] = [
     ("per-agent decision logged at epsilon 1", "baseline_policy.py",
      "return self._decision(obs, *self._outputs_per_agent(obs), 0.0)",
      "return self._decision(obs, *self._outputs_per_agent(obs), 1.0)", STATES),
+    # the config range checks at their edges (session 9's named gap), tests/test_config_edges.py
+    ("DQN gamma 1 accepted", "config.py",
+     "if not 0.0 <= self.gamma < 1.0:", "if not 0.0 <= self.gamma <= 1.0:", CONFIG),
+    ("DQN gamma 0 refused", "config.py",
+     "if not 0.0 <= self.gamma < 1.0:", "if not 0.0 < self.gamma < 1.0:", CONFIG),
+    ("DQN tau 1 refused", "config.py",
+     "if not 0.0 < self.tau <= 1.0:", "if not 0.0 < self.tau < 1.0:", CONFIG),
+    ("PN beta0 0 accepted", "config.py",
+     "if not 0.0 < self.beta0 <= 1.0:", "if not 0.0 <= self.beta0 <= 1.0:", CONFIG),
+    ("cognition widths refused only together", "config.py",
+     "if self.n_heads < 1 or self.key_dim < 1 or self.feature_dim < 1:",
+     "if self.n_heads < 1 and self.key_dim < 1 or self.feature_dim < 1:", CONFIG),
+    ("PN k refused only with the personal set", "config.py",
+     "if self.k < 1 or self.personal_set_size < 1:",
+     "if self.k < 1 and self.personal_set_size < 1:", CONFIG),
+    ("learn_start at max_cap refused", "config.py",
+     "if not 0 <= self.learn_start <= self.max_cap:",
+     "if not 0 <= self.learn_start < self.max_cap:", CONFIG),
+    ("max_cap 1 refused", "config.py", "if self.max_cap < 1:", "if self.max_cap <= 1:", CONFIG),
+    ("PN zeta 0 accepted", "config.py", "if self.zeta <= 0.0:", "if self.zeta < 0.0:", CONFIG),
+    ("DQN reward_scale 0 accepted", "config.py",
+     "if self.reward_scale <= 0.0:", "if self.reward_scale < 0.0:", CONFIG),
+    ("time_scale 0 accepted", "baseline.py",
+     "if self.time_scale <= 0.0:", "if self.time_scale < 0.0:", CONFIG),
+    ("time_scale below 1 refused", "baseline.py",
+     "if self.time_scale <= 0.0:", "if self.time_scale <= 1.0:", CONFIG),
+    ("epochs refused only with episodes_per_epoch", "config.py",
+     "if self.epochs < 1 or self.episodes_per_epoch < 1:",
+     "if self.epochs < 1 and self.episodes_per_epoch < 1:", CONFIG),
     ("feature net stepped without features", "baseline.py",
      "if features and self.spec.cognition.train_cognition:",
      "if features or self.spec.cognition.train_cognition:", STATES),
