@@ -732,13 +732,14 @@ def test_t3omvp_team_merges_an_observation_constrained_view_on_a_small_map():
 
 
 def test_t3omvp_tokens_by_hand_and_the_frozen_agent_equals_the_module():
-    from pepcrl_tools.agents.t3omvp import Config, FrozenAgent, TransformerAgent, build_tokens
+    from pepcrl_tools.agents.t3omvp import Config, FrozenAgent, TransformerAgent
 
     # one frame, 3 pursuers and 2 evaders, a history of 1 and 2 features per entity
     p = np.array([[[[1, 2], [3, 4], [5, 6]]]], np.float32)  # (B, H, N, x)
     e = np.array([[[[7, 8], [9, 10]]]], np.float32)
     route = np.array([[[0.1, 0.2, 0.3], [0.4, 0.5, 0.6], [0.7, 0.8, 0.9]]], np.float32)
-    tok = build_tokens(p, e, np.array([[1, -1, 0]]), np.array([400]), 800.0, route)[0]
+    table0, index0 = token_table_of(p, e, route)  # targets 1, none, 0; t 400 of 800
+    tok = table0[0][index0[0]]
     assert tok.shape == (3, 5, 2 + 3 + 1 + 1 + 3)
     # pursuer 1's sequence: itself, teammates 0 and 2, evaders 0 and 1 (no target)
     np.testing.assert_array_equal(tok[1, :, :2], [[3, 4], [1, 2], [5, 6], [7, 8], [9, 10]])

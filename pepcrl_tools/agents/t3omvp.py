@@ -133,7 +133,8 @@ def token_table(
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Every distinct entity token of a frame and where each pursuer's sequence takes its
     tokens from: (table (B, 2N + 2M, X), index (B, N, N + M)), with
-    ``table[b, index[b, i]]`` pursuer i's tokens (:func:`build_tokens`).
+    ``table[b, index[b, i]]`` pursuer i's tokens (the learner's agents gather them in
+    ``AgentMath.table_q``).
 
     A token is [history of features, type (self, teammate, evader), is-target,
     t / time_scale] (then, with ``route_BN3``, the route features: pursuer i's toward
@@ -171,16 +172,6 @@ def _mates(n: int) -> np.ndarray:
     mates = np.where(c == 0, c[:, None], n + c - (c <= c[:, None])).astype(np.int64)
     mates.setflags(write=False)
     return mates
-
-
-def build_tokens(
-    p_BHNx: np.ndarray, e_BHMx: np.ndarray, targets_BN: np.ndarray, t_B: np.ndarray,
-    time_scale: float, route_BN3: np.ndarray | None = None,
-) -> np.ndarray:  # fmt: skip
-    """float32 (B, N, N + M, X): pursuer i's entity tokens (:func:`token_table`), X =
-    H·x + 5 (+ 3 with the route features)."""
-    table, index = token_table(p_BHNx, e_BHMx, targets_BN, t_B, time_scale, route_BN3)
-    return table[np.arange(table.shape[0])[:, None, None], index]
 
 
 # ---------------------------------------------------------------------------- networks
