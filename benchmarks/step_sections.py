@@ -31,6 +31,22 @@ from pepcrl_tools.sim import world as W
 
 STEPS, ROUNDS = 300, 3
 
+SECTIONS: tuple[tuple[Any, str, str], ...] = (
+    (W.PursuitWorld, "_sim_step", "sumo step"),
+    (W.PursuitWorld, "_count_lanes", "lane counts"),
+    (W.PursuitWorld, "_maintain_background", "background"),
+    (libsumo.vehicle, "getAllSubscriptionResults", "subscription results"),
+    (W.PursuitWorld, "_observe", "observe"),
+    (observe, "score", "captures and rewards"),
+    # inside "captures and rewards" (indented: not counted again in the rest)
+    (observe, "capture_matrix", "  capture test"),
+    (observe, "target_distances", "  target distances"),
+    (observe.reward, "pursuit_rewards", "  eq. 14"),
+    (W.PursuitWorld, "_set_route", "route changes"),
+)
+"""The parts of a step: (owner, attribute, label), SUMO's step first; an indented label
+lies inside the unindented one above it and is not counted again in the rest."""
+
 
 def _wrap(owner: Any, name: str, label: str, acc: dict[str, float]) -> None:
     f: Callable[..., Any] = getattr(owner, name)
@@ -49,19 +65,7 @@ def main() -> None:
     map_name = sys.argv[1] if len(sys.argv) > 1 else "grid3x3"
     detail = sys.argv[2] if len(sys.argv) > 2 else "agents"
     acc: dict[str, float] = {}
-    for owner, name, label in (
-        (W.PursuitWorld, "_sim_step", "sumo step"),
-        (W.PursuitWorld, "_count_lanes", "lane counts"),
-        (W.PursuitWorld, "_maintain_background", "background"),
-        (libsumo.vehicle, "getAllSubscriptionResults", "subscription results"),
-        (W.PursuitWorld, "_observe", "observe"),
-        (observe, "score", "captures and rewards"),
-        (W.PursuitWorld, "_set_route", "route changes"),
-        # inside "captures and rewards" (indented: not counted again in the rest)
-        (observe, "capture_matrix", "  capture test"),
-        (observe, "target_distances", "  target distances"),
-        (observe.reward, "pursuit_rewards", "  eq. 14"),
-    ):
+    for owner, name, label in SECTIONS:
         _wrap(owner, name, label, acc)
     path, n_bg, _ = maps.resolve(map_name)
     sc = Scenario.parse("P6-E3")
