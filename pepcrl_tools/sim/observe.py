@@ -47,10 +47,15 @@ def observe(
     sc = w.scenario
     n = sc.n_pursuers
     prev = w._frame
+    # one flat list per field, pursuers then evaders: a 1-D array per field and views of
+    # it for each side cost a third of one (V, 5) array sliced and copied ten times
     lanes: list[int] = []
+    pos: list[float] = []
+    xy_flat: list[float] = []
+    speed: list[float] = []
+    angle: list[float] = []
     rows: list[tuple[float, float, float, float, float]] = []  # pos, x, y, speed, angle
-    # BV_t: every vehicle on each lane, less the pursuers and evaders on it
-    bv_all = w._bv_raw.copy()
+    on_lane: list[int] = []  # the lanes the agents are on, taken off BV_t below
     lane_of, lane_edge, cur_edge = w._lane_of, w._lane_edge_list, w._cur_edge
     for i, vid in enumerate(w._agent_ids):
         r = res.get(vid)
@@ -58,62 +63,68 @@ def observe(
         if not lane_id:
             # captured, not yet departed, or teleporting: keep the last state, speed 0
             if prev is None:
-                lanes.append(-1)
-                rows.append((0.0, 0.0, 0.0, 0.0, 0.0))
+                li = -1
+                row = (0.0, 0.0, 0.0, 0.0, 0.0)
             else:
-                lanes.append(int(w._last_lane[i]))
-                rows.append((*w._last_row[i][:3], 0.0, w._last_row[i][4]))
-            continue
-        assert r is not None  # a lane id came from it
-        li = lane_of.get(lane_id, -1)
-        internal = lane_id[0] == ":"
-        x, y = r[tc.VAR_POSITION]
+                li = int(w._last_lane[i])
+                last = w._last_row[i]
+                row = (last[0], last[1], last[2], 0.0, last[4])
+        else:
+            assert r is not None  # a lane id came from it
+            li = lane_of.get(lane_id, -1)
+            internal = lane_id[0] == ":"
+            x, y = r[tc.VAR_POSITION]
+            lane_pos = 0.0 if internal else r[tc.VAR_LANEPOSITION]
+            row = (lane_pos, x, y, r[tc.VAR_SPEED], r[tc.VAR_ANGLE])
+            if li >= 0:
+                on_lane.append(li)
+                edge = lane_edge[li]
+                if edge != cur_edge[i]:
+                    w._prev_edge[i] = cur_edge[i]
+                    cur_edge[i] = edge
+            w._on_internal[i] = internal
         lanes.append(li)
-        rows.append(
-            (
-                0.0 if internal else r[tc.VAR_LANEPOSITION],
-                x,
-                y,
-                r[tc.VAR_SPEED],
-                r[tc.VAR_ANGLE],
-            )
-        )
-        if li >= 0:
-            bv_all[li] -= 1
-            edge = lane_edge[li]
-            if edge != cur_edge[i]:
-                w._prev_edge[i] = cur_edge[i]
-                cur_edge[i] = edge
-        w._on_internal[i] = internal
+        rows.append(row)
+        pos.append(row[0])
+        xy_flat.append(row[1])
+        xy_flat.append(row[2])
+        speed.append(row[3])
+        angle.append(row[4])
     w._last_lane = lanes
     w._last_row = rows
     lane = np.array(lanes, np.int32)
-    arr = np.array(rows, np.float32)
+    pos_a = np.array(pos, np.float32)
+    xy = np.array(xy_flat, np.float32).reshape(-1, 2)
+    speed_a = np.array(speed, np.float32)
+    angle_a = np.array(angle, np.float32)
+    # BV_t: every vehicle on each lane, less the pursuers and evaders on it
+    bv_all = w._bv_raw
+    if on_lane:
+        bv_all = bv_all - np.bincount(on_lane, minlength=len(bv_all))
     bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
     bg_xy = None
     if w.config.detail == "full":
         positions = map(_raw.vehicle_getPosition, w._bg_sorted)  # (see sim.background)
-        xy_flat = itertools.chain.from_iterable(positions)
-        pts = np.fromiter(xy_flat, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
+        xy_bg = itertools.chain.from_iterable(positions)
+        pts = np.fromiter(xy_bg, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
         bg_xy = pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion
-    xy = arr[:, 1:3]
     return StepFrame(
         step=w._step,
         sim_time=float(w._step_time),
         pursuer_lane=lane[:n],
-        pursuer_pos=arr[:n, 0].copy(),
-        pursuer_xy=xy[:n].copy(),
-        pursuer_speed=arr[:n, 3].copy(),
-        pursuer_angle=arr[:n, 4].copy(),
+        pursuer_pos=pos_a[:n],
+        pursuer_xy=xy[:n],
+        pursuer_speed=speed_a[:n],
+        pursuer_angle=angle_a[:n],
         pursuer_action=actions,
         pursuer_reward=rewards,
         pursuer_target=targets,
         pursuer_distance=np.full(n, np.nan, np.float32),
         evader_lane=lane[n:],
-        evader_pos=arr[n:, 0].copy(),
-        evader_xy=xy[n:].copy(),
-        evader_speed=arr[n:, 3].copy(),
-        evader_angle=arr[n:, 4].copy(),
+        evader_pos=pos_a[n:],
+        evader_xy=xy[n:],
+        evader_speed=speed_a[n:],
+        evader_angle=angle_a[n:],
         evader_captured=w._captured.copy(),
         bv=bv,
         background_xy=bg_xy,
