@@ -120,12 +120,16 @@ def _may_come_within(
     if the front points are farther apart now than ``slack`` (d_min + both lengths) plus
     the distance each travelled. Plain Python on squared distances (with a micrometre of
     margin against rounding): for a handful of vehicles numpy's per-call cost dominates."""
+    if len(e_now) != len(e_prev) or len(p_now) != len(p_prev):
+        raise ValueError("positions now and before differ in count")
     e_reach = []
-    for (ex, ey), (qx, qy) in zip(e_now, e_prev, strict=True):
+    for i, (ex, ey) in enumerate(e_now):  # (indexed: zip(strict=True) parses a keyword)
+        qx, qy = e_prev[i]
         mx, my = ex - qx, ey - qy
         e_reach.append((ex, ey, math.sqrt(mx * mx + my * my)))
     slack += 1e-6
-    for (px, py), (qx, qy) in zip(p_now, p_prev, strict=True):
+    for i, (px, py) in enumerate(p_now):
+        qx, qy = p_prev[i]
         mx, my = px - qx, py - qy
         p_reach = slack + math.sqrt(mx * mx + my * my)
         for ex, ey, e_move in e_reach:

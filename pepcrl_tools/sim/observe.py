@@ -26,9 +26,13 @@ _INT16_MAX = 32767
 def target_distances(
     p_xy: list[list[float]], e_xy: list[list[float]], targets: list[int]
 ) -> list[float]:
-    """Euclidean distance from each pursuer to the evader it targets."""
+    """Euclidean distance from each pursuer to the evader it targets. (Indexed, not a
+    ``zip(strict=True)``: its keyword is parsed on every call of the per-step path.)"""
+    if len(p_xy) != len(targets):
+        raise ValueError(f"{len(p_xy)} pursuer positions for {len(targets)} targets")
     out = []
-    for (px, py), t in zip(p_xy, targets, strict=True):
+    for i, t in enumerate(targets):
+        px, py = p_xy[i]
         ex, ey = e_xy[t]
         dx, dy = px - ex, py - ey
         out.append(math.sqrt(dx * dx + dy * dy))
@@ -158,7 +162,7 @@ def score(
     )
     captured_now = [False] * sc.n_evaders
     capture_list: list[Capture] = []
-    if hit.any():
+    if np.count_nonzero(hit):  # (a plain C call: ndarray.any is a ufunc reduction)
         for m in range(sc.n_evaders):
             capturers = np.flatnonzero(hit[:, m]).tolist()
             if capturers and not captured[m]:
@@ -166,7 +170,7 @@ def score(
                 capture_list.append(Capture(step=w._step, evader=m, capturers=tuple(capturers)))
     captures = tuple(capture_list)
     # rewards (eq. 14)
-    safe_t = [max(t, 0) for t in tgt_list]
+    safe_t = [t if t > 0 else 0 for t in tgt_list]
     d_prev = target_distances(p_prev, e_prev, safe_t)
     d_now = target_distances(p_now, e_now, safe_t)
     rewards = np.array(
