@@ -65,7 +65,11 @@ def destination(w: PursuitWorld, load: list[float] | None) -> int:
         draws = w._rng.random(len(w._congested_list)).tolist()
         attraction = w.config.congestion_attraction
         for e, n, u in zip(w._congested_list, load, draws, strict=True):
-            prob = next((p for bound, p in attraction if n <= bound), 0.0)
+            prob = 0.0
+            for bound, p in attraction:  # (a loop, not next() over a generator: per call)
+                if n <= bound:
+                    prob = p
+                    break
             if u < prob:
                 return e
     return w._random_edge()
@@ -132,25 +136,25 @@ def maintain_background(w: PursuitWorld) -> None:
             # A waiting time grows by at most one step length per step (it is the time
             # stood still since the vehicle last moved), so a vehicle whose last reading
             # plus the time since then is below the threshold cannot have reached it:
-            # only the others are asked. Same unjams, in the same order, as asking all.
-            tick, known, dt = w._bg_tick, w._bg_wait, w.config.step_length
+            # only the others are asked, from the tick its reading allows on (kept per
+            # vehicle, a step early against rounding). Same unjams, in the same order,
+            # as asking all.
+            tick, ask_from, dt = w._bg_tick, w._bg_wait, w.config.step_length
             slack = jam - dt  # one step of slack against rounding
-            ask = [
-                v for v in ids if (k := known.get(v)) is None or k[0] + (tick - k[1]) * dt >= slack
-            ]
+            ask = [v for v in ids if ask_from.get(v, -1.0) <= tick]
             try:
                 waits = list(map(_waiting_time, ask))
             except libsumo.TraCIException:
                 waits = [waiting_time(v) for v in ask]
             for vid, wait in zip(ask, waits, strict=True):
-                known[vid] = (wait, tick)
+                ask_from[vid] = tick + (slack - wait) / dt
                 if wait >= jam:
                     try:
                         libsumo.vehicle.remove(vid)
                     except libsumo.TraCIException:
                         continue
                     w._bg_unjams += 1
-                    known[vid] = (0.0, tick)
+                    ask_from[vid] = tick + slack / dt
                     try:
                         w._insert_background(vid, depart_pos="random_free")
                     except libsumo.TraCIException:

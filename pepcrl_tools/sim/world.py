@@ -255,8 +255,10 @@ class PursuitWorld:
         self._bg_pending: set[str] = set()
         self._bg_unjams = 0
         self._bg_tick = 0
-        self._bg_wait: dict[str, tuple[float, int]] = {}
-        """Each background vehicle's last waiting time read, and the tick it was read at."""
+        self._bg_wait: dict[str, float] = {}
+        """The tick from which each background vehicle's waiting time is read again: the
+        tick of its last reading plus the ticks it needs, from that reading, to reach
+        the jam fuse less one step (an unread vehicle is read at the next poll)."""
         for vid in self._bg_ids:
             self._insert_background(vid, depart_pos="random_free")
         self._bg_set = set(self._bg_ids)
@@ -332,6 +334,7 @@ class PursuitWorld:
         self._bg_unjams = 0  # the episode counts from step 0, not from the warm-up
         self._sumo_warnings = 0
         self._reward_sum = np.zeros(sc.n_pursuers, dtype=np.float64)
+        self._no_rewards = np.zeros(sc.n_pursuers, np.float32)
         self._t_start = t0
         frame = self._observe(
             res,
@@ -412,7 +415,7 @@ class PursuitWorld:
         res = libsumo.vehicle.getAllSubscriptionResults()
         teleporting = libsumo.simulation.getStartingTeleportIDList()
         self._teleports += len(teleporting)
-        agent_tp = sum(1 for v in teleporting if v in self._agent_index)
+        agent_tp = sum(1 for v in teleporting if v in self._agent_index) if teleporting else 0
         self._agent_teleports += agent_tp
         if libsumo.simulation.getCollidingVehiclesNumber():
             agents = self._agent_index
@@ -424,7 +427,7 @@ class PursuitWorld:
             res,
             actions=actions,
             targets=np.array(tgt_list, np.int8),
-            rewards=np.zeros(sc.n_pursuers, np.float32),
+            rewards=self._no_rewards,  # replaced below, before the frame leaves
             captures=(),
         )
         captures, captured_now, rewards, d_now = observe.score(
@@ -455,7 +458,7 @@ class PursuitWorld:
         for m, v in enumerate(frame.evader_speed.tolist()):
             if v < _STILL_SPEED and not captured[m]:
                 self._e_still[m] += 1
-        frame.terminated = all(was or now for was, now in zip(captured, captured_now, strict=True))
+        frame.terminated = all(self._captured.tolist())  # (was or now, for every evader)
         frame.truncated = (not frame.terminated) and self._step >= c.max_steps
         self._frame = frame
         if (frame.terminated or frame.truncated) and self._warnings_file is not None:
