@@ -27,9 +27,15 @@ STEP_S = {"tiny": 0.0004, "grid3x3": 0.0011, "grid4x5": 0.0016, "city": 0.0011}
 P6-E3 with its background)."""
 DECIDE_S = 0.0004
 """Extra seconds per step for a learner's batched decision (all pursuers, one call)."""
-DECIDE_S_BY_ALGO = {"t3omvp": 0.0012}
-"""Where a learner's decision costs more than :data:`DECIDE_S`: T3OMVP's transformer
-(0.9-1.1 ms a step on grid3x3 P6-E3, benchmarks/t3omvp_step_ab.sh, on one idle core)."""
+DECIDE_S_BY_ALGO = {"t3omvp": {"P6-E3": 0.0024, "P7-E4": 0.0028, "P8-E5": 0.0045}}
+"""Where a learner's decision costs more than :data:`DECIDE_S`, by scenario: T3OMVP's
+transformer. Unlike the other rates these were taken as the sweep runs, beside a second
+cell: session 12's grid3x3 evaluations (100 episodes under each rule) took 465, 573 and
+810 s, which is 3.5, 3.9 and 5.7 ms a step at their ATS, less the map's step.
+benchmarks/t3omvp_step_ab.sh put it at 0.9-1.1 ms at P6-E3 on one idle core; two
+processes of matrix products on the 2-core machine slow each other down about twice as
+much as pepcrl's Python does (its cells ran at 0.95x-1.10x the idle rates). A scenario
+not listed is scaled from P6-E3's by N (N + M) / 54: N sequences of 2N + 2M tokens."""
 GRAD_S = {
     "pepcrl": 0.020, "a-mvp": 0.017, "b-mvp": 0.018, "dqn": 0.004, "ddpg": 0.007,
     "maddpg": 0.010, "td3-dmap": 0.010, "ppo": 0.007, "t3omvp": 0.18,
@@ -42,6 +48,9 @@ table path (``AgentMath.table_q``) halves it: 211-231 ms against 100-105 ms a st
 idle core (benchmarks/t3omvp_step_ab.sh, log t3omvp-step-ab-session10.log)."""
 FILL = 0.65
 """Average episode length as a fraction of the step limit (module doc)."""
+FILL_BY_ALGO = {"t3omvp": 0.88}
+"""Where a learner's episodes run longer: T3OMVP's six grid3x3 evaluations of session 12
+averaged 702 steps of 800 (ATS 649-746; SR 0.28-0.45)."""
 START_S = 4.0
 """Seconds a ``record`` child needs before its first episode (imports, the map, SUMO)."""
 
@@ -76,6 +85,19 @@ def _sets(args: tuple[str, ...] | None) -> dict[str, str]:
     return out
 
 
+def _decide_s(algo: str, scenario: str) -> float:
+    """Seconds of one step's decision (:data:`DECIDE_S`, :data:`DECIDE_S_BY_ALGO`)."""
+    from pepcrl_tools.sim.config import Scenario
+
+    by = DECIDE_S_BY_ALGO.get(algo)
+    if by is None:
+        return DECIDE_S
+    if scenario in by:
+        return by[scenario]
+    sc = Scenario.parse(scenario)
+    return by["P6-E3"] * sc.n_pursuers * (sc.n_pursuers + sc.n_evaders) / 54
+
+
 def estimate(cell: Cell) -> Cost:
     """The cell's cost (module doc). ``--set train.FIELD`` overrides are honoured for
     epochs, episodes_per_epoch, updates_per_epoch and eval_episodes."""
@@ -86,8 +108,8 @@ def estimate(cell: Cell) -> Cost:
     step_s = STEP_S.get(cell.map_name, STEP_S["city"]) * (0.7 + 0.05 * n)
     eval_eps = _opt(cell.eval_args, "--episodes", 1)
     eval_eps *= len(cell.rules)  # one evaluation run per capture rule
-    episode_steps = FILL * max_steps  # what an episode takes on average (FILL)
-    decide_s = DECIDE_S_BY_ALGO.get(cell.algo, DECIDE_S) if cell.learns else 0.0
+    episode_steps = FILL_BY_ALGO.get(cell.algo, FILL) * max_steps  # the average (FILL)
+    decide_s = _decide_s(cell.algo, cell.scenario) if cell.learns else 0.0
     seconds = START_S * len(cell.rules) + eval_eps * episode_steps * (step_s + decide_s)
     train_eps = grad = 0
     if cell.learns:
@@ -155,8 +177,8 @@ def longest_first(cells: list[Cell]) -> list[Cell]:
     A pool of K workers that takes cells in this order finishes within 4/3 of the best
     possible time (Graham's bound for longest-processing-time-first); in the spec's order
     a long cell that comes last (T3OMVP's, at the end of a scenario) runs alone while the
-    other workers sit idle: grid3x3's 33 cells at 2 workers take 3:25 at this module's rates
-    in the spec's order and 3:01 longest first (the bound: 3:01)."""
+    other workers sit idle: grid3x3's 33 cells at 2 workers take 3:23 at this module's rates
+    in the spec's order and 2:58 longest first (the bound: 2:57)."""
     return sorted(cells, key=lambda c: -estimate(c).seconds)
 
 
