@@ -255,6 +255,8 @@ def _walk(
                     # the first chunk also holds the channel records: never skip it
                     if not w.topics or lo <= off <= hi:
                         _chunk(w, buf, off, end, on_message)
+                    else:
+                        _chunk_frame(buf, off, end)  # skipped, but it must fill its record
                 elif op == _OP_MESSAGE_INDEX:
                     if w.verify:
                         _check_index(w, buf, off, end)
@@ -382,7 +384,14 @@ def _check_index(w: _Walk, buf: memoryview, off: int, end: int) -> None:
         w.damage(off, end, f"message index of the chunk at byte {a} does not match it", "index")
 
 
-def _chunk(w: _Walk, buf: memoryview, at: int, end: int, on_message: Visitor) -> None:
+def _chunk_frame(buf: memoryview, at: int, end: int) -> tuple[int, int, str, int, int]:
+    """(uncompressed size, CRC, compression, records offset, records length) of the chunk
+    record at ``at``; raises :class:`_Corrupt` unless its records fill it to ``end``.
+
+    Checked for every chunk, the ones a byte range skips undecompressed too: a flipped
+    length field would otherwise send the walk into the middle of the chunks after it,
+    and the resync from there could pass over an intact episode's chunks that the scan
+    (which decompresses every chunk) reports as readable."""
     body_start = at + 9
     t0, t1, usize, crc = _CHUNK.unpack_from(buf, body_start)
     del t0, t1  # chunks are chosen by byte range: a flipped time field costs nothing
@@ -392,6 +401,11 @@ def _chunk(w: _Walk, buf: memoryview, at: int, end: int, on_message: Visitor) ->
     p += 8
     if p + rlen != end:
         raise _Corrupt(f"chunk at byte {at} does not fill its record")
+    return usize, crc, compression, p, rlen
+
+
+def _chunk(w: _Walk, buf: memoryview, at: int, end: int, on_message: Visitor) -> None:
+    usize, crc, compression, p, rlen = _chunk_frame(buf, at, end)
     if usize > _MAX_CHUNK_BYTES:
         raise _Corrupt(f"chunk at byte {at} claims {usize} bytes")
     raw = buf[p : p + rlen]

@@ -18,6 +18,7 @@ Default: 30 + 30 truncations, 40 + 40 flip sets, 15 flip-and-cut, 20 junk files.
 from __future__ import annotations
 
 import hashlib
+import struct
 from pathlib import Path
 
 import pytest
@@ -134,6 +135,40 @@ def test_byte_flips(logs, tmp_path, which, data) -> None:  # type: ignore[no-unt
         intact = {k for k, e in log.episodes.items()
                   if not any(e.byte_start <= at < e.byte_end for at in flips)}  # fmt: skip
     _check(log, bytes(damaged), intact, tmp_path)
+
+
+def _chunk_starts(data: bytes) -> list[int]:
+    """Offsets of the top-level chunk records of an undamaged file."""
+    out, off = [], 8
+    while off + 9 <= len(data):
+        op, length = struct.unpack_from("<BQ", data, off)
+        if op == 0x06:
+            out.append(off)
+        elif op == 0x0F:  # data end: the summary section follows
+            break
+        off += 9 + length
+    return out
+
+
+@pytest.mark.parametrize("which", ["eval", "train"])
+def test_a_flipped_chunk_length_costs_only_that_chunks_episodes(logs, tmp_path, which) -> None:  # type: ignore[no-untyped-def]
+    """Bits of every chunk's length field, flipped one at a time, lose no other episode.
+
+    Found by test_byte_flips: loading an episode skips the chunks before its byte range
+    undecompressed, and followed a flipped length of one of them into the chunks after
+    it; the resync from there passed over the next episodes' chunks, which the scan
+    (decompressing every chunk) still reported intact, and they loaded with no frames."""
+    log = logs[which]
+    starts = _chunk_starts(log.data)
+    assert len(starts) > len(log.episodes)  # meta, frames and summary chunks per episode
+    for at in starts:
+        for byte in (at + 1, at + 2, at + 3):  # the length's low bytes: a plausible end
+            for mask in (0x08, 0x20, 0x80):
+                damaged = bytearray(log.data)
+                damaged[byte] ^= mask
+                intact = {k for k, e in log.episodes.items()
+                          if not e.byte_start <= byte < e.byte_end}  # fmt: skip
+                _check(log, bytes(damaged), intact, tmp_path)
 
 
 @given(data=st.data())
