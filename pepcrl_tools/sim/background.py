@@ -139,7 +139,7 @@ def maintain_background(w: PursuitWorld) -> None:
             # only the others are asked, from the tick its reading allows on (kept per
             # vehicle, a step early against rounding). Same unjams, in the same order,
             # as asking all.
-            tick, ask_from, dt = w._bg_tick, w._bg_wait, w.config.step_length
+            tick, ask_from, dt = w._bg_tick, w._bg_ask_from, w.config.step_length
             slack = jam - dt  # one step of slack against rounding
             ask = [v for v in ids if ask_from.get(v, -1.0) <= tick]
             try:

@@ -255,7 +255,7 @@ class PursuitWorld:
         self._bg_pending: set[str] = set()
         self._bg_unjams = 0
         self._bg_tick = 0
-        self._bg_wait: dict[str, float] = {}
+        self._bg_ask_from: dict[str, float] = {}
         """The tick from which each background vehicle's waiting time is read again: the
         tick of its last reading plus the ticks it needs, from that reading, to reach
         the jam fuse less one step (an unread vehicle is read at the next poll)."""
