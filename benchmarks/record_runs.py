@@ -1,10 +1,12 @@
 """``bench record`` run several times: every run's overhead figures, then their median.
 
-    .venv/bin/python benchmarks/record_runs.py [--runs 3] [--episodes 20] [--baseline-detail agents]
+    .venv/bin/python benchmarks/record_runs.py [--runs 3] [--episodes 20] [--detail full]
+        [--baseline-detail agents] [--map grid3x3]
 
-Each run is one ``pepcrl_tools.bench.record.run`` (grid3x3 P6-E3 greedy at detail
-``full``, its episodes played with and without recording in alternating order); the
-load average is printed beside each run.
+Each run is one ``pepcrl_tools.bench.record.run`` (grid3x3 P6-E3 greedy, recorded at
+``--detail``, its episodes played with and without recording in alternating order, the
+pass without recording at ``--baseline-detail``); the load average is printed beside
+each run.
 """
 
 from __future__ import annotations
@@ -20,13 +22,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--baseline-detail", default="agents")
+    ap.add_argument("--detail", default="full", choices=("full", "agents"))
+    ap.add_argument("--baseline-detail", default="agents", choices=("full", "agents"))
     ap.add_argument("--map", default="grid3x3")
     args = ap.parse_args()
     totals, medians = [], []
     for r in range(args.runs):
         load = os.getloadavg()[0]
-        b = run(map_name=args.map, episodes=args.episodes, encodings=False,
+        b = run(map_name=args.map, episodes=args.episodes, encodings=False, detail=args.detail,
                 baseline_detail=args.baseline_detail)  # fmt: skip
         per = b.episodes or 1
         totals.append(b.overhead_pct)

@@ -1,10 +1,19 @@
 """Would a hand-written Step encoder beat upb's (issue 17, item 3)? Measured: no.
 
-A hand-written encoder of the ``Step`` message (the wire format written directly, as
-:func:`recorders.schema.encode_background` does for ``Background``) is checked for the
+Two hand-written encoders of the ``Step`` message (the wire format written directly, as
+:func:`recorders.schema.encode_background` does for ``Background``) are checked for the
 same bytes as the writer's path (fields as dicts, built and serialized by upb) on every
-frame of the committed fixture episodes (``tests/framefix.py``), then both are timed in
-alternating rounds. upb's path stays in the writer while it is not slower.
+frame of the committed fixture episodes (``tests/framefix.py``), then all three are timed
+in alternating rounds (median and range of 15):
+
+* ``encode_step``: every packed field from its own list (session 10: 70 vs upb's 75
+  us/frame under load);
+* ``encode_step_vec``: the float fields of each side as one float32 array's bytes, cut
+  at the field boundaries behind cached keys and lengths, and BV_t as one ``uint8``
+  cast (session 13: on synthetic frames, minimum 14.0 us/frame against upb's 12.7).
+
+upb's path stays in the writer while it is not slower: the ``tolist()`` calls it needs
+cost less than the Python that replaces them.
 
     .venv/bin/python benchmarks/step_encoder_check.py
 """
@@ -81,6 +90,68 @@ def encode_step(episode_id: int, frame: Any) -> bytes:
     return b"".join(out)
 
 
+_HEADS: dict[tuple[str, int], list[bytes]] = {}
+
+
+def _heads(kind: str, fields: tuple[int, ...], count: int) -> list[bytes]:
+    got = _HEADS.get((kind, count))
+    if got is None:
+        got = _HEADS[(kind, count)] = [_varint(f << 3 | 2) + _varint(4 * count) for f in fields]
+    return got
+
+
+def _ints(field: int, values: list[int]) -> bytes:
+    return _packed_varints(field, values)
+
+
+def encode_step_vec(episode_id: int, frame: Any) -> bytes:
+    """A Step without captures: each side's float fields from one array's bytes."""
+    n, m = len(frame.pursuer_lane), len(frame.evader_lane)
+    raw = np.concatenate((
+        frame.pursuer_pos, frame.pursuer_xy.T.ravel(), frame.pursuer_speed,
+        frame.pursuer_angle, frame.pursuer_reward, frame.pursuer_distance,
+        frame.evader_pos, frame.evader_xy.T.ravel(), frame.evader_speed, frame.evader_angle,
+    ), dtype="<f4").tobytes()  # fmt: skip
+    b, c = 4 * n, 4 * m
+    hp = _heads("p", (2, 3, 4, 5, 6, 8, 10), n)
+    p = b"".join((
+        _ints(1, _sint(frame.pursuer_lane.tolist())),
+        hp[0], raw[:b], hp[1], raw[b:2 * b], hp[2], raw[2 * b:3 * b], hp[3], raw[3 * b:4 * b],
+        hp[4], raw[4 * b:5 * b], _ints(7, _sint(frame.pursuer_action.tolist())),
+        hp[5], raw[5 * b:6 * b], _ints(9, _sint(frame.pursuer_target.tolist())),
+        hp[6], raw[6 * b:7 * b],
+    ))  # fmt: skip
+    o = 7 * b
+    he = _heads("e", (2, 3, 4, 5, 6), m)
+    e = b"".join((
+        _ints(1, _sint(frame.evader_lane.tolist())),
+        he[0], raw[o:o + c], he[1], raw[o + c:o + 2 * c], he[2], raw[o + 2 * c:o + 3 * c],
+        he[3], raw[o + 3 * c:o + 4 * c], he[4], raw[o + 4 * c:o + 5 * c],
+        _ints(7, [int(x) for x in frame.evader_captured.tolist()]),
+    ))  # fmt: skip
+    out = []
+    if episode_id:
+        out.append(b"\x08" + _varint(episode_id))
+    if int(frame.step):
+        out.append(b"\x10" + _varint(int(frame.step)))
+    if float(frame.sim_time) != 0.0:
+        out.append(b"\x19" + _D.pack(float(frame.sim_time)))
+    out.append(b"\x22" + _varint(len(p)) + p)
+    out.append(b"\x2a" + _varint(len(e)) + e)
+    bv = np.asarray(frame.bv)
+    if bv.size and int(bv.min()) >= 0 and int(bv.max()) < 0x80:
+        body = bv.astype(np.uint8).tobytes()
+        out.append(b"\x32" + _varint(len(body)) + body)
+    else:
+        out.append(_packed_varints(6, [v if v >= 0 else v + (1 << 64) for v in bv.tolist()]))
+    flags = (int(frame.teleports), int(frame.agent_teleports), int(bool(frame.terminated)),
+             int(bool(frame.truncated)))  # fmt: skip
+    for field, v in zip((8, 9, 10, 11), flags, strict=True):
+        if v:
+            out.append(_varint(field << 3) + _varint(v))
+    return b"".join(out)
+
+
 class _Capture:
     """Stands in for the log: keeps the bytes of each Step the writer serializes."""
 
@@ -107,27 +178,27 @@ def main() -> None:
     ew = EpisodeWriter.__new__(EpisodeWriter)
     ew._log, ew._id, ew._clock0 = log, 7, 0  # type: ignore[assignment]
 
-    def upb_step(f: Any) -> bytes:
-        log.out.clear()
+    def upb_step(episode_id: int, f: Any) -> bytes:
+        log.out.clear()  # (the writer's episode id is 7)
         ew._encode(f, None, None, None, None)
         return log.out[0]
 
-    differ = sum(upb_step(f) != encode_step(7, f) for f in frames)
-    print(f"{len(frames)} fixture frames, {differ} with different bytes")
-    upb_t, hand_t = [], []
-    for _ in range(3):
-        t = time.perf_counter()
-        for f in frames:
-            upb_step(f)
-        upb_t.append((time.perf_counter() - t) / len(frames) * 1e6)
-        t = time.perf_counter()
-        for f in frames:
-            encode_step(7, f)
-        hand_t.append((time.perf_counter() - t) / len(frames) * 1e6)
-    print(f"upb (the writer's path, dicts to upb, serialized): median "
-          f"{statistics.median(upb_t):.1f} us/frame ({min(upb_t):.1f}-{max(upb_t):.1f}); "
-          f"hand-written Step: {statistics.median(hand_t):.1f} ({min(hand_t):.1f}-"
-          f"{max(hand_t):.1f}); load {os.getloadavg()[0]:.2f}")  # fmt: skip
+    candidates = {"upb (the writer's path)": upb_step, "hand, per-field lists": encode_step,
+                  "hand, vectorized": encode_step_vec}  # fmt: skip
+    for name, fn in list(candidates.items())[1:]:
+        differ = sum(upb_step(7, f) != fn(7, f) for f in frames)
+        print(f"{name}: {len(frames)} fixture frames, {differ} with different bytes")
+    times: dict[str, list[float]] = {name: [] for name in candidates}
+    for _ in range(15):
+        for name, fn in candidates.items():
+            t = time.perf_counter()
+            for f in frames:
+                fn(7, f)
+            times[name].append((time.perf_counter() - t) / len(frames) * 1e6)
+    for name, ts in times.items():
+        print(f"{name}: median {statistics.median(ts):.1f} us/frame "
+              f"({min(ts):.1f}-{max(ts):.1f})")  # fmt: skip
+    print(f"load {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":
