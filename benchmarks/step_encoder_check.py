@@ -10,7 +10,10 @@ in alternating rounds (median and range of 15):
   us/frame under load);
 * ``encode_step_vec``: the float fields of each side as one float32 array's bytes, cut
   at the field boundaries behind cached keys and lengths, and BV_t as one ``uint8``
-  cast (session 13: on synthetic frames, minimum 14.0 us/frame against upb's 12.7).
+  cast.
+
+Session 13, idle machine, 290 fixture frames (``benchmarks/step-encoder-session13.log``):
+upb 26.1 us/frame, per-field lists 37.3, vectorized 30.2 (medians of 15 rounds).
 
 upb's path stays in the writer while it is not slower: the ``tolist()`` calls it needs
 cost less than the Python that replaces them.
@@ -56,6 +59,27 @@ def _sint(values: list[int]) -> list[int]:
     return [(v << 1) ^ (v >> 63) for v in values]
 
 
+def _head(episode_id: int, frame: Any, p: bytes, e: bytes) -> list[bytes]:
+    """Step's fields 1-5: episode id, step, sim time, the Pursuers and Evaders bodies."""
+    out = []
+    if episode_id:
+        out.append(b"\x08" + _varint(episode_id))
+    if int(frame.step):
+        out.append(b"\x10" + _varint(int(frame.step)))
+    if float(frame.sim_time) != 0.0:
+        out.append(b"\x19" + _D.pack(float(frame.sim_time)))
+    out.append(b"\x22" + _varint(len(p)) + p)
+    out.append(b"\x2a" + _varint(len(e)) + e)
+    return out
+
+
+def _tail(frame: Any) -> list[bytes]:
+    """Step's fields 8-11 (no captures: field 7 is left out)."""
+    flags = (int(frame.teleports), int(frame.agent_teleports), int(bool(frame.terminated)),
+             int(bool(frame.truncated)))  # fmt: skip
+    return [_varint(f << 3) + _varint(v) for f, v in zip((8, 9, 10, 11), flags, strict=True) if v]
+
+
 def encode_step(episode_id: int, frame: Any) -> bytes:
     """A Step without captures, written directly (wire format of recorders.schema)."""
     p = b"".join((
@@ -72,22 +96,9 @@ def encode_step(episode_id: int, frame: Any) -> bytes:
         _pf(5, frame.evader_speed), _pf(6, frame.evader_angle),
         _packed_varints(7, [int(b) for b in frame.evader_captured.tolist()]),
     ))  # fmt: skip
-    out = []
-    if episode_id:
-        out.append(b"\x08" + _varint(episode_id))
-    if int(frame.step):
-        out.append(b"\x10" + _varint(int(frame.step)))
-    if float(frame.sim_time) != 0.0:
-        out.append(b"\x19" + _D.pack(float(frame.sim_time)))
-    out.append(b"\x22" + _varint(len(p)) + p)
-    out.append(b"\x2a" + _varint(len(e)) + e)
+    out = _head(episode_id, frame, p, e)
     out.append(_packed_varints(6, [v if v >= 0 else v + (1 << 64) for v in frame.bv.tolist()]))
-    flags = (int(frame.teleports), int(frame.agent_teleports), int(bool(frame.terminated)),
-             int(bool(frame.truncated)))  # fmt: skip
-    for field, v in zip((8, 9, 10, 11), flags, strict=True):
-        if v:
-            out.append(_varint(field << 3) + _varint(v))
-    return b"".join(out)
+    return b"".join(out + _tail(frame))
 
 
 _HEADS: dict[tuple[str, int], list[bytes]] = {}
@@ -129,27 +140,14 @@ def encode_step_vec(episode_id: int, frame: Any) -> bytes:
         he[3], raw[o + 3 * c:o + 4 * c], he[4], raw[o + 4 * c:o + 5 * c],
         _ints(7, [int(x) for x in frame.evader_captured.tolist()]),
     ))  # fmt: skip
-    out = []
-    if episode_id:
-        out.append(b"\x08" + _varint(episode_id))
-    if int(frame.step):
-        out.append(b"\x10" + _varint(int(frame.step)))
-    if float(frame.sim_time) != 0.0:
-        out.append(b"\x19" + _D.pack(float(frame.sim_time)))
-    out.append(b"\x22" + _varint(len(p)) + p)
-    out.append(b"\x2a" + _varint(len(e)) + e)
+    out = _head(episode_id, frame, p, e)
     bv = np.asarray(frame.bv)
     if bv.size and int(bv.min()) >= 0 and int(bv.max()) < 0x80:
         body = bv.astype(np.uint8).tobytes()
         out.append(b"\x32" + _varint(len(body)) + body)
     else:
         out.append(_packed_varints(6, [v if v >= 0 else v + (1 << 64) for v in bv.tolist()]))
-    flags = (int(frame.teleports), int(frame.agent_teleports), int(bool(frame.terminated)),
-             int(bool(frame.truncated)))  # fmt: skip
-    for field, v in zip((8, 9, 10, 11), flags, strict=True):
-        if v:
-            out.append(_varint(field << 3) + _varint(v))
-    return b"".join(out)
+    return b"".join(out + _tail(frame))
 
 
 class _Capture:
