@@ -194,6 +194,27 @@ def test_checkpoint_paths_in_every_spelling(capsys, trained, tmp_path, form) -> 
     assert json.loads((out / "manifest.json").read_text())["algo"] == "pepcrl"
 
 
+def test_an_evaluation_reads_its_training_log_once(capsys, trained, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    # checking a checkpoint against its run's hashes reads the whole training log (1.8 s
+    # for a T3OMVP grid3x3 run): the policy factory and the manifest share one check
+    import pepcrl_tools.recording.checkpoints as ck
+
+    calls: list[Path] = []
+    real = ck._check_complete
+
+    def counted(folder: Path, run: Path) -> Path:
+        calls.append(folder)
+        return real(folder, run)
+
+    monkeypatch.setattr(ck, "_check_complete", counted)
+    out = tmp_path / "eval"
+    code, _out, err = cli(capsys, "record", *TINY, "--checkpoint", trained / "epoch-1",
+                          "--episodes", "1", "--out", out)  # fmt: skip
+    assert code == 0, err
+    assert [c.name for c in calls] == ["epoch_00001"]
+    assert json.loads((out / "manifest.json").read_text())["checkpoint_epoch"] == 1
+
+
 def test_a_missing_checkpoint_lists_the_existing_ones(capsys, trained, tmp_path) -> None:  # type: ignore[no-untyped-def]
     one_line(cli(capsys, "record", *TINY, "--checkpoint", trained / "epoch-7", "--out",
                  tmp_path / "e"), "epoch 7", "epoch-0, epoch-1")  # fmt: skip

@@ -227,10 +227,12 @@ def record(
         raise UserError("--resume applies to training runs (--algo pepcrl|a-mvp|b-mvp --epochs E)")
     if set_:
         raise UserError("--set applies to training runs (--algo pepcrl|a-mvp|b-mvp --epochs E)")
+    resolved = None
     if checkpoint is not None:
-        from pepcrl_tools.recording.checkpoints import checkpoint_policy_factory
+        from pepcrl_tools.recording.checkpoints import checkpoint_policy_factory, resolve_checkpoint
 
-        factory, algo_label = checkpoint_policy_factory(checkpoint, sc)
+        resolved = resolve_checkpoint(checkpoint)  # reads the training log: once
+        factory, algo_label = checkpoint_policy_factory(checkpoint, sc, resolved=resolved)
     else:
         from pepcrl_tools.agents.heuristics import make_heuristic
 
@@ -240,7 +242,7 @@ def record(
     if checkpoint is not None:
         from pepcrl_tools.recording.checkpoints import checkpoint_info
 
-        extra = checkpoint_info(checkpoint)
+        extra = checkpoint_info(checkpoint, resolved=resolved)
     n_episodes = episodes if episodes is not None else 1
     if n_episodes < 1:
         raise UserError("--episodes must be >= 1")

@@ -17,11 +17,21 @@ from pepcrl_tools.recording import CHECKPOINTS
 from pepcrl_tools.sim.config import Scenario
 
 
-def checkpoint_policy_factory(checkpoint: Path, scenario: Scenario) -> tuple[Any, str]:
-    """A picklable factory for ``record``'s workers, and the algorithm's label."""
+def resolve_checkpoint(checkpoint: Path) -> Path:
+    """The checkpoint set that ``--checkpoint`` names, checked against the hashes in its
+    run's log (which reads the whole training log: pass the result on as ``resolved``
+    rather than resolving twice)."""
+    return _checkpoint_dir(checkpoint)
+
+
+def checkpoint_policy_factory(
+    checkpoint: Path, scenario: Scenario, *, resolved: Path | None = None
+) -> tuple[Any, str]:
+    """A picklable factory for ``record``'s workers, and the algorithm's label;
+    ``resolved`` is :func:`resolve_checkpoint`'s answer for ``checkpoint``, if known."""
     import functools
 
-    path = _checkpoint_dir(checkpoint)
+    path = resolved if resolved is not None else _checkpoint_dir(checkpoint)
     from pepcrl_tools.agents.registry import load_policy
 
     policy = load_policy(path)
@@ -33,15 +43,16 @@ def checkpoint_policy_factory(checkpoint: Path, scenario: Scenario) -> tuple[Any
     return functools.partial(_load_checkpoint_policy, str(path)), algo
 
 
-def checkpoint_info(checkpoint: Path) -> dict[str, Any]:
+def checkpoint_info(checkpoint: Path, *, resolved: Path | None = None) -> dict[str, Any]:
     """What an evaluation's manifest says of its checkpoint: the path, its epoch, and
     how many learner updates (Algorithm 1 calls) trained it, from the spec it stores;
-    ``report`` marks rows whose checkpoint had none."""
+    ``report`` marks rows whose checkpoint had none. ``resolved`` as for
+    :func:`checkpoint_policy_factory`."""
     from pepcrl_tools.agents.checkpoint import read_state_file
     from pepcrl_tools.agents.config import TrainConfig
     from pepcrl_tools.agents.train import learner_updates_through
 
-    path = _checkpoint_dir(checkpoint)
+    path = resolved if resolved is not None else _checkpoint_dir(checkpoint)
     _, meta = read_state_file(path / "cognition.ckpt")
     spec = meta.get("spec", {})
     info: dict[str, Any] = {"checkpoint": str(checkpoint), "checkpoint_epoch": meta.get("epoch")}
