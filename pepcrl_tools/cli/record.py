@@ -227,22 +227,22 @@ def record(
         raise UserError("--resume applies to training runs (--algo pepcrl|a-mvp|b-mvp --epochs E)")
     if set_:
         raise UserError("--set applies to training runs (--algo pepcrl|a-mvp|b-mvp --epochs E)")
-    resolved = None
+    extra: dict[str, Any] = {"checkpoint": None}
     if checkpoint is not None:
-        from pepcrl_tools.recording.checkpoints import checkpoint_policy_factory, resolve_checkpoint
+        from pepcrl_tools.recording.checkpoints import (
+            checkpoint_info,
+            checkpoint_policy_factory,
+            resolve_checkpoint,
+        )
 
-        resolved = resolve_checkpoint(checkpoint)  # reads the training log: once
-        factory, algo_label = checkpoint_policy_factory(checkpoint, sc, resolved=resolved)
+        ckpt_set = resolve_checkpoint(checkpoint)  # reads the training log: once
+        factory, algo_label = checkpoint_policy_factory(ckpt_set, sc)
+        extra = checkpoint_info(checkpoint, ckpt_set)
     else:
         from pepcrl_tools.agents.heuristics import make_heuristic
 
         factory = functools.partial(make_heuristic, algo)
         algo_label = algo
-    extra: dict[str, Any] = {"checkpoint": None}
-    if checkpoint is not None:
-        from pepcrl_tools.recording.checkpoints import checkpoint_info
-
-        extra = checkpoint_info(checkpoint, resolved=resolved)
     n_episodes = episodes if episodes is not None else 1
     if n_episodes < 1:
         raise UserError("--episodes must be >= 1")

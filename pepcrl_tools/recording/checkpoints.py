@@ -1,9 +1,10 @@
 """Evaluate a trained checkpoint: ``record --checkpoint RUN[/epoch_K]``.
 
-:func:`checkpoint_policy_factory` resolves which checkpoint set the option names (RUN,
-RUN/checkpoints, RUN/epoch-K ...), refuses one that is incomplete or does not match the
-hashes in its run's log, and returns a picklable factory that loads the policy in each
-worker; :func:`checkpoint_info` is what the evaluation's manifest says of it.
+:func:`resolve_checkpoint` resolves which checkpoint set the option names (RUN,
+RUN/checkpoints, RUN/epoch-K ...) and refuses one that is incomplete or does not match the
+hashes in its run's log; :func:`checkpoint_policy_factory` returns a picklable factory
+that loads that set's policy in each worker; :func:`checkpoint_info` is what the
+evaluation's manifest says of it.
 """
 
 from __future__ import annotations
@@ -17,21 +18,11 @@ from pepcrl_tools.recording import CHECKPOINTS
 from pepcrl_tools.sim.config import Scenario
 
 
-def resolve_checkpoint(checkpoint: Path) -> Path:
-    """The checkpoint set that ``--checkpoint`` names, checked against the hashes in its
-    run's log (which reads the whole training log: pass the result on as ``resolved``
-    rather than resolving twice)."""
-    return _checkpoint_dir(checkpoint)
-
-
-def checkpoint_policy_factory(
-    checkpoint: Path, scenario: Scenario, *, resolved: Path | None = None
-) -> tuple[Any, str]:
-    """A picklable factory for ``record``'s workers, and the algorithm's label;
-    ``resolved`` is :func:`resolve_checkpoint`'s answer for ``checkpoint``, if known."""
+def checkpoint_policy_factory(path: Path, scenario: Scenario) -> tuple[Any, str]:
+    """A picklable factory for ``record``'s workers, and the algorithm's label, for the
+    checkpoint set ``path`` that :func:`resolve_checkpoint` returned."""
     import functools
 
-    path = resolved if resolved is not None else _checkpoint_dir(checkpoint)
     from pepcrl_tools.agents.registry import load_policy
 
     policy = load_policy(path)
@@ -43,16 +34,15 @@ def checkpoint_policy_factory(
     return functools.partial(_load_checkpoint_policy, str(path)), algo
 
 
-def checkpoint_info(checkpoint: Path, *, resolved: Path | None = None) -> dict[str, Any]:
-    """What an evaluation's manifest says of its checkpoint: the path, its epoch, and
-    how many learner updates (Algorithm 1 calls) trained it, from the spec it stores;
-    ``report`` marks rows whose checkpoint had none. ``resolved`` as for
-    :func:`checkpoint_policy_factory`."""
+def checkpoint_info(checkpoint: Path, path: Path) -> dict[str, Any]:
+    """What an evaluation's manifest says of its checkpoint: ``--checkpoint`` as given,
+    the epoch of the set ``path`` it resolved to, and how many learner updates
+    (Algorithm 1 calls) trained it, from the spec it stores; ``report`` marks rows whose
+    checkpoint had none."""
     from pepcrl_tools.agents.checkpoint import read_state_file
     from pepcrl_tools.agents.config import TrainConfig
     from pepcrl_tools.agents.train import learner_updates_through
 
-    path = resolved if resolved is not None else _checkpoint_dir(checkpoint)
     _, meta = read_state_file(path / "cognition.ckpt")
     spec = meta.get("spec", {})
     info: dict[str, Any] = {"checkpoint": str(checkpoint), "checkpoint_epoch": meta.get("epoch")}
@@ -108,12 +98,13 @@ def _listing(found: list[tuple[int, Path]]) -> str:
     return "checkpoints: " + ", ".join(shown)
 
 
-def _checkpoint_dir(checkpoint: Path) -> Path:
+def resolve_checkpoint(checkpoint: Path) -> Path:
     """The checkpoint set that ``--checkpoint`` names: RUN (its last epoch),
     RUN/checkpoints, or one epoch as RUN/epoch-K, RUN/epoch_K, RUN/checkpoints/epoch_K
     or the folder on disk, RUN/checkpoints/epoch_0000K. The set must be complete: a
     retrain that did not finish, or an epoch whose files do not match the hashes in the
-    run's log, is refused."""
+    run's log, is refused. The check reads the whole training log, so an evaluation
+    resolves its checkpoint once and passes the set on."""
     p = Path(checkpoint)
     if (p / "cognition.ckpt").is_file():
         return _check_complete(p, _run_of(p))
