@@ -40,7 +40,8 @@ def test_record_replay_and_evaluate(algo, tmp_path):
     out = tmp_path / algo
     res = runner.invoke(app, ["record", "--map", "tiny", "--scenario", "P3-E1", "--algo", algo,
                               "--epochs", "3", "--seed", "1", "--max-steps", "60",
-                              "--updates-per-epoch", "5", "--out", str(out)])  # fmt: skip
+                              "--updates-per-epoch", "5", "--max-cap", "6",  # G full at epoch 1
+                              "--out", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
     run = open_run(out)
     manifest = json.loads((out / "manifest.json").read_text())

@@ -31,8 +31,11 @@ from pepcrl_tools.agents.baseline import (
 )
 from pepcrl_tools.agents.networks import StackedQNet, clip_stacked_, soft_update_, stacked_mlp
 
-DEFAULTS: dict[str, Any] = {}
-"""DQN keeps Table II's learning settings (α 1e-4, γ 0.9, τ 0.001, batch 64)."""
+DEFAULTS: dict[str, Any] = {"lr": 1e-3, "tau": 0.01}
+"""The PEPCRL family's departures from Table II (``recording.configs.FAMILY_DQN``: α 1e-3,
+τ 0.01; γ 0.9 and batch 64 as Table II), since DQN is PEPCRL's planner without its two
+contributions. At Table II's α 1e-4 and τ 0.001 it ended 40 and 80 grid3x3 epochs below
+its own untrained network (README, "Baselines")."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -155,8 +155,8 @@ def record(
         int | None,
         typer.Option(
             min=1,
-            help="Training: capacity of G in entries (default 240 for pepcrl, a-mvp, b-mvp; "
-            "N x episodes/epoch for the baselines).",
+            help="Training: capacity of G in entries (default 240 for every learner with "
+            "replay; PPO's G is N x episodes/epoch whatever this says).",
         ),
     ] = None,
     updates_per_epoch: Annotated[

@@ -13,20 +13,30 @@ from typing import Any
 from pepcrl_tools.errors import UserError
 from pepcrl_tools.sim.config import Scenario
 
-# Training defaults of `record --epochs` for pepcrl, a-mvp and b-mvp where they depart
-# from the configs' own defaults (Table II's values); README, "Training defaults".
+# Training defaults of `record --epochs` where they depart from the configs' own defaults
+# (Table II's values); README, "Training defaults". The replay and F's learning rate are
+# every learner's (a fair Table III); the DQN and PN settings are the PEPCRL family's, and
+# the DQN baseline's (agents/dqn.py takes FAMILY_DQN: it is PEPCRL's planner without its
+# two contributions).
 FAMILY_DQN: dict[str, Any] = {"lr": 1e-3, "tau": 0.01}
 """α 1e-3 (Table II: 1e-4) and τ 0.01 (0.001): offline, 1800 steps at Table II's values
 left the TD loss at 181 and the greedy SR at 0.50; at these, SR 0.9."""
-FAMILY_COGNITION: dict[str, Any] = {"lr": 1e-3}
+COGNITION: dict[str, Any] = {"lr": 1e-3}
+"""F's cognition network, the same for every learner (the baselines train it through
+their value losses)."""
 FAMILY_PN: dict[str, Any] = {"personal_set_size": 40}
 """Draws into each personalized set (PNConfig's 8 are a few dozen junction transitions)."""
-FAMILY_MAX_CAP = 240
-"""|G| in entries (one pursuer, one episode): 40 episodes at N = 6. The old default,
-N x episodes per epoch, replaced G wholesale every epoch."""
-FAMILY_LEARN_START = 60
+REPLAY_MAX_CAP = 240
+"""|G| in entries (one pursuer, one episode) of every learner with replay (all but PPO):
+40 episodes at N = 6. The old default, N x episodes per epoch, replaced G wholesale every
+epoch; the off-policy baselines kept it until session 14 and learned from the last
+epoch's two episodes only."""
+REPLAY_LEARN_START = 60
 """Entries in G before Algorithm 1 first runs (5 epochs at N = 6; at most |G|). Waiting
 for a full G left the first half of a 40-epoch run untrained while ε decayed."""
+ON_POLICY = frozenset({"ppo"})
+"""Learners whose G holds exactly one epoch's episodes and is cleared after each update:
+|G| is N x episodes per epoch and Algorithm 1 runs every epoch."""
 DEFAULT_UPDATES_PER_EPOCH = 100
 
 
@@ -45,19 +55,20 @@ def training_configs(
     from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
 
     family = not registry.is_baseline(algo)
-    if max_cap is not None:
-        cap = max_cap
-    elif family:
-        cap = FAMILY_MAX_CAP
-    else:
+    replay = algo not in ON_POLICY
+    if not replay:  # whatever --max-cap says (README, "PPO, on-policy")
         cap = scenario.n_pursuers * episodes_per_epoch
+    elif max_cap is not None:
+        cap = max_cap
+    else:
+        cap = REPLAY_MAX_CAP
     train_cfg = TrainConfig(
         algo=algo,  # type: ignore[arg-type]
         epochs=epochs,
         seed=seed,
         episodes_per_epoch=episodes_per_epoch,
         max_cap=cap,
-        learn_start=min(FAMILY_LEARN_START, cap) if family else 0,
+        learn_start=min(REPLAY_LEARN_START, cap) if replay else 0,
         updates_per_epoch=updates_per_epoch,
         eval_every=1 if test_episodes > 0 else 0,
         eval_episodes=test_episodes,
@@ -71,7 +82,7 @@ def training_configs(
         # ε falls linearly over the first half of the run, then stays at eps_end
         "dqn": DQNConfig(**dqn_fields),
         "pn": PNConfig(**(FAMILY_PN if family else {})),
-        "cognition": CognitionConfig(**(FAMILY_COGNITION if family else {})),
+        "cognition": CognitionConfig(**COGNITION),
     }
     if registry.is_baseline(algo):
         cfgs["algo"] = registry.config_class(algo)()  # the baseline's own settings
