@@ -84,6 +84,7 @@ def sweep(
         )
     spec = load_spec(target, set_)
     plan = driver.plan(spec, out)
+    _check_trained_configs(plan.cells, out)
     if dry_run:
         _print_plan(plan, out, workers)
         return
@@ -182,6 +183,36 @@ def _progress() -> Any:
         TimeElapsedColumn(),
         console=console,
     )
+
+
+def _check_trained_configs(cells: list[Cell], out: Path) -> None:
+    """One line of error where a cell's training run in DIR holds other training configs
+    than its command resolves to today (record's defaults changed since it ran):
+    skipping it, or resuming it under its own configs, would mix two settings in one
+    table. Cells whose manifest does not read are left to their own resume's errors."""
+    from pepcrl_tools.recording.configs import (
+        command_configs,
+        config_differences,
+        stored_configs,
+    )
+    from pepcrl_tools.sweep.cell import train_dir
+    from recorders.reader import read_manifest
+
+    for cell in cells:
+        path = train_dir(out, cell) / "manifest.json"
+        if cell.train_args is None or not path.is_file():
+            continue
+        manifest, problems = read_manifest(path)
+        if problems:
+            continue
+        diff = config_differences(stored_configs(manifest, str(path)),
+                                  command_configs(cell.train_args))  # fmt: skip
+        if diff:
+            more = "" if len(diff) == 1 else f", and {len(diff) - 1} more"
+            raise UserError(
+                f"{out}: cell {cell.id} was trained with other settings than its command "
+                f"gives today ({diff[0]}{more}); record's defaults changed since: use a new --out"
+            )
 
 
 def _clock(seconds: float) -> str:

@@ -8,6 +8,7 @@ applies ``--set SECTION.FIELD=VALUE`` with one-line errors for bad values.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from pepcrl_tools.errors import UserError
@@ -87,6 +88,73 @@ def training_configs(
     if registry.is_baseline(algo):
         cfgs["algo"] = registry.config_class(algo)()  # the baseline's own settings
     return cfgs
+
+
+def command_configs(args: Sequence[str]) -> dict[str, Any]:
+    """The training configs that a ``record`` training command line (a sweep cell's)
+    resolves to with today's defaults: its --scenario, --algo, --epochs, --seed,
+    --episodes-per-epoch, --updates-per-epoch, --test-episodes, --max-cap and --set."""
+    opts: dict[str, str] = {}
+    sets: list[str] = []
+    items = list(args)
+    for flag, value in zip(items, items[1:], strict=False):
+        if flag == "--set":
+            sets.append(value)
+        elif flag.startswith("--"):
+            opts[flag] = value
+    cfgs = training_configs(
+        algo=opts["--algo"],
+        epochs=int(opts.get("--epochs", "1")),
+        seed=int(opts.get("--seed", "0")),
+        scenario=Scenario.parse(opts.get("--scenario", "P6-E3")),
+        episodes_per_epoch=int(opts.get("--episodes-per-epoch", "2")),
+        max_cap=int(opts["--max-cap"]) if "--max-cap" in opts else None,
+        updates_per_epoch=int(opts.get("--updates-per-epoch", str(DEFAULT_UPDATES_PER_EPOCH))),
+        test_episodes=int(opts.get("--test-episodes", "1")),
+    )
+    return apply_overrides(cfgs, sets)
+
+
+def stored_configs(manifest: dict[str, Any], where: str) -> dict[str, Any]:
+    """The training configs a run's manifest holds (train, dqn, pn, cognition and a
+    baseline's algo), loaded as the run was recorded; one-line errors name ``where``."""
+    from pepcrl_tools.agents import registry
+    from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
+
+    classes: dict[str, Any] = {
+        "train": TrainConfig,
+        "dqn": DQNConfig,
+        "pn": PNConfig,
+        "cognition": CognitionConfig,
+    }
+    if "algo_config" in manifest:
+        classes["algo"] = registry.config_class(str(manifest["algo"]))
+    lacking = [f"{k}_config" for k in classes if not isinstance(manifest.get(f"{k}_config"), dict)]
+    if lacking:
+        raise UserError(f"{where}: no {lacking[0]}; not a training run's manifest")
+    try:
+        return {k: classes[k].from_dict(manifest[f"{k}_config"]) for k in classes}
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise UserError(f"{where}: a config that does not load: {exc}") from None
+
+
+def config_differences(run: dict[str, Any], today: dict[str, Any]) -> list[str]:
+    """'SECTION.FIELD: A (the run) against B (today)' for every field whose value differs
+    between two sets of training configs (fields a run predates take their legacy value)."""
+    import dataclasses
+
+    out = []
+    for section in sorted(set(run) | set(today)):
+        a, b = run.get(section), today.get(section)
+        if a is None or b is None:
+            out.append(f"{section}: {'none' if a is None else 'some'} in the run, "
+                       f"{'none' if b is None else 'some'} today")  # fmt: skip
+            continue
+        for f in dataclasses.fields(b):
+            va, vb = getattr(a, f.name, None), getattr(b, f.name)
+            if va != vb:
+                out.append(f"{section}.{f.name}: {va!r} (the run) against {vb!r} (today)")
+    return out
 
 
 def _parse_value(raw: str, current: Any, key: str) -> Any:

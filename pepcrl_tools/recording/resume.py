@@ -18,6 +18,7 @@ from typing import Any
 
 from pepcrl_tools.errors import UserError
 from pepcrl_tools.recording import RESUME, SUPERSEDED
+from pepcrl_tools.recording.configs import stored_configs
 
 Say = Callable[..., None]
 """Tells the user one line (``say(text, soft_wrap=...)``); the CLI passes rich's print."""
@@ -45,25 +46,7 @@ def prepare_resume(
             manifest.get(key), sort_keys=True
         ):
             raise UserError(f"{out}: --resume with a different {key} than the run was started with")
-    from pepcrl_tools.agents.config import CognitionConfig, DQNConfig, PNConfig, TrainConfig
-
-    classes: dict[str, Any] = {
-        "train": TrainConfig,
-        "dqn": DQNConfig,
-        "pn": PNConfig,
-        "cognition": CognitionConfig,
-    }
-    if "algo_config" in old:
-        from pepcrl_tools.agents import registry
-
-        classes["algo"] = registry.config_class(str(old["algo"]))
-    lacking = [f"{k}_config" for k in classes if not isinstance(old.get(f"{k}_config"), dict)]
-    if lacking:
-        raise UserError(f"{out}/manifest.json: no {lacking[0]}; not a training run's manifest")
-    try:
-        cfgs = {k: classes[k].from_dict(old[f"{k}_config"]) for k in classes}
-    except (TypeError, ValueError, AttributeError) as exc:
-        raise UserError(f"{out}/manifest.json: a config that does not load: {exc}") from None
+    cfgs = stored_configs(old, f"{out}/manifest.json")
     run = open_run(out)
     logged: dict[int, dict[int, str]] = {}
     files_of: dict[int, set[Path]] = {}
@@ -144,4 +127,3 @@ def _files_after(run_dir: Path, last_kept: Path) -> list[Path]:
 
     keep = number(last_kept)
     return sorted((p for p in run_dir.glob("part-*.mcap") if number(p) > keep), key=number)
-
