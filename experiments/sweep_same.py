@@ -1,6 +1,6 @@
 """Two sweep folders, cell by cell: did the same spec give the same runs?
 
-For every cell in both folders' ``sweep.json``:
+For every cell finished in both folders (an evaluation run in each):
 
 - training: the same number of epoch checkpoints, and every file of the last epoch's
   checkpoint folder byte for byte the same (sha256);
@@ -49,6 +49,11 @@ def main() -> int:
     bad = 0
     print(f"{len(both)} cells in both {a} and {b}")
     for cell in both:
+        evals = [x for x in (".eval", ".eval-point") if (a / f"{cell}{x}").is_dir()
+                 and (b / f"{cell}{x}").is_dir()]  # fmt: skip
+        if not evals:
+            print(f"{cell}: not finished in both")
+            continue
         notes = []
         train_a, train_b = a / f"{cell}.train", b / f"{cell}.train"
         if train_a.is_dir() and train_b.is_dir():
@@ -57,16 +62,14 @@ def main() -> int:
             notes.append(f"train {ca[0]} checkpoints, last {ca[1]}: "
                          f"{'same bytes' if same else 'DIFFERENT'}")  # fmt: skip
             bad += not same
-        for suffix in (".eval", ".eval-point"):
+        for suffix in evals:
             ea, eb = a / f"{cell}{suffix}", b / f"{cell}{suffix}"
-            if not (ea.is_dir() and eb.is_dir()):
-                continue
             da, db = _episodes(ea), _episodes(eb)
             same = da.equals(db)
             notes.append(f"{suffix[1:]} {da.height} episodes, SR {da['success'].mean():.2f}: "
                          f"{'same' if same else 'DIFFERENT'}")  # fmt: skip
             bad += not same
-        print(f"{cell}: " + "; ".join(notes or ["nothing to compare"]))
+        print(f"{cell}: " + "; ".join(notes))
     print("all the same" if not bad else f"{bad} comparisons differ")
     return 1 if bad else 0
 
