@@ -163,8 +163,12 @@ def test_table3_spec_covers_every_map_scenario_and_algorithm() -> None:
     # per epoch 2 training and 1 test episode, then 100 evaluation episodes per rule
     assert a.episodes == b.episodes == epochs * 3 + 100 * 2 and b.seconds > a.seconds
     assert all(c.rules == ("swept", "point") for c in cells)
-    assert by["grid3x3_P6-E3_greedy_swept_s1"].grad_steps == 0
+    greedy = by["grid3x3_P6-E3_greedy_swept_s1"]
+    assert greedy.grad_steps == 0 and greedy.train_seconds == 0
     assert a.grad_steps == epochs * 100
+    # the training part is a learner's alone; its evaluation part grows with its decisions
+    assert 0 < a.train_seconds < a.seconds
+    assert a.seconds - a.train_seconds > greedy.seconds
 
 
 # --- the sweep folder -------------------------------------------------------------------

@@ -37,15 +37,20 @@ processes of matrix products on the 2-core machine slow each other down about tw
 much as pepcrl's Python does (its cells ran at 0.95x-1.10x the idle rates). A scenario
 not listed is scaled from P6-E3's by N (N + M) / 54: N sequences of 2N + 2M tokens."""
 GRAD_S = {
-    "pepcrl": 0.020, "a-mvp": 0.017, "b-mvp": 0.018, "dqn": 0.004, "ddpg": 0.007,
-    "maddpg": 0.010, "td3-dmap": 0.010, "ppo": 0.007, "t3omvp": 0.18,
+    "pepcrl": 0.020, "a-mvp": 0.017, "b-mvp": 0.018, "dqn": 0.004, "ddpg": 0.013,
+    "maddpg": 0.018, "td3-dmap": 0.018, "ppo": 0.007, "t3omvp": 0.18,
 }  # fmt: skip
 """Seconds per gradient step of all pursuers together (Algorithm 1's inner step), by
 algorithm, at P6-E3 (scaled by N / 6 for other scenarios). T3OMVP's: session 9's sweep
 cells put its step at about 0.36 s under two workers (they ran at 1.17x to 1.30x the
 0.30 s the model had, once its decisions are counted at their own rate); session 10's
 table path (``AgentMath.table_q``) halves it: 211-231 ms against 100-105 ms a step on one
-idle core (benchmarks/t3omvp_step_ab.sh, log t3omvp-step-ab-session10.log)."""
+idle core (benchmarks/t3omvp_step_ab.sh, log t3omvp-step-ab-session10.log). DDPG's,
+MADDPG's and TD3-DMAP's are the mean of the rates fitted to the grid3x3 sweeps of
+sessions 13 and 15 (``experiments/cost_fit.py``: 0.013 and 0.013, 0.021 and 0.015, 0.019
+and 0.017; the rates before, 0.007, 0.010 and 0.010, put their training runs at 1.18x to
+1.32x). The other learners' fits scatter with their episodes' length, which training
+shortens, so their rates stay as measured."""
 FILL = 0.65
 """Average episode length as a fraction of the step limit (module doc)."""
 FILL_BY_ALGO = {"t3omvp": 0.88}
@@ -66,7 +71,10 @@ class Cost:
     grad_steps: int
     """Gradient steps (per agent) of the training run."""
     seconds: float
-    """CPU seconds at this module's rates."""
+    """CPU seconds at this module's rates: ``train_seconds`` plus the evaluation runs'."""
+    train_seconds: float = 0.0
+    """Of ``seconds``, the training run's (0 for a heuristic), which a sweep cell's state
+    holds as ``train_s`` beside ``eval_s`` once it has run."""
 
 
 def _opt(args: tuple[str, ...] | None, name: str, default: int) -> int:
@@ -112,6 +120,7 @@ def estimate(cell: Cell) -> Cost:
     decide_s = _decide_s(cell.algo, cell.scenario) if cell.learns else 0.0
     seconds = START_S * len(cell.rules) + eval_eps * episode_steps * (step_s + decide_s)
     train_eps = grad = 0
+    train_s = 0.0
     if cell.learns:
         t = cell.train_args
         sets = _sets(t)
@@ -121,10 +130,13 @@ def estimate(cell: Cell) -> Cost:
         updates = int(sets.get("train.updates_per_epoch", _opt(t, "--updates-per-epoch", 100)))
         train_eps = epochs * (per_epoch + tests)
         grad = epochs * updates  # an upper bound: none before G is full
-        seconds += START_S + train_eps * episode_steps * (step_s + decide_s)
-        seconds += grad * GRAD_S.get(cell.algo, 0.05) * n / 6
+        train_s = START_S + train_eps * episode_steps * (step_s + decide_s)
+        train_s += grad * GRAD_S.get(cell.algo, 0.05) * n / 6
     episodes = train_eps + eval_eps
-    return Cost(episodes=episodes, steps=episodes * max_steps, grad_steps=grad, seconds=seconds)
+    return Cost(
+        episodes=episodes, steps=episodes * max_steps, grad_steps=grad,
+        seconds=seconds + train_s, train_seconds=train_s,
+    )  # fmt: skip
 
 
 class SweepClock:
@@ -177,8 +189,8 @@ def longest_first(cells: list[Cell]) -> list[Cell]:
     A pool of K workers that takes cells in this order finishes within 4/3 of the best
     possible time (Graham's bound for longest-processing-time-first); in the spec's order
     a long cell that comes last (T3OMVP's, at the end of a scenario) runs alone while the
-    other workers sit idle: grid3x3's 33 cells at 2 workers take 3:23 at this module's rates
-    in the spec's order and 2:58 longest first (the bound: 2:57)."""
+    other workers sit idle: grid3x3's 33 cells at 2 workers take 3:29 at this module's rates
+    in the spec's order and 3:04 longest first (the bound: 3:03)."""
     return sorted(cells, key=lambda c: -estimate(c).seconds)
 
 
