@@ -43,9 +43,7 @@ def main() -> int:
         episode_part = cost.train_seconds - x * GRAD_S.get(cell.algo, 0.05)
         rows[cell.algo].append((cost.train_seconds, train, est_eval, ev, x))
         rows[cell.algo + "/fit"].append((episode_part, train, 0.0, 0.0, x))
-        print(
-            f"{cell.id:<40} {cost.train_seconds:9.0f} {train:7.0f} {est_eval:9.0f} {ev:7.0f}"
-        )
+        print(f"{cell.id:<40} {cost.train_seconds:9.0f} {train:7.0f} {est_eval:9.0f} {ev:7.0f}")
     print()
     print(f"{'algo':<10} {'cells':>5} {'train x':>8} {'eval x':>7} {'GRAD_S':>7} {'fit':>7}")
     for algo in sorted(a for a in rows if not a.endswith("/fit")):
