@@ -29,6 +29,7 @@ from pepcrl_tools.sweep.driver import read_state, recorded_cells
 
 def main() -> int:
     out = Path(sys.argv[1])
+    # by algorithm: (estimated train, took, estimated eval, took, P6-E3-equivalent grad steps)
     rows: dict[str, list[tuple[float, float, float, float, float]]] = defaultdict(list)
     print(f"{'cell':<40} {'train est':>9} {'took':>7} {'eval est':>9} {'took':>7}")
     for cell in recorded_cells(out):
@@ -37,22 +38,24 @@ def main() -> int:
             continue
         cost = estimate(cell)
         train, ev = float(result.get("train_s", 0)), float(result.get("eval_s", 0))
-        est_eval = cost.seconds - cost.train_seconds
-        n = Scenario.parse(cell.scenario).n_pursuers
-        x = cost.grad_steps * n / 6  # P6-E3-equivalent gradient steps
-        episode_part = cost.train_seconds - x * GRAD_S.get(cell.algo, 0.05)
-        rows[cell.algo].append((cost.train_seconds, train, est_eval, ev, x))
-        rows[cell.algo + "/fit"].append((episode_part, train, 0.0, 0.0, x))
-        print(f"{cell.id:<40} {cost.train_seconds:9.0f} {train:7.0f} {est_eval:9.0f} {ev:7.0f}")
+        x = cost.grad_steps * Scenario.parse(cell.scenario).n_pursuers / 6
+        est_t, est_e = cost.train_seconds, cost.eval_seconds
+        rows[cell.algo].append((est_t, train, est_e, ev, x))
+        print(f"{cell.id:<40} {est_t:9.0f} {train:7.0f} {est_e:9.0f} {ev:7.0f}")
     print()
     print(f"{'algo':<10} {'cells':>5} {'train x':>8} {'eval x':>7} {'GRAD_S':>7} {'fit':>7}")
-    for algo in sorted(a for a in rows if not a.endswith("/fit")):
+    for algo in sorted(rows):
         r = rows[algo]
         est_t, took_t = sum(a[0] for a in r), sum(a[1] for a in r)
         est_e, took_e = sum(a[2] for a in r), sum(a[3] for a in r)
-        fit = rows[algo + "/fit"]
-        sxx = sum(x * x for *_, x in fit)
-        g = sum(x * (took - ep) for ep, took, _, _, x in fit) / sxx if sxx > 0 else float("nan")
+        rate = GRAD_S.get(algo, 0.05)  # estimate()'s rate for an algorithm not listed
+        # what the gradient steps took, once the model's episode part is taken off
+        sxx = sum(x * x for *_, x in r)
+        g = (
+            sum(x * (took - (est - x * rate)) for est, took, _, _, x in r) / sxx
+            if sxx
+            else float("nan")
+        )
         tx = f"{took_t / est_t:8.2f}" if est_t > 0 else f"{'-':>8}"
         print(
             f"{algo:<10} {len(r):5d} {tx} {took_e / est_e:7.2f} "

@@ -168,7 +168,7 @@ def test_table3_spec_covers_every_map_scenario_and_algorithm() -> None:
     assert a.grad_steps == epochs * 100
     # the training part is a learner's alone; its evaluation part grows with its decisions
     assert 0 < a.train_seconds < a.seconds
-    assert a.seconds - a.train_seconds > greedy.seconds
+    assert a.eval_seconds > greedy.seconds == greedy.eval_seconds
 
 
 # --- the sweep folder -------------------------------------------------------------------

@@ -76,6 +76,11 @@ class Cost:
     """Of ``seconds``, the training run's (0 for a heuristic), which a sweep cell's state
     holds as ``train_s`` beside ``eval_s`` once it has run."""
 
+    @property
+    def eval_seconds(self) -> float:
+        """Of ``seconds``, the evaluation runs' (a sweep cell's state: ``eval_s``)."""
+        return self.seconds - self.train_seconds
+
 
 def _opt(args: tuple[str, ...] | None, name: str, default: int) -> int:
     if not args or name not in args:
