@@ -14,6 +14,7 @@ from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
 from recorders.errors import LogError
 from recorders.meta import EpisodeMeta
 from recorders.schema import MESSAGES, encode_background
+from recorders.step_batch import encode_steps
 
 if TYPE_CHECKING:
     from recorders.writer import LogWriter
@@ -93,82 +94,49 @@ class EpisodeWriter:
             self._drain()
 
     def _drain(self) -> None:
-        """Encode the frames held since the last drain (in one warm loop)."""
+        """Encode the frames held since the last drain: their ``Step`` messages in one
+        batch (:func:`recorders.step_batch.encode_steps`, the bytes protobuf gives), then
+        every frame's messages written in frame order."""
         pending, self._pending = self._pending, []
-        for frame, q, a, f, extra in pending:
-            self._encode(frame, q, a, f, extra)
+        if not pending:
+            return
+        steps = encode_steps([p[0] for p in pending], self._id)
+        log = self._log
+        for (frame, q, a, f, extra), data in zip(pending, steps, strict=True):
+            step = int(frame.step)
+            clock = self._clock0 + step
+            log._write_bytes("/episode/step", data, clock)
+            if frame.background_xy is not None:
+                bg = encode_background(self._id, step, frame.background_xy)
+                log._write_bytes("/episode/background", bg, clock)
+            if q is not None or a is not None or f is not None or extra is not None:
+                log._write("/episode/policy", self._policy(step, q, a, f, extra), clock)
 
-    def _encode(
+    def _policy(
         self,
-        frame: StepFrame,
+        step: int,
         q: np.ndarray | None,
         a: np.ndarray | None,
         f: np.ndarray | None,
-        extra: tuple[np.ndarray | None, np.ndarray | None] | None = None,
-    ) -> None:
-        step = int(frame.step)
-        # dicts for the submessages and one tolist per array: protobuf builds the nested
-        # messages in C (about half the time of building Pursuers/Evaders objects first)
-        pxy = np.asarray(frame.pursuer_xy, np.float32).reshape(-1, 2).T.tolist()
-        exy = np.asarray(frame.evader_xy, np.float32).reshape(-1, 2).T.tolist()
-        fields: dict[str, Any] = {
-            "episode_id": self._id,
-            "step": step,
-            "sim_time": float(frame.sim_time),
-            "pursuers": {
-                "lane": frame.pursuer_lane.tolist(),
-                "pos": frame.pursuer_pos.tolist(),
-                "x": pxy[0],
-                "y": pxy[1],
-                "speed": frame.pursuer_speed.tolist(),
-                "angle": frame.pursuer_angle.tolist(),
-                "action": frame.pursuer_action.tolist(),
-                "reward": frame.pursuer_reward.tolist(),
-                "target": frame.pursuer_target.tolist(),
-                "distance": frame.pursuer_distance.tolist(),
-            },
-            "evaders": {
-                "lane": frame.evader_lane.tolist(),
-                "pos": frame.evader_pos.tolist(),
-                "x": exy[0],
-                "y": exy[1],
-                "speed": frame.evader_speed.tolist(),
-                "angle": frame.evader_angle.tolist(),
-                "captured": frame.evader_captured.tolist(),
-            },
-            "bv": frame.bv.tolist(),
-            "teleports": int(frame.teleports),
-            "agent_teleports": int(frame.agent_teleports),
-            "terminated": bool(frame.terminated),
-            "truncated": bool(frame.truncated),
-        }
-        if frame.captures:
-            fields["captures"] = _capture_msgs(frame.captures)
-        msg = MESSAGES["Step"](**fields)
-        clock = self._clock0 + step
-        log = self._log
-        log._write("/episode/step", msg, clock)
-        if frame.background_xy is not None:
-            bg = encode_background(self._id, step, frame.background_xy)
-            log._write_bytes("/episode/background", bg, clock)
-        if q is not None or a is not None or f is not None or extra is not None:
-            pol = MESSAGES["PolicyOutput"](episode_id=self._id, step=step)
-            if extra is not None:
-                pr, v = extra
-                if pr is not None:
-                    pol.action_probs.extend(pr.ravel().tolist())
-                    pol.action_probs_columns = pr.shape[1]
-                if v is not None:
-                    pol.values.extend(v.tolist())
-            if q is not None:
-                pol.q_values.extend(q.ravel().tolist())
-                pol.q_columns = q.shape[1]
-            if a is not None:
-                pol.attention.extend(a.ravel().tolist())
-                pol.attention_columns = a.shape[1]
-            if f is not None:
-                pol.feature.extend(f.tolist())
-            log._write("/episode/policy", pol, clock)
+        extra: tuple[np.ndarray | None, np.ndarray | None] | None,
+    ) -> Any:
+        pol = MESSAGES["PolicyOutput"](episode_id=self._id, step=step)
+        if extra is not None:
+            pr, v = extra
+            if pr is not None:
+                pol.action_probs.extend(pr.ravel().tolist())
+                pol.action_probs_columns = pr.shape[1]
+            if v is not None:
+                pol.values.extend(v.tolist())
+        if q is not None:
+            pol.q_values.extend(q.ravel().tolist())
+            pol.q_columns = q.shape[1]
+        if a is not None:
+            pol.attention.extend(a.ravel().tolist())
+            pol.attention_columns = a.shape[1]
+        if f is not None:
+            pol.feature.extend(f.tolist())
+        return pol
 
     def end(self, summary: EpisodeSummary) -> None:
         """Write the summary; the episode is durable on disk when this returns."""

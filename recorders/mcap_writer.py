@@ -20,6 +20,7 @@ import struct
 import zlib
 from typing import IO
 
+import numpy as np
 import zstandard
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -259,7 +260,7 @@ class McapWriter:
         offsets = b""
         for channel_id, entries in self._indexes.items():
             offsets += _U16.pack(channel_id) + _U64.pack(index_start + len(indexes))
-            pairs = b"".join(struct.pack("<QQ", t, o) for t, o in entries)
+            pairs = np.array(entries, "<u8").tobytes()  # (time, offset) pairs
             indexes += _record(
                 OP_MESSAGE_INDEX, _U16.pack(channel_id) + _U32.pack(len(pairs)) + pairs
             )

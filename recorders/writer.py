@@ -38,11 +38,14 @@ and finishes the file with its index and footer.
 
 Batching
 --------
-An episode holds up to ``batch_frames`` frames (default 64) and encodes them together,
-at the latest at :meth:`EpisodeWriter.end`: the same work in one warm loop costs about
-half of encoding each frame between two SUMO steps. Frames are owned by the writer from
-``write_step`` on (the world never mutates a frame it returned; don't either); policy
-outputs are copied. ``batch_frames=1`` encodes every frame at once.
+An episode holds up to ``batch_frames`` frames (default 256) and encodes them together,
+at the latest at :meth:`EpisodeWriter.end`. Their ``Step`` messages are built by numpy
+for the whole batch (:mod:`recorders.step_batch`), with the bytes protobuf gives: a batch
+has a fixed cost of about 0.2 ms, so a frame costs about 8 us in batches of 256 against
+15 us built one by one by protobuf (``benchmarks/step_batch_check.py``). Frames are
+owned by the writer from ``write_step`` on (the world never mutates a frame it returned;
+don't either); policy outputs are copied. ``batch_frames=1`` encodes every frame at
+once. The batch size changes no byte of the log.
 
 Rotation rule
 -------------
@@ -92,7 +95,7 @@ log = logging.getLogger(__name__)
 _NS = 1_000_000_000
 DEFAULT_ROTATE_BYTES = 64 * 1024 * 1024
 DEFAULT_CHUNK_BYTES = 1024 * 1024
-DEFAULT_BATCH_FRAMES = 64
+DEFAULT_BATCH_FRAMES = 256
 """Frames an episode holds before encoding them together (see "Batching")."""
 PROFILE = "pepcrl"
 LIBRARY = "pepcrl-tools recorders"

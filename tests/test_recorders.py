@@ -527,11 +527,11 @@ def test_batching_changes_no_byte_and_keeps_log_time_order(tmp_path: Path) -> No
     from mcap.reader import make_reader
 
     outs = []
-    for batch in (1, 7, 64):
+    for batch in (1, 7, 64, 256):
         buf = io.BytesIO()
         _with_mid_episode_updates(buf, batch)
         outs.append(buf.getvalue())
-    assert outs[0] == outs[1] == outs[2]
+    assert outs[0] == outs[1] == outs[2] == outs[3]
     times = [m.log_time for _s, _c, m in make_reader(io.BytesIO(outs[0])).iter_messages(
         log_time_order=False)]  # fmt: skip
     assert times == sorted(times)
