@@ -1,8 +1,8 @@
 """PNG plots of the paper's figures, drawn with matplotlib's Agg backend.
 
 * :func:`training_curves` (Fig. 4): mean test reward per epoch, one line per
-  algorithm, a min-max band over seeds when there are several; one panel per map and
-  scenario.
+  algorithm, a min-max band over seeds when there are several (one seed with several
+  test episodes an epoch: their 95 % interval); one panel per map and scenario.
 * :func:`pn_loss_curves` (Fig. 5): PN loss per epoch, one line per scenario.
 * :func:`case_study` (Fig. 6): one episode: per-lane average background load on the
   road map with congested lanes (average > :data:`CONGESTED`) marked, the pursuers'
@@ -30,6 +30,7 @@ import polars as pl  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from analysis.stats import t_half_width_factor  # noqa: E402
 from pepcrl_tools.sim.network import RoadNetwork  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -64,18 +65,26 @@ def training_curve_frame(episodes: pl.LazyFrame) -> pl.LazyFrame:
     """Per map, scenario, algorithm and epoch: the mean over training runs of each run's
     mean episode reward (``reward_mean``) in that epoch, with the min and max over runs
     and their count (``seeds``: one run per training seed). A run is its ``run_id``: the
-    episode ``seed`` differs between the test episodes of one epoch."""
+    episode ``seed`` differs between the test episodes of one epoch. ``episodes`` and
+    ``episode_sd`` are the first run's test episodes in the epoch and the standard
+    deviation of their rewards (what the band of a single run is drawn from)."""
     run = "run_id" if "run_id" in episodes.collect_schema().names() else "seed"
     return (
         episodes.filter(pl.col("epoch") >= 0)
         .group_by("map_name", "scenario", "algo", run, "epoch")
-        .agg(pl.col("reward_mean").mean().alias("reward"))
+        .agg(
+            pl.col("reward_mean").mean().alias("reward"),
+            pl.col("reward_mean").std(ddof=1).alias("sd"),
+            pl.len().alias("n"),
+        )
         .group_by("map_name", "scenario", "algo", "epoch")
         .agg(
             pl.col("reward").mean().alias("mean"),
             pl.col("reward").min().alias("low"),
             pl.col("reward").max().alias("high"),
             pl.len().alias("seeds"),
+            pl.col("n").first().alias("episodes"),
+            pl.col("sd").first().alias("episode_sd"),
         )
         .sort("map_name", "scenario", "algo", "epoch")
     )
@@ -92,18 +101,29 @@ def training_curves(curves: pl.DataFrame, path: Path) -> Path:
             epoch = one["epoch"].to_numpy()
             seeds = int(one["seeds"].max())  # type: ignore[arg-type]
             label = f"{algo} ({seeds} seeds)" if seeds > 1 else algo
-            (line,) = ax.plot(epoch, one["mean"].to_numpy(), marker="." if len(one) < 30 else None,
-                              label=label)
-            if seeds > 1:
-                ax.fill_between(epoch, one["low"].to_numpy(), one["high"].to_numpy(),
-                                color=line.get_color(), alpha=0.2, linewidth=0)
+            (line,) = ax.plot(
+                epoch, one["mean"].to_numpy(), marker="." if len(one) < 30 else None, label=label
+            )
+            low, high = one["low"].to_numpy(), one["high"].to_numpy()
+            if seeds == 1 and int(one["episodes"].min()) > 1:  # type: ignore[arg-type]
+                # one run with several test episodes an epoch: their 95 % t interval
+                half = (
+                    t_half_width_factor(one["episodes"].to_numpy()) * one["episode_sd"].to_numpy()
+                )
+                low, high = one["mean"].to_numpy() - half, one["mean"].to_numpy() + half
+            if seeds > 1 or int(one["episodes"].min()) > 1:  # type: ignore[arg-type]
+                ax.fill_between(epoch, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
         ax.set_title(f"{map_name} {scenario}")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("training epoch")
         ax.set_ylabel("mean test reward per step and pursuer")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("Training curves (band: min-max over seeds)", y=1.04)
+    fig.suptitle(
+        "Training curves (band: min-max over seeds; for one seed with several test "
+        "episodes an epoch, their 95 % interval)",
+        y=1.04,
+    )
     return _save(fig, path)
 
 
@@ -163,9 +183,15 @@ def congestion_table(
     data = [(algo, map_name, scenario, *counts) for algo, map_name, scenario, counts in rows]
     frame = pl.DataFrame(
         data,
-        schema={"algo": pl.String, "map_name": pl.String, "scenario": pl.String,
-                "on_congested": pl.Int64, "lane_steps": pl.Int64,
-                "congested_lanes": pl.Int64, "lanes": pl.Int64},
+        schema={
+            "algo": pl.String,
+            "map_name": pl.String,
+            "scenario": pl.String,
+            "on_congested": pl.Int64,
+            "lane_steps": pl.Int64,
+            "congested_lanes": pl.Int64,
+            "lanes": pl.Int64,
+        },
         orient="row",
     )
     return (
@@ -183,14 +209,20 @@ def congestion_plot(table: pl.DataFrame, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(table) + 2.5), 4.2))
     x = np.arange(len(table))
     bars = [
-        ax.bar(x - 0.2, table["pursuer_share"].to_numpy(), 0.4,
-               label="pursuer lane-steps on congested lanes"),
+        ax.bar(
+            x - 0.2,
+            table["pursuer_share"].to_numpy(),
+            0.4,
+            label="pursuer lane-steps on congested lanes",
+        ),
         ax.bar(x + 0.2, table["network_share"].to_numpy(), 0.4, label="congested share of lanes"),
     ]
     for group in bars:
         ax.bar_label(group, fmt="%.2f", fontsize=7, padding=2)
-    labels = [f"{a}\n{m} {s}\n({n} ep.)" for a, m, s, n in
-              table.select("algo", "map_name", "scenario", "episodes").rows()]
+    labels = [
+        f"{a}\n{m} {s}\n({n} ep.)"
+        for a, m, s, n in table.select("algo", "map_name", "scenario", "episodes").rows()
+    ]
     ax.set_xticks(x, labels, fontsize=8)
     ax.set_ylabel("share")
     top = float(max(table["pursuer_share"].max() or 0, table["network_share"].max() or 0))  # type: ignore[arg-type]
@@ -225,8 +257,14 @@ def case_study(
     # (a) road map coloured by load, congested lanes drawn thick and labelled
     segs = [ln.shape for ln in net.lanes]
     vmax = max(float(load.max()) if load.size else 1.0, CONGESTED * 1.2)
-    lc = LineCollection(segs, array=load, cmap="Greys", linewidths=np.where(congested, 4.0, 1.5),
-                        norm=plt.Normalize(-0.3 * vmax, vmax), zorder=1)
+    lc = LineCollection(
+        segs,
+        array=load,
+        cmap="Greys",
+        linewidths=np.where(congested, 4.0, 1.5),
+        norm=plt.Normalize(-0.3 * vmax, vmax),
+        zorder=1,
+    )
     ax_map.add_collection(lc)
     bar = fig.colorbar(lc, ax=ax_map, fraction=0.04, pad=0.02, label="average background vehicles")
     bar.ax.set_ylim(0, vmax)
@@ -234,9 +272,14 @@ def case_study(
         shape = net.lanes[i].shape
         ax_map.plot(shape[:, 0], shape[:, 1], color="tab:red", linewidth=4.5, alpha=0.6, zorder=2)
         mid = shape[len(shape) // 2] if len(shape) > 2 else shape.mean(axis=0)
-        ax_map.annotate(f"{load[i]:.1f}", mid, fontsize=7, color="darkred", zorder=5,
-                        bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
-                              "alpha": 0.8})
+        ax_map.annotate(
+            f"{load[i]:.1f}",
+            mid,
+            fontsize=7,
+            color="darkred",
+            zorder=5,
+            bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8},
+        )
     # tab10 without its red (kept for congested lanes) and grey (the roads)
     palette = [plt.get_cmap("tab10")(i) for i in (0, 1, 2, 4, 5, 6, 8, 9)]
 
@@ -253,15 +296,30 @@ def case_study(
         ax_map.plot(*xy[0], "o", color=colors(k), markersize=5, zorder=4)
     for m in range(evader_xy.shape[1]):
         xy = evader_xy[:, m]
-        ax_map.plot(xy[:, 0], xy[:, 1], "--", color="black", linewidth=1.0, alpha=0.7,
-                    label="evaders" if m == 0 else None, zorder=3)
+        ax_map.plot(
+            xy[:, 0],
+            xy[:, 1],
+            "--",
+            color="black",
+            linewidth=1.0,
+            alpha=0.7,
+            label="evaders" if m == 0 else None,
+            zorder=3,
+        )
         ax_map.annotate(f"E{m}", xy[-1], fontsize=8, zorder=5)
         if evader_captured is not None and evader_captured[-1, m]:
             first = int(np.argmax(evader_captured[:, m]))
-            ax_map.plot(*evader_xy[first, m], "X", color="black", markersize=9, zorder=5,
-                        label="capture" if m == 0 else None)
-    ax_map.plot([], [], color="tab:red", linewidth=4, alpha=0.6,
-                label=f"congested lane (> {CONGESTED:g})")
+            ax_map.plot(
+                *evader_xy[first, m],
+                "X",
+                color="black",
+                markersize=9,
+                zorder=5,
+                label="capture" if m == 0 else None,
+            )
+    ax_map.plot(
+        [], [], color="tab:red", linewidth=4, alpha=0.6, label=f"congested lane (> {CONGESTED:g})"
+    )
     ax_map.set_aspect("equal")
     ax_map.autoscale()
     ax_map.set_xlabel("x (m)")
@@ -281,19 +339,35 @@ def case_study(
 
     # (c) group attention over time
     if attention is None:
-        ax_att.text(0.5, 0.5, "no group attention W_g:\nthis policy has no attention module",
-                    ha="center", va="center", transform=ax_att.transAxes, fontsize=11)
+        ax_att.text(
+            0.5,
+            0.5,
+            "no group attention W_g:\nthis policy has no attention module",
+            ha="center",
+            va="center",
+            transform=ax_att.transAxes,
+            fontsize=11,
+        )
         ax_att.set_axis_off()
         ax_att.set_title("(c) group attention W_g")
     else:
         att = np.asarray(attention, dtype=np.float64)  # (T1, N, M)
         t1, n_p, n_e = att.shape
         img = att.reshape(t1, n_p * n_e).T
-        im = ax_att.imshow(img, aspect="auto", interpolation="nearest", cmap="viridis",
-                           vmin=0.0, vmax=1.0, extent=(-0.5, t1 - 0.5, n_p * n_e - 0.5, -0.5))
-        ax_att.set_yticks(np.arange(n_p * n_e),
-                          [f"P{p}→E{e}" for p in range(n_p) for e in range(n_e)],
-                          fontsize=6 if n_p * n_e > 24 else 8)
+        im = ax_att.imshow(
+            img,
+            aspect="auto",
+            interpolation="nearest",
+            cmap="viridis",
+            vmin=0.0,
+            vmax=1.0,
+            extent=(-0.5, t1 - 0.5, n_p * n_e - 0.5, -0.5),
+        )
+        ax_att.set_yticks(
+            np.arange(n_p * n_e),
+            [f"P{p}→E{e}" for p in range(n_p) for e in range(n_e)],
+            fontsize=6 if n_p * n_e > 24 else 8,
+        )
         for p in range(1, n_p):
             ax_att.axhline(p * n_e - 0.5, color="white", linewidth=0.8)
         ax_att.set_xlabel("time step")

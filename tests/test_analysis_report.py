@@ -26,14 +26,37 @@ runner = CliRunner()
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("runs")
     out = {
-        "pepcrl": write_run(root / "all" / "pepcrl", GRID, SyntheticRun(
-            algo="pepcrl", map_name="grid3x3", scenario="P6-E3", episodes=8, seed=1,
-            attention=True)),
-        "greedy": write_run(root / "all" / "greedy", GRID, SyntheticRun(
-            algo="greedy", map_name="grid3x3", scenario="P6-E3", episodes=6, seed=2)),
-        "train": write_run(root / "train", GRID, SyntheticRun(
-            algo="pepcrl", map_name="grid3x3", scenario="P6-E3", kind="test", episodes=2,
-            epochs=4, pn_updates=3, seed=3)),
+        "pepcrl": write_run(
+            root / "all" / "pepcrl",
+            GRID,
+            SyntheticRun(
+                algo="pepcrl",
+                map_name="grid3x3",
+                scenario="P6-E3",
+                episodes=8,
+                seed=1,
+                attention=True,
+            ),
+        ),
+        "greedy": write_run(
+            root / "all" / "greedy",
+            GRID,
+            SyntheticRun(algo="greedy", map_name="grid3x3", scenario="P6-E3", episodes=6, seed=2),
+        ),
+        "train": write_run(
+            root / "train",
+            GRID,
+            SyntheticRun(
+                algo="pepcrl",
+                map_name="grid3x3",
+                scenario="P6-E3",
+                kind="test",
+                episodes=2,
+                epochs=4,
+                pn_updates=3,
+                seed=3,
+            ),
+        ),
     }
     out["all"] = root / "all"
     return out
@@ -51,8 +74,17 @@ def test_report_table_shows_five_metrics_with_ci_and_counts(runs, tmp_path) -> N
     assert "95% CI" in res.output
     res = cli(runs["all"], "--format", "csv", "--cache", tmp_path)
     table = pl.read_csv(res.output.encode())
-    assert table.columns == ["algo", "map_name", "scenario", "setting", "metric", "value", "ci_low",
-                             "ci_high", "n"]
+    assert table.columns == [
+        "algo",
+        "map_name",
+        "scenario",
+        "setting",
+        "metric",
+        "value",
+        "ci_low",
+        "ci_high",
+        "n",
+    ]
     assert table.height == 10
     assert table.filter(pl.col("algo") == "pepcrl")["n"].to_list() == [8] * 5
     assert table["ci_low"].is_not_null().all() and (table["ci_low"] <= table["value"]).all()
@@ -60,8 +92,16 @@ def test_report_table_shows_five_metrics_with_ci_and_counts(runs, tmp_path) -> N
 
 def test_md_csv_parquet_hold_the_same_numbers(runs, tmp_path) -> None:  # type: ignore[no-untyped-def]
     for fmt in ("md", "csv", "parquet"):
-        res = cli(runs["all"], "--format", fmt, "--out", tmp_path / fmt, "--paper",
-                  "--cache", tmp_path / "cache")
+        res = cli(
+            runs["all"],
+            "--format",
+            fmt,
+            "--out",
+            tmp_path / fmt,
+            "--paper",
+            "--cache",
+            tmp_path / "cache",
+        )
         assert res.exit_code == 0, res.output
     exact = pl.read_parquet(tmp_path / "parquet" / "report.parquet")
     csv = pl.read_csv(tmp_path / "csv" / "report.csv", schema=exact.schema)
@@ -90,8 +130,9 @@ def test_ar_and_sr_match_a_hand_computation_from_the_reader(runs, tmp_path) -> N
         steps, n = data.pursuer_reward.shape[0] - 1, data.pursuer_reward.shape[1]
         assert steps == ref.steps
         # the per-step arrays and the summary agree (float32 sums)
-        np.testing.assert_allclose(data.pursuer_reward.sum(axis=0), ref.reward_per_agent,
-                                   rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(
+            data.pursuer_reward.sum(axis=0), ref.reward_per_agent, rtol=1e-5, atol=1e-5
+        )
         per_episode.append(float(np.sum(ref.reward_per_agent, dtype=np.float64)) / (steps * n))
         successes.append(bool(data.evader_captured[-1].all()))
         assert successes[-1] == ref.success
@@ -111,8 +152,11 @@ def test_paper_figures_beside_ours(runs, tmp_path) -> None:  # type: ignore[no-u
     assert sr["map_name"][0] == "grid3x3" and sr["scenario"][0] == "P6-E3"
     assert sr["paper"][0] == 0.62
     assert table.filter(pl.col("algo") == "greedy")["paper"].is_null().all()
-    res = runner.invoke(app, ["report", str(runs["all"]), "--paper", "--cache", str(tmp_path)],
-                        env={"COLUMNS": "160"})
+    res = runner.invoke(
+        app,
+        ["report", str(runs["all"]), "--paper", "--cache", str(tmp_path)],
+        env={"COLUMNS": "160"},
+    )
     line = next(ln for ln in res.output.splitlines() if "pepcrl" in ln and " SR " in ln)
     assert re.search(r"0\.62\d*\s*│\s*$", line), line
 
@@ -152,11 +196,19 @@ def _damaged(data: bytes, how: str) -> bytes:
 @pytest.mark.parametrize("how", ["magic", "chunk"])
 def test_corrupt_file_is_named_and_good_episodes_still_reported(tmp_path, how) -> None:  # type: ignore[no-untyped-def]
     # a run folder of three files (each written as its own run, then gathered)
-    run = write_run(tmp_path / "run", GRID, SyntheticRun(
-        algo="greedy", map_name="grid3x3", scenario="P6-E3", episodes=3, seed=4))
+    run = write_run(
+        tmp_path / "run",
+        GRID,
+        SyntheticRun(algo="greedy", map_name="grid3x3", scenario="P6-E3", episodes=3, seed=4),
+    )
     for part in (1, 2):
-        other = write_run(tmp_path / f"other{part}", GRID, SyntheticRun(
-            algo="greedy", map_name="grid3x3", scenario="P6-E3", episodes=3, seed=4 + part))
+        other = write_run(
+            tmp_path / f"other{part}",
+            GRID,
+            SyntheticRun(
+                algo="greedy", map_name="grid3x3", scenario="P6-E3", episodes=3, seed=4 + part
+            ),
+        )
         (other / "part-00000.mcap").rename(run / f"part-{part:05d}.mcap")
     files = sorted(run.glob("*.mcap"))
     assert len(files) == 3
@@ -172,7 +224,7 @@ def test_corrupt_file_is_named_and_good_episodes_still_reported(tmp_path, how) -
     assert res.exit_code == 0, res.output
     warning = next(line for line in res.output.splitlines() if line.startswith("warning:"))
     assert bad.name in warning
-    table = pl.read_csv(res.output[res.output.index("algo,"):].encode())
+    table = pl.read_csv(res.output[res.output.index("algo,") :].encode())
     assert table["n"][0] == good
 
 
@@ -243,6 +295,30 @@ def test_training_curves_average_runs_not_test_episodes() -> None:
     assert (row["mean"], row["low"], row["high"]) == (8.5, 2.0, 15.0)
 
 
+def test_one_runs_curve_carries_its_test_episodes_spread(tmp_path: Path) -> None:
+    """One training run with several test episodes an epoch: the frame keeps their count
+    and standard deviation, and the plot draws their 95 % band (session 16)."""
+    from analysis.plots import training_curve_frame, training_curves
+
+    eps = pl.LazyFrame(
+        {
+            "map_name": ["grid3x3"] * 6,
+            "scenario": ["P6-E3"] * 6,
+            "algo": ["b-mvp"] * 6,
+            "run_id": ["a"] * 6,
+            "seed": [1, 2, 3, 4, 5, 6],
+            "epoch": [0, 0, 0, 1, 1, 1],
+            "reward_mean": [1.0, 2.0, 3.0, 10.0, 10.0, 16.0],
+        }
+    )
+    rows = training_curve_frame(eps).collect().rows(named=True)
+    assert [(r["epoch"], r["seeds"], r["episodes"]) for r in rows] == [(0, 1, 3), (1, 1, 3)]
+    assert rows[0]["mean"] == 2.0 and rows[0]["episode_sd"] == pytest.approx(1.0)
+    assert rows[1]["episode_sd"] == pytest.approx(np.std([10.0, 10.0, 16.0], ddof=1))
+    out = training_curves(training_curve_frame(eps).collect(), tmp_path / "c.png")
+    assert out.stat().st_size > 1000
+
+
 TINY = Path(__file__).resolve().parents[1] / "maps" / "tiny.net.xml"
 
 
@@ -294,8 +370,11 @@ def test_same_settings_pool_into_one_row(tmp_path) -> None:  # type: ignore[no-u
     from analysis import report as rep
 
     for name in ("a", "b"):
-        write_run(tmp_path / "runs" / name, GRID, SyntheticRun(map_name="grid3x3", episodes=2,
-                                                               seed=ord(name)))
+        write_run(
+            tmp_path / "runs" / name,
+            GRID,
+            SyntheticRun(map_name="grid3x3", episodes=2, seed=ord(name)),
+        )
     result = rep.build([tmp_path / "runs"], cache_dir=tmp_path / "cache")
     assert _rows(result.table) == [("grid3x3", "bg ?, swept")]
     assert result.table.filter(pl.col("metric") == "SR")["n"].to_list() == [4]
@@ -307,8 +386,7 @@ def test_a_row_that_pools_several_runs_names_them(tmp_path) -> None:  # type: ig
 
     # two seeds, and a third folder whose name clashes with the first's
     for seed, folder in enumerate(("seeds/s1", "seeds/s2", "other/s1")):
-        write_run(tmp_path / folder, GRID, SyntheticRun(map_name="grid3x3", episodes=2,
-                                                        seed=seed))
+        write_run(tmp_path / folder, GRID, SyntheticRun(map_name="grid3x3", episodes=2, seed=seed))
     one = rep.build([tmp_path / "seeds" / "s1"], cache_dir=tmp_path / "cache")
     assert not any("pools" in n for n in one.notes)
     both = rep.build([tmp_path / "seeds"], cache_dir=tmp_path / "cache")
