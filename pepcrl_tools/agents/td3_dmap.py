@@ -68,6 +68,10 @@ class Config(BaselineConfig):
     """Capture distance (m) of the first epoch's training episodes."""
     curriculum_fraction: float = 0.5
     """Share of the epochs over which the distance falls to the world's d_min."""
+    logit_l2: float = 0.0
+    """Weight of the mean squared actor logit added to the actor's loss (0: TD3's loss
+    alone). Without it the softmax of a deterministic actor can saturate, its gradient
+    vanish and the greedy policy freeze on one turn (``experiments/action_shares.py``)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -75,6 +79,8 @@ class Config(BaselineConfig):
             raise ConfigError("td3-dmap: policy_delay must be >= 1")
         if not 0.0 <= self.curriculum_fraction <= 1.0:
             raise ConfigError("td3-dmap: curriculum_fraction must lie in [0, 1]")
+        if self.logit_l2 < 0.0:
+            raise ConfigError("td3-dmap: logit_l2 must be >= 0")
 
 
 def clipped_double_q(q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
@@ -209,6 +215,8 @@ class Learner(BaselineLearner):
         if self.grad_steps % self.cfg.policy_delay == 0:
             # Q1 only: the twin's stacked call, row block 0
             actor_rows = -self.critic(torch.cat([s_d, p], 1)[None].expand(2, -1, -1))[0, :, 0]
+            if self.cfg.logit_l2 > 0.0:
+                actor_rows = actor_rows + self.cfg.logit_l2 * logits.pow(2).mean(1)
             self.step_(actor_rows.mean(), list(self.actor.parameters()), self.actor_opt,
                        features=False)  # fmt: skip
             tau = self.spec.dqn.tau
