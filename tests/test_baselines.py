@@ -675,6 +675,34 @@ def test_td3_step_by_hand_and_the_exact_smoothing_noise(monkeypatch):
     torch.testing.assert_close(got, want / want.sum(1, keepdim=True))
 
 
+def test_td3_logit_l2_adds_the_mean_squared_logit_to_the_actor_loss(monkeypatch):
+    """algo.logit_l2 = λ: the actor's loss per row is -Q1(s, μ(s)) + λ·mean logit², the
+    critic's loss is untouched (the same step with λ = 0 gives the difference)."""
+    from pepcrl_tools.agents import td3_dmap as mod
+    from pepcrl_tools.sim.config import ConfigError
+
+    losses = {}
+    for lam in (0.0, 0.25):
+        learner, steps = _held_still_actor_critic(
+            "td3-dmap", mod.Config(policy_delay=1, logit_l2=lam), monkeypatch
+        )
+        monkeypatch.setattr(mod, "soft_update_", lambda *a: None)
+        pos, t = learner.buffer.draw(learner.rng, 3, 8)
+        jb = learner.buffer.sample_rows(pos, t)
+        learner.gradient_step(jb, 8)
+        with torch.no_grad():
+            s = learner.own(learner.states(jb, next_state=False, grad=False)["s"], jb)
+            l2 = float(learner.actor(s[None])[0].pow(2).mean())
+        (c_loss, _), (a_loss, _) = steps
+        losses[lam] = (c_loss, a_loss, l2)
+    (c0, a0, l2_0), (c1, a1, l2_1) = losses[0.0], losses[0.25]
+    assert l2_0 == pytest.approx(l2_1) and l2_1 > 1e-4  # (the same networks and batch)
+    assert c1 == pytest.approx(c0, rel=1e-6)
+    assert a1 - a0 == pytest.approx(0.25 * l2_1, rel=1e-4)
+    with pytest.raises(ConfigError, match="logit_l2"):
+        mod.Config(logit_l2=-1.0)
+
+
 def _changed(before, params) -> bool:
     return any(not torch.equal(a, b) for a, b in zip(before, params, strict=True))
 
