@@ -222,31 +222,31 @@ def _side(k: int, fields: Sequence[tuple[int, str, np.ndarray]]) -> _Segments:
 
 def _python_parts(frames: Sequence[Any], episode_id: int) -> tuple[np.ndarray, ...]:
     """The few scalar fields, and captures, per message: small, built in Python."""
-    ep = b"\x08" + _varint(episode_id) if episode_id else b""
+    ep = _T_EPISODE + _varint(episode_id) if episode_id else b""
     heads, tails = [], []
     capture = MESSAGES["Capture"]
     for f in frames:
         step, t = int(f.step), float(f.sim_time)
         head = ep
         if step:
-            head += b"\x10" + _varint(step)
+            head += _T_STEP + _varint(step)
         if _F64.pack(t) != _ZERO_F64:
-            head += b"\x19" + _F64.pack(t)
+            head += _T_SIM_TIME + _F64.pack(t)
         heads.append(head)
         tail = b""
         for c in f.captures or ():
             body = capture(
                 step=int(c.step), evader=int(c.evader), capturers=[int(p) for p in c.capturers]
             ).SerializeToString()
-            tail += b"\x3a" + _varint(len(body)) + body
+            tail += _T_CAPTURES + _varint(len(body)) + body
         if f.teleports:
-            tail += b"\x40" + _varint(int(f.teleports))
+            tail += _T_TELEPORTS + _varint(int(f.teleports))
         if f.agent_teleports:
-            tail += b"\x48" + _varint(int(f.agent_teleports))
+            tail += _T_AGENT_TELEPORTS + _varint(int(f.agent_teleports))
         if f.terminated:
-            tail += b"\x50\x01"
+            tail += _T_TERMINATED + b"\x01"
         if f.truncated:
-            tail += b"\x58\x01"
+            tail += _T_TRUNCATED + b"\x01"
         tails.append(tail)
     out = []
     for parts in (heads, tails):
@@ -256,6 +256,28 @@ def _python_parts(frames: Sequence[Any], episode_id: int) -> tuple[np.ndarray, .
 
 
 _ZERO_F64 = _F64.pack(0.0)
+
+WRITE_ORDER = {
+    "Step": ("episode_id", "step", "sim_time", "pursuers", "evaders", "bv", "captures",
+             "teleports", "agent_teleports", "terminated", "truncated"),
+    "Pursuers": ("lane", "pos", "x", "y", "speed", "angle", "action", "reward", "target",
+                 "distance"),
+    "Evaders": ("lane", "pos", "x", "y", "speed", "angle", "captured"),
+}  # fmt: skip
+"""The fields in the order this module writes them: every field of each message, in
+field-number order, as protobuf writes them (a test holds the schema to it)."""
+_NUM = {m: {f.name: f.number for f in MESSAGES[m].DESCRIPTOR.fields} for m in WRITE_ORDER}
+
+
+def _tag(field: str, wire: int) -> bytes:
+    return _varint(_NUM["Step"][field] << 3 | wire)
+
+
+_T_EPISODE, _T_STEP, _T_TELEPORTS, _T_AGENT_TELEPORTS, _T_TERMINATED, _T_TRUNCATED = (
+    _tag(f, 0) for f in ("episode_id", "step", "teleports", "agent_teleports", "terminated",
+                         "truncated")
+)  # fmt: skip
+_T_SIM_TIME, _T_CAPTURES = _tag("sim_time", 1), _tag("captures", 2)
 
 
 _MIN_BATCH = 32
@@ -304,23 +326,26 @@ def encode_batch(frames: Sequence[Any], episode_id: int) -> list[bytes]:
     p_lane, p_action, p_target, e_lane, e_captured = (
         it[:, a:b] for a, b in zip(cut[:-1], cut[1:], strict=True)
     )
+    p, e = _NUM["Pursuers"], _NUM["Evaders"]
     pursuers = _side(k, [
-        (1, "z", p_lane), (2, "f", p_pos), (3, "f", p_xy[:, 0::2]), (4, "f", p_xy[:, 1::2]),
-        (5, "f", p_speed), (6, "f", p_angle), (7, "z", p_action), (8, "f", p_reward),
-        (9, "z", p_target), (10, "f", p_dist),
+        (p["lane"], "z", p_lane), (p["pos"], "f", p_pos), (p["x"], "f", p_xy[:, 0::2]),
+        (p["y"], "f", p_xy[:, 1::2]), (p["speed"], "f", p_speed), (p["angle"], "f", p_angle),
+        (p["action"], "z", p_action), (p["reward"], "f", p_reward),
+        (p["target"], "z", p_target), (p["distance"], "f", p_dist),
     ])  # fmt: skip
     evaders = _side(k, [
-        (1, "z", e_lane), (2, "f", e_pos), (3, "f", e_xy[:, 0::2]), (4, "f", e_xy[:, 1::2]),
-        (5, "f", e_speed), (6, "f", e_angle), (7, "v", e_captured.astype(np.uint64)),
+        (e["lane"], "z", e_lane), (e["pos"], "f", e_pos), (e["x"], "f", e_xy[:, 0::2]),
+        (e["y"], "f", e_xy[:, 1::2]), (e["speed"], "f", e_speed), (e["angle"], "f", e_angle),
+        (e["captured"], "v", e_captured.astype(np.uint64)),
     ])  # fmt: skip
     head, head_n, tail, tail_n = _python_parts(frames, episode_id)
     msg = _Segments(k)
     msg.var(head, head_n)
-    msg.message(4, pursuers)
-    msg.message(5, evaders)
+    msg.message(_NUM["Step"]["pursuers"], pursuers)
+    msg.message(_NUM["Step"]["evaders"], evaders)
     bv = _columns(frames, ("bv",), np.int64)
-    if bv.shape[1]:
-        msg.packed_varints(6, bv.astype(np.uint64))  # (int32: a negative is ten bytes)
+    if bv.shape[1]:  # (int32: a negative is ten bytes)
+        msg.packed_varints(_NUM["Step"]["bv"], bv.astype(np.uint64))
     msg.var(tail, tail_n)
     return msg.join()
 

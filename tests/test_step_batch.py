@@ -103,6 +103,18 @@ def test_a_decoded_batch_message_holds_the_frame() -> None:
     assert msg.terminated == f.terminated and msg.teleports == f.teleports
 
 
+def test_the_write_order_is_every_field_in_field_number_order() -> None:
+    """The encoder writes the fields of WRITE_ORDER in that order, and protobuf writes
+    them by field number: a schema that adds or renumbers a field fails here first."""
+    from recorders.step_batch import WRITE_ORDER
+
+    for name, order in WRITE_ORDER.items():
+        fields = MESSAGES[name].DESCRIPTOR.fields
+        assert set(order) == {f.name for f in fields}, name
+        numbers = {f.name: f.number for f in fields}
+        assert [numbers[f] for f in order] == sorted(numbers.values()), name
+
+
 def test_no_frames_no_messages() -> None:
     assert encode_steps([], 0) == [] == encode_batch([], 0)
     assert _MIN_BATCH > 1
