@@ -29,7 +29,8 @@ def test_every_learner_with_replay_keeps_40_episodes_and_starts_at_epoch_5(algo)
     else:
         assert (train.max_cap, train.learn_start) == (240, 60)
         assert first_update_epoch(train, 6) == 5
-    assert cfgs["cognition"].lr == pytest.approx(1e-3)  # F learns alike for all
+    # F learns alike for all but PPO, whose F trains at 1e-4 (COGNITION_BY_ALGO)
+    assert cfgs["cognition"].lr == pytest.approx(1e-4 if algo == "ppo" else 1e-3)
 
 
 @pytest.mark.parametrize("algo", ALGOS)

@@ -24,7 +24,13 @@ FAMILY_DQN: dict[str, Any] = {"lr": 1e-3, "tau": 0.01}
 left the TD loss at 181 and the greedy SR at 0.50; at these, SR 0.9."""
 COGNITION: dict[str, Any] = {"lr": 1e-3}
 """F's cognition network, the same for every learner (the baselines train it through
-their value losses)."""
+their value losses) but those in :data:`COGNITION_BY_ALGO`."""
+COGNITION_BY_ALGO: dict[str, dict[str, Any]] = {"ppo": {"lr": 1e-4}}
+"""Where a learner's F trains better at its own settings. PPO at F lr 1e-4 against 1e-3,
+grid3x3, 100 point-capture episodes each (``experiments/ppo_cognition_lr.sh``, sessions
+13 to 15): SR 0.69/0.60 (P6-E3, seed 1), 0.63/0.30 and 0.60/0.30 (P7-E4, seeds 1 and 2;
+paired dSR +0.30 [+0.18, +0.42]), 0.63/0.38 and 0.63/0.63 (P8-E5); at 1e-3 its P7-E4
+policy always turns left (``experiments/action_shares.py``)."""
 FAMILY_PN: dict[str, Any] = {"personal_set_size": 40}
 """Draws into each personalized set (PNConfig's 8 are a few dozen junction transitions)."""
 REPLAY_MAX_CAP = 240
@@ -83,7 +89,7 @@ def training_configs(
         # ε falls linearly over the first half of the run, then stays at eps_end
         "dqn": DQNConfig(**dqn_fields),
         "pn": PNConfig(**(FAMILY_PN if family else {})),
-        "cognition": CognitionConfig(**COGNITION),
+        "cognition": CognitionConfig(**{**COGNITION, **COGNITION_BY_ALGO.get(algo, {})}),
     }
     if registry.is_baseline(algo):
         cfgs["algo"] = registry.config_class(algo)()  # the baseline's own settings
