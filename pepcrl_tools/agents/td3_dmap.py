@@ -68,10 +68,12 @@ class Config(BaselineConfig):
     """Capture distance (m) of the first epoch's training episodes."""
     curriculum_fraction: float = 0.5
     """Share of the epochs over which the distance falls to the world's d_min."""
-    logit_l2: float = 0.0
-    """Weight of the mean squared actor logit added to the actor's loss (0: TD3's loss
-    alone). Without it the softmax of a deterministic actor can saturate, its gradient
-    vanish and the greedy policy freeze on one turn (``experiments/action_shares.py``)."""
+    logit_l2: float = 1e-3
+    """Weight of the mean squared actor logit added to the actor's loss, as MADDPG's (0:
+    TD3's loss alone; the default until session 16). Without it the softmax of the
+    deterministic actor saturated and the greedy policy froze on one turn: grid3x3 P8-E5
+    always right, SR 0.00, its entropy 0 from epoch 12 (``experiments/action_shares.py``);
+    at 1e-3 the same seed reached SR 0.48 (``experiments/td3_logit_l2.sh``)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
