@@ -624,8 +624,8 @@ def test_td3_target_takes_the_smaller_twin_and_the_smoothed_target_policy():
 def test_td3_step_by_hand_and_the_exact_smoothing_noise(monkeypatch):
     """One TD3-DMAP step, networks held still and θ' ≠ θ: y = own + w·team reward (scaled)
     + γ^K (1 - term) min(Q1', Q2')(s', p̃') with p̃' the smoothed target policy; the
-    critic's loss is mean ½[(y - Q1)² + (y - Q2)²], the actor's -Q1(s, μ(s)) (policy
-    delay 1: every step), and p̃ = normalise(clamp(p + clamp(σ·N(0, 1), -c, c), 1e-6, 1))
+    critic's loss is mean ½[(y - Q1)² + (y - Q2)²], the actor's -Q1(s, μ(s)) + λ·mean
+    logit² (λ = logit_l2, 1e-3 by default; policy delay 1: every step), and p̃ = normalise(clamp(p + clamp(σ·N(0, 1), -c, c), 1e-6, 1))
     with the generator's own draws."""
     from pepcrl_tools.agents import td3_dmap as mod
 
@@ -650,8 +650,10 @@ def test_td3_step_by_hand_and_the_exact_smoothing_noise(monkeypatch):
         y = r + keep * torch.minimum(q2[0], q2[1])
         a = torch.nn.functional.one_hot(torch.from_numpy(jb.rows.action), 3).float()
         q = learner.critic(cat([s, a], 1)[None].expand(2, -1, -1))[..., 0]
-        p = torch.softmax(learner.actor(s[None])[0], 1)
+        logits = learner.actor(s[None])[0]
+        p = torch.softmax(logits, 1)
         actor = -learner.critic(cat([s, p], 1)[None].expand(2, -1, -1))[0, :, 0]
+        actor = actor + learner.cfg.logit_l2 * logits.pow(2).mean(1)  # (1e-3 by default)
         entropy = -(p * torch.log(p + 1e-12)).sum(1)
     critic = 0.5 * ((y - q[0]).pow(2) + (y - q[1]).pow(2))
 
