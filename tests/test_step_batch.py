@@ -130,3 +130,17 @@ def test_every_fixture_frame_gives_protobufs_bytes() -> None:
             batch = frames[start : start + 64]
             for i, data in enumerate(encode_batch(batch, k)):
                 assert data == reference_step(batch[i], k), f"{spec}: frame {start + i}"
+
+
+def test_length_delimited_fields_with_lengths_of_mixed_varint_widths() -> None:
+    """The slow path of a field whose lengths take different varint widths in one batch
+    (here 1, 2 and 3 bytes), against the wire format written by hand."""
+    from recorders.schema import _varint
+    from recorders.step_batch import _Segments
+
+    payloads = [b"x" * 5, b"y" * 200, b"z" * 20_000, b""]
+    seg = _Segments(len(payloads))
+    data = np.frombuffer(b"".join(payloads), np.uint8)
+    seg.tagged(0x22, data, np.array([len(p) for p in payloads], np.int64))
+    want = [b"\x22" + _varint(len(p)) + p for p in payloads]
+    assert seg.join() == want
