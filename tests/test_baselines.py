@@ -625,8 +625,9 @@ def test_td3_step_by_hand_and_the_exact_smoothing_noise(monkeypatch):
     """One TD3-DMAP step, networks held still and θ' ≠ θ: y = own + w·team reward (scaled)
     + γ^K (1 - term) min(Q1', Q2')(s', p̃') with p̃' the smoothed target policy; the
     critic's loss is mean ½[(y - Q1)² + (y - Q2)²], the actor's -Q1(s, μ(s)) + λ·mean
-    logit² (λ = logit_l2, 1e-3 by default; policy delay 1: every step), and p̃ = normalise(clamp(p + clamp(σ·N(0, 1), -c, c), 1e-6, 1))
-    with the generator's own draws."""
+    logit² (λ = logit_l2, 1e-3 by default; policy delay 1: every step), and
+    p̃ = normalise(clamp(p + clamp(σ·N(0, 1), -c, c), 1e-6, 1)) with the generator's own
+    draws."""
     from pepcrl_tools.agents import td3_dmap as mod
 
     learner, steps = _held_still_actor_critic("td3-dmap", mod.Config(policy_delay=1), monkeypatch)
