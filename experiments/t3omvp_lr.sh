@@ -22,16 +22,8 @@ T=.venv/bin/pepcrl-tools
 export COLUMNS=${COLUMNS:-200}
 mkdir -p "$OUT"
 one() {
-  local sc=$1 run=$OUT/$(echo "$1" | tr 'A-Z' 'a-z' | tr -d -)-s$SEED-lr$LR
-  local W=(--map grid3x3 --scenario "$sc" --detail agents --max-steps 800)
-  [ -f "$run.train/done" ] || {
-    $T record "${W[@]}" --capture swept --algo t3omvp --epochs 80 --seed "$SEED" \
-      --episodes-per-epoch 2 --updates-per-epoch 100 --test-episodes 1 \
-      --set dqn.lr="$LR" --out "$run.train" > "$run.train.log" 2>&1
-    touch "$run.train/done"
-  }
-  [ -d "$run.eval-point" ] || $T record "${W[@]}" --capture point --episodes 100 --seed 7 \
-    --checkpoint "$run.train" --out "$run.eval-point" > "$run.eval.log" 2>&1
+  experiments/cell_run.sh "$OUT/$(echo "$1" | tr 'A-Z' 'a-z' | tr -d -)-s$SEED-lr$LR" t3omvp "$1" \
+    "$SEED" --set dqn.lr="$LR"
 }
 for sc in "${SCENARIOS[@]}"; do one "$sc" & done
 wait
