@@ -13,19 +13,11 @@ import numpy as np
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
 from recorders.errors import LogError
 from recorders.meta import EpisodeMeta
-from recorders.schema import MESSAGES, encode_background
+from recorders.schema import MESSAGES, capture_messages, encode_background
 from recorders.step_batch import encode_steps
 
 if TYPE_CHECKING:
     from recorders.writer import LogWriter
-
-
-def _capture_msgs(captures: Any) -> list[Any]:
-    cls = MESSAGES["Capture"]
-    return [
-        cls(step=int(c.step), evader=int(c.evader), capturers=[int(p) for p in c.capturers])
-        for c in captures
-    ]
 
 
 class EpisodeWriter:
@@ -148,7 +140,7 @@ class EpisodeWriter:
             episode_id=self._id,
             steps=int(summary.steps),
             success=bool(summary.success),
-            captures=_capture_msgs(summary.captures),
+            captures=capture_messages(summary.captures),
             reward_per_agent=np.asarray(summary.reward_per_agent, np.float32).ravel().tolist(),
             teleports=int(summary.teleports),
             agent_teleports=int(summary.agent_teleports),

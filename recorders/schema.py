@@ -244,11 +244,25 @@ def _varint(value: int) -> bytes:
             return bytes(out)
 
 
+def length_header(field_number: int, length: int) -> bytes:
+    """The tag and length of a length-delimited field of ``length`` bytes."""
+    return _varint(field_number << 3 | 2) + _varint(length)
+
+
 def _packed_float(field_number: int, values: np.ndarray) -> bytes:
     if values.size == 0:
         return b""
     data = np.ascontiguousarray(values, dtype="<f4").tobytes()
-    return _varint(field_number << 3 | 2) + _varint(len(data)) + data
+    return length_header(field_number, len(data)) + data
+
+
+def capture_messages(captures: Any) -> list[Any]:
+    """``Capture`` messages of :class:`pepcrl_tools.sim.types.Capture` records."""
+    cls = MESSAGES["Capture"]
+    return [
+        cls(step=int(c.step), evader=int(c.evader), capturers=[int(p) for p in c.capturers])
+        for c in captures
+    ]
 
 
 def packed_floats(message: str, field: str, values: Any) -> bytes:

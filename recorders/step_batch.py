@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from recorders.schema import MESSAGES, _varint
+from recorders.schema import MESSAGES, _varint, capture_messages, length_header
 
 _U8 = np.uint8
 _F64 = struct.Struct("<d")
@@ -168,10 +168,6 @@ class _Segments:
         return [buf[a : a + t] for a, t in zip(starts, total.tolist(), strict=True)]
 
 
-def _header(number: int, length: int) -> bytes:
-    return _varint(number << 3 | 2) + _varint(length)
-
-
 @functools.lru_cache(maxsize=64)
 def _block_layout(fields: tuple[tuple[int, str, int], ...]) -> tuple[np.ndarray, tuple[int, ...]]:
     """The byte template (every tag and length in place) of a block of packed fields
@@ -180,7 +176,7 @@ def _block_layout(fields: tuple[tuple[int, str, int], ...]) -> tuple[np.ndarray,
     starts = []
     for number, kind, n in fields:
         size = 4 * n if kind == "f" else n
-        template += _header(number, size)
+        template += length_header(number, size)
         starts.append(len(template))
         template += bytes(size)
     return np.frombuffer(bytes(template), _U8), tuple(starts)
@@ -224,20 +220,17 @@ def _python_parts(frames: Sequence[Any], episode_id: int) -> tuple[np.ndarray, .
     """The few scalar fields, and captures, per message: small, built in Python."""
     ep = _T_EPISODE + _varint(episode_id) if episode_id else b""
     heads, tails = [], []
-    capture = MESSAGES["Capture"]
     for f in frames:
-        step, t = int(f.step), float(f.sim_time)
+        step, t = int(f.step), _F64.pack(float(f.sim_time))
         head = ep
         if step:
             head += _T_STEP + _varint(step)
-        if _F64.pack(t) != _ZERO_F64:
-            head += _T_SIM_TIME + _F64.pack(t)
+        if t != _ZERO_F64:
+            head += _T_SIM_TIME + t
         heads.append(head)
         tail = b""
-        for c in f.captures or ():
-            body = capture(
-                step=int(c.step), evader=int(c.evader), capturers=[int(p) for p in c.capturers]
-            ).SerializeToString()
+        for msg in capture_messages(f.captures or ()):
+            body = msg.SerializeToString()
             tail += _T_CAPTURES + _varint(len(body)) + body
         if f.teleports:
             tail += _T_TELEPORTS + _varint(int(f.teleports))
@@ -386,9 +379,5 @@ def reference_step(frame: Any, episode_id: int) -> bytes:
         "truncated": bool(frame.truncated),
     }
     if frame.captures:
-        cls = MESSAGES["Capture"]
-        fields["captures"] = [
-            cls(step=int(c.step), evader=int(c.evader), capturers=[int(p) for p in c.capturers])
-            for c in frame.captures
-        ]
+        fields["captures"] = capture_messages(frame.captures)
     return MESSAGES["Step"](**fields).SerializeToString()
