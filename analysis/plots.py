@@ -104,15 +104,17 @@ def training_curves(curves: pl.DataFrame, path: Path) -> Path:
             (line,) = ax.plot(
                 epoch, one["mean"].to_numpy(), marker="." if len(one) < 30 else None, label=label
             )
-            low, high = one["low"].to_numpy(), one["high"].to_numpy()
-            if seeds == 1 and int(one["episodes"].min()) > 1:  # type: ignore[arg-type]
+            band = None
+            if seeds > 1:
+                band = (one["low"].to_numpy(), one["high"].to_numpy())
+            elif int(one["episodes"].min()) > 1:  # type: ignore[arg-type]
                 # one run with several test episodes an epoch: their 95 % t interval
                 half = (
                     t_half_width_factor(one["episodes"].to_numpy()) * one["episode_sd"].to_numpy()
                 )
-                low, high = one["mean"].to_numpy() - half, one["mean"].to_numpy() + half
-            if seeds > 1 or int(one["episodes"].min()) > 1:  # type: ignore[arg-type]
-                ax.fill_between(epoch, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+                band = (one["mean"].to_numpy() - half, one["mean"].to_numpy() + half)
+            if band is not None:
+                ax.fill_between(epoch, *band, color=line.get_color(), alpha=0.2, linewidth=0)
         ax.set_title(f"{map_name} {scenario}")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("training epoch")
