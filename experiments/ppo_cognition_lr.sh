@@ -17,20 +17,10 @@ SEED=${5:-2}
 T=.venv/bin/pepcrl-tools
 export COLUMNS=${COLUMNS:-200}
 mkdir -p "$OUT"
-W=(--map grid3x3 --scenario "$SCENARIO" --detail agents --max-steps 800)
 tag=$(echo "$SCENARIO" | tr 'A-Z' 'a-z' | tr -d -)
 for lr in 1e-3 1e-4; do
-  run=$OUT/$tag-s$SEED-lr$lr
-  (
-    [ -f "$run.train/done" ] || {
-      $T record "${W[@]}" --capture swept --algo ppo --epochs 80 --seed "$SEED" \
-        --episodes-per-epoch 2 --updates-per-epoch 100 --test-episodes 1 \
-        --set cognition.lr=$lr --out "$run.train" > "$run.train.log" 2>&1
-      touch "$run.train/done"
-    }
-    [ -d "$run.eval-point" ] || $T record "${W[@]}" --capture point --episodes 100 --seed 7 \
-      --checkpoint "$run.train" --out "$run.eval-point" > "$run.eval.log" 2>&1
-  ) &
+  experiments/cell_run.sh "$OUT/$tag-s$SEED-lr$lr" ppo "$SCENARIO" "$SEED" \
+    --set cognition.lr=$lr &
 done
 wait
 cell=grid3x3_${SCENARIO}_ppo_swept_s1
