@@ -30,6 +30,7 @@ import zstandard
 
 from recorders.errors import LogError
 from recorders.schema import (
+    CLOCK_NS,
     NET_ATTACHMENT,
     SCHEMA_MAJOR,
     SCHEMA_VERSION,
@@ -43,7 +44,8 @@ _OP_MESSAGE_INDEX, _OP_ATTACHMENT, _OP_METADATA, _OP_DATA_END = 0x07, 0x09, 0x0C
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK = struct.Struct("<QQQI")
-_NS = 1_000_000_000
+_NS = CLOCK_NS
+
 
 class _Corrupt(Exception):
     pass

@@ -50,3 +50,52 @@ def test_lean_writer_with_no_message() -> None:
         w.register_schema("s", "protobuf", b"x")
         w.finish()
     assert ours.getvalue() == theirs.getvalue()
+
+
+def _drive_batches(w: McapWriter, rng: np.random.Generator, reference: Writer) -> None:
+    """Messages on three interleaved channels, given to ``w`` in batches of 1 to 300 and to
+    ``reference`` one by one; both flushed between some batches."""
+    for x in (w, reference):
+        x.start(profile="pepcrl", library="lib")
+        schema = x.register_schema("s", "protobuf", b"x" * 20)
+        channels = [x.register_channel(f"/t{k}", "protobuf", schema) for k in range(3)]
+    seq = [0, 0, 0]
+    t = 0
+    for b in range(40):
+        cs, ts, ds, ss = [], [], [], []
+        for _ in range(int(rng.choice([1, 2, 7, 64, 300]))):
+            c = int(rng.choice(3, p=[0.6, 0.3, 0.1]))
+            t += int(rng.integers(0, 2)) * 1_000_000_000
+            cs.append(channels[c])
+            ts.append(t)
+            ds.append(rng.bytes(int(rng.choice([0, 5, 200, 3000]))))
+            ss.append(seq[c])
+            seq[c] += 1
+        w.add_batch(cs, ts, ds, ss)
+        for c, t_, d, s_ in zip(cs, ts, ds, ss, strict=True):
+            reference.add_message(c, log_time=t_, data=d, publish_time=t_, sequence=s_)
+        if b % 9 == 8:
+            w.flush()
+            reference.flush()
+    w.finish()
+    reference.finish()
+
+
+@pytest.mark.parametrize("chunk_size", [1024 * 1024, 20_000, 4096, 1])
+def test_a_batch_of_messages_writes_what_message_by_message_writes(chunk_size: int) -> None:
+    """add_batch gives the reference writer's bytes, message by message, for batches that
+    straddle chunk boundaries (at size 1 every message closes its own chunk)."""
+    ours, theirs = io.BytesIO(), io.BytesIO()
+    _drive_batches(
+        McapWriter(ours, chunk_size=chunk_size),
+        np.random.default_rng(7),
+        Writer(theirs, chunk_size=chunk_size),
+    )
+    assert ours.getvalue() == theirs.getvalue()
+
+
+def test_a_batch_with_mismatched_columns_is_refused() -> None:
+    w = McapWriter(io.BytesIO())
+    w.start(profile="p", library="l")
+    with pytest.raises(ValueError, match="differ"):
+        w.add_batch([1, 1], [0, 0], [b"a"], [0, 1])
