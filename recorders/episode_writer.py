@@ -88,34 +88,21 @@ class EpisodeWriter:
     def _drain(self) -> None:
         """Encode the frames held since the last drain: their ``Step`` messages in one
         batch (:func:`recorders.step_batch.encode_steps`, the bytes protobuf gives), then
-        every frame's messages written in frame order, all in one call of the log."""
+        every frame's messages written in frame order."""
         pending, self._pending = self._pending, []
         if not pending:
             return
         steps = encode_steps([p[0] for p in pending], self._id)
         log = self._log
-        c_step, c_bg, c_pol = (
-            log.channel_id(t) for t in ("/episode/step", "/episode/background", "/episode/policy")
-        )
-        clock0 = self._clock0
-        channels: list[int] = []
-        clocks: list[int] = []
-        datas: list[bytes] = []
         for (frame, q, a, f, extra), data in zip(pending, steps, strict=True):
             step = int(frame.step)
-            clock = clock0 + step
-            channels.append(c_step)
-            clocks.append(clock)
-            datas.append(data)
+            clock = self._clock0 + step
+            log._write_bytes("/episode/step", data, clock)
             if frame.background_xy is not None:
-                channels.append(c_bg)
-                clocks.append(clock)
-                datas.append(encode_background(self._id, step, frame.background_xy))
+                bg = encode_background(self._id, step, frame.background_xy)
+                log._write_bytes("/episode/background", bg, clock)
             if q is not None or a is not None or f is not None or extra is not None:
-                channels.append(c_pol)
-                clocks.append(clock)
-                datas.append(self._policy(step, q, a, f, extra).SerializeToString())
-        log._write_batch(channels, clocks, datas)
+                log._write("/episode/policy", self._policy(step, q, a, f, extra), clock)
 
     def _policy(
         self,

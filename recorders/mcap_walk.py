@@ -30,7 +30,6 @@ import zstandard
 
 from recorders.errors import LogError
 from recorders.schema import (
-    CLOCK_NS,
     NET_ATTACHMENT,
     SCHEMA_MAJOR,
     SCHEMA_VERSION,
@@ -44,8 +43,7 @@ _OP_MESSAGE_INDEX, _OP_ATTACHMENT, _OP_METADATA, _OP_DATA_END = 0x07, 0x09, 0x0C
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK = struct.Struct("<QQQI")
-_NS = CLOCK_NS
-
+_NS = 1_000_000_000
 
 class _Corrupt(Exception):
     pass

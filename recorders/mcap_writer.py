@@ -16,12 +16,8 @@ byte strings and packs each message header with one ``struct`` call.
 
 from __future__ import annotations
 
-import bisect
-import collections
-import itertools
 import struct
 import zlib
-from collections.abc import Sequence
 from typing import IO
 
 import numpy as np
@@ -33,11 +29,6 @@ OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 7, 8, 9, 
 OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 11, 12, 13, 14, 15
 
 _MSG = struct.Struct("<BQHIQQ")
-_MSG_DTYPE = np.dtype(
-    [("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-     ("log_time", "<u8"), ("publish_time", "<u8")]
-)  # fmt: skip
-"""A message record's header as ``_MSG`` packs it (31 bytes, no padding)."""
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 
 
@@ -186,75 +177,6 @@ class McapWriter:
         self._size += len(head) + len(data)
         if self._size > self._chunk_size:
             self._finalize()
-
-    def add_batch(
-        self,
-        channel_ids: Sequence[int],
-        log_times: Sequence[int],
-        datas: Sequence[bytes],
-        sequences: Sequence[int],
-    ) -> None:
-        """``add_message(c, t, d, t, s)`` for each (c, t, d, s) in turn (publish time =
-        log time): the same bytes and the same state, with the per-message work done
-        once per batch (the message headers packed by numpy, the index entries and the
-        chunk's parts appended in bulk). A chunk that fills up mid-batch closes after the
-        message that filled it, as message by message."""
-        k = len(datas)
-        if not (len(channel_ids) == len(log_times) == len(sequences) == k):
-            raise ValueError("add_batch: channel_ids, log_times, datas and sequences differ")
-        a = 0
-        while a < k:
-            # the chunk's size before each message from a on, and after the last
-            sizes = list(
-                itertools.accumulate(
-                    map(len, datas[a:]), lambda size, n: size + n + 31, initial=self._size
-                )
-            )
-            # the first message after which the chunk is over its size closes it
-            b = min(k, a + bisect.bisect_right(sizes, self._chunk_size, lo=1))
-            self._add_run(channel_ids[a:b], log_times[a:b], datas[a:b], sequences[a:b], sizes)
-            if self._size > self._chunk_size:
-                self._finalize()
-            a = b
-
-    def _add_run(
-        self,
-        channels: Sequence[int],
-        times: Sequence[int],
-        datas: Sequence[bytes],
-        seqs: Sequence[int],
-        sizes: list[int],
-    ) -> None:
-        """Messages that all go into the chunk in progress; ``sizes[i]`` is the chunk's
-        size before message i."""
-        k = len(datas)
-        lo, hi = min(times), max(times)
-        self._start_time = lo if self._message_count == 0 else min(self._start_time, lo)
-        self._end_time = max(self._end_time, hi)
-        for c, n in collections.Counter(channels).items():
-            self._counts[c] = self._counts.get(c, 0) + n
-        self._message_count += k
-        if self._n_messages == 0:
-            self._t0 = self._t1 = times[0]
-        self._t0, self._t1 = min(self._t0, lo), max(self._t1, hi)
-        self._n_messages += k
-        indexes = self._indexes
-        for c, t, at in zip(channels, times, sizes, strict=False):  # (sizes: one more)
-            index = indexes.get(c)
-            if index is None:
-                index = indexes[c] = []
-            index.append((t, at))
-        head = np.empty(k, _MSG_DTYPE)
-        head["op"] = OP_MESSAGE
-        head["length"] = np.fromiter(map(len, datas), np.uint64, k) + 22
-        head["channel"] = channels
-        head["sequence"] = seqs
-        head["log_time"] = times
-        head["publish_time"] = times
-        raw = head.tobytes()
-        heads = [raw[i : i + 31] for i in range(0, 31 * k, 31)]
-        self._parts.extend(itertools.chain.from_iterable(zip(heads, datas, strict=True)))
-        self._size = sizes[k]
 
     def flush(self) -> None:
         """Close the chunk in progress (if it holds a message) and flush the stream."""

@@ -194,8 +194,6 @@ METADATA_NAME = "pepcrl.log"
 """Name of the MCAP metadata record that marks a file as ours (holds schema_version)."""
 NET_ATTACHMENT = "net.xml"
 NET_MEDIA_TYPE = "application/xml"
-CLOCK_NS = 1_000_000_000
-"""Log-time nanoseconds per tick of the run clock (one world step)."""
 
 
 def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:

@@ -79,7 +79,6 @@ from recorders.errors import LogError
 from recorders.mcap_writer import McapWriter
 from recorders.meta import EpisodeKind, EpisodeMeta, _json, _net_bytes, coerce_meta
 from recorders.schema import (
-    CLOCK_NS,
     MESSAGES,
     METADATA_NAME,
     NET_ATTACHMENT,
@@ -93,7 +92,7 @@ from recorders.schema import (
 
 log = logging.getLogger(__name__)
 
-_NS = CLOCK_NS
+_NS = 1_000_000_000
 DEFAULT_ROTATE_BYTES = 64 * 1024 * 1024
 DEFAULT_CHUNK_BYTES = 1024 * 1024
 DEFAULT_BATCH_FRAMES = 256
@@ -168,22 +167,6 @@ class LogWriter:
         self._seq[channel] = seq + 1
         t = clock * _NS
         self._mcap.add_message(channel, log_time=t, data=data, publish_time=t, sequence=seq)
-
-    def channel_id(self, topic: str) -> int:
-        return self._channels[topic]
-
-    def _write_batch(self, channels: list[int], clocks: list[int], datas: list[bytes]) -> None:
-        """``_write_bytes`` for each message in turn (``channels`` from :meth:`channel_id`),
-        the messages handed to the MCAP writer at once."""
-        if self._closed:
-            raise LogError("log writer is closed")
-        seq = self._seq
-        seqs = []
-        for c in channels:
-            s = seq.get(c, 0)
-            seq[c] = s + 1
-            seqs.append(s)
-        self._mcap.add_batch(channels, [c * _NS for c in clocks], datas, seqs)
 
     def flush(self) -> None:
         """Close the current chunk and push everything to the stream (and disk, if fsync)."""
