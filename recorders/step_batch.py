@@ -229,9 +229,10 @@ def _python_parts(frames: Sequence[Any], episode_id: int) -> tuple[np.ndarray, .
             head += _T_SIM_TIME + t
         heads.append(head)
         tail = b""
-        for msg in capture_messages(f.captures or ()):
-            body = msg.SerializeToString()
-            tail += _T_CAPTURES + _varint(len(body)) + body
+        if f.captures:  # (most frames have none: no call for them)
+            for msg in capture_messages(f.captures):
+                body = msg.SerializeToString()
+                tail += _T_CAPTURES + _varint(len(body)) + body
         if f.teleports:
             tail += _T_TELEPORTS + _varint(int(f.teleports))
         if f.agent_teleports:
