@@ -89,7 +89,7 @@ def insert_background(w: PursuitWorld, vid: str, *, depart_pos: str) -> None:
     libsumo.vehicle.add(
         vid, rid, depart="now", departPos=depart_pos, departSpeed="0", departLane="best"
     )
-    w._bg_route_len[vid] = len(route)
+    w._bg_route_len[w._bg_index[vid]] = len(route)
 
 
 def maintain_background(w: PursuitWorld) -> None:
@@ -113,22 +113,28 @@ def maintain_background(w: PursuitWorld) -> None:
                 w._insert_background(vid, depart_pos="random_free")
         pending.clear()
     if w._step % _REROUTE_EVERY == 0:
-        # vehicles that arrived in this step are gone from SUMO until re-inserted below
+        # vehicles that arrived in this step are gone from SUMO until re-inserted below;
+        # the polled vehicles' rows in the per-vehicle arrays are `rows`
         gone = set(arrived)
-        ids = [v for v in w._bg_ids if v not in gone] if gone else w._bg_ids
+        if gone & w._bg_set:
+            ids = [v for v in w._bg_ids if v not in gone]
+            rows = np.array([w._bg_index[v] for v in ids], np.intp)
+        else:
+            ids, rows = w._bg_ids, w._bg_all
         try:
-            indices = list(map(_route_index, ids))
+            indices = np.fromiter(map(_route_index, ids), np.int64, len(ids))
         except libsumo.TraCIException:
-            indices = [route_index(v) for v in ids]
+            indices = np.array([route_index(v) for v in ids], np.int64)
         route_len = w._bg_route_len
         # on its last two edges (a negative index: not yet departed)
-        due = [v for v, i in zip(ids, indices, strict=True) if 0 <= i and route_len[v] - 2 <= i]
+        due_at = np.flatnonzero((indices >= 0) & (route_len[rows] - 2 <= indices)).tolist()
+        due = [ids[j] for j in due_at]
         load = edge_load(w)[w.congested_edges].tolist() if due else None
         edges = w.network.edges
         for vid in due:
             try:
                 libsumo.vehicle.changeTarget(vid, edges[w._destination(load)].id)
-                route_len[vid] = len(libsumo.vehicle.getRoute(vid))
+                route_len[w._bg_index[vid]] = len(libsumo.vehicle.getRoute(vid))
             except libsumo.TraCIException:
                 continue
         jam = w.config.background_jam_time
@@ -141,20 +147,22 @@ def maintain_background(w: PursuitWorld) -> None:
             # as asking all.
             tick, ask_from, dt = w._bg_tick, w._bg_ask_from, w.config.step_length
             slack = jam - dt  # one step of slack against rounding
-            ask = [v for v in ids if ask_from.get(v, -1.0) <= tick]
+            ask = [ids[j] for j in np.flatnonzero(ask_from[rows] <= tick).tolist()]
             try:
                 waits = list(map(_waiting_time, ask))
             except libsumo.TraCIException:
                 waits = [waiting_time(v) for v in ask]
+            index = w._bg_index
             for vid, wait in zip(ask, waits, strict=True):
-                ask_from[vid] = tick + (slack - wait) / dt
+                i = index[vid]
+                ask_from[i] = tick + (slack - wait) / dt
                 if wait >= jam:
                     try:
                         libsumo.vehicle.remove(vid)
                     except libsumo.TraCIException:
                         continue
                     w._bg_unjams += 1
-                    ask_from[vid] = tick + slack / dt
+                    ask_from[i] = tick + slack / dt
                     try:
                         w._insert_background(vid, depart_pos="random_free")
                     except libsumo.TraCIException:

@@ -250,15 +250,18 @@ class PursuitWorld:
         k = max(1, round(c.congested_fraction * n_main)) if c.congested_fraction > 0 else 0
         self.congested_edges = np.sort(self._rng.choice(self._main_edges, size=k, replace=False))
         self._bg_ids: list[str] = [f"bg{i}" for i in range(self.n_background)]
-        self._bg_route_len: dict[str, int] = {}
+        self._bg_index: dict[str, int] = {v: i for i, v in enumerate(self._bg_ids)}
+        self._bg_all = np.arange(self.n_background)
+        self._bg_route_len = np.zeros(self.n_background, np.int64)
+        """Each background vehicle's route length, in edges (by its index in ``_bg_ids``)."""
         self._bg_serial = 0
         self._bg_pending: set[str] = set()
         self._bg_unjams = 0
         self._bg_tick = 0
-        self._bg_ask_from: dict[str, float] = {}
+        self._bg_ask_from = np.full(self.n_background, -1.0)
         """The tick from which each background vehicle's waiting time is read again: the
         tick of its last reading plus the ticks it needs, from that reading, to reach
-        the jam fuse less one step (an unread vehicle is read at the next poll)."""
+        the jam fuse less one step (-1, unread: read at the next poll)."""
         for vid in self._bg_ids:
             self._insert_background(vid, depart_pos="random_free")
         self._bg_set = set(self._bg_ids)
