@@ -1,0 +1,102 @@
+"""Where the recorded pass of ``bench record`` spends its writer time, in situ (issue 17,
+line 2).
+
+Runs ``bench record`` (grid3x3 P6-E3 greedy, recorded and baseline both at detail
+``agents``, ``--episodes`` episodes) with the writer's parts each wrapped in a
+``perf_counter`` pair, and prints microseconds per recorded frame for each: the
+``Step`` encoding, the per-frame bookkeeping of ``write_step`` and of the drain, the
+MCAP writes, and what every episode's ``end`` costs once (the chunk's zstd compression,
+its index, the fsync that makes the episode durable), and ``begin_episode`` (its meta
+chunk). The parts' sum is checked against ``bench record``'s own writer time. The
+fixed costs are the ones no encoder can remove: an episode is durable on disk when
+``end`` returns (README, "Crash safety").
+
+    .venv/bin/python benchmarks/writer_parts.py [--episodes 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import recorders.episode_writer as ew
+import recorders.mcap_writer as mw
+import recorders.writer as wr
+from pepcrl_tools.bench.record import run
+
+_ACC: dict[str, float] = {}
+_IN: list[str] = []
+"""The wrapped parts the current call is inside (outermost first)."""
+
+
+def _wrap(owner: Any, name: str, label: str) -> None:
+    f: Callable[..., Any] = getattr(owner, name)
+
+    def timed(*a: Any, **k: Any) -> Any:
+        key = f"{label} in {_IN[-1]}" if _IN else label
+        _IN.append(label)
+        t0 = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            _ACC[key] = _ACC.get(key, 0.0) + time.perf_counter() - t0
+            _IN.pop()
+
+    setattr(owner, name, timed)
+
+
+PARTS = (
+    (ew.EpisodeWriter, "write_step", "write_step"),
+    (ew.EpisodeWriter, "_drain", "drain"),
+    (ew, "encode_steps", "Step encoding"),
+    (wr.LogWriter, "_write_bytes", "MCAP message writes"),
+    (ew.EpisodeWriter, "end", "end"),
+    (mw.McapWriter, "_finalize", "chunk close"),
+    (mw.zstandard, "compress", "zstd compression"),
+    (os, "fsync", "fsync"),
+    (wr.LogWriter, "begin_episode", "begin_episode"),
+)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=20)
+    args = ap.parse_args()
+    for owner, name, label in PARTS:
+        _wrap(owner, name, label)
+    b = run(episodes=args.episodes, encodings=False, detail="agents", baseline_detail="agents")
+    per = {k: v / b.frames * 1e6 for k, v in _ACC.items()}
+
+    def g(*keys: str) -> float:
+        return sum(per.get(k, 0.0) for k in keys)
+
+    rows = {
+        "Step encoding": g("Step encoding in drain"),
+        "MCAP message writes": g("MCAP message writes in drain", "MCAP message writes in end"),
+        "drain, the rest": g("drain in write_step", "drain in end")
+        - g("Step encoding in drain", "MCAP message writes in drain"),
+        "write_step, the rest": g("write_step") - g("drain in write_step"),
+        "end: chunk close (zstd)": g("chunk close in end"),
+        "  of which zstd": g("zstd compression in chunk close"),
+        "end: fsync": g("fsync in end"),
+        "end, the rest": g("end")
+        - g("drain in end", "chunk close in end", "fsync in end", "MCAP message writes in end"),
+        "begin_episode": g("begin_episode"),
+    }
+    writer = b.writer_seconds / b.frames * 1e6
+    print(f"bench record, {args.episodes} episodes, {b.frames} frames: overhead "
+          f"{b.overhead_pct:+.2f} % (median over episodes {b.median_overhead_pct:+.2f} %); "
+          f"plain {b.plain_seconds / b.frames * 1e6:.0f} us a frame (resets included)")  # fmt: skip
+    print("us per recorded frame (the wrappers' own cost included):")
+    for k, v in rows.items():
+        print(f"  {k:28s} {v:6.2f}")
+    total = sum(v for k, v in rows.items() if not k.startswith(" "))
+    print(f"  {'sum of the parts':28s} {total:6.2f}")
+    print(f"  {'writer, as bench record times it':28s} {writer:6.2f}")
+
+
+if __name__ == "__main__":
+    main()
