@@ -43,7 +43,7 @@ def prepare_lane_counts(w: PursuitWorld) -> None:
 def count_lanes(w: PursuitWorld) -> None:
     """Vehicles of every kind per normal lane (``_bv_raw``), one getter call per lane."""
     ids = w._count_ids
-    counts = np.fromiter(map(_lane_vehicle_number, ids), np.float64, len(ids))
+    counts = np.fromiter(map(_lane_vehicle_number, ids), np.int64, len(ids))
     w._bv_raw = np.bincount(w._count_target, weights=counts, minlength=w.network.n_lanes).astype(
         np.int64
     )

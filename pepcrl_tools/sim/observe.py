@@ -47,12 +47,16 @@ def observe(
     targets: np.ndarray,
     rewards: np.ndarray,
     captures: tuple[Capture, ...],
+    distance: np.ndarray | None = None,
 ) -> StepFrame:
+    """The frame of the current SUMO state. ``rewards`` and ``distance`` (NaN by
+    default) are placeholders where the caller replaces them before the frame leaves."""
     sc = w.scenario
     n = sc.n_pursuers
     prev = w._frame
-    # one flat list per field, pursuers then evaders: a 1-D array per field and views of
-    # it for each side cost a third of one (V, 5) array sliced and copied ten times
+    # per field, one flat list, pursuers then evaders; every float field goes into one
+    # float32 array (pos, x y pairs, speed, angle, each V long but xy 2V) whose slices
+    # are the frame's arrays: one array built instead of four
     lanes: list[int] = []
     pos: list[float] = []
     xy_flat: list[float] = []
@@ -61,9 +65,16 @@ def observe(
     rows: list[tuple[float, float, float, float, float]] = []  # pos, x, y, speed, angle
     on_lane: list[int] = []  # the lanes the agents are on, taken off BV_t below
     lane_of, lane_edge, cur_edge = w._lane_of, w._lane_edge_list, w._cur_edge
+    k_lane, k_lane_pos, k_xy, k_speed, k_angle = (
+        tc.VAR_LANE_ID,
+        tc.VAR_LANEPOSITION,
+        tc.VAR_POSITION,
+        tc.VAR_SPEED,
+        tc.VAR_ANGLE,
+    )
     for i, vid in enumerate(w._agent_ids):
         r = res.get(vid)
-        lane_id = r[tc.VAR_LANE_ID] if r is not None else ""
+        lane_id = r[k_lane] if r is not None else ""
         if not lane_id:
             # captured, not yet departed, or teleporting: keep the last state, speed 0
             if prev is None:
@@ -77,9 +88,9 @@ def observe(
             assert r is not None  # a lane id came from it
             li = lane_of.get(lane_id, -1)
             internal = lane_id[0] == ":"
-            x, y = r[tc.VAR_POSITION]
-            lane_pos = 0.0 if internal else r[tc.VAR_LANEPOSITION]
-            row = (lane_pos, x, y, r[tc.VAR_SPEED], r[tc.VAR_ANGLE])
+            x, y = r[k_xy]
+            lane_pos = 0.0 if internal else r[k_lane_pos]
+            row = (lane_pos, x, y, r[k_speed], r[k_angle])
             if li >= 0:
                 on_lane.append(li)
                 edge = lane_edge[li]
@@ -96,11 +107,13 @@ def observe(
         angle.append(row[4])
     w._last_lane = lanes
     w._last_row = rows
+    v = len(lanes)
     lane = np.array(lanes, np.int32)
-    pos_a = np.array(pos, np.float32)
-    xy = np.array(xy_flat, np.float32).reshape(-1, 2)
-    speed_a = np.array(speed, np.float32)
-    angle_a = np.array(angle, np.float32)
+    floats = np.array(pos + xy_flat + speed + angle, np.float32)
+    pos_a = floats[:v]
+    xy = floats[v : 3 * v].reshape(-1, 2)
+    speed_a = floats[3 * v : 4 * v]
+    angle_a = floats[4 * v :]
     # BV_t: every vehicle on each lane, less the pursuers and evaders on it
     bv_all = w._bv_raw
     if on_lane:
@@ -123,7 +136,7 @@ def observe(
         pursuer_action=actions,
         pursuer_reward=rewards,
         pursuer_target=targets,
-        pursuer_distance=np.full(n, np.nan, np.float32),
+        pursuer_distance=np.full(n, np.nan, np.float32) if distance is None else distance,
         evader_lane=lane[n:],
         evader_pos=pos_a[n:],
         evader_xy=xy[n:],

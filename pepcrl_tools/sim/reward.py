@@ -38,13 +38,14 @@ def pursuit_rewards(
     the target is -1).
     """
     dense = -float(time_penalty) * float(step)
+    capture, gain = float(capture_reward), float(distance_gain)
     out = []
     for t, dp, dn in zip(targets, d_prev, d_now, strict=True):
         t = int(t)
-        if t >= 0 and bool(captured_now[t]):
-            out.append(float(capture_reward))
-        elif t >= 0:
-            out.append(dense + float(distance_gain) * (float(dp) - float(dn)))
-        else:
+        if t < 0:
             out.append(dense)
+        elif captured_now[t]:
+            out.append(capture)
+        else:
+            out.append(dense + gain * (float(dp) - float(dn)))
     return out

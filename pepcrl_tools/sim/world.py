@@ -430,7 +430,8 @@ class PursuitWorld:
             res,
             actions=actions,
             targets=np.array(tgt_list, np.int8),
-            rewards=self._no_rewards,  # replaced below, before the frame leaves
+            rewards=self._no_rewards,  # (these two are replaced below, before the frame
+            distance=self._no_rewards,  # leaves)
             captures=(),
         )
         captures, captured_now, rewards, d_now = observe.score(
