@@ -56,8 +56,14 @@ from pepcrl_tools.agents.networks import N_ACTIONS
 from pepcrl_tools.agents.t3omvp_frozen import AgentMath, FrozenAgent
 from pepcrl_tools.sim.config import ConfigError
 
-DEFAULTS: dict[str, Any] = {"lr": 1e-3, "batch_size": 32, "gamma": 0.95, "eps_end": 0.01}
-"""T3OMVP's own settings: lr 1e-3, batch 32, γ 0.95, ε down to 0.01."""
+DEFAULTS: dict[str, Any] = {"lr": 1e-4, "batch_size": 32, "gamma": 0.95, "eps_end": 0.01}
+"""T3OMVP's own settings: lr 1e-4, batch 32, γ 0.95, ε down to 0.01. At lr 1e-3 (the
+default until session 17) its greedy policies went state-blind on grid3x3: at P6-E3 and
+P7-E4 always straight, Q-values' sd over frames 0.0001 and 0.003, at P8-E5 never right.
+At 1e-4 (seed 1, the Table III sweep's budget, 100 point-capture episodes from seed 7,
+``experiments/t3omvp_lr.sh``) every policy uses all three turns and SR is level or above
+in each scenario: P6-E3 0.40 -> 0.47 (dSR +0.07 [-0.07, +0.21]), P7-E4 0.30 -> 0.48
+(+0.18 [+0.05, +0.31]), P8-E5 0.27 -> 0.34 (+0.07 [-0.04, +0.18])."""
 
 
 @dataclass(frozen=True, kw_only=True)
