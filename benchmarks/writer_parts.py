@@ -11,7 +11,11 @@ chunk). The parts' sum is checked against ``bench record``'s own writer time. Th
 fixed costs are the ones no encoder can remove: an episode is durable on disk when
 ``end`` returns (README, "Crash safety").
 
-    .venv/bin/python benchmarks/writer_parts.py [--episodes 20]
+    .venv/bin/python benchmarks/writer_parts.py [--episodes 20] [--keep-frames]
+
+``--keep-frames`` keeps each drained batch's frames alive until its episode ends, so they
+are freed outside the writer's timing: the drain's own time then shows how much of it
+was freeing the 256 frames it held (which the unrecorded pass frees one a step).
 """
 
 from __future__ import annotations
@@ -64,9 +68,12 @@ PARTS = (
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--keep-frames", action="store_true")
     args = ap.parse_args()
     for owner, name, label in PARTS:
         _wrap(owner, name, label)
+    if args.keep_frames:
+        _keep_frames()
     b = run(episodes=args.episodes, encodings=False, detail="agents", baseline_detail="agents")
     per = {k: v / b.frames * 1e6 for k, v in _ACC.items()}
 
@@ -96,6 +103,29 @@ def main() -> None:
     total = sum(v for k, v in rows.items() if not k.startswith(" "))
     print(f"  {'sum of the parts':28s} {total:6.2f}")
     print(f"  {'writer, as bench record times it':28s} {writer:6.2f}")
+
+
+def _keep_frames() -> None:
+    """Each drain's frames stay referenced until ``run_episode`` returns."""
+    import pepcrl_tools.runner as runner
+
+    kept: list[Any] = []
+    drain = ew.EpisodeWriter._drain
+
+    def keeping(self: Any) -> None:
+        kept.append(self._pending)
+        drain(self)
+
+    play = runner.run_episode
+
+    def run_episode(*a: Any, **k: Any) -> Any:
+        try:
+            return play(*a, **k)
+        finally:
+            kept.clear()
+
+    ew.EpisodeWriter._drain = keeping  # type: ignore[method-assign]
+    runner.run_episode = run_episode  # type: ignore[assignment]
 
 
 if __name__ == "__main__":
