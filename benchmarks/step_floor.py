@@ -32,15 +32,13 @@ from typing import Any
 
 import libsumo
 import libsumo._libsumo as raw
-import numpy as np
+from step_sections import ROUNDS, STEPS, play_timed  # (benchmarks/, the script's folder)
 
 import maps
-from pepcrl_tools.agents.heuristics import nearest_targets
 from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig
 from pepcrl_tools.sim import background as B
 from pepcrl_tools.sim import world as W
 
-STEPS, ROUNDS = 300, 3
 DOMAINS = ("vehicle", "simulation", "route", "lane", "edge")
 """The libsumo domains whose functions are wrapped (through their Python wrappers)."""
 BOUND = ("_lane_vehicle_number", "_route_index", "_waiting_time")
@@ -108,22 +106,13 @@ def main() -> None:
     overhead, bracket = _wrapper_cost()
     acc: dict[str, list[float]] = {}
     _wrap_all(acc)
-    straight = np.ones(sc.n_pursuers, np.int64)
     rounds: list[dict[str, float]] = []
     try:
         for r in range(ROUNDS):
             frame = world.reset(seed=r)
             for slot in acc.values():
                 slot[0] = slot[1] = 0.0
-            total, n = 0.0, 0
-            for _ in range(STEPS):
-                targets = nearest_targets(frame)
-                t0 = time.perf_counter()
-                frame = world.step(straight, targets)
-                total += time.perf_counter() - t0
-                n += 1
-                if frame.terminated or frame.truncated:
-                    break
+            total, n = play_timed(world, frame, STEPS)
             # the wrappers of calls made outside the timed steps are not in `total`
             calls = sum(c for _, c in acc.values())
             row = {k: max(0.0, s - c * bracket) / n * 1e6 for k, (s, c) in acc.items() if c}
