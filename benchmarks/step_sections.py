@@ -22,10 +22,9 @@ from collections.abc import Callable
 from typing import Any
 
 import libsumo
-import numpy as np
 
 import maps
-from pepcrl_tools.agents.heuristics import nearest_targets
+from pepcrl_tools.bench.ceiling import play_timed
 from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig, observe
 from pepcrl_tools.sim import world as W
 
@@ -61,23 +60,6 @@ def _wrap(owner: Any, name: str, label: str, acc: dict[str, float]) -> None:
     setattr(owner, name, timed)
 
 
-def play_timed(world: Any, frame: Any, steps: int = STEPS) -> tuple[float, int]:
-    """Seconds inside ``world.step`` over up to ``steps`` steps from ``frame``, and the
-    steps taken: every pursuer straight, its nearest evader as target (chosen outside the
-    timed call)."""
-    straight = np.ones(world.scenario.n_pursuers, np.int64)
-    total, n = 0.0, 0
-    for _ in range(steps):
-        targets = nearest_targets(frame)
-        t0 = time.perf_counter()
-        frame = world.step(straight, targets)
-        total += time.perf_counter() - t0
-        n += 1
-        if frame.terminated or frame.truncated:
-            break
-    return total, n
-
-
 def main() -> None:
     map_name = sys.argv[1] if len(sys.argv) > 1 else "grid3x3"
     detail = sys.argv[2] if len(sys.argv) > 2 else "agents"
@@ -94,7 +76,7 @@ def main() -> None:
         for r in range(ROUNDS):
             frame = world.reset(seed=r)
             acc.clear()
-            total, n = play_timed(world, frame)
+            total, n = play_timed(world, frame, STEPS)
             row = {k: v / n * 1e6 for k, v in acc.items()}
             row["rest of step"] = total / n * 1e6 - sum(
                 v for k, v in row.items() if not k.startswith(" ")

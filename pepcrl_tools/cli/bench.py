@@ -55,6 +55,13 @@ def bench_env(
     profile: Annotated[
         bool, typer.Option(help="Print where one world step and one recorded step spend time.")
     ] = False,
+    ceiling: Annotated[
+        bool,
+        typer.Option(
+            help="Also time the libsumo calls a step makes besides simulationStep(), and the "
+            "ratio the world would reach with no Python of its own (one more pass)."
+        ),
+    ] = False,
 ) -> None:
     """World steps/s against bare simulationStep() steps/s, same map and vehicles."""
     from pepcrl_tools.bench.env import bench_map
@@ -64,7 +71,7 @@ def bench_env(
         _profile_tables(maps_ or ["grid3x3"], steps, detail or ["agents"], rounds)
         return
     table = Table(title="bench env: world vs bare libsumo (same map, vehicles and steps)")
-    cols = (
+    cols: tuple[str, ...] = (
         "map",
         "detail",
         "background",
@@ -74,6 +81,8 @@ def bench_env(
         "separate bare run",
         "vehicles",
     )
+    if ceiling:
+        cols += ("libsumo besides the step (us)", "ceiling")
     for col in cols:
         table.add_column(col, justify="right")
     for name, level in [(n, d) for n in names for d in (detail or ["full", "agents"])]:
@@ -84,7 +93,7 @@ def bench_env(
                 raise
             console.print(f"[yellow]skipped {name}: {exc}")
             continue
-        table.add_row(
+        row = [
             r.map_name,
             r.detail,
             str(r.n_background),
@@ -93,8 +102,19 @@ def bench_env(
             f"{r.ratio:.2f}",
             f"{r.separate_bare_sps:.0f}",
             f"{r.vehicles:.0f}",
-        )
+        ]
+        if ceiling:
+            from pepcrl_tools.bench.ceiling import libsumo_calls
+
+            c = libsumo_calls(name, steps=steps, rounds=rounds, detail=level)
+            row += [f"{c.outside_us:.1f}", f"{c.ceiling:.2f}"]
+        table.add_row(*row)
     console.print(table)
+    if ceiling:
+        console.print(
+            "ceiling: simulationStep's share of a step if the world's own Python took no "
+            "time (simulationStep / (simulationStep + the other libsumo calls))"
+        )
 
 
 def _profile_tables(names: list[str], steps: int, details: list[str], rounds: int) -> None:

@@ -1,0 +1,55 @@
+"""``bench env --ceiling``: the world's libsumo calls besides ``simulationStep()``, timed
+and then restored, and the ratio they leave room for."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+pytest.importorskip("libsumo")
+
+import libsumo  # noqa: E402
+
+from pepcrl_tools.bench.ceiling import libsumo_calls  # noqa: E402
+from pepcrl_tools.cli.main import app  # noqa: E402
+from pepcrl_tools.sim import background  # noqa: E402
+
+
+def _originals() -> tuple[object, ...]:
+    return (
+        libsumo.simulationStep,
+        libsumo.vehicle.changeTarget,
+        libsumo.vehicle.getAllSubscriptionResults,
+        background._lane_vehicle_number,
+        background._route_index,
+    )
+
+
+def test_the_ceiling_times_the_worlds_calls_and_puts_libsumo_back() -> None:
+    before = _originals()
+    c = libsumo_calls("tiny", steps=30, rounds=1, scenario="P3-E1")
+    assert _originals() == before  # nothing left wrapped for whatever runs next
+    # the lane counts of BV_t and the agents' subscription results are read every step
+    assert c.calls_us["lane_vehicle_number"] > 0
+    assert c.calls_us["vehicle.getAllSubscriptionResults"] > 0
+    assert "simulationStep" not in c.calls_us
+    assert c.calls_per_step > 10
+    assert list(c.calls_us.values()) == sorted(c.calls_us.values(), reverse=True)
+    assert c.sumo_us > 0 and c.python_us > 0
+    # with the world's own Python taken out, SUMO's share rises, never above all of it
+    assert 0 < c.ratio < c.ceiling < 1
+
+
+def test_bench_env_prints_the_ceiling_column() -> None:
+    result = CliRunner().invoke(
+        app,
+        ["bench", "env", "tiny", "--ceiling", "--rounds", "1", "--steps", "10"]
+        + ["--detail", "agents"],
+        env={"COLUMNS": "200"},
+    )
+    assert result.exit_code == 0, result.output
+    assert "ceiling" in result.output and "libsumo besides the step" in result.output
+    row = next(line for line in result.output.splitlines() if "│ tiny" in line)
+    cells = [c.strip() for c in row.split("│") if c.strip()]
+    ratio, ceiling = float(cells[5]), float(cells[-1])
+    assert 0 < ratio < ceiling <= 1
