@@ -23,9 +23,8 @@ from typing import Any
 
 import libsumo
 
-import maps
-from pepcrl_tools.bench.ceiling import play_timed
-from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig, observe
+from pepcrl_tools.bench.env import play_timed, timing_world
+from pepcrl_tools.sim import observe
 from pepcrl_tools.sim import world as W
 
 STEPS, ROUNDS = 300, 3
@@ -66,11 +65,7 @@ def main() -> None:
     acc: dict[str, float] = {}
     for owner, name, label in SECTIONS:
         _wrap(owner, name, label, acc)
-    path, n_bg, _ = maps.resolve(map_name)
-    sc = Scenario.parse("P6-E3")
-    world = W.PursuitWorld(
-        RoadNetwork.from_file(path), sc, SimConfig(detail=detail), n_background=n_bg or 0
-    )
+    world, _, _ = timing_world(map_name, "P6-E3", detail)
     rounds = []
     try:
         for r in range(ROUNDS):

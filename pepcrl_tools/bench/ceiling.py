@@ -135,27 +135,6 @@ def wrapped_libsumo(acc: dict[str, list[float]]) -> Iterator[None]:
             setattr(owner, name, f)
 
 
-def play_timed(world: Any, frame: Any, steps: int) -> tuple[float, int]:
-    """Seconds inside ``world.step`` over up to ``steps`` steps from ``frame``, and the
-    steps taken: every pursuer straight, its nearest evader as target (chosen outside the
-    timed call)."""
-    import numpy as np
-
-    from pepcrl_tools.agents.heuristics import nearest_targets
-
-    straight = np.ones(world.scenario.n_pursuers, np.int64)
-    total, n = 0.0, 0
-    for _ in range(steps):
-        targets = nearest_targets(frame)
-        t0 = time.perf_counter()
-        frame = world.step(straight, targets)
-        total += time.perf_counter() - t0
-        n += 1
-        if frame.terminated or frame.truncated:
-            break
-    return total, n
-
-
 def libsumo_calls(
     map_name: str,
     *,
@@ -167,14 +146,9 @@ def libsumo_calls(
     """Time a world's libsumo calls over ``steps`` steps of ``rounds`` episodes (seeds 0,
     1, ...), every pursuer driving straight with its nearest evader as target (chosen
     outside the timed call)."""
-    import maps
-    from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig
-    from pepcrl_tools.sim.world import PursuitWorld
+    from pepcrl_tools.bench.env import play_timed, timing_world
 
-    path, n_bg, name = maps.resolve(map_name)
-    sc = Scenario.parse(scenario)
-    config = SimConfig(detail="agents" if detail == "agents" else "full")
-    world = PursuitWorld(RoadNetwork.from_file(path), sc, config, n_background=n_bg or 0)
+    world, name, _ = timing_world(map_name, scenario, detail)
     overhead, bracket = wrapper_cost()
     acc: dict[str, list[float]] = {}
     per_round: list[dict[str, float]] = []

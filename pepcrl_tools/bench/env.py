@@ -41,6 +41,44 @@ class EnvBench:
         return self.world_sps / self.bare_sps
 
 
+def timing_world(map_name: str, scenario: str, detail: str) -> tuple[Any, str, int]:
+    """The world the timing benchmarks step (``bench env``, its ``--ceiling``,
+    ``benchmarks/step_sections.py``): the map's background at its full count, detail
+    ``agents`` or ``full``; with the map's name and background count."""
+    import maps
+    from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig
+    from pepcrl_tools.sim.world import PursuitWorld
+
+    path, n_bg, name = maps.resolve(map_name)
+    world = PursuitWorld(
+        RoadNetwork.from_file(path),
+        Scenario.parse(scenario),
+        SimConfig(detail="agents" if detail == "agents" else "full"),
+        n_background=n_bg or 0,
+    )
+    return world, name, n_bg or 0
+
+
+def play_timed(world: Any, frame: Any, steps: int) -> tuple[float, int]:
+    """Seconds inside ``world.step`` over up to ``steps`` steps from ``frame``, and the
+    steps taken: every pursuer straight, its nearest evader as target (the driver's part,
+    chosen outside the timed call)."""
+    from pepcrl_tools.agents.heuristics import nearest_targets
+
+    straight = np.ones(world.scenario.n_pursuers, np.int64)
+    clock = time.perf_counter
+    total, n = 0.0, 0
+    for _ in range(steps):
+        targets = nearest_targets(frame)
+        t0 = clock()
+        frame = world.step(straight, targets)
+        total += clock() - t0
+        n += 1
+        if frame.terminated or frame.truncated:
+            break
+    return total, n
+
+
 def bench_map(
     map_name: str,
     *,
@@ -51,20 +89,7 @@ def bench_map(
 ) -> EnvBench:
     import libsumo
 
-    import maps
-    from pepcrl_tools.agents.heuristics import nearest_targets
-    from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig
-    from pepcrl_tools.sim.world import PursuitWorld
-
-    path, n_bg, name = maps.resolve(map_name)
-    sc = Scenario.parse(scenario)
-    world = PursuitWorld(
-        RoadNetwork.from_file(path),
-        sc,
-        SimConfig(detail="agents" if detail == "agents" else "full"),
-        n_background=n_bg or 0,
-    )
-    straight = np.ones(sc.n_pursuers, np.int64)
+    world, name, n_bg = timing_world(map_name, scenario, detail)
     clock = {"sumo": 0.0}
     raw_step = libsumo.simulationStep
 
@@ -83,16 +108,10 @@ def bench_map(
             frame = world.reset(seed=r)
             clock["sumo"] = 0.0
             libsumo.simulationStep = timed_step
-            clock_ = time.perf_counter
             try:
-                for _ in range(steps):
-                    targets = nearest_targets(frame)  # the driver's part, not timed
-                    t0 = clock_()
-                    frame = world.step(straight, targets)
-                    t_world += clock_() - t0
-                    n_world += 1
-                    if frame.terminated or frame.truncated:
-                        break
+                dt, n = play_timed(world, frame, steps)
+                t_world += dt
+                n_world += n
             finally:
                 libsumo.simulationStep = raw_step
             t_bare_in_world = clock["sumo"]
