@@ -132,30 +132,14 @@ def test_ablations(tmp_path, algo):
         assert -1 in agents
 
 
-def test_sigkill_in_epoch_3_then_resume(tmp_path):
+def _kill_when_epoch_begins(out, args, epoch: int) -> None:
+    """Run ``record ARGS --out OUT`` and SIGKILL it as soon as ``epoch`` begins."""
     import os
     import signal
     import subprocess
     import sys
     import time
 
-    args = [
-        "--map",
-        "tiny",
-        "--scenario",
-        "P3-E1",
-        "--algo",
-        "pepcrl",
-        "--epochs",
-        "5",
-        "--seed",
-        "4",
-        "--max-steps",
-        "150",
-        "--updates-per-epoch",
-        "20",
-    ]
-    out = tmp_path / "killed"
     proc = subprocess.Popen(
         [sys.executable, "-m", "pepcrl_tools.cli.main", "record", *args, "--out", str(out)],
         stdout=subprocess.DEVNULL,
@@ -163,25 +147,58 @@ def test_sigkill_in_epoch_3_then_resume(tmp_path):
     )
     deadline = time.time() + 120
     try:
-        # logs rotate at every epoch: the fourth part file appears when epoch 3 begins
-        while not (out / "part-00003.mcap").exists():
-            assert proc.poll() is None, "training ended before epoch 3"
+        # logs rotate at every epoch: part file K appears when epoch K begins
+        while not (out / f"part-{epoch:05d}.mcap").exists():
+            assert proc.poll() is None, f"training ended before epoch {epoch}"
             assert time.time() < deadline
             time.sleep(0.01)
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
-    assert not (out / "checkpoints" / "epoch_00004").exists()
+
+
+def _resumed_is_fresh(out, fresh_out, args) -> None:
     res = runner.invoke(app, ["record", *args, "--out", str(out), "--resume"])
     assert res.exit_code == 0, res.output
     resumed = open_run(out)
-    fresh = _train_args(tmp_path / "fresh", args)
+    fresh = _train_args(fresh_out, args)
     key = lambda r: [(e.episode_id, e.epoch, e.kind, e.seed, e.steps) for e in r.episodes]  # noqa: E731
     assert key(resumed) == key(fresh)  # no duplicated, missing or different episode
     assert len({e.episode_id for e in resumed.episodes}) == len(resumed.episodes)
     hashes = lambda r: {(c.epoch, c.agent): c.sha256 for c in r.checkpoints()}  # noqa: E731
     assert hashes(resumed) == hashes(fresh)
     assert not resumed.problems  # the cut file was set aside under superseded/
+
+
+_TINY_TRAINING = ["--map", "tiny", "--scenario", "P3-E1", "--algo", "pepcrl", "--seed", "4",
+                  "--max-steps", "150", "--updates-per-epoch", "20"]  # fmt: skip
+
+
+def test_sigkill_in_epoch_3_then_resume(tmp_path):
+    args = [*_TINY_TRAINING, "--epochs", "5"]
+    out = tmp_path / "killed"
+    _kill_when_epoch_begins(out, args, 3)
+    assert not (out / "checkpoints" / "epoch_00004").exists()
+    _resumed_is_fresh(out, tmp_path / "fresh", args)
+
+
+def test_resume_with_sparse_checkpoints_goes_back_to_the_last_checkpointed_epoch(tmp_path):
+    """With ``train.checkpoint_every`` 3, sets are saved after epochs 0, 2 and 5 only; a
+    run killed as epoch 5 begins resumes from epoch 2 (the resume states of epochs 3 and
+    4 have no logged checkpoints to be checked against, so they are not kept), and ends
+    as the uninterrupted run."""
+    args = [*_TINY_TRAINING, "--epochs", "6", "--set", "train.checkpoint_every=3"]
+    out = tmp_path / "killed"
+    _kill_when_epoch_begins(out, args, 5)
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
+        "epoch_00000", "epoch_00002"
+    ]  # fmt: skip
+    assert sorted(p.name for p in (out / "resume").glob("epoch_*.pt")) == [
+        "epoch_00000.pt", "epoch_00002.pt"
+    ]  # fmt: skip
+    _resumed_is_fresh(out, tmp_path / "fresh", args)
+    sets = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert sets == ["epoch_00000", "epoch_00002", "epoch_00005"]
 
 
 def _train_args(out, args):

@@ -2,7 +2,7 @@
 mutmut survivors in ``agents/train``): training episodes explore at the epoch's ε with
 their own RNG streams and the learner's curriculum capture distance, test episodes are
 greedy at the world's own distance, tests come every ``eval_every`` epochs and
-checkpoints every ``checkpoint_every`` (and after the last), and episode numbers run on
+checkpoints every ``checkpoint_every`` (and after epoch 0 and the last), and episode numbers run on
 across epochs."""
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def test_each_epoch_plays_exploring_training_and_greedy_test_episodes_on_schedul
     assert kinds == want  # tests after epochs 2 and 5
     assert [m.episode for m in log.metas] == list(range(len(want)))
     assert [e for e, _ in res.eval_summaries] == [2, 5]
-    assert sorted(set(log.checkpoints)) == [3, 5]  # every 4th epoch and the last
+    assert sorted(set(log.checkpoints)) == [0, 3, 5]  # untrained, every 4th epoch, the last
     for meta, explored in zip(log.metas, log.explored, strict=True):
         key = (meta.epoch, meta.kind)
         index = sum(1 for m in log.metas[: meta.episode] if (m.epoch, m.kind) == key)

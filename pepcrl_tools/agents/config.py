@@ -333,7 +333,10 @@ class TrainConfig(_Serializable):
     eval_episodes: int = 0
     """Greedy evaluation episodes per evaluation."""
     checkpoint_every: int = 0
-    """Save a checkpoint set every this many epochs (0: only after the last epoch)."""
+    """Save a checkpoint set every this many epochs (epochs K-1, 2K-1, ...), after epoch 0
+    (the untrained policy: Algorithm 1 never runs on the empty G of epoch 0) and after the last;
+    0: only after the last epoch. ``record`` trains with 1; a larger K saves disk
+    (README, "Checkpoints on disk")."""
     seed: int = 0
     """Master seed: networks, ε-greedy RNGs, sampling and episode seeds derive from it."""
     deterministic: bool = True
@@ -357,3 +360,12 @@ class TrainConfig(_Serializable):
                 f"train: learn_start must lie in [0, max_cap = {self.max_cap}], "
                 f"got {self.learn_start}"
             )
+
+    def checkpoint_due(self, epoch: int) -> bool:
+        """Whether a checkpoint set is saved after ``epoch`` (``checkpoint_every``'s rule).
+        A run's resume states are kept for these epochs only: a resume needs the logged
+        checkpoints of the epoch it continues from."""
+        if epoch == self.epochs - 1:
+            return True
+        k = self.checkpoint_every
+        return k > 0 and (epoch == 0 or (epoch + 1) % k == 0)

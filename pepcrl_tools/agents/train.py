@@ -392,10 +392,8 @@ def _train(
                 result.pn_updates.append(pn_record)
             if not remote:  # in-process, the test episodes need this epoch's weights now
                 played = iter(list(played))
-            last = epoch == tc.epochs - 1
-            every = tc.checkpoint_every > 0 and (epoch + 1) % tc.checkpoint_every == 0
             entries = None
-            if checkpoint_dir is not None and (last or every):
+            if checkpoint_dir is not None and tc.checkpoint_due(epoch):
                 entries = learner.save_checkpoint(Path(checkpoint_dir), epoch)
             if on_epoch_end is not None:  # the resume state, before the next update
                 on_epoch_end(

@@ -255,6 +255,7 @@ def record_training(
             progress.update(task, completed=epoch + 1, status=status)
 
         _episode_progress(rec, progress, task, cfgs["train"], first)
+        due = cfgs["train"].checkpoint_due
 
         train(
             setup.make_world,
@@ -266,7 +267,8 @@ def record_training(
             recorder=rec,
             checkpoint_dir=ckpt_dir,
             on_epoch=on_epoch,
-            on_epoch_end=lambda s: _save_state(out, s),
+            # a resume continues from an epoch with logged checkpoints: only theirs are kept
+            on_epoch_end=lambda s: _save_state(out, s) if due(s.epoch) else None,
             resume=state,
             workers=workers,
         )
