@@ -51,5 +51,8 @@ def test_bench_env_prints_the_ceiling_column() -> None:
     assert "ceiling" in result.output and "libsumo besides the step" in result.output
     row = next(line for line in result.output.splitlines() if "│ tiny" in line)
     cells = [c.strip() for c in row.split("│") if c.strip()]
-    ratio, ceiling = float(cells[5]), float(cells[-1])
-    assert 0 < ratio < ceiling <= 1
+    ratio, outside, ceiling = float(cells[5]), float(cells[-2]), float(cells[-1])
+    # the ratio and the ceiling come from two timed passes, so on a loaded machine
+    # either may come out above the other (the test above holds them in one pass)
+    assert ratio > 0 and outside > 0
+    assert 0 < ceiling <= 1  # a share of the step, not microseconds
