@@ -1,8 +1,8 @@
 """Where the recorded pass of ``bench record`` spends its writer time, in situ (issue 17,
 line 2).
 
-Runs ``bench record`` (grid3x3 P6-E3 greedy, recorded and baseline both at detail
-``agents``, ``--episodes`` episodes) with the writer's parts each wrapped in a
+Runs ``bench record`` (grid3x3 P6-E3 greedy, recorded and baseline both at ``--detail``
+(default ``agents``), ``--episodes`` episodes) with the writer's parts each wrapped in a
 ``perf_counter`` pair, and prints microseconds per recorded frame for each: the
 ``Step`` encoding, the per-frame bookkeeping of ``write_step`` and of the drain, the
 MCAP writes, and what every episode's ``end`` costs once (the chunk's zstd compression,
@@ -11,7 +11,7 @@ chunk). The parts' sum is checked against ``bench record``'s own writer time. Th
 fixed costs are the ones no encoder can remove: an episode is durable on disk when
 ``end`` returns (README, "Crash safety").
 
-    .venv/bin/python benchmarks/writer_parts.py [--episodes 20] [--keep-frames]
+    .venv/bin/python benchmarks/writer_parts.py [--episodes 20] [--keep-frames] [--detail full]
 
 ``--keep-frames`` keeps each drained batch's frames alive until its episode ends, so they
 are freed outside the writer's timing: the drain's own time then shows how much of it
@@ -69,12 +69,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--keep-frames", action="store_true")
+    ap.add_argument("--detail", choices=("agents", "full"), default="agents")
     args = ap.parse_args()
     for owner, name, label in PARTS:
         _wrap(owner, name, label)
     if args.keep_frames:
         _keep_frames()
-    b = run(episodes=args.episodes, encodings=False, detail="agents", baseline_detail="agents")
+    b = run(
+        episodes=args.episodes, encodings=False, detail=args.detail, baseline_detail=args.detail
+    )
     per = {k: v / b.frames * 1e6 for k, v in _ACC.items()}
 
     def g(*keys: str) -> float:
@@ -87,15 +90,18 @@ def main() -> None:
         - g("Step encoding in drain", "MCAP message writes in drain"),
         "write_step, the rest": g("write_step") - g("drain in write_step"),
         "end: chunk close (zstd)": g("chunk close in end"),
-        "  of which zstd": g("zstd compression in chunk close"),
+        # (every chunk close's: at full a chunk also fills and closes mid-episode, inside
+        # the MCAP message writes, so this can exceed the end's chunk close)
+        "  zstd, every chunk close": g("zstd compression in chunk close"),
         "end: fsync": g("fsync in end"),
         "end, the rest": g("end")
         - g("drain in end", "chunk close in end", "fsync in end", "MCAP message writes in end"),
         "begin_episode": g("begin_episode"),
     }
     writer = b.writer_seconds / b.frames * 1e6
-    print(f"bench record, {args.episodes} episodes, {b.frames} frames: overhead "
-          f"{b.overhead_pct:+.2f} % (median over episodes {b.median_overhead_pct:+.2f} %); "
+    print(f"bench record, {args.episodes} episodes at detail {args.detail}, {b.frames} frames: "
+          f"overhead {b.overhead_pct:+.2f} % "
+          f"(median over episodes {b.median_overhead_pct:+.2f} %); "
           f"plain {b.plain_seconds / b.frames * 1e6:.0f} us a frame (resets included)")  # fmt: skip
     print("us per recorded frame (the wrappers' own cost included):")
     for k, v in rows.items():
