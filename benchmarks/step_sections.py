@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import statistics
 import sys
-import time
-from collections.abc import Callable
 from typing import Any
 
 import libsumo
 
+from pepcrl_tools.bench.ceiling import timed
 from pepcrl_tools.bench.env import play_timed, timing_world
 from pepcrl_tools.sim import observe
 from pepcrl_tools.sim import world as W
@@ -46,33 +45,21 @@ SECTIONS: tuple[tuple[Any, str, str], ...] = (
 lies inside the unindented one above it and is not counted again in the rest."""
 
 
-def _wrap(owner: Any, name: str, label: str, acc: dict[str, float]) -> None:
-    f: Callable[..., Any] = getattr(owner, name)
-
-    def timed(*a: Any, **k: Any) -> Any:
-        t0 = time.perf_counter()
-        try:
-            return f(*a, **k)
-        finally:
-            acc[label] = acc.get(label, 0.0) + time.perf_counter() - t0
-
-    setattr(owner, name, timed)
-
-
 def main() -> None:
     map_name = sys.argv[1] if len(sys.argv) > 1 else "grid3x3"
     detail = sys.argv[2] if len(sys.argv) > 2 else "agents"
-    acc: dict[str, float] = {}
+    acc: dict[str, list[float]] = {}  # label -> [seconds, calls]
     for owner, name, label in SECTIONS:
-        _wrap(owner, name, label, acc)
+        setattr(owner, name, timed(getattr(owner, name), acc.setdefault(label, [0.0, 0.0])))
     world, _, _ = timing_world(map_name, "P6-E3", detail)
     rounds = []
     try:
         for r in range(ROUNDS):
             frame = world.reset(seed=r)
-            acc.clear()
+            for slot in acc.values():
+                slot[0] = slot[1] = 0.0
             total, n = play_timed(world, frame, STEPS)
-            row = {k: v / n * 1e6 for k, v in acc.items()}
+            row = {k: s / n * 1e6 for k, (s, c) in acc.items() if c}
             row["rest of step"] = total / n * 1e6 - sum(
                 v for k, v in row.items() if not k.startswith(" ")
             )

@@ -67,7 +67,8 @@ class CallFigures:
         return self.sumo_us / (self.sumo_us + self.outside_us)
 
 
-def _timed(f: Callable[..., Any], slot: list[float]) -> Callable[..., Any]:
+def timed(f: Callable[..., Any], slot: list[float]) -> Callable[..., Any]:
+    """``f``, adding each call's seconds and one call to ``slot`` ([seconds, calls])."""
     clock = time.perf_counter
 
     def timed(*a: Any, **k: Any) -> Any:
@@ -86,7 +87,7 @@ def wrapper_cost(rounds: int = 5, n: int = 20000) -> tuple[float, float]:
     around a C builtin that does nothing; the least of ``rounds``."""
     slot = [0.0, 0.0]
     plain = abs
-    wrapped = _timed(plain, slot)
+    wrapped = timed(plain, slot)
     full, inside = [], []
     for _ in range(rounds):
         slot[0] = 0.0
@@ -116,7 +117,7 @@ def wrapped_libsumo(acc: dict[str, list[float]]) -> Iterator[None]:
     def wrap(owner: Any, name: str, label: str) -> None:
         f = getattr(owner, name)
         saved.append((owner, name, f))
-        setattr(owner, name, _timed(f, acc.setdefault(label, [0.0, 0.0])))
+        setattr(owner, name, timed(f, acc.setdefault(label, [0.0, 0.0])))
 
     try:
         for dom in DOMAINS:
