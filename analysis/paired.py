@@ -15,13 +15,12 @@ runs (same map and scenario) are compared; the number of pairs is reported.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 import polars as pl
 
-from analysis.stats import t_critical
+from analysis.stats import mean_interval
 
 PAIRED_METRICS = ("AR", "ATS", "SR")
 
@@ -51,15 +50,6 @@ def run_label(frame: pl.DataFrame) -> pl.Series:
     return pl.Series("label", [f"{a} [{n}]" for a, n in zip(frame["algo"], names, strict=True)])
 
 
-def _interval(d: np.ndarray) -> tuple[float, float, float]:
-    n = len(d)
-    mean = float(d.mean())
-    if n < 2:
-        return mean, math.nan, math.nan
-    half = t_critical(n - 1) * float(d.std(ddof=1)) / math.sqrt(n)
-    return mean, mean - half, mean + half
-
-
 def paired_table(episodes: pl.DataFrame, reference: str) -> pl.DataFrame:
     """One row per (other run, metric): mean paired difference (other − reference), its
     95 % t interval and the number of pairs. ``reference`` is a run folder name (or a
@@ -85,7 +75,7 @@ def paired_table(episodes: pl.DataFrame, reference: str) -> pl.DataFrame:
             d = (joined[col] - joined[f"{col}_ref"]).to_numpy().astype(np.float64)
             if len(d) == 0:
                 continue
-            mean, lo, hi = _interval(d)
+            mean, lo, hi = mean_interval(d)
             out.append(
                 {"run": label, "vs": ref_label, "metric": f"Δ{metric}", "mean": mean,
                  "ci_low": lo, "ci_high": hi, "pairs": len(d)}

@@ -109,6 +109,25 @@ def _bisect(cdf, target: float, lo: float, hi: float) -> float:  # type: ignore[
     return 0.5 * (lo + hi)
 
 
+def mean_interval(x: np.ndarray) -> tuple[float, float, float]:
+    """(mean, low, high): the mean of a sample with its 95 % t-interval; NaN bounds for
+    fewer than 2 values."""
+    n = len(x)
+    mean = float(np.mean(x))
+    if n < 2:
+        return mean, math.nan, math.nan
+    half = t_critical(n - 1) * float(np.std(x, ddof=1)) / math.sqrt(n)
+    return mean, mean - half, mean + half
+
+
+def wilson_interval(k: float, n: int, z: float = Z975) -> tuple[float, float]:
+    """The Wilson score interval of ``k`` successes in ``n`` trials (95 % by default)."""
+    p, z2 = k / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return centre - half, centre + half
+
+
 # ----------------------------------------------------------- vectorised forms
 # These take a column of episode counts n and return one value per row; the
 # metric functions call them through ``Expr.map_batches``.

@@ -23,30 +23,13 @@ training-seed order. Printed per group:
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 import numpy as np
 import polars as pl
 
 from analysis.load import load_episodes
-from analysis.stats import Z975, t_critical
-
-
-def wilson(k: float, n: int) -> tuple[float, float]:
-    z2 = Z975**2
-    p = k / n
-    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
-    half = Z975 / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return centre - half, centre + half
-
-
-def t_interval(x: np.ndarray) -> tuple[float, float, float]:
-    m = float(x.mean())
-    if len(x) < 2:
-        return m, math.nan, math.nan
-    half = t_critical(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
-    return m, m - half, m + half
+from analysis.stats import mean_interval, wilson_interval
 
 
 def episodes(run: Path) -> pl.DataFrame:
@@ -96,10 +79,10 @@ def main() -> None:
     print(" | ".join(head))
     for name, (seeds, sr, ar) in data.items():
         k, n = float(sr.sum()), sr.size
-        lo, hi = wilson(k, n)
+        lo, hi = wilson_interval(k, n)
         per_seed = sr.mean(axis=1)
-        s_m, s_lo, s_hi = t_interval(per_seed)
-        a_m, a_lo, a_hi = t_interval(ar.ravel())
+        s_m, s_lo, s_hi = mean_interval(per_seed)
+        a_m, a_lo, a_hi = mean_interval(ar.ravel())
         both = np.intersect1d(seeds, rseeds)
         pick = np.isin(seeds, both)
         rpick = np.isin(rseeds, both)
@@ -110,8 +93,8 @@ def main() -> None:
             f"{k / n:.2f} [{lo:.2f}, {hi:.2f}] (n {n})",
             f"{s_m:.2f} [{s_lo:.2f}, {s_hi:.2f}]",
             f"{a_m:.2f} [{a_lo:.2f}, {a_hi:.2f}]",
-            fmt(*t_interval(d_sr)) + f" ({len(d_sr)} pairs)",
-            fmt(*t_interval(d_ar)),
+            fmt(*mean_interval(d_sr)) + f" ({len(d_sr)} pairs)",
+            fmt(*mean_interval(d_ar)),
         )))  # fmt: skip
     for pair in args.vs:
         a, _, b = pair.partition("=")
@@ -123,7 +106,7 @@ def main() -> None:
         d_sr = (sra[:, pa] - srb[:, pb]).mean(axis=0)
         d_ar = (ara[:, pa] - arb[:, pb]).mean(axis=0)
         per_seed = (sra[:, pa] - srb[:, pb]).mean(axis=1)
-        print(f"{a} - {b}: ΔSR {fmt(*t_interval(d_sr))}, ΔAR {fmt(*t_interval(d_ar))} "
+        print(f"{a} - {b}: ΔSR {fmt(*mean_interval(d_sr))}, ΔAR {fmt(*mean_interval(d_ar))} "
               f"({len(both)} pairs, {sra.shape[0]} seed pairs; ΔSR per seed "
               f"{' '.join(f'{x:+.2f}' for x in per_seed)})")  # fmt: skip
 

@@ -14,13 +14,13 @@ needed (all vehicles / pursuers and evaders).
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 from typing import Annotated
 
 import typer
 from rich.table import Table
 
+from analysis.stats import wilson_interval
 from pepcrl_tools.cli.common import cli_errors, console
 
 
@@ -47,10 +47,7 @@ class HeuristicResult:
         return self.successes / self.episodes
 
     def wilson(self, z: float = 1.96) -> tuple[float, float]:
-        n, p = self.episodes, self.sr
-        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-        half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-        return centre - half, centre + half
+        return wilson_interval(self.successes, self.episodes, z)
 
 
 def run(
