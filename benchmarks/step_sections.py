@@ -19,8 +19,6 @@ import statistics
 import sys
 from typing import Any
 
-import libsumo
-
 from pepcrl_tools.bench.ceiling import timed
 from pepcrl_tools.bench.env import play_timed, timing_world
 from pepcrl_tools.sim import observe
@@ -32,7 +30,7 @@ SECTIONS: tuple[tuple[Any, str, str], ...] = (
     (W.PursuitWorld, "_sim_step", "sumo step"),
     (W.PursuitWorld, "_count_lanes", "lane counts"),
     (W.PursuitWorld, "_maintain_background", "background"),
-    (libsumo.vehicle, "getAllSubscriptionResults", "subscription results"),
+    (observe, "read_agents", "agent reads"),
     (W.PursuitWorld, "_observe", "observe"),
     (observe, "score", "captures and rewards"),
     # inside "captures and rewards" (indented: not counted again in the rest)

@@ -12,28 +12,41 @@ import libsumo  # noqa: E402
 
 from pepcrl_tools.bench.ceiling import libsumo_calls  # noqa: E402
 from pepcrl_tools.cli.main import app  # noqa: E402
-from pepcrl_tools.sim import background  # noqa: E402
+from pepcrl_tools.sim import background, fastpath, observe  # noqa: E402
 
 
 def _originals() -> tuple[object, ...]:
+    lib = fastpath.library()
     return (
         libsumo.simulationStep,
         libsumo.vehicle.changeTarget,
-        libsumo.vehicle.getAllSubscriptionResults,
         background._lane_vehicle_number,
         background._route_index,
+        observe._lane_id,
+        *((lib.fp_lane_counts, lib.fp_agents) if lib is not None else ()),
     )
 
 
-def test_the_ceiling_times_the_worlds_calls_and_puts_libsumo_back() -> None:
+@pytest.mark.parametrize("mode", ["off", "auto"])
+def test_the_ceiling_times_the_worlds_calls_and_puts_libsumo_back(
+    mode: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("PEPCRL_FASTPATH", mode)
     before = _originals()
     c = libsumo_calls("tiny", steps=30, rounds=1, scenario="P3-E1")
     assert _originals() == before  # nothing left wrapped for whatever runs next
-    # the lane counts of BV_t and the agents' subscription results are read every step
-    assert c.calls_us["lane_vehicle_number"] > 0
-    assert c.calls_us["vehicle.getAllSubscriptionResults"] > 0
+    # the lane counts of BV_t and the agents' state are read every step: through the
+    # bindings one call per lane and five per agent, or one compiled loop each
+    if fastpath.library() is None:
+        assert c.calls_us["lane_vehicle_number"] > 0
+        assert c.calls_us["vehicle.lane_id"] > 0
+        assert c.calls_per_step > 10
+    else:
+        assert c.calls_us["compiled.lane_counts"] > 0
+        assert c.calls_us["compiled.agents"] > 0
+        assert "lane_vehicle_number" not in c.calls_us
+        assert c.calls_per_step > 2
     assert "simulationStep" not in c.calls_us
-    assert c.calls_per_step > 10
     assert list(c.calls_us.values()) == sorted(c.calls_us.values(), reverse=True)
     assert c.sumo_us > 0 and c.python_us > 0
     # with the world's own Python taken out, SUMO's share rises, never above all of it

@@ -5,6 +5,8 @@ policy) and every StepFrame field is compared with the fixture exactly (NaN equa
 NaN), and the sha256 of its MCAP log with the one stored. A change of the step's
 libsumo reads, of the background traffic rules or of the encoder that moves a single
 value or byte fails here, naming the episode, the field and the first frame that differs.
+Each episode is played twice: with the compiled reads of :mod:`pepcrl_tools.sim.fastpath`
+and through libsumo's bindings.
 """
 
 from __future__ import annotations
@@ -23,8 +25,16 @@ def stored() -> dict[str, np.ndarray]:
         return {k: data[k] for k in data.files}
 
 
+@pytest.mark.parametrize("reads", ["compiled", "bindings"])
 @pytest.mark.parametrize("k", range(len(framefix.EPISODES)))
-def test_frames_and_log_match_the_fixture(stored: dict[str, np.ndarray], k: int) -> None:
+def test_frames_and_log_match_the_fixture(
+    stored: dict[str, np.ndarray], k: int, reads: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pepcrl_tools.sim import fastpath
+
+    monkeypatch.setenv("PEPCRL_FASTPATH", "on" if reads == "compiled" else "off")
+    if reads == "compiled" and fastpath._load()[0] is None:
+        pytest.skip(f"the compiled reads cannot be built here: {fastpath._load()[1]}")
     spec = framefix.EPISODES[k]
     frames, digest = framefix.play(*spec)
     now = framefix.pack(frames, f"ep{k}")

@@ -5,9 +5,12 @@
 step. But a step also calls libsumo for what its rules need: one vehicle count per lane
 (BV_t), the background vehicles' route indices and waiting times (polled every 5 steps),
 ``changeTarget`` (a shortest-path search in SUMO) for those near their route's end, the
-arrivals, teleports and collisions, the agents' subscription results and route changes
-and, at detail ``full``, every background position. Those calls are SUMO's own cost; no
-Python in the world can remove them without changing what the world does (its frames).
+arrivals, teleports and collisions, the agents' state (five getters each) and route
+changes and, at detail ``full``, every background position. Those calls are SUMO's own
+cost; no Python in the world can remove them without changing what the world does (its
+frames). Where :mod:`pepcrl_tools.sim.fastpath` is on, the per-object getters run in its
+compiled loops, each timed here as one call (``compiled.*``): SUMO's work without the
+bindings' cost per call, which is what raised the ceiling.
 
 :func:`libsumo_calls` times every libsumo call a world step makes, each wrapped in a
 ``perf_counter`` pair whose own cost is measured and taken off, and restores the
@@ -29,6 +32,11 @@ DOMAINS = ("vehicle", "simulation", "route", "lane", "edge")
 """The libsumo domains whose functions are wrapped (through their Python wrappers)."""
 BOUND = ("_lane_vehicle_number", "_route_index", "_waiting_time")
 """The compiled getters :mod:`pepcrl_tools.sim.background` binds at import."""
+BOUND_AGENTS = ("_lane_id", "_lane_position", "_position", "_speed", "_angle")
+"""The compiled getters :mod:`pepcrl_tools.sim.observe` binds at import (the agents')."""
+COMPILED = ("fp_lane_counts", "fp_route_index", "fp_waiting_time", "fp_positions", "fp_agents")
+"""The loops of :mod:`pepcrl_tools.sim.fastpath`'s library, each timed as one call (all
+of it libsumo's getters, but for a few ns of ctypes)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -110,7 +118,7 @@ def wrapped_libsumo(acc: dict[str, list[float]]) -> Iterator[None]:
     import libsumo
     import libsumo._libsumo as raw
 
-    from pepcrl_tools.sim import background
+    from pepcrl_tools.sim import background, fastpath, observe
 
     saved: list[tuple[Any, str, Any]] = []
 
@@ -129,7 +137,13 @@ def wrapped_libsumo(acc: dict[str, list[float]]) -> Iterator[None]:
         wrap(libsumo, "simulationStep", "simulationStep")
         for name in BOUND:
             wrap(background, name, name.strip("_"))
+        for name in BOUND_AGENTS:
+            wrap(observe, name, "vehicle." + name.strip("_"))
         wrap(raw, "vehicle_getPosition", "vehicle.getPosition")
+        lib = fastpath.library()
+        if lib is not None:
+            for name in COMPILED:
+                wrap(lib, name, "compiled." + name.removeprefix("fp_"))
         yield
     finally:
         for owner, name, f in reversed(saved):

@@ -16,6 +16,8 @@ import libsumo
 import libsumo._libsumo as _raw
 import numpy as np
 
+from pepcrl_tools.sim import fastpath
+
 if TYPE_CHECKING:
     from pepcrl_tools.sim.world import PursuitWorld
 
@@ -38,10 +40,23 @@ def prepare_lane_counts(w: PursuitWorld) -> None:
     pairs = [(x, i) for x, i in w._lane_of.items() if x in present]
     w._count_ids = [x for x, _ in pairs]
     w._count_target = np.array([i for _, i in pairs], np.intp)
+    lib = fastpath.library()
+    w._fast = None
+    if lib is not None:
+        w._fast = fastpath.Reads(
+            lib, w._count_ids, w._count_target, w.network.n_lanes, w._lane_of
+        )
+        w._fast.set_background(w._bg_ids, w._bg_sorted)
 
 
 def count_lanes(w: PursuitWorld) -> None:
-    """Vehicles of every kind per normal lane (``_bv_raw``), one getter call per lane."""
+    """Vehicles of every kind per normal lane (``_bv_raw``), one getter call per lane
+    (in one compiled loop where :mod:`~pepcrl_tools.sim.fastpath` is on)."""
+    if w._fast is not None:
+        bv = w._fast.lane_counts()
+        if bv is not None:
+            w._bv_raw = bv
+            return
     ids = w._count_ids
     counts = np.fromiter(map(_lane_vehicle_number, ids), np.int64, len(ids))
     w._bv_raw = np.bincount(w._count_target, weights=counts, minlength=w.network.n_lanes).astype(
@@ -121,10 +136,14 @@ def maintain_background(w: PursuitWorld) -> None:
             rows = np.array([w._bg_index[v] for v in ids], np.intp)
         else:
             ids, rows = w._bg_ids, w._bg_all
-        try:
-            indices = np.fromiter(map(_route_index, ids), np.int64, len(ids))
-        except libsumo.TraCIException:
-            indices = np.array([route_index(v) for v in ids], np.int64)
+        fast = w._fast
+        if fast is not None:
+            indices = fast.route_index(None if rows is w._bg_all else rows)
+        else:
+            try:
+                indices = np.fromiter(map(_route_index, ids), np.int64, len(ids))
+            except libsumo.TraCIException:
+                indices = np.array([route_index(v) for v in ids], np.int64)
         route_len = w._bg_route_len
         # on its last two edges (a negative index: not yet departed)
         due_at = np.flatnonzero((indices >= 0) & (route_len[rows] - 2 <= indices)).tolist()
@@ -147,11 +166,15 @@ def maintain_background(w: PursuitWorld) -> None:
             # as asking all.
             tick, ask_from, dt = w._bg_tick, w._bg_ask_from, w.config.step_length
             slack = jam - dt  # one step of slack against rounding
-            ask = [ids[j] for j in np.flatnonzero(ask_from[rows] <= tick).tolist()]
-            try:
-                waits = list(map(_waiting_time, ask))
-            except libsumo.TraCIException:
-                waits = [waiting_time(v) for v in ask]
+            asked = np.flatnonzero(ask_from[rows] <= tick)
+            ask = [ids[j] for j in asked.tolist()]
+            if fast is not None:
+                waits = fast.waiting_time(rows[asked])
+            else:
+                try:
+                    waits = list(map(_waiting_time, ask))
+                except libsumo.TraCIException:
+                    waits = [waiting_time(v) for v in ask]
             index = w._bg_index
             for vid, wait in zip(ask, waits, strict=True):
                 i = index[vid]

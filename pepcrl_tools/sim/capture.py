@@ -139,6 +139,22 @@ def _may_come_within(
     return False
 
 
+def capture_possible(
+    d_min: float,
+    length: float,
+    p_now: list[list[float]],
+    p_prev: list[list[float]],
+    e_now: list[list[float]],
+    e_prev: list[list[float]],
+) -> bool:
+    """False only where no pursuer can be within ``d_min`` of an evader under either
+    rule: ``point`` needs the fronts within d_min now, ``swept`` the bodies (fronts and
+    ``length`` behind) at some instant in between, and both lie inside this test's
+    reach (d_min + both lengths + both distances travelled). A world step calls it before
+    :func:`capture_matrix`, which then finds the same captures it would find alone."""
+    return _may_come_within(d_min + 2.0 * length, p_now, p_prev, e_now, e_prev)
+
+
 def capture_matrix(
     rule: CaptureRule,
     *,

@@ -7,14 +7,14 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+import libsumo
 import libsumo._libsumo as _raw
 import numpy as np
-from libsumo import constants as tc
 
 from pepcrl_tools.sim import reward
-from pepcrl_tools.sim.capture import capture_matrix
+from pepcrl_tools.sim.capture import capture_matrix, capture_possible
 from pepcrl_tools.sim.types import Capture, StepFrame
 
 if TYPE_CHECKING:
@@ -39,9 +39,61 @@ def target_distances(
     return out
 
 
+AgentReads = tuple[list[int], list[int], np.ndarray]
+"""Each agent's lane index (-1: not a counted lane; -2: SUMO has it on no lane, because
+it has not departed, is teleporting or is gone), whether that lane is junction-internal,
+and its float32 fields in the frame's layout: lane positions (V; 0 on an internal lane),
+x y pairs (2V), speeds (V), angles (V); zeros for an agent on no lane."""
+
+# the agents' getters, on libsumo's compiled module (see sim.background)
+_lane_id = _raw.vehicle_getLaneID
+_lane_position = _raw.vehicle_getLanePosition
+_position = _raw.vehicle_getPosition
+_speed = _raw.vehicle_getSpeed
+_angle = _raw.vehicle_getAngle
+
+
+def read_agents(w: PursuitWorld) -> AgentReads:
+    """The pursuers' and evaders' state now: five getters per agent (lane, lane position,
+    position, speed, angle), in one compiled loop where :mod:`~pepcrl_tools.sim.fastpath`
+    is on, else through libsumo's bindings; the same values either way."""
+    if w._fast is not None:
+        got = w._fast.agents()
+        if got is not None:
+            return got
+    lane_of = w._lane_of
+    lanes: list[int] = []
+    internal: list[int] = []
+    pos: list[float] = []
+    xy: list[float] = []
+    speed: list[float] = []
+    angle: list[float] = []
+    for vid in w._agent_ids:
+        try:
+            lane_id = _lane_id(vid)
+        except libsumo.TraCIException:
+            lane_id = ""
+        if not lane_id:
+            lanes.append(-2)
+            internal.append(0)
+            pos.append(0.0)
+            xy += (0.0, 0.0)
+            speed.append(0.0)
+            angle.append(0.0)
+            continue
+        inside = lane_id[0] == ":"
+        lanes.append(lane_of.get(lane_id, -1))
+        internal.append(1 if inside else 0)
+        xy += _position(vid)
+        pos.append(0.0 if inside else _lane_position(vid))
+        speed.append(_speed(vid))
+        angle.append(_angle(vid))
+    return lanes, internal, np.array(pos + xy + speed + angle, np.float32)
+
+
 def observe(
     w: PursuitWorld,
-    res: dict[str, dict[int, Any]],
+    agents: AgentReads,
     *,
     actions: np.ndarray,
     targets: np.ndarray,
@@ -49,67 +101,47 @@ def observe(
     captures: tuple[Capture, ...],
     distance: np.ndarray | None = None,
 ) -> StepFrame:
-    """The frame of the current SUMO state. ``rewards`` and ``distance`` (NaN by
-    default) are placeholders where the caller replaces them before the frame leaves."""
+    """The frame of the current SUMO state, from the agents' reads (:func:`read_agents`).
+    ``rewards`` and ``distance`` (NaN by default) are placeholders where the caller
+    replaces them before the frame leaves."""
     sc = w.scenario
     n = sc.n_pursuers
     prev = w._frame
-    # per field, one flat list, pursuers then evaders; every float field goes into one
-    # float32 array (pos, x y pairs, speed, angle, each V long but xy 2V) whose slices
-    # are the frame's arrays: one array built instead of four
-    lanes: list[int] = []
-    pos: list[float] = []
-    xy_flat: list[float] = []
-    speed: list[float] = []
-    angle: list[float] = []
-    rows: list[tuple[float, float, float, float, float]] = []  # pos, x, y, speed, angle
-    on_lane: list[int] = []  # the lanes the agents are on, taken off BV_t below
-    lane_of, lane_edge, cur_edge = w._lane_of, w._lane_edge_list, w._cur_edge
-    k_lane, k_lane_pos, k_xy, k_speed, k_angle = (
-        tc.VAR_LANE_ID,
-        tc.VAR_LANEPOSITION,
-        tc.VAR_POSITION,
-        tc.VAR_SPEED,
-        tc.VAR_ANGLE,
-    )
-    for i, vid in enumerate(w._agent_ids):
-        r = res.get(vid)
-        lane_id = r[k_lane] if r is not None else ""
-        if not lane_id:
-            # captured, not yet departed, or teleporting: keep the last state, speed 0
-            if prev is None:
-                li = -1
-                row = (0.0, 0.0, 0.0, 0.0, 0.0)
-            else:
-                li = int(w._last_lane[i])
-                last = w._last_row[i]
-                row = (last[0], last[1], last[2], 0.0, last[4])
-        else:
-            assert r is not None  # a lane id came from it
-            li = lane_of.get(lane_id, -1)
-            internal = lane_id[0] == ":"
-            x, y = r[k_xy]
-            lane_pos = 0.0 if internal else r[k_lane_pos]
-            row = (lane_pos, x, y, r[k_speed], r[k_angle])
-            if li >= 0:
-                on_lane.append(li)
-                edge = lane_edge[li]
-                if edge != cur_edge[i]:
-                    w._prev_edge[i] = cur_edge[i]
-                    cur_edge[i] = edge
-            w._on_internal[i] = internal
-        lanes.append(li)
-        rows.append(row)
-        pos.append(row[0])
-        xy_flat.append(row[1])
-        xy_flat.append(row[2])
-        speed.append(row[3])
-        angle.append(row[4])
-    w._last_lane = lanes
-    w._last_row = rows
+    lanes, internal, floats = agents
     v = len(lanes)
+    # agents on a lane: their edge, and the lanes taken off BV_t below
+    on_lane: list[int] = []
+    lane_edge, cur_edge, on_internal = w._lane_edge_list, w._cur_edge, w._on_internal
+    missing = False
+    for i in range(v):
+        li = lanes[i]
+        if li == -2:
+            missing = True
+            continue
+        on_internal[i] = internal[i] == 1
+        if li >= 0:
+            on_lane.append(li)
+            edge = lane_edge[li]
+            if edge != cur_edge[i]:
+                w._prev_edge[i] = cur_edge[i]
+                cur_edge[i] = edge
+    if missing:
+        # captured, not yet departed, or teleporting: the last state, at speed 0
+        lanes = list(lanes)
+        last, last_lane = w._last_floats, w._last_lane
+        for i in range(v):
+            if lanes[i] != -2:
+                continue
+            if prev is None:
+                lanes[i] = -1
+                continue
+            lanes[i] = last_lane[i]
+            for j in (i, v + 2 * i, v + 2 * i + 1, 4 * v + i):
+                floats[j] = last[j]
+            floats[3 * v + i] = 0.0
+    w._last_lane = lanes
+    w._last_floats = floats
     lane = np.array(lanes, np.int32)
-    floats = np.array(pos + xy_flat + speed + angle, np.float32)
     pos_a = floats[:v]
     xy = floats[v : 3 * v].reshape(-1, 2)
     speed_a = floats[3 * v : 4 * v]
@@ -121,9 +153,11 @@ def observe(
     bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
     bg_xy = None
     if w.config.detail == "full":
-        positions = map(_raw.vehicle_getPosition, w._bg_sorted)  # (see sim.background)
-        xy_bg = itertools.chain.from_iterable(positions)
-        pts = np.fromiter(xy_bg, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
+        pts = w._fast.positions() if w._fast is not None else None
+        if pts is None:
+            positions = map(_raw.vehicle_getPosition, w._bg_sorted)  # (see sim.background)
+            xy_bg = itertools.chain.from_iterable(positions)
+            pts = np.fromiter(xy_bg, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
         bg_xy = pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion
     return StepFrame(
         step=w._step,
@@ -160,32 +194,40 @@ def score(
     p_prev, e_prev = w._xy_lists
     p_now, e_now = frame.pursuer_xy.tolist(), frame.evader_xy.tolist()
     w._xy_lists = (p_now, e_now)
-    hit = capture_matrix(
-        c.capture_rule,
-        d_min=c.capture_distance if w._capture_override is None else w._capture_override,
-        length=c.vehicle_length,
-        p_prev=p_prev,
-        p_ang_prev=prev.pursuer_angle,
-        p_now=p_now,
-        p_ang_now=frame.pursuer_angle,
-        e_prev=e_prev,
-        e_ang_prev=prev.evader_angle,
-        e_now=e_now,
-        e_ang_now=frame.evader_angle,
-    )
+    d_min = c.capture_distance if w._capture_override is None else w._capture_override
     captured_now = [False] * sc.n_evaders
     capture_list: list[Capture] = []
-    if np.count_nonzero(hit):  # (a plain C call: ndarray.any is a ufunc reduction)
-        for m in range(sc.n_evaders):
-            capturers = np.flatnonzero(hit[:, m]).tolist()
-            if capturers and not captured[m]:
-                captured_now[m] = True
-                capture_list.append(Capture(step=w._step, evader=m, capturers=tuple(capturers)))
+    # most steps nobody is near enough to capture, and the cheap test says so
+    if capture_possible(d_min, c.vehicle_length, p_now, p_prev, e_now, e_prev):
+        hit = capture_matrix(
+            c.capture_rule,
+            d_min=d_min,
+            length=c.vehicle_length,
+            p_prev=p_prev,
+            p_ang_prev=prev.pursuer_angle,
+            p_now=p_now,
+            p_ang_now=frame.pursuer_angle,
+            e_prev=e_prev,
+            e_ang_prev=prev.evader_angle,
+            e_now=e_now,
+            e_ang_now=frame.evader_angle,
+        )
+        if np.count_nonzero(hit):  # (a plain C call: ndarray.any is a ufunc reduction)
+            for m in range(sc.n_evaders):
+                capturers = np.flatnonzero(hit[:, m]).tolist()
+                if capturers and not captured[m]:
+                    captured_now[m] = True
+                    capture_list.append(
+                        Capture(step=w._step, evader=m, capturers=tuple(capturers))
+                    )
     captures = tuple(capture_list)
     # rewards (eq. 14)
     safe_t = [t if t > 0 else 0 for t in tgt_list]
-    d_prev = target_distances(p_prev, e_prev, safe_t)
+    # d_{t-1} to the same targets is the last step's d_t (the same positions): kept
+    last_t, last_d = w._last_distances
+    d_prev = last_d if last_t == safe_t else target_distances(p_prev, e_prev, safe_t)
     d_now = target_distances(p_now, e_now, safe_t)
+    w._last_distances = (safe_t, d_now)
     rewards = np.array(
         reward.pursuit_rewards(
             step=w._step,

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import libsumo
 
 from pepcrl_tools.sim.network import STRAIGHT
-from pepcrl_tools.sim.sumo_setup import AGENT_TYPE, AGENT_VARS
+from pepcrl_tools.sim.sumo_setup import AGENT_TYPE
 
 if TYPE_CHECKING:
     from pepcrl_tools.sim.world import PursuitWorld
@@ -50,7 +50,6 @@ def reinsert_agent(w: PursuitWorld, vid: str) -> None:
         departSpeed="0",
         departLane="best",
     )
-    libsumo.vehicle.subscribe(vid, AGENT_VARS)
     w._agent_reinserted += 1
     log.info(
         "agent %s left the network after a teleport; re-inserted on %s",

@@ -8,7 +8,6 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import libsumo
-from libsumo import constants as tc
 
 from pepcrl_tools.sim.config import SimConfig
 
@@ -17,16 +16,6 @@ if TYPE_CHECKING:
 
 AGENT_TYPE = "pursuit_agent"
 """The vehicle type of pursuers and evaders (a copy of SUMO's default, Table I's values)."""
-AGENT_VARS = (
-    tc.VAR_LANE_ID,
-    tc.VAR_LANEPOSITION,
-    tc.VAR_POSITION,
-    tc.VAR_SPEED,
-    tc.VAR_ANGLE,
-)
-"""The variables every pursuer and evader is subscribed to."""
-
-
 def sumo_binary() -> str:
     """Path of the ``sumo`` binary shipped in the eclipse-sumo wheel (used only as argv[0])."""
     try:

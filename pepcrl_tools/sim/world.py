@@ -41,12 +41,15 @@ Rules, documented where the paper is silent:
   ``SimConfig.capture_rule``; every pursuer within d_min is credited. A
   captured evader leaves the simulation and keeps its last state in frames.
 * **BV_t** counts background vehicles only; one on a junction-internal lane
-  counts toward the lane it leads into. Lane counts (and, at detail ``full``,
-  background positions) are read with one plain getter call per lane (vehicle)
-  each step, called on libsumo's compiled module without its Python wrapper,
-  rather than through subscriptions: through libsumo's bindings a subscription
-  costs more both inside ``simulationStep()`` and when its results are converted
-  to Python dicts (``benchmarks/libsumo_paths.py`` times every path).
+  counts toward the lane it leads into. Lane counts, the pursuers' and evaders' state
+  (lane, lane position, position, speed, angle) and, at detail ``full``, background
+  positions are read with one plain getter call per lane (vehicle) each step, rather
+  than through subscriptions: through libsumo's bindings a subscription costs more both
+  inside ``simulationStep()`` and when its results are converted to Python dicts
+  (``benchmarks/libsumo_paths.py`` times every path). Where it builds, the compiled
+  library of :mod:`~pepcrl_tools.sim.fastpath` makes those calls in C++, one loop per
+  read; else they go through libsumo's compiled module without its Python wrapper.
+  Either way the values, frames and logs are the same.
 * **Teleports** (SUMO's jam resolution) are counted per step; those of
   pursuers or evaders are counted separately.
 * **Gridlock policy.** SUMO's ``--time-to-teleport`` applies to every vehicle
@@ -73,12 +76,11 @@ from pathlib import Path
 
 import libsumo
 import numpy as np
-from libsumo import constants as tc
 
-from pepcrl_tools.sim import background, observe, routing, starts, sumo_setup
+from pepcrl_tools.sim import background, fastpath, observe, routing, starts, sumo_setup
 from pepcrl_tools.sim.config import ConfigError, Scenario, SimConfig
 from pepcrl_tools.sim.network import STRAIGHT, NetworkError, RoadNetwork
-from pepcrl_tools.sim.sumo_setup import AGENT_TYPE, AGENT_VARS, sumo_binary
+from pepcrl_tools.sim.sumo_setup import AGENT_TYPE, sumo_binary
 from pepcrl_tools.sim.types import NO_TARGET, Capture, EpisodeSummary, StepFrame
 
 INSERT_WAIT_STEPS = 300
@@ -137,9 +139,11 @@ class PursuitWorld:
         """The SUMO lanes counted each step (normal and junction-internal)."""
         self._count_target = np.zeros(0, np.intp)
         """The normal lane each of them counts toward."""
+        self._fast: fastpath.Reads | None = None
+        """The compiled reads of lane counts and background vehicles (None: bindings)."""
         self._last_lane: list[int] = []
-        self._last_row: list[tuple[float, float, float, float, float]] = []
-        """Each agent's lane and (pos, x, y, speed, angle) in the latest frame."""
+        self._last_floats = np.zeros(0, np.float32)
+        """Each agent's lane and float fields (``observe.AgentReads``) in the latest frame."""
 
     # --------------------------------------------------------------- checks
     def _validate(self) -> None:
@@ -309,8 +313,9 @@ class PursuitWorld:
                 departSpeed="0",
                 departLane="first" if lane is None else str(lane),
             )
-            libsumo.vehicle.subscribe(vid, AGENT_VARS)
         self._on_internal = [False] * len(agent_ids)
+        if self._fast is not None:
+            self._fast.set_agents(agent_ids)
         # an insertion waits for a gap in the corner's traffic: usually 1-2 s, rarely
         # more than 30 s on a busy map (it happened about once in 150 grid3x3 resets)
         for _ in range(INSERT_WAIT_STEPS):
@@ -318,11 +323,11 @@ class PursuitWorld:
             self._step += 1
             self._count_lanes()
             self._maintain_background()
-            res = libsumo.vehicle.getAllSubscriptionResults()
-            if all(v in res and res[v][tc.VAR_LANE_ID] for v in agent_ids):
+            agents = observe.read_agents(self)
+            if -2 not in agents[0]:
                 break
         else:
-            missing = [v for v in agent_ids if v not in res or not res[v][tc.VAR_LANE_ID]]
+            missing = [v for v, li in zip(agent_ids, agents[0], strict=True) if li == -2]
             raise NetworkError(
                 f"{net.path.name}: could not insert {', '.join(missing)} at the start corners "
                 f"within {INSERT_WAIT_STEPS} steps"
@@ -340,7 +345,7 @@ class PursuitWorld:
         self._no_rewards = np.zeros(sc.n_pursuers, np.float32)
         self._t_start = t0
         frame = self._observe(
-            res,
+            agents,
             actions=np.full(sc.n_pursuers, -1, np.int8),
             targets=np.full(sc.n_pursuers, NO_TARGET, np.int8),
             rewards=np.zeros(sc.n_pursuers, np.float32),
@@ -348,6 +353,8 @@ class PursuitWorld:
         )
         self._frame = frame
         self._xy_lists = (frame.pursuer_xy.tolist(), frame.evader_xy.tolist())
+        self._last_distances: tuple[list[int], list[float]] = ([], [])
+        """The targets of the last step's eq. 14 distances, and those distances."""
         return frame
 
     _prepare_lane_counts = background.prepare_lane_counts
@@ -415,19 +422,19 @@ class PursuitWorld:
         self._step_time += c.step_length
         self._count_lanes()
         self._maintain_background()
-        res = libsumo.vehicle.getAllSubscriptionResults()
+        agents = observe.read_agents(self)
         teleporting = libsumo.simulation.getStartingTeleportIDList()
         self._teleports += len(teleporting)
         agent_tp = sum(1 for v in teleporting if v in self._agent_index) if teleporting else 0
         self._agent_teleports += agent_tp
         if libsumo.simulation.getCollidingVehiclesNumber():
-            agents = self._agent_index
+            index = self._agent_index
             for col in libsumo.simulation.getCollisions():
                 self._collisions += 1
-                self._agent_collisions += col.collider in agents or col.victim in agents
+                self._agent_collisions += col.collider in index or col.victim in index
 
         frame = self._observe(
-            res,
+            agents,
             actions=actions,
             targets=np.array(tgt_list, np.int8),
             rewards=self._no_rewards,  # (these two are replaced below, before the frame
@@ -440,8 +447,6 @@ class PursuitWorld:
         for m in (m for m, now in enumerate(captured_now) if now):
             self._captured[m] = True
             try:
-                # a removed vehicle's subscription must go first, or SUMO's next step fails
-                libsumo.vehicle.unsubscribe(self._e_ids[m])
                 libsumo.vehicle.remove(self._e_ids[m])
             except libsumo.TraCIException:
                 pass

@@ -1,0 +1,319 @@
+"""The world's per-object libsumo reads, compiled (issue 17): lane counts, background
+route indices, waiting times and positions.
+
+A world step reads one vehicle count per lane (BV_t) and, at detail ``full``, one
+position per background vehicle, and polls the background vehicles' route indices and
+waiting times; a few hundred getter calls a step. Through libsumo's Python bindings each
+call costs about twice SUMO's own work in it (a str converted to ``std::string``, SWIG's
+wrapper, a boxed result). ``_fastpath.cpp`` calls the same libsumo C++ functions on the
+same simulation in one loop per read, over ID lists converted once per episode, and
+writes the results into numpy buffers: the same values, at a fraction of the cost
+(``benchmarks/fastpath_reads.py`` times both).
+
+The library is compiled on first use with the C++ compiler found (``$CXX``, else
+``c++`` or ``g++``) against the headers the eclipse-sumo wheel ships, into a cache
+folder (``$PEPCRL_FASTPATH_CACHE``, else ``$XDG_CACHE_HOME/pepcrl-tools``, else
+``~/.cache/pepcrl-tools``) under a name that hashes its source, the compiler command and
+libsumo's build; later processes load it from there. It is loaded after libsumo's
+compiled module has been made global (``RTLD_NOLOAD | RTLD_GLOBAL``: no second copy is
+loaded), so its calls resolve to the running simulation.
+
+``PEPCRL_FASTPATH`` chooses: ``auto`` (the default) uses it where it builds and falls
+back to the bindings where it does not, with one log line saying why; ``off`` never uses
+it; ``on`` raises :class:`FastPathError` where it cannot be had. Frames and logs are the
+same either way (``tests/test_fastpath.py``); only the time differs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from pepcrl_tools.sim.config import ConfigError
+
+log = logging.getLogger(__name__)
+
+SOURCE = Path(__file__).with_name("_fastpath.cpp")
+ABI = 2
+"""What ``fp_abi()`` of a library this module can drive returns."""
+_FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off")
+
+
+class FastPathError(ConfigError):
+    """``PEPCRL_FASTPATH`` is not auto, on or off, or is on and the compiled reads cannot
+    be had (a configuration error: the CLI reports it in one line)."""
+
+
+def mode() -> str:
+    """``auto``, ``on`` or ``off``, from ``PEPCRL_FASTPATH``."""
+    value = os.environ.get("PEPCRL_FASTPATH", "auto").strip().lower() or "auto"
+    aliases = {"1": "on", "true": "on", "yes": "on", "0": "off", "false": "off", "no": "off"}
+    value = aliases.get(value, value)
+    if value not in ("auto", "on", "off"):
+        raise FastPathError(f"PEPCRL_FASTPATH must be auto, on or off, not {value!r}")
+    return value
+
+
+def cache_dir() -> Path:
+    explicit = os.environ.get("PEPCRL_FASTPATH_CACHE")
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "pepcrl-tools"
+
+
+def _compiler() -> str | None:
+    for name in (os.environ.get("CXX"), "c++", "g++"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+def _libsumo_module() -> Path:
+    import libsumo._libsumo as raw
+
+    return Path(raw.__file__)
+
+
+def _include_dir() -> Path:
+    import sumo
+
+    return Path(sumo.__file__).parent / "include"
+
+
+def _build(target: Path, command: list[str]) -> None:
+    """Compile into a temporary file beside ``target`` and move it there (atomic: worker
+    processes that build at once each install a whole library)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=target.stem + "-", suffix=".so", dir=target.parent)
+    os.close(fd)
+    try:
+        done = subprocess.run(
+            [*command, "-o", tmp], capture_output=True, text=True, timeout=300, check=False
+        )
+        if done.returncode != 0:
+            first = (done.stderr.strip().splitlines() or ["(no message)"])[0]
+            raise OSError(f"{command[0]} failed: {first}")
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _open() -> ctypes.CDLL:
+    cxx = _compiler()
+    if cxx is None:
+        raise OSError("no C++ compiler (set CXX, or install g++)")
+    include = _include_dir()
+    if not (include / "libsumo" / "Lane.h").is_file():
+        raise OSError(f"libsumo's headers are not in {include}")
+    module = _libsumo_module()
+    command = [cxx, *_FLAGS, "-I", str(include), str(SOURCE)]
+    stat = module.stat()
+    key = hashlib.sha256()
+    key.update(SOURCE.read_bytes())
+    key.update("\0".join(command).encode())
+    key.update(f"{module}\0{stat.st_size}\0{stat.st_mtime_ns}".encode())
+    target = cache_dir() / f"fastpath-{key.hexdigest()[:16]}.so"
+    if not target.is_file():
+        _build(target, command)
+    # libsumo's compiled module, loaded by Python with local symbols, is made global so
+    # the library's undefined libsumo symbols resolve to the simulation already running
+    ctypes.CDLL(str(module), mode=os.RTLD_NOLOAD | os.RTLD_NOW | ctypes.RTLD_GLOBAL)
+    lib = ctypes.CDLL(str(target))
+    if lib.fp_abi() != ABI:
+        raise OSError(f"{target} is not this version's library")
+    p, i64 = ctypes.c_void_p, ctypes.c_int64
+    lib.fp_names.restype = p
+    lib.fp_names.argtypes = [ctypes.POINTER(ctypes.c_char_p), i64]
+    lib.fp_free.restype = None
+    lib.fp_free.argtypes = [p]
+    lib.fp_lane_index.restype = p
+    lib.fp_lane_index.argtypes = [ctypes.POINTER(ctypes.c_char_p), p, i64]
+    lib.fp_free_lane_index.restype = None
+    lib.fp_free_lane_index.argtypes = [p]
+    for name, args in (
+        ("fp_lane_counts", [p, p, p, i64]),
+        ("fp_route_index", [p, p, i64, p]),
+        ("fp_waiting_time", [p, p, i64, p]),
+        ("fp_positions", [p, p]),
+        ("fp_agents", [p, p, p, p, p]),
+    ):
+        f = getattr(lib, name)
+        f.restype, f.argtypes = i64, args
+    return lib
+
+
+@cache
+def _load() -> tuple[ctypes.CDLL | None, str]:
+    try:
+        lib = _open()
+    except (OSError, subprocess.SubprocessError, AttributeError) as exc:
+        return None, str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return lib, "compiled"
+
+
+def library() -> ctypes.CDLL | None:
+    """The compiled reads, or None where they are off or cannot be had (``auto``)."""
+    chosen = mode()
+    if chosen == "off":
+        return None
+    lib, why = _load()
+    if lib is None:
+        if chosen == "on":
+            raise FastPathError(f"PEPCRL_FASTPATH=on, but the compiled reads failed: {why}")
+        _warn_once(why)
+    return lib
+
+
+@cache
+def _warn_once(why: str) -> None:
+    log.info("compiled libsumo reads unavailable (%s); using libsumo's bindings", why)
+
+
+def status() -> str:
+    """One phrase: what the world steps with (``bench env`` prints it)."""
+    chosen = mode()
+    if chosen == "off":
+        return "bindings (PEPCRL_FASTPATH=off)"
+    lib, why = _load()
+    return "compiled reads" if lib is not None else f"bindings ({why})"
+
+
+class LaneIndex:
+    """SUMO lane IDs to lane indices (``PursuitWorld._lane_of``) on the C++ side."""
+
+    def __init__(self, lib: ctypes.CDLL, lane_of: dict[str, int]) -> None:
+        self._lib = lib
+        ids = list(lane_of)
+        raw = (ctypes.c_char_p * len(ids))(*(s.encode() for s in ids))
+        index = np.array([lane_of[x] for x in ids], np.int32)
+        self.handle: int = lib.fp_lane_index(raw, _address(index), len(ids))
+
+    def __del__(self) -> None:
+        handle, self.handle = getattr(self, "handle", 0), 0
+        if handle:
+            self._lib.fp_free_lane_index(handle)
+
+
+class Names:
+    """SUMO IDs held as ``std::string`` on the C++ side, for the life of this object."""
+
+    def __init__(self, lib: ctypes.CDLL, ids: list[str]) -> None:
+        self._lib = lib
+        raw = (ctypes.c_char_p * len(ids))(*(s.encode() for s in ids))
+        self.handle: int = lib.fp_names(raw, len(ids))
+        self.n = len(ids)
+
+    def __del__(self) -> None:
+        handle, self.handle = getattr(self, "handle", 0), 0
+        if handle:
+            self._lib.fp_free(handle)
+
+
+def _address(a: np.ndarray) -> int:
+    return int(a.__array_interface__["data"][0])
+
+
+class Reads:
+    """One world's compiled reads; each returns None where an item's getter threw, for
+    the caller to redo that read through the bindings (which raise as before)."""
+
+    def __init__(
+        self,
+        lib: ctypes.CDLL,
+        lane_ids: list[str],
+        target: np.ndarray,
+        n_lanes: int,
+        lane_of: dict[str, int],
+    ) -> None:
+        self._lib = lib
+        self._lane_index = LaneIndex(lib, lane_of)
+        self._agents: Names | None = None
+        self._lanes = Names(lib, lane_ids)
+        self._target = np.ascontiguousarray(target, np.int64)
+        self._bv = np.zeros(n_lanes, np.int64)
+        self._lane_args = (self._lanes.handle, _address(self._target), _address(self._bv), n_lanes)
+        self._vehicles: Names | None = None
+        self._sorted: Names | None = None
+        self._xy = np.zeros(0, np.float32)
+
+    def set_background(self, ids: list[str], sorted_ids: list[str]) -> None:
+        """The background vehicles of this episode: by index (route indices, waiting
+        times) and in ID order (positions)."""
+        self._vehicles = Names(self._lib, ids)
+        self._sorted = Names(self._lib, sorted_ids)
+        self._xy = np.zeros(2 * len(sorted_ids), np.float32)
+        self._xy_args = (self._sorted.handle, _address(self._xy))
+
+    def set_agents(self, ids: list[str]) -> None:
+        """The pursuers and evaders of this episode, in frame order."""
+        self._agents = Names(self._lib, ids)
+        self._agent_lane = np.zeros(len(ids), np.int32)
+        self._agent_internal = np.zeros(len(ids), np.uint8)
+        self._agent_args = (
+            self._agents.handle,
+            self._lane_index.handle,
+            _address(self._agent_lane),
+            _address(self._agent_internal),
+        )
+
+    def agents(self) -> tuple[list[int], list[int], np.ndarray] | None:
+        """Each agent's lane index (-1: not a counted lane, -2: SUMO has it on no lane),
+        whether that lane is junction-internal, and a new float32 array of its fields in
+        the frame's layout (lane positions, x y pairs, speeds, angles; an agent on no
+        lane has zeros there)."""
+        assert self._agents is not None, "set_agents() first"
+        out = np.zeros(5 * self._agents.n, np.float32)
+        if self._lib.fp_agents(*self._agent_args, _address(out)):
+            return None
+        return self._agent_lane.tolist(), self._agent_internal.tolist(), out
+
+    def lane_counts(self) -> np.ndarray | None:
+        """Vehicles of every kind per normal lane (a new array)."""
+        if self._lib.fp_lane_counts(*self._lane_args):
+            return None
+        return self._bv.copy()
+
+    def _rows(self, rows: np.ndarray | None) -> tuple[np.ndarray | None, int, int]:
+        assert self._vehicles is not None, "set_background() first"
+        if rows is None:
+            return None, 0, self._vehicles.n
+        rows = np.ascontiguousarray(rows, np.int64)
+        return rows, _address(rows), len(rows)
+
+    def route_index(self, rows: np.ndarray | None) -> np.ndarray:
+        """Route index of the background vehicles at ``rows`` (all when None); -1 for a
+        vehicle not driving."""
+        assert self._vehicles is not None
+        keep, ptr, n = self._rows(rows)
+        out = np.empty(n, np.int64)
+        self._lib.fp_route_index(self._vehicles.handle, ptr or None, n, _address(out))
+        del keep
+        return out
+
+    def waiting_time(self, rows: np.ndarray) -> list[float]:
+        """Waiting time of the background vehicles at ``rows``; 0.0 for one not driving."""
+        assert self._vehicles is not None
+        keep, ptr, n = self._rows(rows)
+        out = np.empty(n, np.float64)
+        if n:
+            self._lib.fp_waiting_time(self._vehicles.handle, ptr, n, _address(out))
+        del keep
+        return out.tolist()
+
+    def positions(self) -> np.ndarray | None:
+        """(B, 2) float32 positions of the background vehicles in ID order (a view of a
+        buffer the next call overwrites)."""
+        if self._lib.fp_positions(*self._xy_args):
+            return None
+        return self._xy.reshape(-1, 2)

@@ -1,0 +1,164 @@
+"""The compiled libsumo reads (:mod:`pepcrl_tools.sim.fastpath`): the same values as the
+bindings, a fallback where they cannot be built, and the switch that chooses.
+
+The frames of whole episodes, with the compiled reads and without, are held to the
+committed fixture in ``tests/test_frames_fixture.py``; here each read is compared with
+the bindings' value by value on a live world.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("libsumo")
+
+import libsumo  # noqa: E402
+import libsumo._libsumo as raw  # noqa: E402
+
+import maps  # noqa: E402
+from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig, fastpath, observe  # noqa: E402
+from pepcrl_tools.sim.world import PursuitWorld  # noqa: E402
+
+
+def _compiled() -> None:
+    if fastpath._load()[0] is None:
+        pytest.skip(f"the compiled reads cannot be built here: {fastpath._load()[1]}")
+
+
+@pytest.fixture
+def world(monkeypatch: pytest.MonkeyPatch) -> Iterator[PursuitWorld]:
+    monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
+    _compiled()
+    path, n_bg, _ = maps.resolve("grid3x3")
+    w = PursuitWorld(
+        RoadNetwork.from_file(path),
+        Scenario.parse("P6-E3"),
+        SimConfig(detail="full", background_jam_time=10.0),
+        n_background=n_bg,
+    )
+    try:
+        yield w
+    finally:
+        w.close()
+
+
+def _drive(w: PursuitWorld, steps: int) -> Iterator[int]:
+    w.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for k in range(steps):
+        w.step(rng.integers(0, 3, w.scenario.n_pursuers), np.zeros(w.scenario.n_pursuers))
+        yield k
+
+
+def test_every_compiled_read_equals_the_bindings_value_by_value(world: PursuitWorld) -> None:
+    w = world
+    internal_seen = False
+    for k in _drive(w, 60):
+        fast = w._fast
+        assert fast is not None
+        bound = np.fromiter(map(raw.lane_getLastStepVehicleNumber, w._count_ids), np.int64)
+        want = np.bincount(w._count_target, weights=bound, minlength=w.network.n_lanes)
+        got = fast.lane_counts()
+        assert got is not None and np.array_equal(got, want.astype(np.int64)), f"step {k}"
+        xy = itertools.chain.from_iterable(map(raw.vehicle_getPosition, w._bg_sorted))
+        want_xy = np.fromiter(xy, np.float32).reshape(-1, 2)
+        got_xy = fast.positions()
+        assert got_xy is not None and np.array_equal(got_xy, want_xy), f"step {k}"
+        present = [v for v in w._bg_ids if v in set(libsumo.vehicle.getIDList())]
+        rows = np.array([w._bg_index[v] for v in present], np.int64)
+        route = [raw.vehicle_getRouteIndex(v) for v in present]
+        assert fast.route_index(rows).tolist() == route, f"step {k}"
+        waits = [raw.vehicle_getWaitingTime(v) for v in present]
+        assert fast.waiting_time(rows) == waits, f"step {k}"
+        got_agents = fast.agents()
+        w._fast = None  # the bindings' path of the same read
+        try:
+            want_agents = observe.read_agents(w)
+        finally:
+            w._fast = fast
+        assert got_agents is not None
+        assert got_agents[0] == want_agents[0] and got_agents[1] == want_agents[1]
+        assert np.array_equal(got_agents[2], want_agents[2]), f"step {k}"
+        internal_seen |= 1 in got_agents[1]
+    # the drive saw agents on junction-internal lanes, where the lane position reads 0
+    assert internal_seen
+
+
+def test_unknown_ids_read_as_the_bindings_fallbacks_have_them(world: PursuitWorld) -> None:
+    w = world
+    w.reset(seed=1)
+    lib = fastpath.library()
+    assert lib is not None
+    reads = fastpath.Reads(lib, ["no-such-lane"], np.zeros(1, np.intp), 1, {})
+    # a lane count that throws: None, for the caller to redo it through the bindings
+    # (which raise TraCIException there, as before)
+    assert reads.lane_counts() is None
+    with pytest.raises(libsumo.TraCIException):
+        raw.lane_getLastStepVehicleNumber("no-such-lane")
+    reads.set_background(["ghost", w._bg_ids[0]], ["ghost"])
+    assert reads.route_index(None).tolist()[0] == -1  # as background.route_index
+    assert reads.waiting_time(np.array([0]))[0] == 0.0  # as background.waiting_time
+    assert reads.positions() is None
+    reads.set_agents(["ghost", w._agent_ids[0]])
+    got = reads.agents()
+    assert got is not None and got[0][0] == -2  # on no lane: the frame keeps its last state
+    assert got[0][1] == -1  # a lane the (empty) map lacks
+
+
+def test_auto_falls_back_to_the_bindings_where_the_library_cannot_be_built(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setenv("PEPCRL_FASTPATH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CXX", "false")  # a compiler that always fails
+    fastpath._load.cache_clear()
+    try:
+        monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
+        assert fastpath.library() is None
+        assert fastpath.status().startswith("bindings (false failed")
+        monkeypatch.setenv("PEPCRL_FASTPATH", "on")
+        with pytest.raises(fastpath.FastPathError, match="PEPCRL_FASTPATH=on"):
+            fastpath.library()
+        assert not list((tmp_path / "cache").glob("*.so"))  # nothing half-built left
+    finally:
+        fastpath._load.cache_clear()
+
+
+def test_the_library_is_built_once_into_its_cache(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setenv("PEPCRL_FASTPATH", "on")
+    _compiled()
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("PEPCRL_FASTPATH_CACHE", str(cache))
+    fastpath._load.cache_clear()
+    try:
+        assert fastpath.library() is not None
+        built = list(cache.iterdir())
+        assert len(built) == 1 and built[0].suffix == ".so"
+        stamp = built[0].stat().st_mtime_ns
+        fastpath._load.cache_clear()
+        assert fastpath.library() is not None
+        assert list(cache.iterdir()) == built and built[0].stat().st_mtime_ns == stamp
+        assert fastpath.status() == "compiled reads"
+    finally:
+        fastpath._load.cache_clear()
+
+
+@pytest.mark.parametrize("value", ["sometimes", "2"])
+def test_a_bad_switch_is_a_configuration_error(
+    monkeypatch: pytest.MonkeyPatch, value: str
+) -> None:
+    monkeypatch.setenv("PEPCRL_FASTPATH", value)
+    with pytest.raises(fastpath.FastPathError, match="auto, on or off"):
+        fastpath.library()
+
+
+def test_off_means_the_bindings(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PEPCRL_FASTPATH", "off")
+    assert fastpath.library() is None
+    assert fastpath.status() == "bindings (PEPCRL_FASTPATH=off)"
