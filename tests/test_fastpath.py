@@ -21,7 +21,7 @@ import libsumo  # noqa: E402
 import libsumo._libsumo as raw  # noqa: E402
 
 import maps  # noqa: E402
-from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig, fastpath, observe  # noqa: E402
+from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig, background, fastpath, observe  # noqa: E402
 from pepcrl_tools.sim.world import PursuitWorld  # noqa: E402
 
 
@@ -57,7 +57,7 @@ def _drive(w: PursuitWorld, steps: int) -> Iterator[int]:
 
 def test_every_compiled_read_equals_the_bindings_value_by_value(world: PursuitWorld) -> None:
     w = world
-    internal_seen = False
+    internal_seen = jams_seen = False
     for k in _drive(w, 60):
         fast = w._fast
         assert fast is not None
@@ -71,22 +71,35 @@ def test_every_compiled_read_equals_the_bindings_value_by_value(world: PursuitWo
         assert got_xy is not None and np.array_equal(got_xy, want_xy), f"step {k}"
         present = [v for v in w._bg_ids if v in set(libsumo.vehicle.getIDList())]
         rows = np.array([w._bg_index[v] for v in present], np.int64)
-        route = [raw.vehicle_getRouteIndex(v) for v in present]
-        assert fast.route_index(rows).tolist() == route, f"step {k}"
-        waits = [raw.vehicle_getWaitingTime(v) for v in present]
-        assert fast.waiting_time(rows) == waits, f"step {k}"
+        route = np.array([raw.vehicle_getRouteIndex(v) for v in present])
+        due = np.flatnonzero((route >= 0) & (w._bg_route_len[rows] - 2 <= route)).tolist()
+        assert fast.route_due(rows) == due, f"step {k}"
+        # the jam fuse's poll, compiled and through the bindings, from the same state
+        before = w._bg_ask_from.copy()
+        tick, slack, dt = w._bg_tick + 7, 10.0 - 1.0, w.config.step_length
+        got_jam = fast.jam_poll(rows, tick, slack, dt, 10.0)
+        got_ask = w._bg_ask_from.copy()
+        w._bg_ask_from[:] = before
+        ids = [w._bg_ids[i] for i in rows.tolist()]
+        assert got_jam == background._jam_poll(w, ids, rows, tick, slack), f"step {k}"
+        assert np.array_equal(got_ask, w._bg_ask_from), f"step {k}"
+        jams_seen |= bool(got_jam)
         got_agents = fast.agents()
         w._fast = None  # the bindings' path of the same read
         try:
             want_agents = observe.read_agents(w)
         finally:
             w._fast = fast
-        assert got_agents is not None
+        assert got_agents is not None and want_agents[3] is None
         assert got_agents[0] == want_agents[0] and got_agents[1] == want_agents[1]
         assert np.array_equal(got_agents[2], want_agents[2]), f"step {k}"
+        on_lane = [li for li in want_agents[0] if li >= 0]
+        bv = np.clip(want - np.bincount(on_lane, minlength=len(want)), 0, 32767)
+        assert got_agents[3] is not None and np.array_equal(got_agents[3], bv.astype(np.int16))
         internal_seen |= 1 in got_agents[1]
-    # the drive saw agents on junction-internal lanes, where the lane position reads 0
-    assert internal_seen
+    # the drive saw agents on junction-internal lanes, where the lane position reads 0,
+    # and vehicles at the jam fuse
+    assert internal_seen and jams_seen
 
 
 def test_unknown_ids_read_as_the_bindings_fallbacks_have_them(world: PursuitWorld) -> None:
@@ -100,9 +113,13 @@ def test_unknown_ids_read_as_the_bindings_fallbacks_have_them(world: PursuitWorl
     assert reads.lane_counts() is None
     with pytest.raises(libsumo.TraCIException):
         raw.lane_getLastStepVehicleNumber("no-such-lane")
-    reads.set_background(["ghost", w._bg_ids[0]], ["ghost"])
-    assert reads.route_index(None).tolist()[0] == -1  # as background.route_index
-    assert reads.waiting_time(np.array([0]))[0] == 0.0  # as background.waiting_time
+    ask_from = np.zeros(2)
+    reads.set_background(["ghost", w._bg_ids[0]], ["ghost"], np.zeros(2, np.int64), ask_from)
+    assert 0 not in reads.route_due(None)  # its route index reads -1: never due
+    # its waiting time reads 0.0, as background.waiting_time has it: not jammed, asked
+    # again when a fuse of 5 s less a step could have come
+    assert 0 not in reads.jam_poll(np.array([0]), 0, 4.0, 1.0, 5.0)
+    assert ask_from[0] == 4.0
     assert reads.positions() is None
     reads.set_agents(["ghost", w._agent_ids[0]])
     got = reads.agents()
@@ -150,9 +167,7 @@ def test_the_library_is_built_once_into_its_cache(
 
 
 @pytest.mark.parametrize("value", ["sometimes", "2"])
-def test_a_bad_switch_is_a_configuration_error(
-    monkeypatch: pytest.MonkeyPatch, value: str
-) -> None:
+def test_a_bad_switch_is_a_configuration_error(monkeypatch: pytest.MonkeyPatch, value: str) -> None:
     monkeypatch.setenv("PEPCRL_FASTPATH", value)
     with pytest.raises(fastpath.FastPathError, match="auto, on or off"):
         fastpath.library()
@@ -162,3 +177,40 @@ def test_off_means_the_bindings(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("PEPCRL_FASTPATH", "off")
     assert fastpath.library() is None
     assert fastpath.status() == "bindings (PEPCRL_FASTPATH=off)"
+
+
+def test_the_compiled_capture_test_answers_as_capture_possible() -> None:
+    from pepcrl_tools.sim.capture import capture_possible
+
+    _compiled()
+    lib = fastpath.library()
+    assert lib is not None
+    reads = fastpath.Reads(lib, [], np.zeros(0, np.intp), 0, {})
+    rng = np.random.default_rng(3)
+    answers = set()
+    for trial in range(3000):
+        n, m = int(rng.integers(1, 9)), int(rng.integers(1, 5))
+        v = n + m
+        spread = float(rng.choice([30.0, 100.0, 400.0]))
+        prev = np.zeros(5 * v, np.float32)
+        prev[v : 3 * v] = rng.uniform(0, spread, 2 * v)
+        now = prev.copy()
+        now[v : 3 * v] += rng.normal(0, 8, 2 * v).astype(np.float32)
+        if trial % 3 == 0:  # a pursuer exactly at reach of an evader, give or take an ulp
+            now[v : v + 2] = now[v + 2 * n : v + 2 * n + 2] + np.float32(15.0)
+            prev[v : v + 2] = now[v : v + 2]
+            prev[v + 2 * n : v + 2 * n + 2] = now[v + 2 * n : v + 2 * n + 2]
+        d_min, length = float(rng.uniform(1, 10)), float(rng.uniform(0, 5))
+        xy_now, xy_prev = now[v : 3 * v].reshape(-1, 2), prev[v : 3 * v].reshape(-1, 2)
+        want = capture_possible(
+            d_min,
+            length,
+            xy_now[:n].tolist(),
+            xy_prev[:n].tolist(),
+            xy_now[n:].tolist(),
+            xy_prev[n:].tolist(),
+        )
+        got = reads.may_capture(now, prev, n, m, d_min + 2.0 * length)
+        assert got == want, f"trial {trial}"
+        answers.add(got)
+    assert answers == {True, False}

@@ -119,3 +119,45 @@ def test_reward_capture_of_another_group_and_step_zero():
     )
     # pursuer 0 (target 1, free): 5 * (7 - 4); pursuer 1 (target 0, captured now): V
     assert r == [15.0, 400.0]
+
+
+@pytest.mark.parametrize("rule", ["swept", "point"])
+def test_capture_possible_never_rules_out_a_capture_and_rules_out_more_than_reach(rule):
+    """capture_possible (the world's test before capture_matrix) says no only where
+    capture_matrix finds no capture: random encounters of pursuers and evaders moving
+    up to 25 m a step from a few metres to 60 m apart, at random headings. Its closest
+    approach part rules out encounters the distance-travelled part lets through."""
+    from pepcrl_tools.sim.capture import _may_come_within, capture_possible
+
+    rng = np.random.default_rng(11)
+    captures = ruled_out_late = 0
+    for _ in range(1500):
+        n, m = int(rng.integers(1, 5)), int(rng.integers(1, 4))
+        p0 = rng.uniform(0, 60, (n, 2)).astype(np.float32)
+        e0 = rng.uniform(0, 60, (m, 2)).astype(np.float32)
+        p1 = (p0 + rng.uniform(-25, 25, (n, 2))).astype(np.float32)
+        e1 = (e0 + rng.uniform(-25, 25, (m, 2))).astype(np.float32)
+        pa0, pa1 = rng.uniform(0, 360, n), rng.uniform(0, 360, n)
+        ea0, ea1 = rng.uniform(0, 360, m), rng.uniform(0, 360, m)
+        d_min = float(rng.uniform(2, 8))
+        hit = capture_matrix(
+            rule,
+            d_min=d_min,
+            length=L,
+            p_prev=p0,
+            p_ang_prev=pa0,
+            p_now=p1,
+            p_ang_now=pa1,
+            e_prev=e0,
+            e_ang_prev=ea0,
+            e_now=e1,
+            e_ang_now=ea0 if rule == "point" else ea1,
+        )
+        lists = (p1.tolist(), p0.tolist(), e1.tolist(), e0.tolist())
+        possible = capture_possible(d_min, L, *lists)
+        if hit.any():
+            captures += 1
+            assert possible, "a capture the test ruled out"
+        elif not possible and _may_come_within(d_min + 2 * L, *lists):
+            ruled_out_late += 1
+    assert captures > 50 and ruled_out_late > 100

@@ -34,7 +34,7 @@ BOUND = ("_lane_vehicle_number", "_route_index", "_waiting_time")
 """The compiled getters :mod:`pepcrl_tools.sim.background` binds at import."""
 BOUND_AGENTS = ("_lane_id", "_lane_position", "_position", "_speed", "_angle")
 """The compiled getters :mod:`pepcrl_tools.sim.observe` binds at import (the agents')."""
-COMPILED = ("fp_lane_counts", "fp_route_index", "fp_waiting_time", "fp_positions", "fp_agents")
+COMPILED = ("fp_lane_counts", "fp_route_due", "fp_jam_poll", "fp_positions", "fp_agents")
 """The loops of :mod:`pepcrl_tools.sim.fastpath`'s library, each timed as one call (all
 of it libsumo's getters, but for a few ns of ctypes)."""
 

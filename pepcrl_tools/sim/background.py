@@ -43,10 +43,8 @@ def prepare_lane_counts(w: PursuitWorld) -> None:
     lib = fastpath.library()
     w._fast = None
     if lib is not None:
-        w._fast = fastpath.Reads(
-            lib, w._count_ids, w._count_target, w.network.n_lanes, w._lane_of
-        )
-        w._fast.set_background(w._bg_ids, w._bg_sorted)
+        w._fast = fastpath.Reads(lib, w._count_ids, w._count_target, w.network.n_lanes, w._lane_of)
+        w._fast.set_background(w._bg_ids, w._bg_sorted, w._bg_route_len, w._bg_ask_from)
 
 
 def count_lanes(w: PursuitWorld) -> None:
@@ -137,16 +135,16 @@ def maintain_background(w: PursuitWorld) -> None:
         else:
             ids, rows = w._bg_ids, w._bg_all
         fast = w._fast
+        route_len = w._bg_route_len
         if fast is not None:
-            indices = fast.route_index(None if rows is w._bg_all else rows)
+            due_at = fast.route_due(None if rows is w._bg_all else rows)
         else:
             try:
                 indices = np.fromiter(map(_route_index, ids), np.int64, len(ids))
             except libsumo.TraCIException:
                 indices = np.array([route_index(v) for v in ids], np.int64)
-        route_len = w._bg_route_len
-        # on its last two edges (a negative index: not yet departed)
-        due_at = np.flatnonzero((indices >= 0) & (route_len[rows] - 2 <= indices)).tolist()
+            # on its last two edges (a negative index: not yet departed)
+            due_at = np.flatnonzero((indices >= 0) & (route_len[rows] - 2 <= indices)).tolist()
         due = [ids[j] for j in due_at]
         load = edge_load(w)[w.congested_edges].tolist() if due else None
         edges = w.network.edges
@@ -166,35 +164,49 @@ def maintain_background(w: PursuitWorld) -> None:
             # as asking all.
             tick, ask_from, dt = w._bg_tick, w._bg_ask_from, w.config.step_length
             slack = jam - dt  # one step of slack against rounding
-            asked = np.flatnonzero(ask_from[rows] <= tick)
-            ask = [ids[j] for j in asked.tolist()]
             if fast is not None:
-                waits = fast.waiting_time(rows[asked])
+                jammed = fast.jam_poll(None if rows is w._bg_all else rows, tick, slack, dt, jam)
             else:
+                jammed = _jam_poll(w, ids, rows, tick, slack)
+            for i in jammed:
+                vid = w._bg_ids[i]
                 try:
-                    waits = list(map(_waiting_time, ask))
+                    libsumo.vehicle.remove(vid)
                 except libsumo.TraCIException:
-                    waits = [waiting_time(v) for v in ask]
-            index = w._bg_index
-            for vid, wait in zip(ask, waits, strict=True):
-                i = index[vid]
-                ask_from[i] = tick + (slack - wait) / dt
-                if wait >= jam:
-                    try:
-                        libsumo.vehicle.remove(vid)
-                    except libsumo.TraCIException:
-                        continue
-                    w._bg_unjams += 1
-                    ask_from[i] = tick + slack / dt
-                    try:
-                        w._insert_background(vid, depart_pos="random_free")
-                    except libsumo.TraCIException:
-                        pending.add(vid)
+                    continue
+                w._bg_unjams += 1
+                ask_from[i] = tick + slack / dt
+                try:
+                    w._insert_background(vid, depart_pos="random_free")
+                except libsumo.TraCIException:
+                    pending.add(vid)
     for vid in arrived:
         if vid in w._bg_set:
             w._insert_background(vid, depart_pos="random_free")
         elif vid in w._agent_index:
             w._reinsert_agent(vid)
+
+
+def _jam_poll(
+    w: PursuitWorld, ids: list[str], rows: np.ndarray, tick: int, slack: float
+) -> list[int]:
+    """The jam fuse's poll through libsumo's bindings (``fastpath.Reads.jam_poll`` has
+    it compiled): each polled vehicle whose ``_bg_ask_from`` has come reads its waiting
+    time and moves it on; the rows of those that waited the fuse or more, in order."""
+    ask_from, dt, jam = w._bg_ask_from, w.config.step_length, w.config.background_jam_time
+    asked = np.flatnonzero(ask_from[rows] <= tick).tolist()
+    ask = [ids[j] for j in asked]
+    try:
+        waits = list(map(_waiting_time, ask))
+    except libsumo.TraCIException:
+        waits = [waiting_time(v) for v in ask]
+    jammed = []
+    for j, wait in zip(asked, waits, strict=True):
+        i = int(rows[j])
+        ask_from[i] = tick + (slack - wait) / dt
+        if wait >= jam:
+            jammed.append(i)
+    return jammed
 
 
 def waiting_time(vid: str) -> float:

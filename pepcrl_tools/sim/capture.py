@@ -139,6 +139,34 @@ def _may_come_within(
     return False
 
 
+def _fronts_come_within(
+    reach: float,
+    p_now: list[list[float]],
+    p_prev: list[list[float]],
+    e_now: list[list[float]],
+    e_prev: list[list[float]],
+) -> bool:
+    """Do the front points of some pursuer and evader, each moving on a straight line
+    from its previous position to its current one over the same interval (as the swept
+    rule interpolates them), come closer than ``reach``? The closest approach of the
+    relative motion a + t b, t in [0, 1]."""
+    r2 = reach * reach
+    for i, (px1, py1) in enumerate(p_now):
+        px0, py0 = p_prev[i]
+        for j, (ex1, ey1) in enumerate(e_now):
+            ex0, ey0 = e_prev[j]
+            ax, ay = px0 - ex0, py0 - ey0
+            bx, by = (px1 - px0) - (ex1 - ex0), (py1 - py0) - (ey1 - ey0)
+            bb = bx * bx + by * by
+            t = 0.0
+            if bb > 0.0:
+                t = min(1.0, max(0.0, -(ax * bx + ay * by) / bb))
+            rx, ry = ax + t * bx, ay + t * by
+            if rx * rx + ry * ry < r2:
+                return True
+    return False
+
+
 def capture_possible(
     d_min: float,
     length: float,
@@ -148,11 +176,17 @@ def capture_possible(
     e_prev: list[list[float]],
 ) -> bool:
     """False only where no pursuer can be within ``d_min`` of an evader under either
-    rule: ``point`` needs the fronts within d_min now, ``swept`` the bodies (fronts and
-    ``length`` behind) at some instant in between, and both lie inside this test's
-    reach (d_min + both lengths + both distances travelled). A world step calls it before
-    :func:`capture_matrix`, which then finds the same captures it would find alone."""
-    return _may_come_within(d_min + 2.0 * length, p_now, p_prev, e_now, e_prev)
+    rule. ``point`` needs the fronts within d_min now; ``swept`` the bodies (each within
+    ``length`` of its front) at some instant in between, so the fronts within d_min +
+    both lengths then. Two tests, each with a micrometre of margin against rounding: the
+    fronts now within that plus both distances travelled (cheap, and most steps it
+    already says no), then the closest approach of the fronts' relative motion (only
+    where the first says yes). A world step calls it before :func:`capture_matrix`,
+    which then finds the same captures it would find alone."""
+    slack = d_min + 2.0 * length
+    if not _may_come_within(slack, p_now, p_prev, e_now, e_prev):
+        return False
+    return _fronts_come_within(slack + 1e-6, p_now, p_prev, e_now, e_prev)
 
 
 def capture_matrix(

@@ -43,7 +43,7 @@ from pepcrl_tools.sim.config import ConfigError
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_fastpath.cpp")
-ABI = 2
+ABI = 5
 """What ``fp_abi()`` of a library this module can drive returns."""
 _FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off")
 
@@ -132,7 +132,7 @@ def _open() -> ctypes.CDLL:
     lib = ctypes.CDLL(str(target))
     if lib.fp_abi() != ABI:
         raise OSError(f"{target} is not this version's library")
-    p, i64 = ctypes.c_void_p, ctypes.c_int64
+    p, i64, d = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
     lib.fp_names.restype = p
     lib.fp_names.argtypes = [ctypes.POINTER(ctypes.c_char_p), i64]
     lib.fp_free.restype = None
@@ -143,13 +143,15 @@ def _open() -> ctypes.CDLL:
     lib.fp_free_lane_index.argtypes = [p]
     for name, args in (
         ("fp_lane_counts", [p, p, p, i64]),
-        ("fp_route_index", [p, p, i64, p]),
-        ("fp_waiting_time", [p, p, i64, p]),
+        ("fp_route_due", [p, p, i64, p, p]),
+        ("fp_jam_poll", [p, p, i64, p, d, d, d, d, p]),
         ("fp_positions", [p, p]),
-        ("fp_agents", [p, p, p, p, p]),
+        ("fp_agents", [p, p, p, p, p, p, i64, p]),
     ):
         f = getattr(lib, name)
         f.restype, f.argtypes = i64, args
+    lib.fp_may_capture.restype = ctypes.c_int32
+    lib.fp_may_capture.argtypes = [p, p, i64, i64, ctypes.c_double]
     return lib
 
 
@@ -247,9 +249,18 @@ class Reads:
         self._sorted: Names | None = None
         self._xy = np.zeros(0, np.float32)
 
-    def set_background(self, ids: list[str], sorted_ids: list[str]) -> None:
+    def set_background(
+        self, ids: list[str], sorted_ids: list[str], route_len: np.ndarray, ask_from: np.ndarray
+    ) -> None:
         """The background vehicles of this episode: by index (route indices, waiting
-        times) and in ID order (positions)."""
+        times) and in ID order (positions); the world's arrays, by index, of their route
+        lengths in edges (read by :meth:`route_due`) and of the tick from which each one's
+        waiting time is read again (read and written by :meth:`jam_poll`). Both arrays
+        are held, and must stay the ones the world updates in place."""
+        assert route_len.dtype == np.int64 and route_len.flags.c_contiguous
+        assert ask_from.dtype == np.float64 and ask_from.flags.c_contiguous
+        self._route_len, self._ask_from = route_len, ask_from
+        self._route_len_ptr, self._ask_from_ptr = _address(route_len), _address(ask_from)
         self._vehicles = Names(self._lib, ids)
         self._sorted = Names(self._lib, sorted_ids)
         self._xy = np.zeros(2 * len(sorted_ids), np.float32)
@@ -260,23 +271,36 @@ class Reads:
         self._agents = Names(self._lib, ids)
         self._agent_lane = np.zeros(len(ids), np.int32)
         self._agent_internal = np.zeros(len(ids), np.uint8)
+        self._agent_bv = np.zeros(len(self._bv), np.int16)
         self._agent_args = (
             self._agents.handle,
             self._lane_index.handle,
             _address(self._agent_lane),
             _address(self._agent_internal),
         )
+        self._bv_args = (_address(self._bv), len(self._bv), _address(self._agent_bv))
 
-    def agents(self) -> tuple[list[int], list[int], np.ndarray] | None:
+    def agents(self) -> tuple[list[int], list[int], np.ndarray, np.ndarray] | None:
         """Each agent's lane index (-1: not a counted lane, -2: SUMO has it on no lane),
-        whether that lane is junction-internal, and a new float32 array of its fields in
-        the frame's layout (lane positions, x y pairs, speeds, angles; an agent on no
-        lane has zeros there)."""
+        whether that lane is junction-internal, a new float32 array of its fields in the
+        frame's layout (lane positions, x y pairs, speeds, angles; an agent on no lane
+        has zeros there), and a new int16 BV_t: the last :meth:`lane_counts` less the
+        agents on each lane, clipped to 0..32767."""
         assert self._agents is not None, "set_agents() first"
         out = np.zeros(5 * self._agents.n, np.float32)
-        if self._lib.fp_agents(*self._agent_args, _address(out)):
+        if self._lib.fp_agents(*self._agent_args, _address(out), *self._bv_args):
             return None
-        return self._agent_lane.tolist(), self._agent_internal.tolist(), out
+        return (
+            self._agent_lane.tolist(),
+            self._agent_internal.tolist(),
+            out,
+            self._agent_bv.copy(),
+        )
+
+    def may_capture(self, now: np.ndarray, prev: np.ndarray, n: int, m: int, slack: float) -> bool:
+        """:func:`~pepcrl_tools.sim.capture.capture_possible` on two steps' agent fields
+        (float32, the frame's layout), with ``slack`` = d_min + both lengths."""
+        return bool(self._lib.fp_may_capture(_address(now), _address(prev), n, m, slack))
 
     def lane_counts(self) -> np.ndarray | None:
         """Vehicles of every kind per normal lane (a new array)."""
@@ -291,25 +315,34 @@ class Reads:
         rows = np.ascontiguousarray(rows, np.int64)
         return rows, _address(rows), len(rows)
 
-    def route_index(self, rows: np.ndarray | None) -> np.ndarray:
-        """Route index of the background vehicles at ``rows`` (all when None); -1 for a
-        vehicle not driving."""
+    def route_due(self, rows: np.ndarray | None) -> list[int]:
+        """Of the background vehicles at ``rows`` (all when None), the positions in
+        ``rows`` of those on the last two edges of their route (by ``route_len``)."""
         assert self._vehicles is not None
         keep, ptr, n = self._rows(rows)
-        out = np.empty(n, np.int64)
-        self._lib.fp_route_index(self._vehicles.handle, ptr or None, n, _address(out))
+        due = np.empty(n, np.int64)
+        count = self._lib.fp_route_due(
+            self._vehicles.handle, ptr or None, n, self._route_len_ptr, _address(due)
+        )
         del keep
-        return out
+        return due[:count].tolist()
 
-    def waiting_time(self, rows: np.ndarray) -> list[float]:
-        """Waiting time of the background vehicles at ``rows``; 0.0 for one not driving."""
+    def jam_poll(
+        self, rows: np.ndarray | None, tick: int, slack: float, dt: float, jam: float
+    ) -> list[int]:
+        """The jam fuse's poll (``background.maintain_background``) of the background
+        vehicles at ``rows`` (all when None): the rows whose ``ask_from`` has come read
+        their waiting time (0.0 for one not driving) and move ``ask_from`` on; returns
+        the rows of those that waited ``jam`` seconds or more, in order."""
         assert self._vehicles is not None
         keep, ptr, n = self._rows(rows)
-        out = np.empty(n, np.float64)
-        if n:
-            self._lib.fp_waiting_time(self._vehicles.handle, ptr, n, _address(out))
+        jammed = np.empty(n, np.int64)
+        count = self._lib.fp_jam_poll(
+            self._vehicles.handle, ptr or None, n, self._ask_from_ptr, tick, slack, dt, jam,
+            _address(jammed),
+        )  # fmt: skip
         del keep
-        return out.tolist()
+        return jammed[:count].tolist()
 
     def positions(self) -> np.ndarray | None:
         """(B, 2) float32 positions of the background vehicles in ID order (a view of a

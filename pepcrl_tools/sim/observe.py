@@ -39,11 +39,12 @@ def target_distances(
     return out
 
 
-AgentReads = tuple[list[int], list[int], np.ndarray]
+AgentReads = tuple[list[int], list[int], np.ndarray, np.ndarray | None]
 """Each agent's lane index (-1: not a counted lane; -2: SUMO has it on no lane, because
 it has not departed, is teleporting or is gone), whether that lane is junction-internal,
-and its float32 fields in the frame's layout: lane positions (V; 0 on an internal lane),
-x y pairs (2V), speeds (V), angles (V); zeros for an agent on no lane."""
+its float32 fields in the frame's layout: lane positions (V; 0 on an internal lane),
+x y pairs (2V), speeds (V), angles (V); zeros for an agent on no lane; and BV_t (int16)
+where the compiled reads computed it (None: :func:`observe` does)."""
 
 # the agents' getters, on libsumo's compiled module (see sim.background)
 _lane_id = _raw.vehicle_getLaneID
@@ -88,7 +89,7 @@ def read_agents(w: PursuitWorld) -> AgentReads:
         pos.append(0.0 if inside else _lane_position(vid))
         speed.append(_speed(vid))
         angle.append(_angle(vid))
-    return lanes, internal, np.array(pos + xy + speed + angle, np.float32)
+    return lanes, internal, np.array(pos + xy + speed + angle, np.float32), None
 
 
 def observe(
@@ -107,7 +108,7 @@ def observe(
     sc = w.scenario
     n = sc.n_pursuers
     prev = w._frame
-    lanes, internal, floats = agents
+    lanes, internal, floats, bv = agents
     v = len(lanes)
     # agents on a lane: their edge, and the lanes taken off BV_t below
     on_lane: list[int] = []
@@ -140,17 +141,19 @@ def observe(
                 floats[j] = last[j]
             floats[3 * v + i] = 0.0
     w._last_lane = lanes
-    w._last_floats = floats
+    # the world's own copies (a consumer may change a frame's arrays in place)
+    w._prev_floats, w._last_floats = w._last_floats, floats.copy()
     lane = np.array(lanes, np.int32)
     pos_a = floats[:v]
     xy = floats[v : 3 * v].reshape(-1, 2)
     speed_a = floats[3 * v : 4 * v]
     angle_a = floats[4 * v :]
     # BV_t: every vehicle on each lane, less the pursuers and evaders on it
-    bv_all = w._bv_raw
-    if on_lane:
-        bv_all = bv_all - np.bincount(on_lane, minlength=len(bv_all))
-    bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
+    if bv is None:
+        bv_all = w._bv_raw
+        if on_lane:
+            bv_all = bv_all - np.bincount(on_lane, minlength=len(bv_all))
+        bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
     bg_xy = None
     if w.config.detail == "full":
         pts = w._fast.positions() if w._fast is not None else None
@@ -198,7 +201,14 @@ def score(
     captured_now = [False] * sc.n_evaders
     capture_list: list[Capture] = []
     # most steps nobody is near enough to capture, and the cheap test says so
-    if capture_possible(d_min, c.vehicle_length, p_now, p_prev, e_now, e_prev):
+    if w._fast is not None:
+        slack = d_min + 2.0 * c.vehicle_length
+        possible = w._fast.may_capture(
+            w._last_floats, w._prev_floats, sc.n_pursuers, sc.n_evaders, slack
+        )
+    else:
+        possible = capture_possible(d_min, c.vehicle_length, p_now, p_prev, e_now, e_prev)
+    if possible:
         hit = capture_matrix(
             c.capture_rule,
             d_min=d_min,

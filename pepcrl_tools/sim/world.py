@@ -140,10 +140,13 @@ class PursuitWorld:
         self._count_target = np.zeros(0, np.intp)
         """The normal lane each of them counts toward."""
         self._fast: fastpath.Reads | None = None
-        """The compiled reads of lane counts and background vehicles (None: bindings)."""
+        """The compiled reads of lane counts, agents and background vehicles (None:
+        through libsumo's bindings)."""
         self._last_lane: list[int] = []
         self._last_floats = np.zeros(0, np.float32)
-        """Each agent's lane and float fields (``observe.AgentReads``) in the latest frame."""
+        self._prev_floats = np.zeros(0, np.float32)
+        """Each agent's lane and float fields (``observe.AgentReads``) in the latest frame,
+        and the float fields of the frame before (the world's own copies)."""
 
     # --------------------------------------------------------------- checks
     def _validate(self) -> None:
@@ -384,7 +387,7 @@ class PursuitWorld:
             )
         sc, c = self.scenario, self.config
         act_list = np.asarray(actions, dtype=np.int64).reshape(sc.n_pursuers).tolist()
-        if any(a < 0 or a > 2 for a in act_list):
+        if min(act_list) < 0 or max(act_list) > 2:
             raise ValueError(f"actions must lie in {{0, 1, 2}}, got {act_list}")
         captured = self._captured.tolist()
         tgt_list = [
@@ -404,7 +407,7 @@ class PursuitWorld:
                 self._set_route(n, vid, self._lookahead(cur, nxt))
         # evaders: keep a random walk ahead
         for m, vid in enumerate(self._e_ids):
-            if self._captured[m]:
+            if captured[m]:
                 continue
             i = sc.n_pursuers + m
             cur = self._cur_edge[i]
