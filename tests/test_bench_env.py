@@ -23,7 +23,7 @@ def _originals() -> tuple[object, ...]:
         background._lane_vehicle_number,
         background._route_index,
         observe._lane_id,
-        *((lib.fp_lane_counts, lib.fp_agents) if lib is not None else ()),
+        *((lib.lane_counts, lib.agents) if lib is not None else ()),
     )
 
 

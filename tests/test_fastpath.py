@@ -121,6 +121,15 @@ def test_unknown_ids_read_as_the_bindings_fallbacks_have_them(world: PursuitWorl
     assert 0 not in reads.jam_poll(np.array([0]), 0, 4.0, 1.0, 5.0)
     assert ask_from[0] == 4.0
     assert reads.positions() is None
+    # a destination for a vehicle that is not there: False, its route length kept
+    assert not reads.change_target("ghost", w.network.edges[0].id, 0)
+    assert reads._route_len[0] == 0
+    vid = next(v for v in w._bg_ids if v in set(libsumo.vehicle.getIDList()))
+    reads._vehicles = fastpath.Names(lib, [vid])  # row 1 of route_len is this vehicle's
+    edge = w.network.edges[int(w._main_edges[-1])].id
+    assert reads.change_target(vid, edge, 1)
+    route = libsumo.vehicle.getRoute(vid)
+    assert route[-1] == edge and reads._route_len[1] == len(route)
     reads.set_agents(["ghost", w._agent_ids[0]])
     got = reads.agents()
     assert got is not None and got[0][0] == -2  # on no lane: the frame keeps its last state
@@ -210,7 +219,10 @@ def test_the_compiled_capture_test_answers_as_capture_possible() -> None:
             xy_now[n:].tolist(),
             xy_prev[n:].tolist(),
         )
-        got = reads.may_capture(now, prev, n, m, d_min + 2.0 * length)
+        reads.set_agents([f"a{i}" for i in range(v)])
+        reads._turn = 1  # as after a read into the second buffer
+        reads._fields[1][:], reads._fields[0][:] = now, prev
+        got = reads.may_capture(n, m, d_min + 2.0 * length)
         assert got == want, f"trial {trial}"
         answers.add(got)
     assert answers == {True, False}

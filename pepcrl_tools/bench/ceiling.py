@@ -34,7 +34,7 @@ BOUND = ("_lane_vehicle_number", "_route_index", "_waiting_time")
 """The compiled getters :mod:`pepcrl_tools.sim.background` binds at import."""
 BOUND_AGENTS = ("_lane_id", "_lane_position", "_position", "_speed", "_angle")
 """The compiled getters :mod:`pepcrl_tools.sim.observe` binds at import (the agents')."""
-COMPILED = ("fp_lane_counts", "fp_route_due", "fp_jam_poll", "fp_positions", "fp_agents")
+COMPILED = ("lane_counts", "route_due", "jam_poll", "positions", "agents", "change_target")
 """The loops of :mod:`pepcrl_tools.sim.fastpath`'s library, each timed as one call (all
 of it libsumo's getters, but for a few ns of ctypes)."""
 
@@ -143,7 +143,7 @@ def wrapped_libsumo(acc: dict[str, list[float]]) -> Iterator[None]:
         lib = fastpath.library()
         if lib is not None:
             for name in COMPILED:
-                wrap(lib, name, "compiled." + name.removeprefix("fp_"))
+                wrap(lib, name, "compiled." + name)
         yield
     finally:
         for owner, name, f in reversed(saved):

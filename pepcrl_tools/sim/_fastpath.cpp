@@ -9,8 +9,13 @@
 // once, with the results written straight into numpy buffers. Same functions, same
 // values: `pepcrl_tools/sim/fastpath.py` loads it and falls back to the bindings.
 //
-// Every function returns 0, or 1 + the index of the item whose getter threw, for the
-// caller to redo the call through the bindings (which raise as they always did).
+// A CPython extension module (`_fastpath`), its functions METH_FASTCALL: a ctypes call
+// costs some 9,000 instructions in argument conversion and libffi, more than most of
+// the loops it would run. Buffers are passed as their addresses (Python ints, found
+// once per episode by fastpath.Reads), ID lists as handles made by `names`.
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
 #include <libsumo/Lane.h>
 #include <libsumo/Vehicle.h>
 
@@ -25,14 +30,9 @@ using Names = std::vector<std::string>;
 const Names& names(const void* handle) { return *static_cast<const Names*>(handle); }
 }  // namespace
 
-extern "C" {
+namespace {
 
-int32_t fp_abi(void) { return 5; }
-
-// A list of SUMO IDs, converted once (UTF-8, NUL-terminated).
-void* fp_names(const char* const* ids, int64_t n) { return new Names(ids, ids + n); }
-
-void fp_free(void* handle) { delete static_cast<Names*>(handle); }
+constexpr int ABI = 8;
 
 // Vehicles on each normal lane: out[target[i]] += lane_getLastStepVehicleNumber(lanes[i])
 // for every counted lane i (normal and junction-internal), out having n_out entries.
@@ -69,6 +69,24 @@ int64_t fp_route_due(const void* vehicles, const int64_t* rows, int64_t n,
         if (index >= 0 && route_len[row] - 2 <= index) due[count++] = k;
     }
     return count;
+}
+
+// changeTarget(vehicle, edge), then the length in edges of the vehicle's new route into
+// *route_len: 0, or 1 where changeTarget threw (route_len untouched), 2 where only the
+// route's read did.
+int64_t fp_change_target(const char* vehicle, const char* edge, int64_t* route_len) {
+    const std::string id(vehicle);
+    try {
+        libsumo::Vehicle::changeTarget(id, edge);
+    } catch (...) {
+        return 1;
+    }
+    try {
+        *route_len = static_cast<int64_t>(libsumo::Vehicle::getRoute(id).size());
+    } catch (...) {
+        return 2;
+    }
+    return 0;
 }
 
 // The jam fuse's poll of the vehicles ids[rows[k]] (every vehicle when rows is null):
@@ -109,33 +127,21 @@ int64_t fp_positions(const void* vehicles, float* out) {
     return 0;
 }
 
-// SUMO lane IDs (normal and junction-internal) to the index of the normal lane each
-// counts as (the world's lane_of map).
-void* fp_lane_index(const char* const* ids, const int32_t* index, int64_t n) {
-    auto* m = new std::unordered_map<std::string, int32_t>();
-    m->reserve(static_cast<size_t>(n));
-    for (int64_t i = 0; i < n; ++i) (*m)[ids[i]] = index[i];
-    return m;
-}
-
-void fp_free_lane_index(void* handle) {
-    delete static_cast<std::unordered_map<std::string, int32_t>*>(handle);
-}
-
+using LaneIndex = std::unordered_map<std::string, int32_t>;
 // The pursuers' and evaders' state, what their subscriptions to VAR_LANE_ID,
 // VAR_LANEPOSITION, VAR_POSITION, VAR_SPEED and VAR_ANGLE report, read by the same
 // getters. For V agents: lane[i] is the index of the lane agent i is on (-1: a lane
 // the map lacks; -2: none, because it has not departed, is teleporting or is gone),
 // internal[i] whether that lane is junction-internal, and out holds the float32 fields
 // in the frame's layout: lane positions (V, 0 on an internal lane), x y pairs (2V),
-// speeds (V), angles (V). An agent with lane -2 has its fields left as they were.
+// speeds (V), angles (V). An agent with lane -2 has zeros there.
 //
 // bv receives BV_t: bv_raw (every vehicle on each of the n_lanes lanes) less the agents
 // on each lane, clipped to 0..32767 (int16).
 int64_t fp_agents(const void* agents, const void* lanes, int32_t* lane, uint8_t* internal,
                   float* out, const int64_t* bv_raw, int64_t n_lanes, int16_t* bv) {
     const Names& ids = names(agents);
-    const auto& index = *static_cast<const std::unordered_map<std::string, int32_t>*>(lanes);
+    const auto& index = *static_cast<const LaneIndex*>(lanes);
     const size_t v = ids.size();
     for (size_t i = 0; i < v; ++i) {
         const std::string& id = ids[i];
@@ -143,11 +149,12 @@ int64_t fp_agents(const void* agents, const void* lanes, int32_t* lane, uint8_t*
         try {
             lane_id = libsumo::Vehicle::getLaneID(id);
         } catch (...) {
-            lane[i] = -2;
-            continue;
+            lane_id.clear();
         }
         if (lane_id.empty()) {
             lane[i] = -2;
+            internal[i] = 0;
+            out[i] = out[v + 2 * i] = out[v + 2 * i + 1] = out[3 * v + i] = out[4 * v + i] = 0.0f;
             continue;
         }
         const auto it = index.find(lane_id);
@@ -234,10 +241,155 @@ static bool fronts_come_within(const float* now, const float* prev, int64_t n, i
     return false;
 }
 
-int32_t fp_may_capture(const float* now, const float* prev, int64_t n, int64_t m,
+int64_t fp_may_capture(const float* now, const float* prev, int64_t n, int64_t m,
                        double slack) {
     if (!may_come_within(now, prev, n, m, slack)) return 0;
     return fronts_come_within(now, prev, n, m, slack + 1e-6) ? 1 : 0;
 }
 
-}  // extern "C"
+// ---------------------------------------------------------------- the module
+// Each function is called as fp_x(arg, ...) with ints (addresses, counts), floats and,
+// for names and change_target, strs; a wrong count or type raises TypeError.
+
+bool args_ok(Py_ssize_t nargs, Py_ssize_t want, const char* name) {
+    if (nargs == want) return true;
+    PyErr_Format(PyExc_TypeError, "%s takes %zd arguments (%zd given)", name, want, nargs);
+    return false;
+}
+
+void* as_ptr(PyObject* o) { return o == Py_None ? nullptr : PyLong_AsVoidPtr(o); }
+
+template <typename T>
+T* as(PyObject* o) {
+    return static_cast<T*>(as_ptr(o));
+}
+
+PyObject* done(int64_t result) {
+    if (PyErr_Occurred()) return nullptr;
+    return PyLong_FromLongLong(result);
+}
+
+PyObject* py_abi(PyObject*, PyObject* const*, Py_ssize_t) { return PyLong_FromLong(ABI); }
+
+// names(list of str) -> handle; free_names(handle)
+PyObject* py_names(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 1, "names")) return nullptr;
+    PyObject* seq = PySequence_Fast(a[0], "names takes a list of str");
+    if (!seq) return nullptr;
+    auto* ids = new Names();
+    const Py_ssize_t len = PySequence_Fast_GET_SIZE(seq);
+    ids->reserve(static_cast<size_t>(len));
+    for (Py_ssize_t i = 0; i < len; ++i) {
+        Py_ssize_t size;
+        const char* text = PyUnicode_AsUTF8AndSize(PySequence_Fast_GET_ITEM(seq, i), &size);
+        if (!text) {
+            delete ids;
+            Py_DECREF(seq);
+            return nullptr;
+        }
+        ids->emplace_back(text, static_cast<size_t>(size));
+    }
+    Py_DECREF(seq);
+    return PyLong_FromVoidPtr(ids);
+}
+
+PyObject* py_free_names(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 1, "free_names")) return nullptr;
+    delete as<Names>(a[0]);
+    if (PyErr_Occurred()) return nullptr;
+    Py_RETURN_NONE;
+}
+
+// lane_index(dict of str to int) -> handle; free_lane_index(handle)
+PyObject* py_lane_index(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 1, "lane_index")) return nullptr;
+    if (!PyDict_Check(a[0])) {
+        PyErr_SetString(PyExc_TypeError, "lane_index takes a dict of str to int");
+        return nullptr;
+    }
+    auto* index = new LaneIndex();
+    index->reserve(static_cast<size_t>(PyDict_Size(a[0])));
+    PyObject *key, *value;
+    Py_ssize_t pos = 0;
+    while (PyDict_Next(a[0], &pos, &key, &value)) {
+        Py_ssize_t size;
+        const char* text = PyUnicode_AsUTF8AndSize(key, &size);
+        const long i = text ? PyLong_AsLong(value) : -1;
+        if (!text || PyErr_Occurred()) {
+            delete index;
+            return nullptr;
+        }
+        (*index)[std::string(text, static_cast<size_t>(size))] = static_cast<int32_t>(i);
+    }
+    return PyLong_FromVoidPtr(index);
+}
+
+PyObject* py_free_lane_index(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 1, "free_lane_index")) return nullptr;
+    delete as<LaneIndex>(a[0]);
+    if (PyErr_Occurred()) return nullptr;
+    Py_RETURN_NONE;
+}
+
+PyObject* py_lane_counts(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 4, "lane_counts")) return nullptr;
+    return done(fp_lane_counts(as_ptr(a[0]), as<const int64_t>(a[1]), as<int64_t>(a[2]),
+                               PyLong_AsLongLong(a[3])));
+}
+
+PyObject* py_route_due(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 5, "route_due")) return nullptr;
+    return done(fp_route_due(as_ptr(a[0]), as<const int64_t>(a[1]), PyLong_AsLongLong(a[2]),
+                             as<const int64_t>(a[3]), as<int64_t>(a[4])));
+}
+
+PyObject* py_change_target(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 3, "change_target")) return nullptr;
+    const char* vehicle = PyUnicode_AsUTF8(a[0]);
+    const char* edge = vehicle ? PyUnicode_AsUTF8(a[1]) : nullptr;
+    if (!edge) return nullptr;
+    return done(fp_change_target(vehicle, edge, as<int64_t>(a[2])));
+}
+
+PyObject* py_jam_poll(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 9, "jam_poll")) return nullptr;
+    return done(fp_jam_poll(as_ptr(a[0]), as<const int64_t>(a[1]), PyLong_AsLongLong(a[2]),
+                            as<double>(a[3]), PyFloat_AsDouble(a[4]), PyFloat_AsDouble(a[5]),
+                            PyFloat_AsDouble(a[6]), PyFloat_AsDouble(a[7]),
+                            as<int64_t>(a[8])));
+}
+
+PyObject* py_positions(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 2, "positions")) return nullptr;
+    return done(fp_positions(as_ptr(a[0]), as<float>(a[1])));
+}
+
+PyObject* py_agents(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 8, "agents")) return nullptr;
+    return done(fp_agents(as_ptr(a[0]), as_ptr(a[1]), as<int32_t>(a[2]), as<uint8_t>(a[3]),
+                          as<float>(a[4]), as<const int64_t>(a[5]), PyLong_AsLongLong(a[6]),
+                          as<int16_t>(a[7])));
+}
+
+PyObject* py_may_capture(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 5, "may_capture")) return nullptr;
+    return done(fp_may_capture(as<const float>(a[0]), as<const float>(a[1]),
+                               PyLong_AsLongLong(a[2]), PyLong_AsLongLong(a[3]),
+                               PyFloat_AsDouble(a[4])));
+}
+
+#define FP_FUNC(name) {#name, reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(py_##name)), METH_FASTCALL, nullptr}
+
+PyMethodDef methods[] = {
+    FP_FUNC(abi),        FP_FUNC(names),         FP_FUNC(free_names),
+    FP_FUNC(lane_index), FP_FUNC(free_lane_index), FP_FUNC(lane_counts),
+    FP_FUNC(route_due),  FP_FUNC(change_target), FP_FUNC(jam_poll),
+    FP_FUNC(positions),  FP_FUNC(agents),        FP_FUNC(may_capture),
+    {nullptr, nullptr, 0, nullptr},
+};
+
+PyModuleDef module = {PyModuleDef_HEAD_INIT, "_fastpath", nullptr, -1, methods};
+
+}  // namespace
+
+PyMODINIT_FUNC PyInit__fastpath(void) { return PyModule_Create(&module); }

@@ -149,8 +149,12 @@ def maintain_background(w: PursuitWorld) -> None:
         load = edge_load(w)[w.congested_edges].tolist() if due else None
         edges = w.network.edges
         for vid in due:
+            target = edges[w._destination(load)].id
+            if fast is not None:
+                fast.change_target(vid, target, w._bg_index[vid])
+                continue
             try:
-                libsumo.vehicle.changeTarget(vid, edges[w._destination(load)].id)
+                libsumo.vehicle.changeTarget(vid, target)
                 route_len[w._bg_index[vid]] = len(libsumo.vehicle.getRoute(vid))
             except libsumo.TraCIException:
                 continue

@@ -28,13 +28,18 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import importlib.machinery
+import importlib.util
 import logging
 import os
 import shutil
 import subprocess
+import sys
+import sysconfig
 import tempfile
 from functools import cache
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -43,8 +48,8 @@ from pepcrl_tools.sim.config import ConfigError
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_fastpath.cpp")
-ABI = 5
-"""What ``fp_abi()`` of a library this module can drive returns."""
+ABI = 8
+"""What ``abi()`` of a library this module can drive returns."""
 _FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off")
 
 
@@ -109,62 +114,53 @@ def _build(target: Path, command: list[str]) -> None:
             os.unlink(tmp)
 
 
-def _open() -> ctypes.CDLL:
+def _open() -> ModuleType:
     cxx = _compiler()
     if cxx is None:
         raise OSError("no C++ compiler (set CXX, or install g++)")
     include = _include_dir()
     if not (include / "libsumo" / "Lane.h").is_file():
         raise OSError(f"libsumo's headers are not in {include}")
+    python_include = Path(sysconfig.get_paths()["include"])
+    if not (python_include / "Python.h").is_file():
+        raise OSError(f"Python's headers are not in {python_include}")
     module = _libsumo_module()
-    command = [cxx, *_FLAGS, "-I", str(include), str(SOURCE)]
+    command = [cxx, *_FLAGS, "-I", str(include), "-I", str(python_include), str(SOURCE)]
     stat = module.stat()
     key = hashlib.sha256()
     key.update(SOURCE.read_bytes())
     key.update("\0".join(command).encode())
-    key.update(f"{module}\0{stat.st_size}\0{stat.st_mtime_ns}".encode())
+    key.update(f"{module}\0{stat.st_size}\0{stat.st_mtime_ns}\0{sys.version}".encode())
     target = cache_dir() / f"fastpath-{key.hexdigest()[:16]}.so"
     if not target.is_file():
         _build(target, command)
+        for old in target.parent.glob("fastpath-*.so"):  # earlier versions' builds
+            if old != target:
+                old.unlink(missing_ok=True)
     # libsumo's compiled module, loaded by Python with local symbols, is made global so
     # the library's undefined libsumo symbols resolve to the simulation already running
     ctypes.CDLL(str(module), mode=os.RTLD_NOLOAD | os.RTLD_NOW | ctypes.RTLD_GLOBAL)
-    lib = ctypes.CDLL(str(target))
-    if lib.fp_abi() != ABI:
+    loader = importlib.machinery.ExtensionFileLoader("_fastpath", str(target))
+    spec = importlib.util.spec_from_file_location("_fastpath", target, loader=loader)
+    if spec is None:
+        raise OSError(f"{target} cannot be imported")
+    lib = importlib.util.module_from_spec(spec)
+    loader.exec_module(lib)
+    if lib.abi() != ABI:
         raise OSError(f"{target} is not this version's library")
-    p, i64, d = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
-    lib.fp_names.restype = p
-    lib.fp_names.argtypes = [ctypes.POINTER(ctypes.c_char_p), i64]
-    lib.fp_free.restype = None
-    lib.fp_free.argtypes = [p]
-    lib.fp_lane_index.restype = p
-    lib.fp_lane_index.argtypes = [ctypes.POINTER(ctypes.c_char_p), p, i64]
-    lib.fp_free_lane_index.restype = None
-    lib.fp_free_lane_index.argtypes = [p]
-    for name, args in (
-        ("fp_lane_counts", [p, p, p, i64]),
-        ("fp_route_due", [p, p, i64, p, p]),
-        ("fp_jam_poll", [p, p, i64, p, d, d, d, d, p]),
-        ("fp_positions", [p, p]),
-        ("fp_agents", [p, p, p, p, p, p, i64, p]),
-    ):
-        f = getattr(lib, name)
-        f.restype, f.argtypes = i64, args
-    lib.fp_may_capture.restype = ctypes.c_int32
-    lib.fp_may_capture.argtypes = [p, p, i64, i64, ctypes.c_double]
     return lib
 
 
 @cache
-def _load() -> tuple[ctypes.CDLL | None, str]:
+def _load() -> tuple[ModuleType | None, str]:
     try:
         lib = _open()
-    except (OSError, subprocess.SubprocessError, AttributeError) as exc:
+    except (OSError, ImportError, subprocess.SubprocessError, AttributeError) as exc:
         return None, str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     return lib, "compiled"
 
 
-def library() -> ctypes.CDLL | None:
+def library() -> ModuleType | None:
     """The compiled reads, or None where they are off or cannot be had (``auto``)."""
     chosen = mode()
     if chosen == "off":
@@ -194,32 +190,28 @@ def status() -> str:
 class LaneIndex:
     """SUMO lane IDs to lane indices (``PursuitWorld._lane_of``) on the C++ side."""
 
-    def __init__(self, lib: ctypes.CDLL, lane_of: dict[str, int]) -> None:
+    def __init__(self, lib: ModuleType, lane_of: dict[str, int]) -> None:
         self._lib = lib
-        ids = list(lane_of)
-        raw = (ctypes.c_char_p * len(ids))(*(s.encode() for s in ids))
-        index = np.array([lane_of[x] for x in ids], np.int32)
-        self.handle: int = lib.fp_lane_index(raw, _address(index), len(ids))
+        self.handle: int = lib.lane_index(lane_of)
 
     def __del__(self) -> None:
         handle, self.handle = getattr(self, "handle", 0), 0
         if handle:
-            self._lib.fp_free_lane_index(handle)
+            self._lib.free_lane_index(handle)
 
 
 class Names:
     """SUMO IDs held as ``std::string`` on the C++ side, for the life of this object."""
 
-    def __init__(self, lib: ctypes.CDLL, ids: list[str]) -> None:
+    def __init__(self, lib: ModuleType, ids: list[str]) -> None:
         self._lib = lib
-        raw = (ctypes.c_char_p * len(ids))(*(s.encode() for s in ids))
-        self.handle: int = lib.fp_names(raw, len(ids))
+        self.handle: int = lib.names(ids)
         self.n = len(ids)
 
     def __del__(self) -> None:
         handle, self.handle = getattr(self, "handle", 0), 0
         if handle:
-            self._lib.fp_free(handle)
+            self._lib.free_names(handle)
 
 
 def _address(a: np.ndarray) -> int:
@@ -232,7 +224,7 @@ class Reads:
 
     def __init__(
         self,
-        lib: ctypes.CDLL,
+        lib: ModuleType,
         lane_ids: list[str],
         target: np.ndarray,
         n_lanes: int,
@@ -265,6 +257,9 @@ class Reads:
         self._sorted = Names(self._lib, sorted_ids)
         self._xy = np.zeros(2 * len(sorted_ids), np.float32)
         self._xy_args = (self._sorted.handle, _address(self._xy))
+        # what route_due and jam_poll write (one at a time), at an address found once
+        self._out = np.zeros(len(ids), np.int64)
+        self._out_ptr = _address(self._out)
 
     def set_agents(self, ids: list[str]) -> None:
         """The pursuers and evaders of this episode, in frame order."""
@@ -279,6 +274,11 @@ class Reads:
             _address(self._agent_internal),
         )
         self._bv_args = (_address(self._bv), len(self._bv), _address(self._agent_bv))
+        # the agents' fields of the last read and of the one before, by turns (numpy's
+        # __array_interface__, which gives an address, costs more than a read)
+        self._fields = (np.zeros(5 * len(ids), np.float32), np.zeros(5 * len(ids), np.float32))
+        self._fields_ptr = (_address(self._fields[0]), _address(self._fields[1]))
+        self._turn = 0
 
     def agents(self) -> tuple[list[int], list[int], np.ndarray, np.ndarray] | None:
         """Each agent's lane index (-1: not a counted lane, -2: SUMO has it on no lane),
@@ -287,24 +287,31 @@ class Reads:
         has zeros there), and a new int16 BV_t: the last :meth:`lane_counts` less the
         agents on each lane, clipped to 0..32767."""
         assert self._agents is not None, "set_agents() first"
-        out = np.zeros(5 * self._agents.n, np.float32)
-        if self._lib.fp_agents(*self._agent_args, _address(out), *self._bv_args):
+        self._turn = turn = 1 - self._turn
+        if self._lib.agents(*self._agent_args, self._fields_ptr[turn], *self._bv_args):
             return None
         return (
             self._agent_lane.tolist(),
             self._agent_internal.tolist(),
-            out,
+            self._fields[turn].copy(),
             self._agent_bv.copy(),
         )
 
-    def may_capture(self, now: np.ndarray, prev: np.ndarray, n: int, m: int, slack: float) -> bool:
-        """:func:`~pepcrl_tools.sim.capture.capture_possible` on two steps' agent fields
-        (float32, the frame's layout), with ``slack`` = d_min + both lengths."""
-        return bool(self._lib.fp_may_capture(_address(now), _address(prev), n, m, slack))
+    def keep(self, fields: np.ndarray) -> None:
+        """The last read's fields as the frame has them (where it kept a missing agent's
+        last state): what :meth:`may_capture` compares with the next read's."""
+        self._fields[self._turn][:] = fields
+
+    def may_capture(self, n: int, m: int, slack: float) -> bool:
+        """:func:`~pepcrl_tools.sim.capture.capture_possible` between the last two reads
+        of the agents' fields (:meth:`agents`, as :meth:`keep` left them), with
+        ``slack`` = d_min + both lengths."""
+        now, prev = self._fields_ptr[self._turn], self._fields_ptr[1 - self._turn]
+        return bool(self._lib.may_capture(now, prev, n, m, slack))
 
     def lane_counts(self) -> np.ndarray | None:
         """Vehicles of every kind per normal lane (a new array)."""
-        if self._lib.fp_lane_counts(*self._lane_args):
+        if self._lib.lane_counts(*self._lane_args):
             return None
         return self._bv.copy()
 
@@ -320,12 +327,18 @@ class Reads:
         ``rows`` of those on the last two edges of their route (by ``route_len``)."""
         assert self._vehicles is not None
         keep, ptr, n = self._rows(rows)
-        due = np.empty(n, np.int64)
-        count = self._lib.fp_route_due(
-            self._vehicles.handle, ptr or None, n, self._route_len_ptr, _address(due)
+        count = self._lib.route_due(
+            self._vehicles.handle, ptr or None, n, self._route_len_ptr, self._out_ptr
         )
         del keep
-        return due[:count].tolist()
+        return self._out[:count].tolist()
+
+    def change_target(self, vehicle: str, edge: str, row: int) -> bool:
+        """``vehicle.changeTarget(vehicle, edge)`` and its new route's length in edges
+        into ``route_len[row]``; False where either call threw (the route length then
+        left as it was), as the world's loop through the bindings has it."""
+        slot = self._route_len_ptr + 8 * row
+        return self._lib.change_target(vehicle, edge, slot) == 0
 
     def jam_poll(
         self, rows: np.ndarray | None, tick: int, slack: float, dt: float, jam: float
@@ -336,17 +349,16 @@ class Reads:
         the rows of those that waited ``jam`` seconds or more, in order."""
         assert self._vehicles is not None
         keep, ptr, n = self._rows(rows)
-        jammed = np.empty(n, np.int64)
-        count = self._lib.fp_jam_poll(
+        count = self._lib.jam_poll(
             self._vehicles.handle, ptr or None, n, self._ask_from_ptr, tick, slack, dt, jam,
-            _address(jammed),
+            self._out_ptr,
         )  # fmt: skip
         del keep
-        return jammed[:count].tolist()
+        return self._out[:count].tolist()
 
     def positions(self) -> np.ndarray | None:
         """(B, 2) float32 positions of the background vehicles in ID order (a view of a
         buffer the next call overwrites)."""
-        if self._lib.fp_positions(*self._xy_args):
+        if self._lib.positions(*self._xy_args):
             return None
         return self._xy.reshape(-1, 2)

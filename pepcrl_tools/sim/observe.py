@@ -121,7 +121,8 @@ def observe(
             continue
         on_internal[i] = internal[i] == 1
         if li >= 0:
-            on_lane.append(li)
+            if bv is None:
+                on_lane.append(li)
             edge = lane_edge[li]
             if edge != cur_edge[i]:
                 w._prev_edge[i] = cur_edge[i]
@@ -140,6 +141,8 @@ def observe(
             for j in (i, v + 2 * i, v + 2 * i + 1, 4 * v + i):
                 floats[j] = last[j]
             floats[3 * v + i] = 0.0
+        if w._fast is not None:
+            w._fast.keep(floats)
     w._last_lane = lanes
     # the world's own copies (a consumer may change a frame's arrays in place)
     w._prev_floats, w._last_floats = w._last_floats, floats.copy()
@@ -203,9 +206,7 @@ def score(
     # most steps nobody is near enough to capture, and the cheap test says so
     if w._fast is not None:
         slack = d_min + 2.0 * c.vehicle_length
-        possible = w._fast.may_capture(
-            w._last_floats, w._prev_floats, sc.n_pursuers, sc.n_evaders, slack
-        )
+        possible = w._fast.may_capture(sc.n_pursuers, sc.n_evaders, slack)
     else:
         possible = capture_possible(d_min, c.vehicle_length, p_now, p_prev, e_now, e_prev)
     if possible:
