@@ -32,7 +32,7 @@ const Names& names(const void* handle) { return *static_cast<const Names*>(handl
 
 namespace {
 
-constexpr int ABI = 8;
+constexpr int ABI = 9;
 
 // Vehicles on each normal lane: out[target[i]] += lane_getLastStepVehicleNumber(lanes[i])
 // for every counted lane i (normal and junction-internal), out having n_out entries.
@@ -378,6 +378,85 @@ PyObject* py_may_capture(PyObject*, PyObject* const* a, Py_ssize_t n) {
                                PyFloat_AsDouble(a[4])));
 }
 
+// track_edges(lane, internal, lane_edge, cur_edge, prev_edge, on_internal): the world's
+// per-agent edge bookkeeping after a read (observe.observe's loop, the same steps): for
+// each agent i on a lane (lane[i] != -2), on_internal[i] = internal[i] == 1 and, on a
+// counted lane (lane[i] >= 0) of another edge than cur_edge[i], prev_edge[i] =
+// cur_edge[i] and cur_edge[i] = lane_edge[lane[i]]. The last three are lists (changed
+// in place); returns whether some agent is on no lane.
+PyObject* py_track_edges(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 6, "track_edges")) return nullptr;
+    const int32_t* lane = as<const int32_t>(a[0]);
+    const uint8_t* internal = as<const uint8_t>(a[1]);
+    const int32_t* lane_edge = as<const int32_t>(a[2]);
+    PyObject *cur = a[3], *prev = a[4], *on_internal = a[5];
+    if (PyErr_Occurred()) return nullptr;
+    if (!PyList_Check(cur) || !PyList_Check(prev) || !PyList_Check(on_internal)) {
+        PyErr_SetString(PyExc_TypeError, "track_edges takes three lists");
+        return nullptr;
+    }
+    const Py_ssize_t v = PyList_GET_SIZE(cur);
+    if (PyList_GET_SIZE(prev) != v || PyList_GET_SIZE(on_internal) != v) {
+        PyErr_SetString(PyExc_ValueError, "track_edges: lists of different lengths");
+        return nullptr;
+    }
+    bool missing = false;
+    for (Py_ssize_t i = 0; i < v; ++i) {
+        const int32_t li = lane[i];
+        if (li == -2) {
+            missing = true;
+            continue;
+        }
+        PyObject* flag = internal[i] == 1 ? Py_True : Py_False;
+        Py_INCREF(flag);
+        PyList_SetItem(on_internal, i, flag);
+        if (li < 0) continue;
+        const long edge = lane_edge[li];
+        PyObject* now = PyList_GET_ITEM(cur, i);
+        const long was = PyLong_AsLong(now);
+        if (was == -1 && PyErr_Occurred()) return nullptr;
+        if (edge != was) {
+            PyObject* fresh = PyLong_FromLong(edge);
+            if (!fresh) return nullptr;
+            Py_INCREF(now);
+            PyList_SetItem(prev, i, now);
+            PyList_SetItem(cur, i, fresh);
+        }
+    }
+    return PyBool_FromLong(missing);
+}
+
+// target_distances(fields, n, m, targets): observe.target_distances on one read's agent
+// fields (float32, the frame's layout): the distance from each pursuer i to evader
+// targets[i], as a list of floats (the same double arithmetic).
+PyObject* py_target_distances(PyObject*, PyObject* const* a, Py_ssize_t n_args) {
+    if (!args_ok(n_args, 4, "target_distances")) return nullptr;
+    const float* f = as<const float>(a[0]);
+    const long long n = PyLong_AsLongLong(a[1]), m = PyLong_AsLongLong(a[2]);
+    if (PyErr_Occurred()) return nullptr;
+    PyObject* targets = a[3];
+    if (!PyList_Check(targets) || PyList_GET_SIZE(targets) != n) {
+        PyErr_SetString(PyExc_ValueError, "target_distances: one target per pursuer");
+        return nullptr;
+    }
+    const long long v = n + m;
+    PyObject* out = PyList_New(static_cast<Py_ssize_t>(n));
+    if (!out) return nullptr;
+    for (long long i = 0; i < n; ++i) {
+        const long long t = PyLong_AsLongLong(PyList_GET_ITEM(targets, i));
+        if ((t == -1 && PyErr_Occurred()) || t < 0 || t >= m) {
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_IndexError, "target out of range");
+            Py_DECREF(out);
+            return nullptr;
+        }
+        const double px = f[v + 2 * i], py = f[v + 2 * i + 1];
+        const double ex = f[v + 2 * (n + t)], ey = f[v + 2 * (n + t) + 1];
+        const double dx = px - ex, dy = py - ey;
+        PyList_SET_ITEM(out, i, PyFloat_FromDouble(std::sqrt(dx * dx + dy * dy)));
+    }
+    return out;
+}
+
 #define FP_FUNC(name) {#name, reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(py_##name)), METH_FASTCALL, nullptr}
 
 PyMethodDef methods[] = {
@@ -385,6 +464,7 @@ PyMethodDef methods[] = {
     FP_FUNC(lane_index), FP_FUNC(free_lane_index), FP_FUNC(lane_counts),
     FP_FUNC(route_due),  FP_FUNC(change_target), FP_FUNC(jam_poll),
     FP_FUNC(positions),  FP_FUNC(agents),        FP_FUNC(may_capture),
+    FP_FUNC(track_edges), FP_FUNC(target_distances),
     {nullptr, nullptr, 0, nullptr},
 };
 

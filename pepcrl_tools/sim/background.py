@@ -43,7 +43,10 @@ def prepare_lane_counts(w: PursuitWorld) -> None:
     lib = fastpath.library()
     w._fast = None
     if lib is not None:
-        w._fast = fastpath.Reads(lib, w._count_ids, w._count_target, w.network.n_lanes, w._lane_of)
+        net = w.network
+        w._fast = fastpath.Reads(
+            lib, w._count_ids, w._count_target, net.n_lanes, w._lane_of, w._lane_edge
+        )
         w._fast.set_background(w._bg_ids, w._bg_sorted, w._bg_route_len, w._bg_ask_from)
 
 

@@ -27,6 +27,9 @@ import numpy as np
 
 from pepcrl_tools.sim.config import CaptureRule
 
+Points = np.ndarray | list[list[float]]
+"""(V, 2) positions: an array, or nested lists of floats."""
+
 
 def heading_vectors(angle_deg: np.ndarray) -> np.ndarray:
     """Unit vectors (..., 2) of SUMO headings (degrees, 0 = north, clockwise)."""
@@ -68,13 +71,13 @@ def segment_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndar
 
 
 def body_distance_swept(
-    p_prev: np.ndarray,
+    p_prev: Points,
     p_ang_prev: np.ndarray,
-    p_now: np.ndarray,
+    p_now: Points,
     p_ang_now: np.ndarray,
-    e_prev: np.ndarray,
+    e_prev: Points,
     e_ang_prev: np.ndarray,
-    e_now: np.ndarray,
+    e_now: Points,
     e_ang_now: np.ndarray,
     *,
     length: float,
@@ -83,7 +86,7 @@ def body_distance_swept(
     """(N, M) closest body distance between N pursuers and M evaders over the interval."""
     tau = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]  # (K, 1, 1)
 
-    def track(x0: np.ndarray, a0: np.ndarray, x1: np.ndarray, a1: np.ndarray):
+    def track(x0: Points, a0: np.ndarray, x1: Points, a1: np.ndarray):
         x0 = np.asarray(x0, np.float64)[None]
         x1 = np.asarray(x1, np.float64)[None]
         front = x0 + tau * (x1 - x0)  # (K, V, 2)
@@ -98,7 +101,7 @@ def body_distance_swept(
     return d.min(axis=0)
 
 
-def point_distance(p_now: np.ndarray, e_now: np.ndarray) -> np.ndarray:
+def point_distance(p_now: Points, e_now: Points) -> np.ndarray:
     """(N, M) front-bumper distance at the sample."""
     diff = np.asarray(p_now, np.float64)[:, None, :] - np.asarray(e_now, np.float64)[None, :, :]
     return np.sqrt((diff * diff).sum(axis=-1))
@@ -194,13 +197,13 @@ def capture_matrix(
     *,
     d_min: float,
     length: float,
-    p_prev: np.ndarray,
+    p_prev: Points,
     p_ang_prev: np.ndarray,
-    p_now: np.ndarray,
+    p_now: Points,
     p_ang_now: np.ndarray,
-    e_prev: np.ndarray,
+    e_prev: Points,
     e_ang_prev: np.ndarray,
-    e_now: np.ndarray,
+    e_now: Points,
     e_ang_now: np.ndarray,
 ) -> np.ndarray:
     """bool (N, M): pursuer n is within d_min of evader m under ``rule``.

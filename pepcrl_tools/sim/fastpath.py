@@ -48,7 +48,7 @@ from pepcrl_tools.sim.config import ConfigError
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_fastpath.cpp")
-ABI = 8
+ABI = 9
 """What ``abi()`` of a library this module can drive returns."""
 _FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off")
 
@@ -229,8 +229,14 @@ class Reads:
         target: np.ndarray,
         n_lanes: int,
         lane_of: dict[str, int],
+        lane_edge: np.ndarray | None = None,
     ) -> None:
         self._lib = lib
+        # each lane's edge (the world's array; :meth:`track_edges` reads it)
+        self._lane_edge = np.ascontiguousarray(
+            lane_edge if lane_edge is not None else np.zeros(n_lanes), np.int32
+        )
+        self._lane_edge_ptr = _address(self._lane_edge)
         self._lane_index = LaneIndex(lib, lane_of)
         self._agents: Names | None = None
         self._lanes = Names(lib, lane_ids)
@@ -296,6 +302,44 @@ class Reads:
             self._fields[turn].copy(),
             self._agent_bv.copy(),
         )
+
+    def track_edges(
+        self, cur_edge: list[int], prev_edge: list[int], on_internal: list[bool]
+    ) -> bool:
+        """The world's per-agent edge bookkeeping after the last :meth:`agents` (as
+        ``observe.observe`` does it through the bindings): ``on_internal`` and, for an
+        agent on a lane of another edge, ``prev_edge`` and ``cur_edge``, in place.
+        Returns whether some agent is on no lane."""
+        return bool(
+            self._lib.track_edges(
+                self._agent_args[2], self._agent_args[3], self._lane_edge_ptr,
+                cur_edge, prev_edge, on_internal,
+            )
+        )  # fmt: skip
+
+    def lanes(self) -> np.ndarray:
+        """A new int32 array of the last read's lane indices."""
+        return self._agent_lane.copy()
+
+    def target_distances(self, targets: list[int], *, before: bool = False) -> list[float]:
+        """``observe.target_distances`` on the last read's agent fields (``before``: the
+        read before it), pursuer n to evader ``targets[n]``."""
+        assert self._agents is not None
+        turn = 1 - self._turn if before else self._turn
+        n = len(targets)
+        return self._lib.target_distances(self._fields_ptr[turn], n, self._agents.n - n, targets)
+
+    def xy_lists(
+        self, n: int, *, before: bool = False
+    ) -> tuple[list[list[float]], list[list[float]]]:
+        """The last read's positions (``before``: the read before it) as nested lists,
+        pursuers (the first ``n`` agents) and evaders."""
+        assert self._agents is not None
+        v = self._agents.n
+        f = self._fields[1 - self._turn if before else self._turn]
+        return f[v : v + 2 * n].reshape(-1, 2).tolist(), f[v + 2 * n : 3 * v].reshape(
+            -1, 2
+        ).tolist()
 
     def keep(self, fields: np.ndarray) -> None:
         """The last read's fields as the frame has them (where it kept a missing agent's

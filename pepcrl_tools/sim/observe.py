@@ -110,23 +110,26 @@ def observe(
     prev = w._frame
     lanes, internal, floats, bv = agents
     v = len(lanes)
+    fast = w._fast if bv is not None else None  # (BV_t comes with the compiled reads)
     # agents on a lane: their edge, and the lanes taken off BV_t below
     on_lane: list[int] = []
-    lane_edge, cur_edge, on_internal = w._lane_edge_list, w._cur_edge, w._on_internal
-    missing = False
-    for i in range(v):
-        li = lanes[i]
-        if li == -2:
-            missing = True
-            continue
-        on_internal[i] = internal[i] == 1
-        if li >= 0:
-            if bv is None:
+    if fast is not None:  # the same loop, compiled
+        missing = fast.track_edges(w._cur_edge, w._prev_edge, w._on_internal)
+    else:
+        lane_edge, cur_edge, on_internal = w._lane_edge_list, w._cur_edge, w._on_internal
+        missing = False
+        for i in range(v):
+            li = lanes[i]
+            if li == -2:
+                missing = True
+                continue
+            on_internal[i] = internal[i] == 1
+            if li >= 0:
                 on_lane.append(li)
-            edge = lane_edge[li]
-            if edge != cur_edge[i]:
-                w._prev_edge[i] = cur_edge[i]
-                cur_edge[i] = edge
+                edge = lane_edge[li]
+                if edge != cur_edge[i]:
+                    w._prev_edge[i] = cur_edge[i]
+                    cur_edge[i] = edge
     if missing:
         # captured, not yet departed, or teleporting: the last state, at speed 0
         lanes = list(lanes)
@@ -146,11 +149,8 @@ def observe(
     w._last_lane = lanes
     # the world's own copies (a consumer may change a frame's arrays in place)
     w._prev_floats, w._last_floats = w._last_floats, floats.copy()
-    lane = np.array(lanes, np.int32)
-    pos_a = floats[:v]
-    xy = floats[v : 3 * v].reshape(-1, 2)
-    speed_a = floats[3 * v : 4 * v]
-    angle_a = floats[4 * v :]
+    lane = fast.lanes() if fast is not None and not missing else np.array(lanes, np.int32)
+    m2 = v + 2 * n  # where the evaders' x y pairs begin
     # BV_t: every vehicle on each lane, less the pursuers and evaders on it
     if bv is None:
         bv_all = w._bv_raw
@@ -169,19 +169,19 @@ def observe(
         step=w._step,
         sim_time=float(w._step_time),
         pursuer_lane=lane[:n],
-        pursuer_pos=pos_a[:n],
-        pursuer_xy=xy[:n],
-        pursuer_speed=speed_a[:n],
-        pursuer_angle=angle_a[:n],
+        pursuer_pos=floats[:n],
+        pursuer_xy=floats[v:m2].reshape(n, 2),
+        pursuer_speed=floats[3 * v : 3 * v + n],
+        pursuer_angle=floats[4 * v : 4 * v + n],
         pursuer_action=actions,
         pursuer_reward=rewards,
         pursuer_target=targets,
         pursuer_distance=np.full(n, np.nan, np.float32) if distance is None else distance,
         evader_lane=lane[n:],
-        evader_pos=pos_a[n:],
-        evader_xy=xy[n:],
-        evader_speed=speed_a[n:],
-        evader_angle=angle_a[n:],
+        evader_pos=floats[n:v],
+        evader_xy=floats[m2 : 3 * v].reshape(v - n, 2),
+        evader_speed=floats[3 * v + n : 4 * v],
+        evader_angle=floats[4 * v + n :],
         evader_captured=w._captured.copy(),
         bv=bv,
         background_xy=bg_xy,
@@ -195,19 +195,23 @@ def score(
     """Captures and eq. 14 rewards of the step that led from ``prev`` to ``frame``:
     (captures, captured now per evader, rewards, distance to each pursuer's target)."""
     c, sc = w.config, w.scenario
-    # captures and rewards on the frames' float32 positions as Python floats: the
-    # arrays are tiny, and the common no-capture case stays out of numpy
-    p_prev, e_prev = w._xy_lists
-    p_now, e_now = frame.pursuer_xy.tolist(), frame.evader_xy.tolist()
-    w._xy_lists = (p_now, e_now)
+    fast = w._fast
     d_min = c.capture_distance if w._capture_override is None else w._capture_override
     captured_now = [False] * sc.n_evaders
     capture_list: list[Capture] = []
-    # most steps nobody is near enough to capture, and the cheap test says so
-    if w._fast is not None:
+    # captures and rewards on the frames' float32 positions as Python floats: the
+    # arrays are tiny, and the common no-capture case stays out of numpy; most steps
+    # nobody is near enough to capture, and the cheap test says so
+    if fast is not None:  # (the world's copies of the last two reads' positions)
         slack = d_min + 2.0 * c.vehicle_length
-        possible = w._fast.may_capture(sc.n_pursuers, sc.n_evaders, slack)
+        possible = fast.may_capture(sc.n_pursuers, sc.n_evaders, slack)
+        if possible:
+            p_now, e_now = fast.xy_lists(sc.n_pursuers)
+            p_prev, e_prev = fast.xy_lists(sc.n_pursuers, before=True)
     else:
+        p_prev, e_prev = w._xy_lists
+        p_now, e_now = frame.pursuer_xy.tolist(), frame.evader_xy.tolist()
+        w._xy_lists = (p_now, e_now)
         possible = capture_possible(d_min, c.vehicle_length, p_now, p_prev, e_now, e_prev)
     if possible:
         hit = capture_matrix(
@@ -228,16 +232,19 @@ def score(
                 capturers = np.flatnonzero(hit[:, m]).tolist()
                 if capturers and not captured[m]:
                     captured_now[m] = True
-                    capture_list.append(
-                        Capture(step=w._step, evader=m, capturers=tuple(capturers))
-                    )
+                    capture_list.append(Capture(step=w._step, evader=m, capturers=tuple(capturers)))
     captures = tuple(capture_list)
     # rewards (eq. 14)
     safe_t = [t if t > 0 else 0 for t in tgt_list]
     # d_{t-1} to the same targets is the last step's d_t (the same positions): kept
     last_t, last_d = w._last_distances
-    d_prev = last_d if last_t == safe_t else target_distances(p_prev, e_prev, safe_t)
-    d_now = target_distances(p_now, e_now, safe_t)
+    if fast is not None:
+        same = last_t == safe_t
+        d_prev = last_d if same else fast.target_distances(safe_t, before=True)
+        d_now = fast.target_distances(safe_t)
+    else:
+        d_prev = last_d if last_t == safe_t else target_distances(p_prev, e_prev, safe_t)
+        d_now = target_distances(p_now, e_now, safe_t)
     w._last_distances = (safe_t, d_now)
     rewards = np.array(
         reward.pursuit_rewards(
