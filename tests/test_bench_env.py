@@ -69,3 +69,17 @@ def test_bench_env_prints_the_ceiling_column() -> None:
     # either may come out above the other (the test above holds them in one pass)
     assert ratio > 0 and outside > 0
     assert 0 < ceiling <= 1  # a share of the step, not microseconds
+
+
+@pytest.mark.parametrize(
+    ("mode", "said"), [("off", "bindings (PEPCRL_FASTPATH=off)"), ("auto", "")]
+)
+def test_bench_env_says_which_reads_the_world_steps_with(mode: str, said: str) -> None:
+    result = CliRunner().invoke(
+        app,
+        ["bench", "env", "tiny", "--rounds", "1", "--steps", "5", "--detail", "agents"],
+        env={"COLUMNS": "200", "PEPCRL_FASTPATH": mode},
+    )
+    assert result.exit_code == 0, result.output
+    line = next(x for x in result.output.splitlines() if "the world's libsumo reads:" in x)
+    assert (said or fastpath.status()) in line

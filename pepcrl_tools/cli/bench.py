@@ -110,6 +110,9 @@ def bench_env(
             row += [f"{c.outside_us:.1f}", f"{c.ceiling:.2f}"]
         table.add_row(*row)
     console.print(table)
+    from pepcrl_tools.sim import fastpath
+
+    console.print(f"the world's libsumo reads: {fastpath.status()} (PEPCRL_FASTPATH=auto|on|off)")
     if ceiling:
         console.print(
             "ceiling: simulationStep's share of a step if the world's own Python took no "
