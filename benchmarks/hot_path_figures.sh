@@ -12,6 +12,7 @@
 #   step-floor-TAG.log       the libsumo calls outside simulationStep, and the ceiling
 #   record-overhead-TAG.log  bench record, 3 runs of 20 episodes, at each detail pairing
 #   writer-parts-TAG.log     the recorded pass's writer time by part
+#   profile-TAG.log          bench env --profile on grid3x3, OLD's code, then this one's
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OLD=$(cd "$1" && pwd)
@@ -43,4 +44,8 @@ for pair in "agents agents" "full agents" "full full"; do
     --detail "$1" --baseline-detail "$2"
 done
 say "$OUT/writer-parts-$TAG.log" $PY benchmarks/writer_parts.py --episodes 20
-echo "logs in $OUT: env-ab-$TAG.log env-$TAG.log step-floor-$TAG.log record-overhead-$TAG.log writer-parts-$TAG.log"
+for side in "$OLD" "$PWD"; do
+  say "$OUT/profile-$TAG.log" env PYTHONPATH="$side" $PY -m pepcrl_tools.cli.main bench env \
+    grid3x3 --profile --rounds 3
+done
+echo "logs in $OUT: env-ab-$TAG.log env-$TAG.log step-floor-$TAG.log record-overhead-$TAG.log writer-parts-$TAG.log profile-$TAG.log"
