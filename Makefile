@@ -26,6 +26,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	$(BIN)/rerun analytics disable >/dev/null 2>&1 || true
+	@$(BIN)/python -c 'from pepcrl_tools.sim import fastpath; print("the world'"'"'s libsumo reads:", fastpath.status())'
 	touch $(STAMP)
 
 demo: venv

@@ -16,6 +16,8 @@ if TYPE_CHECKING:
 
 AGENT_TYPE = "pursuit_agent"
 """The vehicle type of pursuers and evaders (a copy of SUMO's default, Table I's values)."""
+
+
 def sumo_binary() -> str:
     """Path of the ``sumo`` binary shipped in the eclipse-sumo wheel (used only as argv[0])."""
     try:
