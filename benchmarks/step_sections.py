@@ -66,10 +66,10 @@ def main() -> None:
     finally:
         world.close()
     print(f"{map_name}, detail {detail}: us per world step, median of {ROUNDS} rounds (range)")
-    # every part any round saw, in the first round's order (a part a round never
-    # entered, such as the capture test on a round without near misses, counts 0 there)
-    keys = list(dict.fromkeys(k for r in rounds for k in r))
-    keys.sort(key=lambda k: k in ("rest of step", "TOTAL"))
+    # every part any round saw, in SECTIONS order (a part a round never entered, such
+    # as the capture test on a round without near misses, counts 0 there)
+    seen = {k for r in rounds for k in r}
+    keys = [label for _, _, label in SECTIONS if label in seen] + ["rest of step", "TOTAL"]
     for key in keys:
         vals = [r.get(key, 0.0) for r in rounds]
         print(f"  {key:22s} {statistics.median(vals):7.1f}  ({min(vals):.1f}-{max(vals):.1f})")
