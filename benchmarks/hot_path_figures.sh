@@ -44,8 +44,8 @@ for pair in "agents agents" "full agents" "full full"; do
     --detail "$1" --baseline-detail "$2"
 done
 say "$OUT/writer-parts-$TAG.log" $PY benchmarks/writer_parts.py --episodes 20
-for side in "$OLD" "$PWD"; do
-  say "$OUT/profile-$TAG.log" env PYTHONPATH="$side" $PY -m pepcrl_tools.cli.main bench env \
-    grid3x3 --profile --rounds 3
+for side in "$OLD" "$PWD"; do  # (from its folder: python -m puts the folder first)
+  say "$OUT/profile-$TAG.log" env -C "$side" PYTHONPATH="$side" "$PWD/$PY" -m \
+    pepcrl_tools.cli.main bench env grid3x3 --profile --rounds 3
 done
 echo "logs in $OUT: env-ab-$TAG.log env-$TAG.log step-floor-$TAG.log record-overhead-$TAG.log writer-parts-$TAG.log profile-$TAG.log"
