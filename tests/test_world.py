@@ -264,3 +264,36 @@ def test_background_jam_time_takes_background_out_of_jams(tiny):
         finally:
             world.close()
     assert counts[0] > 0 and counts[1] == 0
+
+
+@pytest.mark.parametrize("reads", ["off", "auto"])
+def test_a_collision_with_a_pursuer_is_counted_and_the_step_goes_on(tiny, reads, monkeypatch):
+    """A background vehicle put onto a pursuer (moveToXY) collides with it in the next
+    step: SUMO warns and removes nobody, the world counts the collision as an agent's,
+    and the frames go on as they do without compiled reads (PEPCRL_FASTPATH=off)."""
+    net, n_bg = tiny
+    sc = Scenario.parse("P3-E1")
+
+    def play() -> tuple[list, PursuitWorld]:
+        world = PursuitWorld(net, sc, SimConfig(max_steps=60, detail="full"), n_background=n_bg)
+        go = np.ones(sc.n_pursuers, np.int64), np.zeros(sc.n_pursuers, np.int64)
+        frames = [world.reset(seed=3)]
+        frames += [world.step(*go) for _ in range(5)]
+        bg = next(v for v in world._bg_ids if v in libsumo.vehicle.getIDList())
+        x, y = libsumo.vehicle.getPosition("p0")
+        libsumo.vehicle.moveToXY(bg, "", -1, x, y, libsumo.vehicle.getAngle("p0"), keepRoute=2)
+        frames += [world.step(*go) for _ in range(10)]
+        return frames, world
+
+    monkeypatch.setenv("PEPCRL_FASTPATH", reads)
+    frames, world = play()
+    try:
+        s = world.summary()
+    finally:
+        world.close()
+    assert s.collisions >= 1 and s.agent_collisions >= 1
+    assert frames[-1].step == 15 and frames[-1].pursuer_xy.shape == (3, 2)
+    monkeypatch.setenv("PEPCRL_FASTPATH", "off")
+    plain, world = play()
+    world.close()
+    assert all(_same(a, b) for a, b in zip(frames, plain, strict=True))

@@ -1,4 +1,4 @@
-"""A world step's observation: the StepFrame built from libsumo's subscription results.
+"""A world step's observation: the StepFrame built from the agents' getter reads.
 
 Split out of :mod:`pepcrl_tools.sim.world`.
 """
