@@ -13,6 +13,7 @@
 #   record-overhead-TAG.log  bench record, 3 runs of 20 episodes, at each detail pairing
 #   writer-parts-TAG.log     the recorded pass's writer time by part
 #   profile-TAG.log          bench env --profile on grid3x3, OLD's code, then this one's
+#   step-sections-TAG.log    each side's own benchmarks/step_sections.py, grid3x3 and city
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OLD=$(cd "$1" && pwd)
@@ -48,4 +49,10 @@ for side in "$OLD" "$PWD"; do  # (from its folder: python -m puts the folder fir
   say "$OUT/profile-$TAG.log" env -C "$side" PYTHONPATH="$side" "$PWD/$PY" -m \
     pepcrl_tools.cli.main bench env grid3x3 --profile --rounds 3
 done
-echo "logs in $OUT: env-ab-$TAG.log env-$TAG.log step-floor-$TAG.log record-overhead-$TAG.log writer-parts-$TAG.log profile-$TAG.log"
+for m in grid3x3 city; do
+  for side in "$OLD" "$PWD"; do
+    say "$OUT/step-sections-$TAG.log" env -C "$side" PYTHONPATH="$side" "$PWD/$PY" \
+      benchmarks/step_sections.py "$m" agents
+  done
+done
+echo "logs in $OUT: env-ab-$TAG.log env-$TAG.log step-floor-$TAG.log record-overhead-$TAG.log writer-parts-$TAG.log profile-$TAG.log step-sections-$TAG.log"

@@ -74,11 +74,14 @@ def test_bench_env_prints_the_ceiling_column() -> None:
 @pytest.mark.parametrize(
     ("mode", "said"), [("off", "bindings (PEPCRL_FASTPATH=off)"), ("auto", "")]
 )
-def test_bench_env_says_which_reads_the_world_steps_with(mode: str, said: str) -> None:
+def test_bench_env_says_which_reads_the_world_steps_with(
+    mode: str, said: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("PEPCRL_FASTPATH", mode)
     result = CliRunner().invoke(
         app,
         ["bench", "env", "tiny", "--rounds", "1", "--steps", "5", "--detail", "agents"],
-        env={"COLUMNS": "200", "PEPCRL_FASTPATH": mode},
+        env={"COLUMNS": "200"},
     )
     assert result.exit_code == 0, result.output
     line = next(x for x in result.output.splitlines() if "the world's libsumo reads:" in x)

@@ -188,9 +188,12 @@ def test_off_means_the_bindings(monkeypatch: pytest.MonkeyPatch) -> None:
     assert fastpath.status() == "bindings (PEPCRL_FASTPATH=off)"
 
 
-def test_the_compiled_capture_test_answers_as_capture_possible() -> None:
+def test_the_compiled_capture_test_answers_as_capture_possible(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     from pepcrl_tools.sim.capture import capture_possible
 
+    monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
     _compiled()
     lib = fastpath.library()
     assert lib is not None
