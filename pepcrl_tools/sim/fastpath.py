@@ -1,27 +1,31 @@
-"""The world's per-object libsumo reads, compiled (issue 17): lane counts, background
-route indices, waiting times and positions.
+"""The world's per-object libsumo reads, compiled (issue 17): lane counts and BV_t, the
+pursuers' and evaders' state, the background vehicles' positions, route-index and
+waiting-time polls and new destinations, and the small per-step loops around them.
 
-A world step reads one vehicle count per lane (BV_t) and, at detail ``full``, one
-position per background vehicle, and polls the background vehicles' route indices and
-waiting times; a few hundred getter calls a step. Through libsumo's Python bindings each
-call costs about twice SUMO's own work in it (a str converted to ``std::string``, SWIG's
-wrapper, a boxed result). ``_fastpath.cpp`` calls the same libsumo C++ functions on the
-same simulation in one loop per read, over ID lists converted once per episode, and
-writes the results into numpy buffers: the same values, at a fraction of the cost
-(``benchmarks/fastpath_reads.py`` times both).
+A world step reads one vehicle count per lane (BV_t), five values per agent and, at
+detail ``full``, one position per background vehicle, and polls the background
+vehicles' route indices and waiting times: a few hundred getter calls a step. Through
+libsumo's Python bindings each call costs two to five times SUMO's own work in it (a
+str converted to ``std::string``, SWIG's wrapper, a boxed result). ``_fastpath.cpp`` is a
+CPython extension module that calls the same libsumo C++ functions on the same
+simulation, one loop per read over ID lists converted once an episode, and writes the
+results into numpy buffers whose addresses are found once: the same values, at a
+fraction of the cost (``benchmarks/fastpath_reads.py`` times both).
 
-The library is compiled on first use with the C++ compiler found (``$CXX``, else
-``c++`` or ``g++``) against the headers the eclipse-sumo wheel ships, into a cache
+It is compiled on first use with the C++ compiler found (``$CXX``, else ``c++`` or
+``g++``) against the headers the eclipse-sumo wheel ships and Python's own, into a cache
 folder (``$PEPCRL_FASTPATH_CACHE``, else ``$XDG_CACHE_HOME/pepcrl-tools``, else
-``~/.cache/pepcrl-tools``) under a name that hashes its source, the compiler command and
-libsumo's build; later processes load it from there. It is loaded after libsumo's
-compiled module has been made global (``RTLD_NOLOAD | RTLD_GLOBAL``: no second copy is
-loaded), so its calls resolve to the running simulation.
+``~/.cache/pepcrl-tools``) under a name that hashes its source, the compiler command,
+libsumo's build and Python's version; later processes load it from there, and a new
+build removes the earlier ones. It is imported after libsumo's compiled module has been
+made global (``RTLD_NOLOAD | RTLD_GLOBAL``: no second copy is loaded), so its calls
+resolve to the running simulation.
 
 ``PEPCRL_FASTPATH`` chooses: ``auto`` (the default) uses it where it builds and falls
 back to the bindings where it does not, with one log line saying why; ``off`` never uses
 it; ``on`` raises :class:`FastPathError` where it cannot be had. Frames and logs are the
-same either way (``tests/test_fastpath.py``); only the time differs.
+same either way (``tests/test_frames_fixture.py`` plays its episodes both ways,
+``tests/test_fastpath.py`` compares each read value by value); only the time differs.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import importlib.machinery
 import importlib.util
 import logging
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -51,6 +56,8 @@ SOURCE = Path(__file__).with_name("_fastpath.cpp")
 ABI = 9
 """What ``abi()`` of a library this module can drive returns."""
 _FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off")
+_BUILD_NAME = re.compile(r"fastpath-[0-9a-f]{16}\.so")
+"""A finished build's name (not a build in progress, which has a suffix)."""
 
 
 class FastPathError(ConfigError):
@@ -135,7 +142,7 @@ def _open() -> ModuleType:
     if not target.is_file():
         _build(target, command)
         for old in target.parent.glob("fastpath-*.so"):  # earlier versions' builds
-            if old != target:
+            if old != target and _BUILD_NAME.fullmatch(old.name):
                 old.unlink(missing_ok=True)
     # libsumo's compiled module, loaded by Python with local symbols, is made global so
     # the library's undefined libsumo symbols resolve to the simulation already running
