@@ -147,8 +147,7 @@ def observe(
         if w._fast is not None:
             w._fast.keep(floats)
     w._last_lane = lanes
-    # the world's own copies (a consumer may change a frame's arrays in place)
-    w._prev_floats, w._last_floats = w._last_floats, floats.copy()
+    w._last_floats = floats.copy()  # the world's own (a consumer may change a frame's)
     lane = fast.lanes() if fast is not None and not missing else np.array(lanes, np.int32)
     m2 = v + 2 * n  # where the evaders' x y pairs begin
     # BV_t: every vehicle on each lane, less the pursuers and evaders on it

@@ -144,9 +144,8 @@ class PursuitWorld:
         through libsumo's bindings)."""
         self._last_lane: list[int] = []
         self._last_floats = np.zeros(0, np.float32)
-        self._prev_floats = np.zeros(0, np.float32)
-        """Each agent's lane and float fields (``observe.AgentReads``) in the latest frame,
-        and the float fields of the frame before (the world's own copies)."""
+        """Each agent's lane and float fields (``observe.AgentReads``) in the latest frame
+        (the world's own copy)."""
 
     # --------------------------------------------------------------- checks
     def _validate(self) -> None:
