@@ -71,21 +71,32 @@ def random_edge(w: PursuitWorld) -> int:
     return w._main_edge_list[min(i, len(w._main_edge_list) - 1)]
 
 
-def destination(w: PursuitWorld, load: list[float] | None) -> int:
+def attraction(w: PursuitWorld, load: list[float]) -> list[float]:
+    """The probability with which each designated congested edge, at the load given for
+    it (in order), attracts a re-routed vehicle: the ``p`` of the first bound of
+    ``congestion_attraction`` that the load does not exceed, 0 above the last."""
+    table = w.config.congestion_attraction
+    probs = []
+    for n in load:
+        prob = 0.0
+        for bound, p in table:  # (a loop, not next() over a generator: per call)
+            if n <= bound:
+                prob = p
+                break
+        probs.append(prob)
+    return probs
+
+
+def destination(w: PursuitWorld, probs: list[float] | None) -> int:
     """A background vehicle's next destination edge (congestion attraction first).
 
-    ``load`` holds the current load of each designated congested edge, in order;
-    each attracts the vehicle with the probability ``congestion_attraction`` gives
-    for that load (one uniform draw per congested edge, all drawn at once)."""
-    if load is not None and w._congested_list:
+    ``probs`` holds, for each designated congested edge in order, the probability that
+    it attracts the vehicle (:func:`attraction` of its current load; the same for every
+    vehicle of one poll, so computed once a poll); one uniform draw per congested edge,
+    all drawn at once, and the first edge whose draw falls below its probability wins."""
+    if probs is not None and w._congested_list:
         draws = w._rng.random(len(w._congested_list)).tolist()
-        attraction = w.config.congestion_attraction
-        for e, n, u in zip(w._congested_list, load, draws, strict=True):
-            prob = 0.0
-            for bound, p in attraction:  # (a loop, not next() over a generator: per call)
-                if n <= bound:
-                    prob = p
-                    break
+        for e, prob, u in zip(w._congested_list, probs, draws, strict=True):
             if u < prob:
                 return e
     return w._random_edge()
@@ -149,10 +160,10 @@ def maintain_background(w: PursuitWorld) -> None:
             # on its last two edges (a negative index: not yet departed)
             due_at = np.flatnonzero((indices >= 0) & (route_len[rows] - 2 <= indices)).tolist()
         due = [ids[j] for j in due_at]
-        load = edge_load(w)[w.congested_edges].tolist() if due else None
+        probs = attraction(w, edge_load(w)[w.congested_edges].tolist()) if due else None
         edges = w.network.edges
         for vid in due:
-            target = edges[w._destination(load)].id
+            target = edges[w._destination(probs)].id
             if fast is not None:
                 fast.change_target(vid, target, w._bg_index[vid])
                 continue
