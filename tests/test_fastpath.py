@@ -229,3 +229,49 @@ def test_the_compiled_capture_test_answers_as_capture_possible(
         assert got == want, f"trial {trial}"
         answers.add(got)
     assert answers == {True, False}
+
+
+@pytest.mark.parametrize("rule", ["swept", "point"])
+def test_the_compiled_near_capture_test_agrees_with_the_rule_to_a_micrometre(
+    monkeypatch: pytest.MonkeyPatch, rule: str
+) -> None:
+    """Random encounters: with d_min just above the closest distance numpy's rule finds,
+    the compiled test must say near (capture_matrix then decides, and captures); with
+    d_min 10 micrometres below it, it must say not near. So it agrees with the rule's
+    own distances to within 10 micrometres, and never rules out a capture."""
+    from pepcrl_tools.sim.capture import SWEPT_SUBSTEPS, body_distance_swept, point_distance
+
+    monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
+    _compiled()
+    lib = fastpath.library()
+    assert lib is not None
+    reads = fastpath.Reads(lib, [], np.zeros(0, np.intp), 0, {})
+    rng = np.random.default_rng(5)
+    length = 5.0
+    for trial in range(600):
+        n, m = int(rng.integers(1, 5)), int(rng.integers(1, 4))
+        v = n + m
+        prev = np.zeros(5 * v, np.float32)
+        prev[v : 3 * v] = rng.uniform(0, 40, 2 * v)
+        prev[4 * v :] = rng.uniform(0, 360, v)
+        now = prev.copy()
+        now[v : 3 * v] += rng.uniform(-15, 15, 2 * v).astype(np.float32)
+        now[4 * v :] = (prev[4 * v :] + rng.uniform(-90, 90, v)).astype(np.float32) % 360
+        xy0, xy1 = prev[v : 3 * v].reshape(-1, 2), now[v : 3 * v].reshape(-1, 2)
+        a0, a1 = prev[4 * v :], now[4 * v :]
+        if rule == "swept":
+            d = body_distance_swept(
+                xy0[:n], a0[:n], xy1[:n], a1[:n], xy0[n:], a0[n:], xy1[n:], a1[n:],
+                length=length,
+            )  # fmt: skip
+        else:
+            d = point_distance(xy1[:n], xy1[n:])
+        closest = float(d.min())
+        reads.set_agents([f"a{i}" for i in range(v)])
+        reads._turn = 1
+        reads._fields[1][:], reads._fields[0][:] = now, prev
+        near = reads.near_capture(n, rule, closest + 1e-9, length, SWEPT_SUBSTEPS)
+        assert near, f"trial {trial}: a capture at d_min {closest + 1e-9} ruled out"
+        if closest > 1e-4:
+            far = reads.near_capture(n, rule, closest - 1e-5, length, SWEPT_SUBSTEPS)
+            assert not far, f"trial {trial}: near at 10 um below the rule's distance"

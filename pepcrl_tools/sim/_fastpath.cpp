@@ -19,6 +19,7 @@
 #include <libsumo/Lane.h>
 #include <libsumo/Vehicle.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -32,7 +33,7 @@ const Names& names(const void* handle) { return *static_cast<const Names*>(handl
 
 namespace {
 
-constexpr int ABI = 9;
+constexpr int ABI = 11;
 
 // Vehicles on each normal lane: out[target[i]] += lane_getLastStepVehicleNumber(lanes[i])
 // for every counted lane i (normal and junction-internal), out having n_out entries.
@@ -247,6 +248,88 @@ int64_t fp_may_capture(const float* now, const float* prev, int64_t n, int64_t m
     return fronts_come_within(now, prev, n, m, slack + 1e-6) ? 1 : 0;
 }
 
+// capture.py's rules, per pair, in double precision: the same formulas as its numpy code
+// (not bit for bit: numpy may round a sum or a sine in another order, by some 1e-13 m at
+// these distances). Used only to rule pairs out: a pair is "near" when its distance here
+// is below d_min plus a micrometre, and only then does capture_matrix decide.
+struct Vec {
+    double x, y;
+};
+
+Vec heading(double deg) {
+    constexpr double pi = 3.14159265358979323846;
+    const double rad = deg * (pi / 180.0);
+    return {std::sin(rad), std::cos(rad)};
+}
+
+double point_segment(Vec p, Vec a, Vec b) {
+    const double abx = b.x - a.x, aby = b.y - a.y;
+    const double denom = abx * abx + aby * aby;
+    double t = denom > 0.0 ? ((p.x - a.x) * abx + (p.y - a.y) * aby) / denom : 0.0;
+    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+    const double dx = p.x - (a.x + t * abx), dy = p.y - (a.y + t * aby);
+    return std::sqrt(dx * dx + dy * dy);
+}
+
+double cross(Vec o, Vec a, Vec b) { return (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x); }
+
+double segment_distance(Vec a0, Vec a1, Vec b0, Vec b1) {
+    const double d1 = cross(b0, b1, a0), d2 = cross(b0, b1, a1);
+    const double d3 = cross(a0, a1, b0), d4 = cross(a0, a1, b1);
+    if (d1 * d2 < 0 && d3 * d4 < 0) return 0.0;
+    return std::min(std::min(point_segment(a0, b0, b1), point_segment(a1, b0, b1)),
+                    std::min(point_segment(b0, a0, a1), point_segment(b1, a0, a1)));
+}
+
+// One vehicle's body at instant tau of the step: front interpolated linearly, heading
+// interpolated and normalised (left as it is when shorter than 1e-9), rear `length`
+// behind the front along it.
+void body(Vec x0, double a0, Vec x1, double a1, double tau, double length, Vec* front,
+          Vec* rear) {
+    *front = {x0.x + tau * (x1.x - x0.x), x0.y + tau * (x1.y - x0.y)};
+    const Vec h0 = heading(a0), h1 = heading(a1);
+    Vec h = {h0.x * (1.0 - tau) + h1.x * tau, h0.y * (1.0 - tau) + h1.y * tau};
+    const double norm = std::sqrt(h.x * h.x + h.y * h.y);
+    const double by = norm > 1e-9 ? norm : 1.0;
+    h = {h.x / by, h.y / by};
+    *rear = {front->x - length * h.x, front->y - length * h.y};
+}
+
+// Is some pursuer-evader pair near a capture? swept (rule 1): the bodies' distance at
+// one of the substeps + 1 instants below d_min + 1e-6; point (rule 0): the fronts' now.
+// Evaders with skip set (captured already, whose captures count no more) are left out.
+int64_t fp_near_capture(const float* now, const float* prev, int64_t n, int64_t m,
+                        int64_t rule, double d_min, double length, int64_t substeps,
+                        const std::vector<char>& skip) {
+    const int64_t v = n + m;
+    const double reach = d_min + 1e-6;
+    auto xy = [&](const float* f, int64_t i) {
+        return Vec{static_cast<double>(f[v + 2 * i]), static_cast<double>(f[v + 2 * i + 1])};
+    };
+    auto angle = [&](const float* f, int64_t i) { return static_cast<double>(f[4 * v + i]); };
+    for (int64_t i = 0; i < n; ++i) {
+        for (int64_t j = n; j < v; ++j) {
+            if (skip[static_cast<size_t>(j - n)]) continue;
+            if (rule == 0) {
+                const Vec p = xy(now, i), e = xy(now, j);
+                const double dx = p.x - e.x, dy = p.y - e.y;
+                if (std::sqrt(dx * dx + dy * dy) < reach) return 1;
+                continue;
+            }
+            for (int64_t k = 0; k <= substeps; ++k) {
+                const double tau = static_cast<double>(k) / static_cast<double>(substeps);
+                Vec pf, pr, ef, er;
+                body(xy(prev, i), angle(prev, i), xy(now, i), angle(now, i), tau, length, &pf,
+                     &pr);
+                body(xy(prev, j), angle(prev, j), xy(now, j), angle(now, j), tau, length, &ef,
+                     &er);
+                if (segment_distance(pf, pr, ef, er) < reach) return 1;
+            }
+        }
+    }
+    return 0;
+}
+
 // ---------------------------------------------------------------- the module
 // Each function is called as fp_x(arg, ...) with ints (addresses, counts), floats and,
 // for names and change_target, strs; a wrong count or type raises TypeError.
@@ -457,6 +540,28 @@ PyObject* py_target_distances(PyObject*, PyObject* const* a, Py_ssize_t n_args) 
     return out;
 }
 
+// near_capture(now, prev, n, m, rule, d_min, length, substeps, captured): captured is
+// a list of m truth values (evaders to leave out).
+PyObject* py_near_capture(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    if (!args_ok(n, 9, "near_capture")) return nullptr;
+    const long long m = PyLong_AsLongLong(a[3]);
+    if (PyErr_Occurred()) return nullptr;
+    if (!PyList_Check(a[8]) || PyList_GET_SIZE(a[8]) != m) {
+        PyErr_SetString(PyExc_ValueError, "near_capture: one captured flag per evader");
+        return nullptr;
+    }
+    std::vector<char> skip(static_cast<size_t>(m));
+    for (long long j = 0; j < m; ++j) {
+        const int truth = PyObject_IsTrue(PyList_GET_ITEM(a[8], j));
+        if (truth < 0) return nullptr;
+        skip[static_cast<size_t>(j)] = static_cast<char>(truth);
+    }
+    return done(fp_near_capture(as<const float>(a[0]), as<const float>(a[1]),
+                                PyLong_AsLongLong(a[2]), m, PyLong_AsLongLong(a[4]),
+                                PyFloat_AsDouble(a[5]), PyFloat_AsDouble(a[6]),
+                                PyLong_AsLongLong(a[7]), skip));
+}
+
 #define FP_FUNC(name) {#name, reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(py_##name)), METH_FASTCALL, nullptr}
 
 PyMethodDef methods[] = {
@@ -464,7 +569,7 @@ PyMethodDef methods[] = {
     FP_FUNC(lane_index), FP_FUNC(free_lane_index), FP_FUNC(lane_counts),
     FP_FUNC(route_due),  FP_FUNC(change_target), FP_FUNC(jam_poll),
     FP_FUNC(positions),  FP_FUNC(agents),        FP_FUNC(may_capture),
-    FP_FUNC(track_edges), FP_FUNC(target_distances),
+    FP_FUNC(track_edges), FP_FUNC(target_distances), FP_FUNC(near_capture),
     {nullptr, nullptr, 0, nullptr},
 };
 

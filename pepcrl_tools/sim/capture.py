@@ -31,6 +31,10 @@ Points = np.ndarray | list[list[float]]
 """(V, 2) positions: an array, or nested lists of floats."""
 
 
+SWEPT_SUBSTEPS = 10
+"""The swept rule's instants per step, less one (both ends are checked)."""
+
+
 def heading_vectors(angle_deg: np.ndarray) -> np.ndarray:
     """Unit vectors (..., 2) of SUMO headings (degrees, 0 = north, clockwise)."""
     rad = np.deg2rad(np.asarray(angle_deg, dtype=np.float64))
@@ -81,7 +85,7 @@ def body_distance_swept(
     e_ang_now: np.ndarray,
     *,
     length: float,
-    substeps: int = 10,
+    substeps: int = SWEPT_SUBSTEPS,
 ) -> np.ndarray:
     """(N, M) closest body distance between N pursuers and M evaders over the interval."""
     tau = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]  # (K, 1, 1)

@@ -53,7 +53,7 @@ from pepcrl_tools.sim.config import ConfigError
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_fastpath.cpp")
-ABI = 9
+ABI = 11
 """What ``abi()`` of a library this module can drive returns."""
 _FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off")
 _BUILD_NAME = re.compile(r"fastpath-[0-9a-f]{16}\.so")
@@ -323,6 +323,27 @@ class Reads:
                 cur_edge, prev_edge, on_internal,
             )
         )  # fmt: skip
+
+    def near_capture(
+        self,
+        n: int,
+        rule: str,
+        d_min: float,
+        length: float,
+        substeps: int,
+        captured: list[bool] | None = None,
+    ) -> bool:
+        """May some pursuer be within ``d_min`` of an evader not yet ``captured`` under
+        ``rule`` between the last two reads? Both rules computed in C++ on the reads'
+        fields, as ``sim.capture`` computes them in numpy but in its own rounding (some
+        1e-13 m at these distances), so it says no only where the distance is at least
+        d_min plus a micrometre: where it says yes, ``capture_matrix`` decides."""
+        assert self._agents is not None
+        now, prev = self._fields_ptr[self._turn], self._fields_ptr[1 - self._turn]
+        code = 1 if rule == "swept" else 0
+        m = self._agents.n - n
+        skip = [False] * m if captured is None else captured
+        return bool(self._lib.near_capture(now, prev, n, m, code, d_min, length, substeps, skip))
 
     def lanes(self) -> np.ndarray:
         """A new int32 array of the last read's lane indices."""

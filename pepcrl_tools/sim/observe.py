@@ -14,7 +14,7 @@ import libsumo._libsumo as _raw
 import numpy as np
 
 from pepcrl_tools.sim import reward
-from pepcrl_tools.sim.capture import capture_matrix, capture_possible
+from pepcrl_tools.sim.capture import SWEPT_SUBSTEPS, capture_matrix, capture_possible
 from pepcrl_tools.sim.types import Capture, StepFrame
 
 if TYPE_CHECKING:
@@ -203,7 +203,9 @@ def score(
     # nobody is near enough to capture, and the cheap test says so
     if fast is not None:  # (the world's copies of the last two reads' positions)
         slack = d_min + 2.0 * c.vehicle_length
-        possible = fast.may_capture(sc.n_pursuers, sc.n_evaders, slack)
+        possible = fast.may_capture(sc.n_pursuers, sc.n_evaders, slack) and fast.near_capture(
+            sc.n_pursuers, c.capture_rule, d_min, c.vehicle_length, SWEPT_SUBSTEPS, captured
+        )  # (an evader captured before counts no more: the loop below skips it too)
         if possible:
             p_now, e_now = fast.xy_lists(sc.n_pursuers)
             p_prev, e_prev = fast.xy_lists(sc.n_pursuers, before=True)
