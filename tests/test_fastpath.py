@@ -188,16 +188,28 @@ def test_off_means_the_bindings(monkeypatch: pytest.MonkeyPatch) -> None:
     assert fastpath.status() == "bindings (PEPCRL_FASTPATH=off)"
 
 
+def _bare_reads(monkeypatch: pytest.MonkeyPatch) -> fastpath.Reads:
+    """Compiled reads with no lanes and no world: for the tests of pure arithmetic."""
+    monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
+    _compiled()
+    lib = fastpath.library()
+    assert lib is not None
+    return fastpath.Reads(lib, [], np.zeros(0, np.intp), 0, {})
+
+
+def _as_last_two_reads(reads: fastpath.Reads, now: np.ndarray, prev: np.ndarray) -> None:
+    """Agent fields as if the last read gave ``now`` and the one before ``prev``."""
+    reads.set_agents([f"a{i}" for i in range(len(now) // 5)])
+    reads._turn = 1  # as after a read into the second buffer
+    reads._fields[1][:], reads._fields[0][:] = now, prev
+
+
 def test_the_compiled_capture_test_answers_as_capture_possible(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     from pepcrl_tools.sim.capture import capture_possible
 
-    monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
-    _compiled()
-    lib = fastpath.library()
-    assert lib is not None
-    reads = fastpath.Reads(lib, [], np.zeros(0, np.intp), 0, {})
+    reads = _bare_reads(monkeypatch)
     rng = np.random.default_rng(3)
     answers = set()
     for trial in range(3000):
@@ -222,9 +234,7 @@ def test_the_compiled_capture_test_answers_as_capture_possible(
             xy_now[n:].tolist(),
             xy_prev[n:].tolist(),
         )
-        reads.set_agents([f"a{i}" for i in range(v)])
-        reads._turn = 1  # as after a read into the second buffer
-        reads._fields[1][:], reads._fields[0][:] = now, prev
+        _as_last_two_reads(reads, now, prev)
         got = reads.may_capture(n, m, d_min + 2.0 * length)
         assert got == want, f"trial {trial}"
         answers.add(got)
@@ -241,11 +251,7 @@ def test_the_compiled_near_capture_test_agrees_with_the_rule_to_a_micrometre(
     own distances to within 10 micrometres, and never rules out a capture."""
     from pepcrl_tools.sim.capture import SWEPT_SUBSTEPS, body_distance_swept, point_distance
 
-    monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
-    _compiled()
-    lib = fastpath.library()
-    assert lib is not None
-    reads = fastpath.Reads(lib, [], np.zeros(0, np.intp), 0, {})
+    reads = _bare_reads(monkeypatch)
     rng = np.random.default_rng(5)
     length = 5.0
     for trial in range(600):
@@ -267,9 +273,7 @@ def test_the_compiled_near_capture_test_agrees_with_the_rule_to_a_micrometre(
         else:
             d = point_distance(xy1[:n], xy1[n:])
         closest = float(d.min())
-        reads.set_agents([f"a{i}" for i in range(v)])
-        reads._turn = 1
-        reads._fields[1][:], reads._fields[0][:] = now, prev
+        _as_last_two_reads(reads, now, prev)
         near = reads.near_capture(n, rule, closest + 1e-9, length, SWEPT_SUBSTEPS)
         assert near, f"trial {trial}: a capture at d_min {closest + 1e-9} ruled out"
         if closest > 1e-4:
