@@ -35,7 +35,9 @@ _waiting_time = _raw.vehicle_getWaitingTime
 
 def prepare_lane_counts(w: PursuitWorld) -> None:
     """The SUMO lanes whose vehicles are counted and the normal lane each counts toward:
-    every normal lane itself, every junction-internal lane the lane it leads into."""
+    every normal lane itself, every junction-internal lane the lane it leads into; and,
+    where :mod:`~pepcrl_tools.sim.fastpath` is on, this episode's compiled reads (of the
+    lanes and of the background vehicles; the agents' are set once they are added)."""
     present = set(libsumo.lane.getIDList())
     pairs = [(x, i) for x, i in w._lane_of.items() if x in present]
     w._count_ids = [x for x, _ in pairs]
