@@ -392,3 +392,14 @@ def test_line_progress_paces_itself() -> None:
             p.update(t, completed=k, status=f"r {k}")
     lines = buf.getvalue().splitlines()
     assert [ln.split(":")[1].split()[0] for ln in lines] == ["3/10", "10/10"]
+
+
+@pytest.mark.parametrize("value", ["bogus", "sometimes"])
+def test_a_bad_fastpath_switch_is_one_line(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path, value: str
+) -> None:
+    monkeypatch.setenv("PEPCRL_FASTPATH", value)
+    res = cli(
+        capsys, "record", *TINY, "--algo", "greedy", "--episodes", "1", "--out", tmp_path / "r"
+    )
+    one_line(res, "PEPCRL_FASTPATH", "auto, on or off", repr(value))
