@@ -12,18 +12,12 @@ simulation, one loop per read over ID lists converted once an episode, and write
 results into numpy buffers whose addresses are found once: the same values, at a
 fraction of the cost (``benchmarks/fastpath_reads.py`` times both).
 
-It is compiled on first use with the C++ compiler found (``$CXX``, else ``c++`` or
-``g++``) against the headers the eclipse-sumo wheel ships and Python's own, into a cache
-folder (``$PEPCRL_FASTPATH_CACHE``, else ``$XDG_CACHE_HOME/pepcrl-tools``, else
-``~/.cache/pepcrl-tools``) under a name that hashes its source, the compiler command,
-libsumo's build and Python's version; later processes load it from there, and a new
-build removes the earlier ones. It is imported after libsumo's compiled module has been
-made global (``RTLD_NOLOAD | RTLD_GLOBAL``: no second copy is loaded), so its calls
-resolve to the running simulation.
-
-``PEPCRL_FASTPATH`` chooses: ``auto`` (the default) uses it where it builds and falls
-back to the bindings where it does not, with one log line saying why; ``off`` never uses
-it; ``on`` raises :class:`FastPathError` where it cannot be had. Frames and logs are the
+It is compiled on first use against the headers the eclipse-sumo wheel ships and
+Python's own, into the cache of :mod:`pepcrl_tools.native` (which also holds the
+``PEPCRL_FASTPATH`` switch: ``auto``, ``on`` or ``off``), under a name that also hashes
+libsumo's build. It is imported after libsumo's compiled module has been made global
+(``RTLD_NOLOAD | RTLD_GLOBAL``: no second copy is loaded), so its calls resolve to the
+running simulation. Frames and logs are the
 same either way (``tests/test_frames_fixture.py`` plays its episodes both ways,
 ``tests/test_fastpath.py`` compares each read value by value); only the time differs.
 """
@@ -31,63 +25,23 @@ same either way (``tests/test_frames_fixture.py`` plays its episodes both ways,
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import importlib.machinery
-import importlib.util
 import logging
 import os
-import re
-import shutil
 import subprocess
-import sys
-import sysconfig
-import tempfile
 from functools import cache
 from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 
-from pepcrl_tools.sim.config import ConfigError
+from pepcrl_tools import native
+from pepcrl_tools.native import FastPathError, mode
 
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_fastpath.cpp")
 ABI = 11
 """What ``abi()`` of a library this module can drive returns."""
-_FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off")
-_BUILD_NAME = re.compile(r"fastpath-[0-9a-f]{16}\.so")
-"""A finished build's name (not a build in progress, which has a suffix)."""
-
-
-class FastPathError(ConfigError):
-    """``PEPCRL_FASTPATH`` is not auto, on or off, or is on and the compiled reads cannot
-    be had (a configuration error: the CLI reports it in one line)."""
-
-
-def mode() -> str:
-    """``auto``, ``on`` or ``off``, from ``PEPCRL_FASTPATH``."""
-    value = os.environ.get("PEPCRL_FASTPATH", "auto").strip().lower() or "auto"
-    aliases = {"1": "on", "true": "on", "yes": "on", "0": "off", "false": "off", "no": "off"}
-    value = aliases.get(value, value)
-    if value not in ("auto", "on", "off"):
-        raise FastPathError(f"PEPCRL_FASTPATH must be auto, on or off, not {value!r}")
-    return value
-
-
-def cache_dir() -> Path:
-    explicit = os.environ.get("PEPCRL_FASTPATH_CACHE")
-    if explicit:
-        return Path(explicit)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "pepcrl-tools"
-
-
-def _compiler() -> str | None:
-    for name in (os.environ.get("CXX"), "c++", "g++"):
-        if name and shutil.which(name):
-            return name
-    return None
 
 
 def _libsumo_module() -> Path:
@@ -102,57 +56,19 @@ def _include_dir() -> Path:
     return Path(sumo.__file__).parent / "include"
 
 
-def _build(target: Path, command: list[str]) -> None:
-    """Compile into a temporary file beside ``target`` and move it there (atomic: worker
-    processes that build at once each install a whole library)."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=target.stem + "-", suffix=".so", dir=target.parent)
-    os.close(fd)
-    try:
-        done = subprocess.run(
-            [*command, "-o", tmp], capture_output=True, text=True, timeout=300, check=False
-        )
-        if done.returncode != 0:
-            first = (done.stderr.strip().splitlines() or ["(no message)"])[0]
-            raise OSError(f"{command[0]} failed: {first}")
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def _open() -> ModuleType:
-    cxx = _compiler()
-    if cxx is None:
-        raise OSError("no C++ compiler (set CXX, or install g++)")
     include = _include_dir()
     if not (include / "libsumo" / "Lane.h").is_file():
         raise OSError(f"libsumo's headers are not in {include}")
-    python_include = Path(sysconfig.get_paths()["include"])
-    if not (python_include / "Python.h").is_file():
-        raise OSError(f"Python's headers are not in {python_include}")
     module = _libsumo_module()
-    command = [cxx, *_FLAGS, "-I", str(include), "-I", str(python_include), str(SOURCE)]
     stat = module.stat()
-    key = hashlib.sha256()
-    key.update(SOURCE.read_bytes())
-    key.update("\0".join(command).encode())
-    key.update(f"{module}\0{stat.st_size}\0{stat.st_mtime_ns}\0{sys.version}".encode())
-    target = cache_dir() / f"fastpath-{key.hexdigest()[:16]}.so"
-    if not target.is_file():
-        _build(target, command)
-        for old in target.parent.glob("fastpath-*.so"):  # earlier versions' builds
-            if old != target and _BUILD_NAME.fullmatch(old.name):
-                old.unlink(missing_ok=True)
+    target = native.build(
+        "fastpath", SOURCE, [include], f"{module}\0{stat.st_size}\0{stat.st_mtime_ns}"
+    )
     # libsumo's compiled module, loaded by Python with local symbols, is made global so
     # the library's undefined libsumo symbols resolve to the simulation already running
     ctypes.CDLL(str(module), mode=os.RTLD_NOLOAD | os.RTLD_NOW | ctypes.RTLD_GLOBAL)
-    loader = importlib.machinery.ExtensionFileLoader("_fastpath", str(target))
-    spec = importlib.util.spec_from_file_location("_fastpath", target, loader=loader)
-    if spec is None:
-        raise OSError(f"{target} cannot be imported")
-    lib = importlib.util.module_from_spec(spec)
-    loader.exec_module(lib)
+    lib = native.load("_fastpath", target)
     if lib.abi() != ABI:
         raise OSError(f"{target} is not this version's library")
     return lib
@@ -434,3 +350,6 @@ class Reads:
         if self._lib.positions(*self._xy_args):
             return None
         return self._xy.reshape(-1, 2)
+
+
+__all__ = ["ABI", "FastPathError", "Names", "Reads", "library", "mode", "status"]
