@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
+from recorders import stepcodec
 from recorders.errors import LogError
 from recorders.meta import EpisodeMeta
 from recorders.schema import MESSAGES, capture_messages, encode_background
@@ -86,23 +87,47 @@ class EpisodeWriter:
             self._drain()
 
     def _drain(self) -> None:
-        """Encode the frames held since the last drain: their ``Step`` messages in one
-        batch (:func:`recorders.step_batch.encode_steps`, the bytes protobuf gives), then
-        every frame's messages written in frame order."""
+        """Encode the frames held since the last drain and write every frame's messages
+        in frame order: by the compiled codec where it can be had
+        (:mod:`recorders.stepcodec`), else, and from any frame it does not read on, their
+        ``Step`` messages in one batch (:func:`recorders.step_batch.encode_steps`), then
+        each message through the MCAP writer. The bytes are the same."""
         pending, self._pending = self._pending, []
         if not pending:
             return
-        steps = encode_steps([p[0] for p in pending], self._id)
+        frames = [p[0] for p in pending]
+        policy = None
+        if any(q is not None or a is not None or f is not None or extra is not None
+               for _, q, a, f, extra in pending):  # fmt: skip
+            policy = [
+                None
+                if q is None and a is None and f is None and extra is None
+                else self._policy(int(frame.step), q, a, f, extra).SerializeToString()
+                for frame, q, a, f, extra in pending
+            ]
+        start = part = 0
+        lib = stepcodec.library()
+        if lib is not None:
+            start, part = self._log._write_records(lib, frames, self._id, self._clock0, policy)
+        if start < len(frames):
+            self._drain_python(frames[start:], part, None if policy is None else policy[start:])
+
+    def _drain_python(self, frames: list[StepFrame], part: int, policy: list[Any] | None) -> None:
+        """The drain's messages in Python, from message ``part`` of the first frame
+        (0: its Step, 1: its Background, 2: its policy outputs)."""
+        steps = encode_steps(frames, self._id)
         log = self._log
-        for (frame, q, a, f, extra), data in zip(pending, steps, strict=True):
+        for j, (frame, data) in enumerate(zip(frames, steps, strict=True)):
+            skip = part if j == 0 else 0
             step = int(frame.step)
             clock = self._clock0 + step
-            log._write_bytes("/episode/step", data, clock)
-            if frame.background_xy is not None:
+            if skip < 1:
+                log._write_bytes("/episode/step", data, clock)
+            if frame.background_xy is not None and skip < 2:
                 bg = encode_background(self._id, step, frame.background_xy)
                 log._write_bytes("/episode/background", bg, clock)
-            if q is not None or a is not None or f is not None or extra is not None:
-                log._write("/episode/policy", self._policy(step, q, a, f, extra), clock)
+            if policy is not None and policy[j] is not None:
+                log._write_bytes("/episode/policy", policy[j], clock)
 
     def _policy(
         self,
@@ -155,7 +180,7 @@ class EpisodeWriter:
         self._log._write("/episode/summary", msg, last)
         self._done = True
         self._log._episode_done(self, last)
-        self._log.flush()
+        self._log._flush_episode()
 
     def abort(self, reason: str = "aborted") -> None:
         """Mark the episode as partial (it is then skipped by readers and named as dropped)."""
@@ -169,4 +194,4 @@ class EpisodeWriter:
         self._log._write("/episode/aborted", msg, last)
         self._done = True
         self._log._episode_done(self, last)
-        self._log.flush()
+        self._log._flush_episode()

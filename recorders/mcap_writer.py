@@ -16,8 +16,11 @@ byte strings and packs each message header with one ``struct`` call.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import struct
 import zlib
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import IO
 
 import numpy as np
@@ -42,6 +45,31 @@ def _map(items: dict[str, str]) -> bytes:
     return _U32.pack(len(body)) + body
 
 
+def fsync(fileno: int) -> None:
+    """``os.fsync``, where the file can be synced (not a pipe, say)."""
+    with contextlib.suppress(OSError):
+        os.fsync(fileno)
+
+
+def _pairs(entries: list[tuple[int, int] | np.ndarray]) -> bytes:
+    """A chunk's (log time, offset) index entries of one channel as little-endian u64s."""
+    if not any(isinstance(e, np.ndarray) for e in entries):
+        return np.array(entries, "<u8").tobytes()
+    runs: list[np.ndarray] = []
+    loose: list[tuple[int, int]] = []
+    for e in entries:
+        if isinstance(e, np.ndarray):
+            if loose:
+                runs.append(np.array(loose, "<u8"))
+                loose = []
+            runs.append(e.astype("<u8", copy=False))
+        else:
+            loose.append(e)
+    if loose:
+        runs.append(np.array(loose, "<u8"))
+    return np.concatenate(runs).tobytes()
+
+
 def _record(op: int, body: bytes) -> bytes:
     return struct.pack("<BQ", op, len(body)) + body
 
@@ -49,9 +77,16 @@ def _record(op: int, body: bytes) -> bytes:
 class McapWriter:
     """Writes an MCAP file to ``stream`` (not closed by :meth:`finish`)."""
 
-    def __init__(self, stream: IO[bytes], *, chunk_size: int = 1024 * 1024) -> None:
+    def __init__(
+        self, stream: IO[bytes], *, chunk_size: int = 1024 * 1024, background: bool = False
+    ) -> None:
         self._out = stream
         self._chunk_size = chunk_size
+        self._background = background
+        self._pool: ThreadPoolExecutor | None = None
+        self._writes: list[Future[None]] = []
+        """Chunks handed to the pool, in order, not yet seen written."""
+        self._syncs: list[Future[None]] = []
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
         self._attachment_indexes: list[bytes] = []
@@ -67,7 +102,9 @@ class McapWriter:
     def _reset_chunk(self) -> None:
         self._parts: list[bytes] = []
         self._size = 0
-        self._indexes: dict[int, list[tuple[int, int]]] = {}
+        self._indexes: dict[int, list[tuple[int, int] | np.ndarray]] = {}
+        """Per channel, its messages' (log time, offset) in the chunk: a pair per message
+        ``add_message`` wrote, a (k, 2) array per run ``add_records`` wrote."""
         self._n_messages = 0
         self._t0 = 0
         self._t1 = 0
@@ -78,9 +115,11 @@ class McapWriter:
 
     # -- the API of mcap.writer.Writer that the log uses ----------------------------------
     def start(self, profile: str = "", library: str = "") -> None:
+        self.wait()
         self._out.write(MAGIC + _record(OP_HEADER, _s(profile) + _s(library)))
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self.wait()
         offset = self._out.tell()
         record = _record(OP_METADATA, _s(name) + _map(data))
         self._out.write(record)
@@ -92,6 +131,7 @@ class McapWriter:
     def add_attachment(
         self, create_time: int, log_time: int, name: str, media_type: str, data: bytes
     ) -> None:
+        self.wait()
         offset = self._out.tell()
         body = (
             _U64.pack(log_time)
@@ -176,16 +216,84 @@ class McapWriter:
         self._parts.append(data)
         self._size += len(head) + len(data)
         if self._size > self._chunk_size:
-            self._finalize()
+            self._finalize(wait=False)
+
+    def room(self) -> int:
+        """Bytes the chunk in progress takes before it closes (after the message that
+        passes them)."""
+        return self._chunk_size - self._size
+
+    def add_records(self, data: bytes, rows: np.ndarray) -> None:
+        """Message records already framed (``recorders.stepcodec``), end to end, as
+        ``add_message`` would have written them one by one: ``rows`` holds each one's
+        (channel, log time, offset in ``data``), in order. The books are kept as
+        ``add_message`` keeps them, and the chunk closes if it is now full (the caller
+        stops the records after the message that fills it)."""
+        n = len(rows)
+        if not n:
+            return
+        channels, times = rows[:, 0], rows[:, 1]
+        t_min, t_max = int(times.min()), int(times.max())
+        if self._message_count == 0 or t_min < self._start_time:
+            self._start_time = t_min
+        self._end_time = max(self._end_time, t_max)
+        if self._n_messages == 0:
+            self._t0, self._t1 = t_min, t_max
+        else:
+            self._t0, self._t1 = min(self._t0, t_min), max(self._t1, t_max)
+        ids, first = np.unique(channels, return_index=True)
+        for channel_id in ids[np.argsort(first)].tolist():  # (first seen, first in the books)
+            mask = channels == channel_id
+            self._counts[channel_id] = self._counts.get(channel_id, 0) + int(mask.sum())
+            index = self._indexes.get(channel_id)
+            if index is None:
+                index = self._indexes[channel_id] = []
+            index.append(np.stack([times[mask], rows[mask, 2] + np.uint64(self._size)], axis=1))
+        self._message_count += n
+        self._n_messages += n
+        self._parts.append(data)
+        self._size += len(data)
+        if self._size > self._chunk_size:
+            self._finalize(wait=False)
 
     def flush(self) -> None:
-        """Close the chunk in progress (if it holds a message) and flush the stream."""
+        """Close the chunk in progress (if it holds a message), wait for the chunks still
+        being written, and flush the stream: every record added so far is in it."""
         self._finalize()
         self._out.flush()
 
+    def wait(self) -> None:
+        """Wait for the chunks handed to the writer's thread (raising what writing one
+        raised); the stream is then this thread's again."""
+        writes, self._writes = self._writes, []
+        for f in writes:
+            f.result()
+
+    def sync_later(self, fileno: int) -> None:
+        """``os.fsync(fileno)`` on the writer's thread (at once without one); the next
+        :meth:`wait_synced` or :meth:`finish` waits for it."""
+        if not self._background:
+            fsync(fileno)
+            return
+        self._syncs.append(self._executor().submit(fsync, fileno))
+
+    def wait_synced(self) -> None:
+        """Wait for the chunks being written and the fsyncs started by :meth:`sync_later`."""
+        self.wait()
+        syncs, self._syncs = self._syncs, []
+        for f in syncs:
+            f.result()
+
     def finish(self) -> None:
-        """Write the last chunk, the summary section and the footer."""
+        """Write the last chunk, the summary section and the footer (and stop the
+        writer's thread)."""
         self._finalize()
+        try:
+            self.wait_synced()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
+                self._pool = None
         self._out.write(_record(OP_DATA_END, _U32.pack(0)))
         summary_start = self._out.tell()
         groups: list[tuple[int, bytes]] = [
@@ -235,32 +343,57 @@ class McapWriter:
 
     def _maybe_finalize(self) -> None:
         if self._size > self._chunk_size:
-            self._finalize()
+            self._finalize(wait=False)
 
-    def _finalize(self) -> None:
+    def _finalize(self, wait: bool = True) -> None:
+        """Close the chunk in progress: at once (after the chunks before it), or, with
+        ``wait=False`` and a writer's thread, on that thread while this one goes on. The
+        bytes are the same: one thread writes the stream at a time, in chunk order."""
+        sync = wait or not self._background
+        if sync:
+            self.wait()  # (the chunks before it first, and the stream is this thread's)
         if self._n_messages == 0:
             return
         self._n_chunks += 1
-        raw = b"".join(self._parts)
-        packed = zstandard.compress(raw)
-        chunk = _record(
-            OP_CHUNK,
-            _U64.pack(self._t0)
-            + _U64.pack(self._t1)
+        job = (self._parts, self._t0, self._t1, self._indexes)
+        self._reset_chunk()
+        if sync:
+            self._write_chunk(*job)
+        else:
+            self._writes.append(self._executor().submit(self._write_chunk, *job))
+
+    def _executor(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="mcap-chunks")
+        return self._pool
+
+    def _write_chunk(
+        self,
+        parts: list[bytes],
+        t0: int,
+        t1: int,
+        chunk_indexes: dict[int, list[tuple[int, int] | np.ndarray]],
+    ) -> None:
+        raw = parts[0] if len(parts) == 1 else b"".join(parts)
+        packed = zstandard.compress(raw)  # (zstd and crc32 let other threads run)
+        head = (
+            _U64.pack(t0)
+            + _U64.pack(t1)
             + _U64.pack(len(raw))
             + _U32.pack(zlib.crc32(raw))
             + _s("zstd")
             + _U64.pack(len(packed))
-            + packed,
         )
         chunk_start = self._out.tell()
-        self._out.write(chunk)
-        index_start = chunk_start + len(chunk)
+        chunk_len = 9 + len(head) + len(packed)
+        self._out.write(struct.pack("<BQ", OP_CHUNK, len(head) + len(packed)) + head)
+        self._out.write(packed)
+        index_start = chunk_start + chunk_len
         indexes = b""
         offsets = b""
-        for channel_id, entries in self._indexes.items():
+        for channel_id, entries in chunk_indexes.items():
             offsets += _U16.pack(channel_id) + _U64.pack(index_start + len(indexes))
-            pairs = np.array(entries, "<u8").tobytes()  # (time, offset) pairs
+            pairs = _pairs(entries)  # (time, offset) pairs
             indexes += _record(
                 OP_MESSAGE_INDEX, _U16.pack(channel_id) + _U32.pack(len(pairs)) + pairs
             )
@@ -268,10 +401,10 @@ class McapWriter:
         self._chunk_indexes.append(
             _record(
                 OP_CHUNK_INDEX,
-                _U64.pack(self._t0)
-                + _U64.pack(self._t1)
+                _U64.pack(t0)
+                + _U64.pack(t1)
                 + _U64.pack(chunk_start)
-                + _U64.pack(len(chunk))
+                + _U64.pack(chunk_len)
                 + _U32.pack(len(offsets))
                 + offsets
                 + _U64.pack(len(indexes))
@@ -280,4 +413,3 @@ class McapWriter:
                 + _U64.pack(len(raw)),
             )
         )
-        self._reset_chunk()

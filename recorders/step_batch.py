@@ -330,7 +330,7 @@ def encode_batch(frames: Sequence[Any], episode_id: int) -> list[bytes]:
     evaders = _side(k, [
         (e["lane"], "z", e_lane), (e["pos"], "f", e_pos), (e["x"], "f", e_xy[:, 0::2]),
         (e["y"], "f", e_xy[:, 1::2]), (e["speed"], "f", e_speed), (e["angle"], "f", e_angle),
-        (e["captured"], "v", e_captured.astype(np.uint64)),
+        (e["captured"], "v", (e_captured != 0).astype(np.uint64)),
     ])  # fmt: skip
     head, head_n, tail, tail_n = _python_parts(frames, episode_id)
     msg = _Segments(k)

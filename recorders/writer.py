@@ -64,7 +64,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 import struct
 from collections.abc import Mapping
 from pathlib import Path
@@ -74,9 +73,10 @@ from typing import IO, Any
 import numpy as np
 
 from pepcrl_tools.sim.types import Capture
+from recorders import stepcodec
 from recorders.episode_writer import EpisodeWriter
 from recorders.errors import LogError
-from recorders.mcap_writer import McapWriter
+from recorders.mcap_writer import McapWriter, fsync
 from recorders.meta import EpisodeKind, EpisodeMeta, _json, _net_bytes, coerce_meta
 from recorders.schema import (
     MESSAGES,
@@ -120,6 +120,7 @@ class LogWriter:
         fsync: bool = False,
         wall_times: bool = True,
         batch_frames: int = DEFAULT_BATCH_FRAMES,
+        background: bool = True,
     ) -> None:
         self._stream = stream
         self.batch_frames = max(1, int(batch_frames))
@@ -139,7 +140,7 @@ class LogWriter:
         self._episode: EpisodeWriter | None = None
         self._closed = False
         self._seq: dict[int, int] = {}
-        self._mcap = McapWriter(stream, chunk_size=chunk_size)
+        self._mcap = McapWriter(stream, chunk_size=chunk_size, background=background)
         self._mcap.start(profile=PROFILE, library=LIBRARY)
         self._mcap.add_metadata(
             METADATA_NAME,
@@ -168,17 +169,72 @@ class LogWriter:
         t = clock * _NS
         self._mcap.add_message(channel, log_time=t, data=data, publish_time=t, sequence=seq)
 
+    def _write_records(
+        self,
+        lib: Any,
+        frames: list[Any],
+        episode_id: int,
+        clock0: int,
+        policy: list[bytes | None] | None,
+    ) -> tuple[int, int]:
+        """Write frames' messages through the compiled codec (``recorders.stepcodec``),
+        a chunk's worth per call; returns where it stopped (frame, message of the frame):
+        ``(len(frames), 0)`` when all were written, earlier at a frame it does not read."""
+        if self._closed:
+            raise LogError("log writer is closed")
+        channels = (
+            self._channels["/episode/step"],
+            self._channels["/episode/background"],
+            self._channels["/episode/policy"],
+        )
+        seqs = np.array([self._seq.get(c, 0) for c in channels], np.int64)
+        index = np.empty(9 * len(frames), np.uint64)
+        at = part = 0
+        mcap = self._mcap
+        while at < len(frames):
+            got = lib.records(frames, at, part, episode_id, clock0, channels, seqs, policy,
+                              stepcodec.capture_tail, mcap.room(), index)  # fmt: skip
+            if got is None:
+                break
+            data, n, at, part = got
+            mcap.add_records(data, index[: 3 * n].reshape(n, 3))
+        for c, seq in zip(channels, seqs.tolist(), strict=True):
+            if seq:
+                self._seq[c] = seq
+        return at, part
+
     def flush(self) -> None:
-        """Close the current chunk and push everything to the stream (and disk, if fsync)."""
+        """Close the current chunk and push everything to the stream, and to disk if
+        fsync (waiting for an fsync an episode's end left running)."""
         self._mcap.flush()
-        if self._fsync:
-            try:
-                os.fsync(self._stream.fileno())
-            except (AttributeError, OSError, ValueError):
-                pass
+        fd = self._fileno()
+        if fd is not None:
+            self._mcap.wait_synced()
+            fsync(fd)
+
+    def _flush_episode(self) -> None:
+        """An episode's end: its chunk closed and written to the stream (a killed process
+        keeps it), then, if fsync, the fsync that makes it survive a power cut, on the
+        writer's thread (:meth:`flush`, :meth:`close` and the next episode's end wait
+        for it)."""
+        self._mcap.flush()
+        fd = self._fileno()
+        if fd is not None:
+            self._mcap.wait_synced()  # (at most one fsync in flight)
+            self._mcap.sync_later(fd)
+
+    def _fileno(self) -> int | None:
+        """The stream's file descriptor where fsync is on and it has one."""
+        if not self._fsync:
+            return None
+        try:
+            return self._stream.fileno()
+        except (AttributeError, OSError, ValueError):
+            return None
 
     def tell(self) -> int:
         """Bytes written to the stream so far (after the last closed chunk)."""
+        self._mcap.wait()
         return self._stream.tell()
 
     @property
@@ -332,11 +388,9 @@ class LogWriter:
         self._mcap.finish()
         self._closed = True
         self._stream.flush()
-        if self._fsync:
-            try:
-                os.fsync(self._stream.fileno())
-            except (AttributeError, OSError, ValueError):
-                pass
+        fd = self._fileno()
+        if fd is not None:
+            fsync(fd)
 
     def __enter__(self) -> LogWriter:
         return self

@@ -1,0 +1,123 @@
+"""A drained batch of frames as MCAP message records, compiled (issue 17, line 2).
+
+An episode writer drains up to 256 frames at a time (:mod:`recorders.episode_writer`):
+each frame's ``Step`` and ``Background`` messages (and its policy outputs, encoded by
+protobuf beforehand) become MCAP Message records in the chunk in progress. In Python
+that is numpy's batch encoding (:mod:`recorders.step_batch`), one encoded background and
+one ``McapWriter.add_message`` per message: about 20 us a frame at detail ``agents`` and
+30 at ``full``. ``_stepcodec.cpp`` does the same in one call per chunk's worth of frames:
+it reads each frame's arrays through the buffer protocol, writes the messages with the
+bytes protobuf gives (the rules of :mod:`recorders.step_batch`), frames each as an MCAP
+Message record with its channel, sequence number and log time, and stops after the
+message that fills the chunk, as the MCAP writer closes a chunk after it. The records and
+their index rows go to :meth:`recorders.mcap_writer.McapWriter.add_records`, which keeps
+the same books ``add_message`` keeps. The file's bytes are the same either way
+(``tests/test_stepcodec.py`` compares them, and ``benchmarks/same_bytes.sh`` whole runs).
+
+It is built like the world's compiled reads, into the same cache, and obeys the same
+switch (:mod:`pepcrl_tools.native`: ``PEPCRL_FASTPATH=auto|on|off``). A frame holding an
+array it does not read (a dtype other than float32/float64 for floats or an integer or
+bool type for integers, more than two dimensions) is encoded in Python from there on.
+"""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+from functools import cache
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from pepcrl_tools import native
+from recorders.schema import MESSAGES, _varint, capture_messages
+
+log = logging.getLogger(__name__)
+
+SOURCE = Path(__file__).with_name("_stepcodec.cpp")
+ABI = 1
+"""What ``abi()`` of a library this module can drive returns."""
+
+_LAYOUT = (
+    ("Step", ("episode_id", "step", "sim_time", "pursuers", "evaders", "bv", "captures",
+              "teleports", "agent_teleports", "terminated", "truncated")),
+    ("Pursuers", ("lane", "pos", "x", "y", "speed", "angle", "action", "reward", "target",
+                  "distance")),
+    ("Evaders", ("lane", "pos", "x", "y", "speed", "angle", "captured")),
+    ("Background", ("episode_id", "step", "x", "y")),
+)  # fmt: skip
+"""The fields the library writes, in the order of its ``layout()``."""
+
+
+def schema_layout() -> tuple[tuple[int, ...], ...]:
+    """The schema's field numbers of :data:`_LAYOUT` (what ``layout()`` must return)."""
+    numbers = []
+    for message, fields in _LAYOUT:
+        by_name = MESSAGES[message].DESCRIPTOR.fields_by_name
+        numbers.append(tuple(by_name[f].number for f in fields))
+    return tuple(numbers)
+
+
+def _open() -> ModuleType:
+    import numpy as np
+
+    target = native.build("stepcodec", SOURCE, [Path(np.get_include())], np.__version__)
+    lib = native.load("_stepcodec", target)
+    if lib.abi() != ABI:
+        raise OSError(f"{target} is not this version's library")
+    if lib.layout() != schema_layout():
+        raise OSError(f"{target} writes other field numbers than the schema's")
+    return lib
+
+
+@cache
+def _load() -> tuple[ModuleType | None, str]:
+    try:
+        lib = _open()
+    except (OSError, ImportError, subprocess.SubprocessError, AttributeError) as exc:
+        return None, str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return lib, "compiled"
+
+
+def library() -> ModuleType | None:
+    """The compiled codec, or None where it is off or cannot be had (``auto``)."""
+    chosen = native.mode()
+    if chosen == "off":
+        return None
+    lib, why = _load()
+    if lib is None:
+        if chosen == "on":
+            raise native.FastPathError(
+                f"PEPCRL_FASTPATH=on, but the compiled step codec failed: {why}"
+            )
+        _warn_once(why)
+    return lib
+
+
+@cache
+def _warn_once(why: str) -> None:
+    log.info("compiled step codec unavailable (%s); encoding frames in Python", why)
+
+
+def status() -> str:
+    """One phrase: how the writer encodes frames (``bench record`` prints it)."""
+    if native.mode() == "off":
+        return "Python (PEPCRL_FASTPATH=off)"
+    lib, why = _load()
+    return "compiled" if lib is not None else f"Python ({why})"
+
+
+_T_CAPTURES = _varint(MESSAGES["Step"].DESCRIPTOR.fields_by_name["captures"].number << 3 | 2)
+
+
+def capture_tail(frame: Any) -> bytes:
+    """The serialized ``captures`` field of a frame's ``Step`` (the library calls this
+    for the few frames that have captures)."""
+    out = b""
+    for msg in capture_messages(frame.captures):
+        body = msg.SerializeToString()
+        out += _T_CAPTURES + _varint(len(body)) + body
+    return out
+
+
+__all__ = ["ABI", "capture_tail", "library", "schema_layout", "status"]
