@@ -21,7 +21,7 @@ was freeing the 256 frames it held (which the unrecorded pass frees one a step).
 from __future__ import annotations
 
 import argparse
-import os
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -29,27 +29,42 @@ from typing import Any
 import recorders.episode_writer as ew
 import recorders.mcap_writer as mw
 import recorders.writer as wr
+from recorders import stepcodec
 from pepcrl_tools.bench.record import run
 
 _ACC: dict[str, float] = {}
-_IN: list[str] = []
-"""The wrapped parts the current call is inside (outermost first)."""
+_STACKS = threading.local()
+"""Per thread, the wrapped parts the current call is inside (outermost first)."""
 
 
 def _wrap(owner: Any, name: str, label: str) -> None:
     f: Callable[..., Any] = getattr(owner, name)
 
     def timed(*a: Any, **k: Any) -> Any:
-        key = f"{label} in {_IN[-1]}" if _IN else label
-        _IN.append(label)
+        stack = _STACKS.__dict__.setdefault("parts", [])
+        key = f"{label} in {stack[-1]}" if stack else label
+        if threading.current_thread() is not threading.main_thread():
+            key = f"thread: {key}"
+        stack.append(label)
         t0 = time.perf_counter()
         try:
             return f(*a, **k)
         finally:
             _ACC[key] = _ACC.get(key, 0.0) + time.perf_counter() - t0
-            _IN.pop()
+            stack.pop()
 
     setattr(owner, name, timed)
+
+
+class _TimedCodec:
+    """The compiled step codec, its ``records`` calls timed as a part."""
+
+    def __init__(self, lib: Any) -> None:
+        self.lib = lib
+        _wrap(self, "append", "compiled records")
+
+    def append(self, *a: Any) -> Any:
+        return self.lib.append(*a)
 
 
 PARTS = (
@@ -57,10 +72,13 @@ PARTS = (
     (ew.EpisodeWriter, "_drain", "drain"),
     (ew, "encode_steps", "Step encoding"),
     (wr.LogWriter, "_write_bytes", "MCAP message writes"),
+    (ew.EpisodeWriter, "_hand_over", "hand-over"),
+    (mw.McapWriter, "add_records", "MCAP books"),
     (ew.EpisodeWriter, "end", "end"),
-    (mw.McapWriter, "_finalize", "chunk close"),
+    (mw.McapWriter, "_write_chunk", "chunk close"),
+    (mw.McapWriter, "wait", "wait"),
     (mw.zstandard, "compress", "zstd compression"),
-    (os, "fsync", "fsync"),
+    (mw, "fsync", "fsync"),
     (wr.LogWriter, "begin_episode", "begin_episode"),
 )
 
@@ -73,6 +91,10 @@ def main() -> None:
     args = ap.parse_args()
     for owner, name, label in PARTS:
         _wrap(owner, name, label)
+    lib = stepcodec.library()
+    if lib is not None:
+        codec = _TimedCodec(lib)
+        stepcodec.library = lambda: codec  # type: ignore[assignment]
     if args.keep_frames:
         _keep_frames()
     b = run(
@@ -83,32 +105,41 @@ def main() -> None:
     def g(*keys: str) -> float:
         return sum(per.get(k, 0.0) for k in keys)
 
+    def inside(part: str) -> float:  # (every wrapped part directly inside `part`)
+        return sum(v for k, v in per.items() if k.endswith(f" in {part}") and "thread" not in k)
+
+    drains = ("drain in write_step", "drain in end")
     rows = {
-        "Step encoding": g("Step encoding in drain"),
-        "MCAP message writes": g("MCAP message writes in drain", "MCAP message writes in end"),
-        "drain, the rest": g("drain in write_step", "drain in end")
-        - g("Step encoding in drain", "MCAP message writes in drain"),
-        "write_step, the rest": g("write_step") - g("drain in write_step"),
-        "end: chunk close (zstd)": g("chunk close in end"),
-        # (every chunk close's: at full a chunk also fills and closes mid-episode, inside
-        # the MCAP message writes, so this can exceed the end's chunk close)
-        "  zstd, every chunk close": g("zstd compression in chunk close"),
-        "end: fsync": g("fsync in end"),
-        "end, the rest": g("end")
-        - g("drain in end", "chunk close in end", "fsync in end", "MCAP message writes in end"),
+        "Step records (compiled codec)": g("compiled records in write_step"),
+        "their hand-over to the MCAP writer": g("hand-over in drain", "hand-over in write_step")
+        - g("chunk close in MCAP books"),
+        "Step encoding (Python path)": g("Step encoding in drain"),
+        "MCAP message writes (Python)": g("MCAP message writes in drain"),
+        "drain, the rest": g(*drains) - inside("drain"),
+        "write_step, the rest": g("write_step") - inside("write_step"),
+        "end: chunk close": g("chunk close in end"),
+        "end: wait for the thread": g("wait in end"),
+        "end, the rest": g("end") - inside("end"),
         "begin_episode": g("begin_episode"),
     }
+    thread = {
+        "chunks closed mid-episode": g("thread: chunk close"),
+        "  of which zstd": g("thread: zstd compression in chunk close"),
+        "fsyncs": g("thread: fsync"),
+    }
     writer = b.writer_seconds / b.frames * 1e6
-    print(f"bench record, {args.episodes} episodes at detail {args.detail}, {b.frames} frames: "
-          f"overhead {b.overhead_pct:+.2f} % "
+    print(f"bench record, {args.episodes} episodes at detail {args.detail}, {b.frames} frames "
+          f"(step codec: {stepcodec.status()}): overhead {b.overhead_pct:+.2f} % "
           f"(median over episodes {b.median_overhead_pct:+.2f} %); "
           f"plain {b.plain_seconds / b.frames * 1e6:.0f} us a frame (resets included)")  # fmt: skip
-    print("us per recorded frame (the wrappers' own cost included):")
+    print("us per recorded frame on the stepping thread (the wrappers' own cost included):")
     for k, v in rows.items():
-        print(f"  {k:28s} {v:6.2f}")
-    total = sum(v for k, v in rows.items() if not k.startswith(" "))
-    print(f"  {'sum of the parts':28s} {total:6.2f}")
-    print(f"  {'writer, as bench record times it':28s} {writer:6.2f}")
+        print(f"  {k:32s} {v:6.2f}")
+    print(f"  {'sum of the parts':32s} {sum(rows.values()):6.2f}")
+    print(f"  {'writer, as bench record times it':32s} {writer:6.2f}")
+    print("us per recorded frame on the writer's thread (beside the stepping one):")
+    for k, v in thread.items():
+        print(f"  {k:32s} {v:6.2f}")
 
 
 def _keep_frames() -> None:

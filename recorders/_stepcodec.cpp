@@ -8,20 +8,20 @@
 // Python API (METH_FASTCALL, positional):
 //   abi() -> int
 //   layout() -> tuple of the field numbers it writes (checked against the schema)
-//   records(frames, start, part, episode_id, clock0, channels, seqs, policy, capture_tail,
-//           room, index) -> (bytes, messages, next_frame, next_part) or None
-//     frames: a list of StepFrame-like objects; from frames[start], message `part`
-//     (0: Step, 1: Background where frame.background_xy is not None, 2: policy where
-//     policy[i] is not None), messages are written until the records exceed `room` bytes
-//     (the message that passes it is the last one, as a chunk closes after it) or the
-//     frames end. channels: (step, background, policy) channel ids; seqs: an int64
-//     numpy array of the three channels' next sequence numbers, advanced in place;
-//     policy: None or a list of bytes/None per frame; capture_tail(frame) -> bytes gives
-//     the serialized captures field of a frame that has captures. index: a uint64 numpy
-//     array of at least 3 * 3 * len(frames) values, filled with (channel, log time,
-//     offset in the returned bytes) per message. None: some frame holds an array this
-//     codec does not read (a dtype or a layout it does not know); the caller encodes
-//     from (start, part) on in Python.
+//   append(buf, rows, n, frame, part, episode_id, clock0, channels, seqs, policy,
+//          capture_tail, room) -> (n, next_part, full)
+//     Appends one frame's messages, from message `part` on (0: its Step, 1: its
+//     Background where frame.background_xy is not None, 2: its policy outputs where
+//     `policy`, their serialized bytes, is not None), each as an MCAP Message record, to
+//     the bytearray `buf`, and each one's (channel, log time, offset in buf) to the
+//     uint64 array `rows` (n rows so far; room for n + 3 needed). channels: the (step,
+//     background, policy) channel ids; seqs: an int64 array of their next sequence
+//     numbers, advanced in place; capture_tail(frame) -> bytes: the serialized captures
+//     field of a frame that has captures. It stops after the message that takes buf past
+//     `room` bytes (full: the chunk closes after it) or at a message it does not encode
+//     (a frame array of a dtype or layout it does not read: full is false and next_part
+//     < 3, for the caller to encode from there in Python); next_part 3: the frame is
+//     written.
 #include <Python.h>
 
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
@@ -435,104 +435,83 @@ T* array_of(PyObject* a, Py_ssize_t need, const char* what) {
     return p;
 }
 
-PyObject* py_records(PyObject*, PyObject* const* a, Py_ssize_t nargs) {
-    if (nargs != 11) {
-        PyErr_SetString(PyExc_TypeError, "records takes 11 arguments");
+PyObject* py_append(PyObject*, PyObject* const* a, Py_ssize_t nargs) {
+    if (nargs != 12) {
+        PyErr_SetString(PyExc_TypeError, "append takes 12 arguments");
         return nullptr;
     }
-    PyObject* frames = a[0];
-    if (!PyList_Check(frames)) {
-        PyErr_SetString(PyExc_TypeError, "records: frames must be a list");
+    PyObject* buf = a[0];
+    if (!PyByteArray_CheckExact(buf)) {
+        PyErr_SetString(PyExc_TypeError, "append: buf must be a bytearray");
         return nullptr;
     }
-    const Py_ssize_t k = PyList_GET_SIZE(frames);
-    Py_ssize_t i = PyLong_AsSsize_t(a[1]);
-    long part = PyLong_AsLong(a[2]);
-    const unsigned long long episode_id = PyLong_AsUnsignedLongLong(a[3]);
-    const long long clock0 = PyLong_AsLongLong(a[4]);
+    Py_ssize_t messages = PyLong_AsSsize_t(a[2]);
+    PyObject* frame = a[3];
+    long part = PyLong_AsLong(a[4]);
+    const unsigned long long episode_id = PyLong_AsUnsignedLongLong(a[5]);
+    const long long clock0 = PyLong_AsLongLong(a[6]);
     if (PyErr_Occurred()) return nullptr;
+    if (!PyTuple_Check(a[7]) || PyTuple_GET_SIZE(a[7]) != 3) {
+        PyErr_SetString(PyExc_TypeError, "append: channels must be a 3-tuple");
+        return nullptr;
+    }
     uint16_t channel[3];
-    if (!PyTuple_Check(a[5]) || PyTuple_GET_SIZE(a[5]) != 3) {
-        PyErr_SetString(PyExc_TypeError, "records: channels must be a 3-tuple");
-        return nullptr;
-    }
-    for (int c = 0; c < 3; ++c) channel[c] = static_cast<uint16_t>(PyLong_AsLong(PyTuple_GET_ITEM(a[5], c)));
-    int64_t* seqs = array_of<int64_t>(a[6], 3, "seqs");
+    for (int c = 0; c < 3; ++c)
+        channel[c] = static_cast<uint16_t>(PyLong_AsLong(PyTuple_GET_ITEM(a[7], c)));
+    int64_t* seqs = array_of<int64_t>(a[8], 3, "seqs");
     if (!seqs) return nullptr;
-    PyObject* policy = a[7] == Py_None ? nullptr : a[7];
-    if (policy && (!PyList_Check(policy) || PyList_GET_SIZE(policy) != k)) {
-        PyErr_SetString(PyExc_TypeError, "records: policy must be None or a list per frame");
+    PyObject* pol = a[9];
+    if (pol != Py_None && !PyBytes_Check(pol)) {
+        PyErr_SetString(PyExc_TypeError, "append: policy must be bytes or None");
         return nullptr;
     }
-    PyObject* capture_tail = a[8];
-    const long long room = PyLong_AsLongLong(a[9]);
+    PyObject* capture_tail = a[10];
+    const long long room = PyLong_AsLongLong(a[11]);
     if (PyErr_Occurred()) return nullptr;
-    uint64_t* index = array_of<uint64_t>(a[10], 9 * k, "index");
-    if (!index) return nullptr;
+    uint64_t* rows = array_of<uint64_t>(a[1], 3 * (messages + 3), "rows");
+    if (!rows) return nullptr;
 
-    std::string out, msg, sub;
-    out.reserve(4096);
-    Py_ssize_t messages = 0;
+    static std::string msg, sub, rec;
+    Ref bg(attr(frame, g_names[N_BG]));
+    if (!bg.p) return nullptr;
     long long step = 0;
-    for (; i < k; ++i, part = 0) {
-        PyObject* frame = PyList_GET_ITEM(frames, i);
-        Ref bg(attr(frame, g_names[N_BG]));
-        if (!bg.p) return nullptr;
-        PyObject* pol = policy ? PyList_GET_ITEM(policy, i) : Py_None;
-        bool step_known = false;
-        for (; part < 3; ++part) {
-            int c = static_cast<int>(part);
-            int r = 1;
-            if (part == 0) {
-                r = encode_step(frame, episode_id, capture_tail, msg, sub, step);
+    bool step_known = false;
+    bool full = false;
+    for (; part < 3 && !full; ++part) {
+        int r = 1;
+        if (part == 0) {
+            r = encode_step(frame, episode_id, capture_tail, msg, sub, step);
+            step_known = true;
+        } else {
+            if (part == 1 && bg.p == Py_None) continue;
+            if (part == 2 && pol == Py_None) continue;
+            if (!step_known) {
+                if (get_int(frame, N_STEP, step) < 0) return nullptr;
                 step_known = true;
+            }
+            if (part == 1) {
+                r = encode_background(bg.p, episode_id, step, msg);
             } else {
-                if (part == 1 && bg.p == Py_None) continue;
-                if (part == 2 && pol == Py_None) continue;
-                if (!step_known) {
-                    if (get_int(frame, N_STEP, step) < 0) return nullptr;
-                    step_known = true;
-                }
-                if (part == 1) {
-                    r = encode_background(bg.p, episode_id, step, msg);
-                } else {
-                    char* data;
-                    Py_ssize_t len;
-                    if (PyBytes_AsStringAndSize(pol, &data, &len) < 0) return nullptr;
-                    msg.assign(data, static_cast<size_t>(len));
-                }
-            }
-            if (r < 0) return nullptr;
-            if (r == 0) {
-                if (messages) goto stop;  // (what is done is returned; the caller resumes)
-                Py_RETURN_NONE;
-            }
-            const uint64_t t = static_cast<uint64_t>(clock0 + step) * NS;
-            index[3 * messages] = channel[c];
-            index[3 * messages + 1] = t;
-            index[3 * messages + 2] = out.size();
-            ++messages;
-            put_record(out, channel[c], static_cast<uint32_t>(seqs[c]), t, msg.data(), msg.size());
-            ++seqs[c];
-            if (static_cast<long long>(out.size()) > room) {
-                ++part;
-                goto stop;
+                msg.assign(PyBytes_AS_STRING(pol), static_cast<size_t>(PyBytes_GET_SIZE(pol)));
             }
         }
-        if (messages && out.capacity() < 2 * out.size()) {  // (room for the rest, once)
-            const long long frames_left = static_cast<long long>(k - i);
-            const long long guess = static_cast<long long>(out.size()) * (frames_left + 1) + 4096;
-            out.reserve(static_cast<size_t>(std::min(guess, std::max(room, 0LL) + 65536)));
-        }
+        if (r < 0) return nullptr;
+        if (r == 0) break;  // (declined: part < 3 and not full)
+        const int c = static_cast<int>(part);
+        const uint64_t t = static_cast<uint64_t>(clock0 + step) * NS;
+        const Py_ssize_t at = PyByteArray_GET_SIZE(buf);
+        rec.clear();
+        put_record(rec, channel[c], static_cast<uint32_t>(seqs[c]), t, msg.data(), msg.size());
+        if (PyByteArray_Resize(buf, at + static_cast<Py_ssize_t>(rec.size())) < 0) return nullptr;
+        std::memcpy(PyByteArray_AS_STRING(buf) + at, rec.data(), rec.size());
+        rows[3 * messages] = channel[c];
+        rows[3 * messages + 1] = t;
+        rows[3 * messages + 2] = static_cast<uint64_t>(at);
+        ++messages;
+        ++seqs[c];
+        full = static_cast<long long>(PyByteArray_GET_SIZE(buf)) > room;
     }
-stop:
-    if (i < k && part >= 3) {
-        ++i;
-        part = 0;
-    }
-    PyObject* data = PyBytes_FromStringAndSize(out.data(), static_cast<Py_ssize_t>(out.size()));
-    if (!data) return nullptr;
-    return Py_BuildValue("(Nnnl)", data, messages, i, part);
+    return Py_BuildValue("(nlO)", messages, part, full ? Py_True : Py_False);
 }
 
 PyObject* py_abi(PyObject*, PyObject* const*, Py_ssize_t) { return PyLong_FromLong(ABI); }
@@ -550,7 +529,7 @@ PyMethodDef METHODS[] = {
      nullptr},
     {"layout", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(py_layout)),
      METH_FASTCALL, nullptr},
-    {"records", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(py_records)),
+    {"append", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(py_append)),
      METH_FASTCALL, nullptr},
     {nullptr, nullptr, 0, nullptr}};
 

@@ -35,6 +35,21 @@ class EpisodeWriter:
         self._m = int(meta.n_evaders)
         self._id = int(meta.episode_id)
         self._pending: list[tuple[StepFrame, Any, Any, Any, Any]] = []
+        """Frames for the Python path (from message ``_pending_part`` of the first)."""
+        self._pending_part = 0
+        # the compiled codec's records not yet handed to the MCAP writer (recorders.stepcodec)
+        self._codec = log._codec
+        self._channels = (
+            log._channels["/episode/step"],
+            log._channels["/episode/background"],
+            log._channels["/episode/policy"],
+        )
+        self._buf = bytearray()
+        self._rows = np.empty(0 if self._codec is None else 3 * 1024, np.uint64)
+        self._held = 0
+        """Records in ``_buf`` (rows of ``_rows``)."""
+        self._seqs = np.zeros(3, np.int64)
+        self._room = 0
 
     def write_step(
         self,
@@ -79,40 +94,76 @@ class EpisodeWriter:
             if v is not None and v.shape != (n,):
                 raise LogError(f"episode {self._id}: values shape {v.shape}, want ({n},)")
             extra = (pr, v)
-        self._pending.append((frame, q, a, f, extra))
         self._last_step = step
         self.frames += 1
         self._log._now = self._clock0 + step
+        if self._codec is not None and not self._pending:
+            part = self._compiled(frame, q, a, f, extra)
+            if part >= 3:
+                return
+            self._pending_part = part  # (from here on, Python, up to the next drain)
+        self._pending.append((frame, q, a, f, extra))
         if len(self._pending) >= self._log.batch_frames:
             self._drain()
 
+    def _compiled(self, frame: StepFrame, q: Any, a: Any, f: Any, extra: Any) -> int:
+        """A frame's messages through the compiled codec, into the records it holds until
+        its chunk fills or the next drain; returns the message it stopped at (3: all)."""
+        log = self._log
+        policy = None
+        if q is not None or a is not None or f is not None or extra is not None:
+            policy = self._policy(int(frame.step), q, a, f, extra).SerializeToString()
+        part = 0
+        while True:
+            if not self._held:  # (nothing else writes to the chunk while records are held)
+                if log._closed:
+                    raise LogError("log writer is closed")
+                self._room = log._mcap.room()
+                self._seqs[:] = [log._seq.get(c, 0) for c in self._channels]
+            if self._rows.size < 3 * (self._held + 3):
+                self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+            self._held, part, full = self._codec.append(  # type: ignore[union-attr]
+                self._buf, self._rows, self._held, frame, part, self._id, self._clock0,
+                self._channels, self._seqs, policy, stepcodec.capture_tail, self._room,
+            )  # fmt: skip
+            if not full:
+                return part
+            self._hand_over()  # (the chunk is full: it closes after the last record)
+            if part >= 3:
+                return part
+
+    def _hand_over(self) -> None:
+        """The compiled codec's records to the MCAP writer (which closes the chunk if they
+        filled it), and the channels' sequence numbers back to the log."""
+        if not self._held:
+            return
+        log = self._log
+        rows = self._rows[: 3 * self._held].reshape(self._held, 3)
+        data, self._buf, self._held = self._buf, bytearray(), 0
+        for c, seq in zip(self._channels, self._seqs.tolist(), strict=True):
+            log._seq[c] = seq
+        log._mcap.add_records(data, rows)
+
     def _drain(self) -> None:
-        """Encode the frames held since the last drain and write every frame's messages
-        in frame order: by the compiled codec where it can be had
-        (:mod:`recorders.stepcodec`), else, and from any frame it does not read on, their
-        ``Step`` messages in one batch (:func:`recorders.step_batch.encode_steps`), then
-        each message through the MCAP writer. The bytes are the same."""
+        """Write every message of the frames written so far, in frame order: the records
+        the compiled codec holds (:mod:`recorders.stepcodec`), then the frames held for
+        the Python path, their ``Step`` messages encoded in one batch
+        (:func:`recorders.step_batch.encode_steps`) and each message written through the
+        MCAP writer. The bytes are the same either way."""
+        self._hand_over()
         pending, self._pending = self._pending, []
         if not pending:
             return
-        frames = [p[0] for p in pending]
-        policy = None
-        if any(q is not None or a is not None or f is not None or extra is not None
-               for _, q, a, f, extra in pending):  # fmt: skip
-            policy = [
-                None
-                if q is None and a is None and f is None and extra is None
-                else self._policy(int(frame.step), q, a, f, extra).SerializeToString()
-                for frame, q, a, f, extra in pending
-            ]
-        start = part = 0
-        lib = stepcodec.library()
-        if lib is not None:
-            start, part = self._log._write_records(lib, frames, self._id, self._clock0, policy)
-        if start < len(frames):
-            self._drain_python(frames[start:], part, None if policy is None else policy[start:])
+        policy = [
+            None
+            if q is None and a is None and f is None and extra is None
+            else self._policy(int(frame.step), q, a, f, extra).SerializeToString()
+            for frame, q, a, f, extra in pending
+        ]
+        part, self._pending_part = self._pending_part, 0
+        self._drain_python([p[0] for p in pending], part, policy)
 
-    def _drain_python(self, frames: list[StepFrame], part: int, policy: list[Any] | None) -> None:
+    def _drain_python(self, frames: list[StepFrame], part: int, policy: list[Any]) -> None:
         """The drain's messages in Python, from message ``part`` of the first frame
         (0: its Step, 1: its Background, 2: its policy outputs)."""
         steps = encode_steps(frames, self._id)
@@ -126,7 +177,7 @@ class EpisodeWriter:
             if frame.background_xy is not None and skip < 2:
                 bg = encode_background(self._id, step, frame.background_xy)
                 log._write_bytes("/episode/background", bg, clock)
-            if policy is not None and policy[j] is not None:
+            if policy[j] is not None and skip < 3:
                 log._write_bytes("/episode/policy", policy[j], clock)
 
     def _policy(

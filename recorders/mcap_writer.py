@@ -100,7 +100,7 @@ class McapWriter:
         self._reset_chunk()
 
     def _reset_chunk(self) -> None:
-        self._parts: list[bytes] = []
+        self._parts: list[bytes | bytearray] = []
         self._size = 0
         self._indexes: dict[int, list[tuple[int, int] | np.ndarray]] = {}
         """Per channel, its messages' (log time, offset) in the chunk: a pair per message
@@ -223,7 +223,7 @@ class McapWriter:
         passes them)."""
         return self._chunk_size - self._size
 
-    def add_records(self, data: bytes, rows: np.ndarray) -> None:
+    def add_records(self, data: bytes | bytearray, rows: np.ndarray) -> None:
         """Message records already framed (``recorders.stepcodec``), end to end, as
         ``add_message`` would have written them one by one: ``rows`` holds each one's
         (channel, log time, offset in ``data``), in order. The books are kept as
@@ -369,7 +369,7 @@ class McapWriter:
 
     def _write_chunk(
         self,
-        parts: list[bytes],
+        parts: list[bytes | bytearray],
         t0: int,
         t1: int,
         chunk_indexes: dict[int, list[tuple[int, int] | np.ndarray]],

@@ -141,6 +141,8 @@ class LogWriter:
         self._closed = False
         self._seq: dict[int, int] = {}
         self._mcap = McapWriter(stream, chunk_size=chunk_size, background=background)
+        self._codec = stepcodec.library()
+        """The compiled step codec, or None (:mod:`recorders.stepcodec`)."""
         self._mcap.start(profile=PROFILE, library=LIBRARY)
         self._mcap.add_metadata(
             METADATA_NAME,
@@ -168,40 +170,6 @@ class LogWriter:
         self._seq[channel] = seq + 1
         t = clock * _NS
         self._mcap.add_message(channel, log_time=t, data=data, publish_time=t, sequence=seq)
-
-    def _write_records(
-        self,
-        lib: Any,
-        frames: list[Any],
-        episode_id: int,
-        clock0: int,
-        policy: list[bytes | None] | None,
-    ) -> tuple[int, int]:
-        """Write frames' messages through the compiled codec (``recorders.stepcodec``),
-        a chunk's worth per call; returns where it stopped (frame, message of the frame):
-        ``(len(frames), 0)`` when all were written, earlier at a frame it does not read."""
-        if self._closed:
-            raise LogError("log writer is closed")
-        channels = (
-            self._channels["/episode/step"],
-            self._channels["/episode/background"],
-            self._channels["/episode/policy"],
-        )
-        seqs = np.array([self._seq.get(c, 0) for c in channels], np.int64)
-        index = np.empty(9 * len(frames), np.uint64)
-        at = part = 0
-        mcap = self._mcap
-        while at < len(frames):
-            got = lib.records(frames, at, part, episode_id, clock0, channels, seqs, policy,
-                              stepcodec.capture_tail, mcap.room(), index)  # fmt: skip
-            if got is None:
-                break
-            data, n, at, part = got
-            mcap.add_records(data, index[: 3 * n].reshape(n, 3))
-        for c, seq in zip(channels, seqs.tolist(), strict=True):
-            if seq:
-                self._seq[c] = seq
-        return at, part
 
     def flush(self) -> None:
         """Close the current chunk and push everything to the stream, and to disk if

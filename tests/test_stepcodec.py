@@ -1,13 +1,13 @@
 """The compiled step codec writes the log the Python writer writes, byte for byte.
 
-``recorders.stepcodec`` turns a drained batch of frames into MCAP message records in
-C++. Every test here writes the same episodes twice, with ``PEPCRL_FASTPATH=on`` and
-``off``, and compares the whole files: the Step, Background and policy messages, their
-sequence numbers and log times, the chunks (a small chunk size closes them inside a
-batch, between a frame's messages), the message indexes, statistics and summary. The
-frames are the made-up ones of ``test_step_batch`` (every edge value of the encoder),
-frames with float64 and int64 arrays, non-contiguous ones, and a batch where one frame
-holds an array the codec does not read (float16: it stops there and Python goes on).
+``recorders.stepcodec`` turns each frame into MCAP message records in C++. Every test
+here writes the same episodes twice, with ``PEPCRL_FASTPATH=on`` and ``off``, and
+compares the whole files: the Step, Background and policy messages, their sequence
+numbers and log times, the chunks (a small chunk size closes them between a frame's
+messages), the message indexes, statistics and summary. The frames are the made-up ones
+of ``test_step_batch`` (every edge value of the encoder), frames with float64 and int64
+arrays, non-contiguous ones, and an episode where some frames hold an array the codec
+does not read (float16: Python writes from there to the next drain).
 """
 
 from __future__ import annotations
@@ -77,14 +77,14 @@ def _log(episodes: list[tuple[int, list[StepFrame], list[dict]]], chunk: int, ba
 
 
 class _Counted:
-    """The compiled codec, counting the records it wrote."""
+    """The compiled codec, counting the frames it wrote whole."""
 
     def __init__(self, lib: object) -> None:
         self.lib, self.messages = lib, 0
 
-    def records(self, *args: object) -> object:
-        got = self.lib.records(*args)  # type: ignore[attr-defined]
-        self.messages += 0 if got is None else got[1]
+    def append(self, *args: object) -> object:
+        got = self.lib.append(*args)  # type: ignore[attr-defined]
+        self.messages += got[1] == 3
         return got
 
 
@@ -195,13 +195,15 @@ def test_a_frame_the_codec_does_not_read_is_written_by_python_from_there(tmp_pat
     data = _both([(1, frames, _extras(rng, frames, 0.3))], 1500, 256)
     lib = stepcodec.library()
     assert lib is not None
-    index = np.empty(9 * 30, np.uint64)
-    seqs = np.zeros(3, np.int64)
-    args = (1, 0, (2, 3, 4), seqs, None, stepcodec.capture_tail, 1 << 30, index)
-    got = lib.records(frames, 0, 0, *args)
-    assert got is not None and got[2:] == (11, 0)  # stopped at frame 11's Step
-    assert lib.records(frames, 11, 0, *args) is None
-    assert lib.records(frames, 20, 0, *args)[2:] == (20, 1)  # frame 20's Step, not its Background
+    rows, seqs = np.empty(9, np.uint64), np.zeros(3, np.int64)
+
+    def append(frame: StepFrame) -> tuple[int, int, bool]:
+        return lib.append(bytearray(), rows, 0, frame, 0, 1, 0, (2, 3, 4), seqs, None,
+                          stepcodec.capture_tail, 1 << 30)  # fmt: skip
+
+    assert append(frames[10]) == (2, 3, False)  # both messages
+    assert append(frames[11]) == (0, 0, False)  # declined at its Step
+    assert append(frames[20]) == (1, 1, False)  # its Step, not its Background
     path = tmp_path / "log.mcap"
     path.write_bytes(data)
     assert [e.frames for e in open_run(path).episodes] == [30]  # (read back whole)
@@ -215,20 +217,30 @@ def test_the_chunk_closes_after_the_message_that_fills_it() -> None:
     assert lib is not None
     rng = np.random.default_rng(8)
     frames = [_with_background(rng, _frame(rng, 3, 2, 8, i + 1, False), 5) for i in range(6)]
-    index = np.empty(9 * 6, np.uint64)
+    rows = np.empty(3 * 15, np.uint64)
+
+    def play(room: int, seqs: np.ndarray) -> tuple[bytearray, int, list[tuple[int, bool]]]:
+        buf, n, stops = bytearray(), 0, []
+        for f in frames:
+            n, part, full = lib.append(buf, rows, n, f, 0, 0, 0, (2, 3, 4), seqs, None,
+                                       stepcodec.capture_tail, room)  # fmt: skip
+            stops.append((part, full))
+            if full:
+                break
+        return buf, n, stops
+
+    whole, n, stops = play(1 << 30, np.zeros(3, np.int64))
+    assert n == 12 and stops == [(3, False)] * 6
+    index = rows[: 3 * n].reshape(n, 3).copy()
+    assert index[:, 0].tolist() == [2, 3] * 6
+    assert index[:, 1].tolist() == [s * 10**9 for s in range(1, 7) for _ in (0, 1)]
+    assert int(index[0, 2]) == 0 and (np.diff(index[:, 2].astype(np.int64)) > 31).all()
+    room = int(index[4, 2])  # the 5th record starts here: it is the one that passes
     seqs = np.zeros(3, np.int64)
-    whole = lib.records(frames, 0, 0, 0, 0, (2, 3, 4), seqs.copy(), None,
-                        stepcodec.capture_tail, 1 << 30, index)  # fmt: skip
-    assert whole[1:] == (12, 6, 0)
-    rows = index[: 3 * 12].reshape(12, 3).copy()
-    room = int(rows[4, 2])  # the 5th record starts here: it is the one that passes
-    part = lib.records(frames, 0, 0, 0, 0, (2, 3, 4), seqs, None, stepcodec.capture_tail,
-                       room, index)  # fmt: skip
-    assert part[1:] == (5, 2, 1)  # frame 2's Step written, its Background next
-    assert part[0] == whole[0][: int(rows[5, 2])]
+    cut, n, stops = play(room, seqs)
+    assert stops == [(3, False), (3, False), (1, True)]  # frame 2's Step, then full
+    assert n == 5 and cut == whole[: int(index[5, 2])]
     assert seqs.tolist() == [3, 2, 0]
-    assert rows[:, 0].tolist() == [2, 3] * 6
-    assert rows[:, 1].tolist() == [s * 10**9 for s in range(1, 7) for _ in (0, 1)]
 
 
 def test_the_library_writes_the_schemas_field_numbers() -> None:

@@ -175,7 +175,7 @@ def run(
     """Measure recording; ``out`` keeps the recorded run (default: a temporary folder)."""
     from pepcrl_tools.runner import run_episode
     from pepcrl_tools.sim.config import Scenario, SimConfig
-    from recorders import RunWriter, map_sha256, open_run, steps_frame
+    from recorders import RunWriter, map_sha256, open_run, stepcodec, steps_frame
     from recorders.encodings import compare_encodings
 
     sc = Scenario.parse(scenario)
@@ -219,7 +219,9 @@ def run(
                     "sim_config": config.to_dict(), "bench": "record"}  # fmt: skip
         try:
             with RunWriter(run_dir, manifest=manifest, net_xml=net_xml) as w:
-                # one untimed episode warms the world, the policy and the writer's imports
+                # one untimed episode warms the world, the policy and the writer's imports,
+                # and the step codec is loaded (built, the first time) before any timing
+                stepcodec.library()
                 run_episode(world, policy, seeds[0])
                 if plain_world is not world:
                     run_episode(plain_world, policy, seeds[0])
