@@ -21,7 +21,7 @@ import os
 import struct
 import zlib
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 import zstandard
@@ -87,6 +87,7 @@ class McapWriter:
         self._writes: list[Future[None]] = []
         """Chunks handed to the pool, in order, not yet seen written."""
         self._syncs: list[Future[None]] = []
+        self._thread_failed = False
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
         self._attachment_indexes: list[bytes] = []
@@ -360,7 +361,19 @@ class McapWriter:
         if sync:
             self._write_chunk(*job)
         else:
-            self._writes.append(self._executor().submit(self._write_chunk, *job))
+            self._writes.append(self._executor().submit(self._write_chunk_after, *job))
+
+    def _write_chunk_after(self, *job: Any) -> None:
+        """:meth:`_write_chunk` on the writer's thread, unless a chunk before it failed
+        (then nothing more is written: the file stops where the failure left it, as it
+        does when a chunk fails on the calling thread)."""
+        if self._thread_failed:
+            raise OSError("not written: a chunk before it failed")
+        try:
+            self._write_chunk(*job)
+        except BaseException:
+            self._thread_failed = True
+            raise
 
     def _executor(self) -> ThreadPoolExecutor:
         if self._pool is None:
