@@ -3,19 +3,21 @@ line 2).
 
 Runs ``bench record`` (grid3x3 P6-E3 greedy, recorded and baseline both at ``--detail``
 (default ``agents``), ``--episodes`` episodes) with the writer's parts each wrapped in a
-``perf_counter`` pair, and prints microseconds per recorded frame for each: the
-``Step`` encoding, the per-frame bookkeeping of ``write_step`` and of the drain, the
-MCAP writes, and what every episode's ``end`` costs once (the chunk's zstd compression,
-its index, the fsync that makes the episode durable), and ``begin_episode`` (its meta
-chunk). The parts' sum is checked against ``bench record``'s own writer time. The
-fixed costs are the ones no encoder can remove: an episode is durable on disk when
-``end`` returns (README, "Crash safety").
+``perf_counter`` pair, and prints microseconds per recorded frame for each, on the
+stepping thread: the compiled codec's records (or, with ``PEPCRL_FASTPATH=off``, the
+batch ``Step`` encoding and the MCAP message writes), their hand-over to the MCAP
+writer, the rest of ``write_step`` and of the drains, and what every episode's ``end``
+costs once (its chunk's compression and index, written before ``end`` returns, and any
+wait for the writer's thread), and ``begin_episode`` (its meta chunk). The parts' sum is
+set beside ``bench record``'s own writer time; the wrappers add about a microsecond a
+call, and the codec is called once a frame. Then the time the writer's thread spent
+beside it: chunks that filled mid-episode (zstd, CRC, writes) and the fsyncs after each
+episode's end.
 
     .venv/bin/python benchmarks/writer_parts.py [--episodes 20] [--keep-frames] [--detail full]
 
-``--keep-frames`` keeps each drained batch's frames alive until its episode ends, so they
-are freed outside the writer's timing: the drain's own time then shows how much of it
-was freeing the 256 frames it held (which the unrecorded pass frees one a step).
+``--keep-frames`` keeps each drained batch's frames (the Python path's) alive until its
+episode ends, so they are freed outside the writer's timing.
 """
 
 from __future__ import annotations
@@ -29,8 +31,8 @@ from typing import Any
 import recorders.episode_writer as ew
 import recorders.mcap_writer as mw
 import recorders.writer as wr
-from recorders import stepcodec
 from pepcrl_tools.bench.record import run
+from recorders import stepcodec
 
 _ACC: dict[str, float] = {}
 _STACKS = threading.local()

@@ -1,9 +1,9 @@
-// A drained batch of episode frames as MCAP message records (issue 17): the Step and
-// Background messages of each frame, in protobuf's exact bytes, each framed as an MCAP
-// Message record, end to end. recorders/stepcodec.py builds and drives it; the rules it
-// follows are those of recorders/step_batch.py (proto3 as upb writes it) and of
-// recorders/mcap_writer.py (the Message record), and tests/test_stepcodec.py holds its
-// bytes to both.
+// An episode's frames as MCAP message records (issue 17): the Step and Background
+// messages of each frame (and its policy outputs, serialized by the caller), in
+// protobuf's exact bytes, each framed as an MCAP Message record, end to end.
+// recorders/stepcodec.py builds and drives it; the rules it follows are those of
+// recorders/step_batch.py (proto3 as upb writes it) and of recorders/mcap_writer.py (the
+// Message record), and tests/test_stepcodec.py holds its bytes to both.
 //
 // Python API (METH_FASTCALL, positional):
 //   abi() -> int

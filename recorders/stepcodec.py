@@ -1,23 +1,26 @@
-"""A drained batch of frames as MCAP message records, compiled (issue 17, line 2).
+"""Frames as MCAP message records, compiled (issue 17, line 2).
 
-An episode writer drains up to 256 frames at a time (:mod:`recorders.episode_writer`):
-each frame's ``Step`` and ``Background`` messages (and its policy outputs, encoded by
-protobuf beforehand) become MCAP Message records in the chunk in progress. In Python
-that is numpy's batch encoding (:mod:`recorders.step_batch`), one encoded background and
-one ``McapWriter.add_message`` per message: about 20 us a frame at detail ``agents`` and
-30 at ``full``. ``_stepcodec.cpp`` does the same in one call per chunk's worth of frames:
-it reads each frame's arrays through the buffer protocol, writes the messages with the
-bytes protobuf gives (the rules of :mod:`recorders.step_batch`), frames each as an MCAP
-Message record with its channel, sequence number and log time, and stops after the
-message that fills the chunk, as the MCAP writer closes a chunk after it. The records and
-their index rows go to :meth:`recorders.mcap_writer.McapWriter.add_records`, which keeps
-the same books ``add_message`` keeps. The file's bytes are the same either way
-(``tests/test_stepcodec.py`` compares them, and ``benchmarks/same_bytes.sh`` whole runs).
+Each recorded frame becomes a ``Step`` message, at detail ``full`` a ``Background``
+message, and with a learner's outputs a ``PolicyOutput`` message (encoded by protobuf
+beforehand), each an MCAP Message record in the chunk in progress. In Python that is
+numpy's batch encoding (:mod:`recorders.step_batch`), one encoded background and one
+``McapWriter.add_message`` per message: about 20 us a frame at detail ``agents`` and 30 at
+``full``. ``_stepcodec.cpp`` does it in one call per frame, at ``write_step``: it reads
+the frame's arrays through numpy's C API, writes the messages with the bytes protobuf
+gives (the rules of :mod:`recorders.step_batch`), frames each as an MCAP Message record
+with its channel, sequence number and log time, appends them to the episode's records,
+and stops after the message that fills the chunk, as the MCAP writer closes a chunk
+after it. The records and their index rows go to
+:meth:`recorders.mcap_writer.McapWriter.add_records`, which keeps the books
+``add_message`` keeps, when the chunk fills or at the episode writer's next drain. The
+file's bytes are the same either way (``tests/test_stepcodec.py`` compares whole logs,
+and ``benchmarks/same_bytes.sh`` whole runs).
 
 It is built like the world's compiled reads, into the same cache, and obeys the same
 switch (:mod:`pepcrl_tools.native`: ``PEPCRL_FASTPATH=auto|on|off``). A frame holding an
 array it does not read (a dtype other than float32/float64 for floats or an integer or
-bool type for integers, more than two dimensions) is encoded in Python from there on.
+bool type for integers, more than two dimensions, not a numpy array) is written by the
+Python path, from that message up to the episode writer's next drain.
 """
 
 from __future__ import annotations

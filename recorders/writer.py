@@ -28,24 +28,34 @@ Crash safety
 ------------
 :meth:`LogWriter.begin_episode` closes the chunk holding the episode's meta (so a
 killed process leaves enough on disk to name the partial episode), and
-:meth:`EpisodeWriter.end` closes the current chunk, flushes and ``fsync``s the file, so
-a process killed at any later moment leaves a file whose prefix holds every finished
-episode; the reader recovers them from a file without footer and names the partial one.
-Learner records written outside an episode become durable at the next episode end,
-checkpoint, :meth:`RunWriter.flush` or close. An exception or KeyboardInterrupt inside
-``with RunWriter(...)`` writes an ``/episode/aborted`` marker for the episode in progress
-and finishes the file with its index and footer.
+:meth:`EpisodeWriter.end` closes the current chunk and writes it to the file before it
+returns, so a process killed at any later moment leaves a file whose prefix holds every
+finished episode; the reader recovers them from a file without footer and names the
+partial one. The ``fsync`` that makes an ended episode survive a power cut as well
+starts at its end and runs on the writer's thread (below); :meth:`LogWriter.flush`,
+close and the next episode's end wait for it. Learner records written outside an
+episode become durable at the next episode end, checkpoint, :meth:`RunWriter.flush` or
+close. An exception or KeyboardInterrupt inside ``with RunWriter(...)`` writes an
+``/episode/aborted`` marker for the episode in progress and finishes the file with its
+index and footer.
 
-Batching
---------
-An episode holds up to ``batch_frames`` frames (default 256) and encodes them together,
-at the latest at :meth:`EpisodeWriter.end`. Their ``Step`` messages are built by numpy
-for the whole batch (:mod:`recorders.step_batch`), with the bytes protobuf gives: a batch
-has a fixed cost of about 0.2 ms, so a frame costs about 8 us in batches of 256 against
-15 us built one by one by protobuf (``benchmarks/step_batch_check.py``). Frames are
-owned by the writer from ``write_step`` on (the world never mutates a frame it returned;
-don't either); policy outputs are copied. ``batch_frames=1`` encodes every frame at
-once. The batch size changes no byte of the log.
+Encoding and the writer's thread
+--------------------------------
+Where the compiled step codec can be had (:mod:`recorders.stepcodec`, on by default,
+``PEPCRL_FASTPATH=off`` turns it off), :meth:`EpisodeWriter.write_step` turns each frame
+into MCAP message records at once (its ``Step``, ``Background`` and policy messages), and
+the frame is the writer's no longer. Otherwise an episode holds up to ``batch_frames``
+frames (default 256) and encodes them together, at the latest at
+:meth:`EpisodeWriter.end`: their ``Step`` messages built by numpy for the whole batch
+(:mod:`recorders.step_batch`), with the bytes protobuf gives. Frames are owned by the
+writer from ``write_step`` on (the world never mutates a frame it returned; don't
+either); policy outputs are copied. Neither the codec nor the batch size changes a byte
+of the log. A chunk that fills inside an episode is compressed (zstd), checksummed and
+written on the MCAP writer's one worker thread while the episode goes on, in chunk
+order; whatever writes the file itself waits for it first, so the bytes are those of
+one thread (``background=False`` writes every chunk on the calling thread). An error
+writing a chunk there is raised on the calling thread by the episode's end at the
+latest, and nothing after it is written.
 
 Rotation rule
 -------------
