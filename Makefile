@@ -27,6 +27,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	$(BIN)/rerun analytics disable >/dev/null 2>&1 || true
 	@$(BIN)/python -c 'from pepcrl_tools.sim import fastpath; print("the world'"'"'s libsumo reads:", fastpath.status())'
+	@$(BIN)/python -c 'from recorders import stepcodec; print("the log'"'"'s step encoder:", stepcodec.status())'
 	touch $(STAMP)
 
 demo: venv

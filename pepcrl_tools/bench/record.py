@@ -366,6 +366,11 @@ def report(b: RecordBench) -> None:
         f">= {READER_TARGET:,.0f} " + (ok if b.reader_rows_per_s >= READER_TARGET else bad),
     )
     console.print(t)
+    from pepcrl_tools.sim import fastpath
+    from recorders import stepcodec
+
+    console.print(f"the world's libsumo reads: {fastpath.status()}; the log's step encoder: "
+                  f"{stepcodec.status()} (PEPCRL_FASTPATH=auto|on|off)")  # fmt: skip
     if not b.steps_match:
         console.print("[yellow]note:[/] the two passes of an episode differed in length")
     if b.source == "synthetic":
