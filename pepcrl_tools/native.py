@@ -21,9 +21,11 @@ Imports nothing of the package but its error type.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.machinery
 import importlib.util
+import logging
 import os
 import re
 import shutil
@@ -31,11 +33,13 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import ModuleType
 
 from pepcrl_tools.errors import UserError
+
+log = logging.getLogger(__name__)
 
 FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off")
 
@@ -120,6 +124,50 @@ def build(stem: str, source: Path, includes: Sequence[Path], built_against: str 
     return target
 
 
+class Helper:
+    """One compiled helper: opened (built if need be) once a process, under the switch.
+
+    ``opener`` builds and imports the module, raising OSError (or ImportError) where it
+    cannot; ``what`` names it in errors and ``fallback`` says what is used instead."""
+
+    def __init__(self, opener: Callable[[], ModuleType], what: str, fallback: str) -> None:
+        self._open = opener
+        self.what = what
+        self.fallback = fallback
+        self.load = functools.cache(self._load)
+        """(the module or None, "compiled" or why not); ``load.cache_clear()`` retries."""
+        self._warned: set[str] = set()
+
+    def _load(self) -> tuple[ModuleType | None, str]:
+        try:
+            lib = self._open()
+        except (OSError, ImportError, subprocess.SubprocessError, AttributeError) as exc:
+            return None, str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return lib, "compiled"
+
+    def library(self) -> ModuleType | None:
+        """The module, or None where it is off or cannot be had (``auto``: one log line
+        says why, once)."""
+        chosen = mode()
+        if chosen == "off":
+            return None
+        lib, why = self.load()
+        if lib is None:
+            if chosen == "on":
+                raise FastPathError(f"PEPCRL_FASTPATH=on, but {self.what} failed: {why}")
+            if why not in self._warned:
+                self._warned.add(why)
+                log.info("%s unavailable (%s); %s", self.what, why, self.fallback)
+        return lib
+
+    def available(self) -> tuple[bool, str]:
+        """(whether the module is used, why not): for one-line status reports."""
+        if mode() == "off":
+            return False, "PEPCRL_FASTPATH=off"
+        lib, why = self.load()
+        return lib is not None, why
+
+
 def load(name: str, path: Path) -> ModuleType:
     """Import the extension module ``name`` (its ``PyInit_`` name) from ``path``."""
     loader = importlib.machinery.ExtensionFileLoader(name, str(path))
@@ -131,4 +179,4 @@ def load(name: str, path: Path) -> ModuleType:
     return module
 
 
-__all__ = ["FLAGS", "FastPathError", "build", "cache_dir", "compiler", "load", "mode"]
+__all__ = ["FLAGS", "FastPathError", "Helper", "build", "cache_dir", "compiler", "load", "mode"]

@@ -239,6 +239,19 @@ void put_message(std::string& out, int number, const std::string& body) {
     out += body;
 }
 
+// `sub` cleared, then the fields Pursuers and Evaders share, numbered alike
+static_assert(P_LANE == E_LANE && P_POS == E_POS && P_X == E_X && P_Y == E_Y &&
+              P_SPEED == E_SPEED && P_ANGLE == E_ANGLE, "Pursuers and Evaders differ");
+void put_motion(std::string& sub, const Arr& lane, const Arr& pos, const Arr& xy,
+                const Arr& speed, const Arr& angle) {
+    sub.clear();
+    put_varints(sub, P_LANE, lane, as_sint32);
+    put_floats(sub, P_POS, pos);
+    put_pairs(sub, P_X, P_Y, xy);
+    put_floats(sub, P_SPEED, speed);
+    put_floats(sub, P_ANGLE, angle);
+}
+
 PyObject* attr(PyObject* o, PyObject* name) { return PyObject_GetAttr(o, name); }
 
 // interned attribute names
@@ -328,23 +341,13 @@ int encode_step(PyObject* frame, uint64_t episode_id, PyObject* capture_tail, st
         put_raw(out, &sim_time, 8);
     }
     if ((p_xy.n | e_xy.n) & 1) return 0;  // (an odd number of coordinates: Python's rules)
-    sub.clear();
-    put_varints(sub, P_LANE, p_lane, as_sint32);
-    put_floats(sub, P_POS, p_pos);
-    put_pairs(sub, P_X, P_Y, p_xy);
-    put_floats(sub, P_SPEED, p_speed);
-    put_floats(sub, P_ANGLE, p_angle);
+    put_motion(sub, p_lane, p_pos, p_xy, p_speed, p_angle);
     put_varints(sub, P_ACTION, p_action, as_sint32);
     put_floats(sub, P_REWARD, p_reward);
     put_varints(sub, P_TARGET, p_target, as_sint32);
     put_floats(sub, P_DISTANCE, p_dist);
     put_message(out, S_PURSUERS, sub);
-    sub.clear();
-    put_varints(sub, E_LANE, e_lane, as_sint32);
-    put_floats(sub, E_POS, e_pos);
-    put_pairs(sub, E_X, E_Y, e_xy);
-    put_floats(sub, E_SPEED, e_speed);
-    put_floats(sub, E_ANGLE, e_angle);
+    put_motion(sub, e_lane, e_pos, e_xy, e_speed, e_angle);
     put_varints(sub, E_CAPTURED, e_captured, as_bool);
     put_message(out, S_EVADERS, sub);
     put_varints(out, S_BV, bv, as_int32);

@@ -25,17 +25,12 @@ Python path, from that message up to the episode writer's next drain.
 
 from __future__ import annotations
 
-import logging
-import subprocess
-from functools import cache
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 from pepcrl_tools import native
 from recorders.schema import MESSAGES, _varint, capture_messages
-
-log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_stepcodec.cpp")
 ABI = 1
@@ -73,41 +68,19 @@ def _open() -> ModuleType:
     return lib
 
 
-@cache
-def _load() -> tuple[ModuleType | None, str]:
-    try:
-        lib = _open()
-    except (OSError, ImportError, subprocess.SubprocessError, AttributeError) as exc:
-        return None, str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    return lib, "compiled"
+_HELPER = native.Helper(_open, "the compiled step codec", "encoding frames in Python")
+_load = _HELPER.load
 
 
 def library() -> ModuleType | None:
     """The compiled codec, or None where it is off or cannot be had (``auto``)."""
-    chosen = native.mode()
-    if chosen == "off":
-        return None
-    lib, why = _load()
-    if lib is None:
-        if chosen == "on":
-            raise native.FastPathError(
-                f"PEPCRL_FASTPATH=on, but the compiled step codec failed: {why}"
-            )
-        _warn_once(why)
-    return lib
-
-
-@cache
-def _warn_once(why: str) -> None:
-    log.info("compiled step codec unavailable (%s); encoding frames in Python", why)
+    return _HELPER.library()
 
 
 def status() -> str:
     """One phrase: how the writer encodes frames (``bench record`` prints it)."""
-    if native.mode() == "off":
-        return "Python (PEPCRL_FASTPATH=off)"
-    lib, why = _load()
-    return "compiled" if lib is not None else f"Python ({why})"
+    used, why = _HELPER.available()
+    return "compiled" if used else f"Python ({why})"
 
 
 _T_CAPTURES = _varint(MESSAGES["Step"].DESCRIPTOR.fields_by_name["captures"].number << 3 | 2)

@@ -25,10 +25,7 @@ same either way (``tests/test_frames_fixture.py`` plays its episodes both ways,
 from __future__ import annotations
 
 import ctypes
-import logging
 import os
-import subprocess
-from functools import cache
 from pathlib import Path
 from types import ModuleType
 
@@ -36,8 +33,6 @@ import numpy as np
 
 from pepcrl_tools import native
 from pepcrl_tools.native import FastPathError, mode
-
-log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_fastpath.cpp")
 ABI = 11
@@ -74,40 +69,19 @@ def _open() -> ModuleType:
     return lib
 
 
-@cache
-def _load() -> tuple[ModuleType | None, str]:
-    try:
-        lib = _open()
-    except (OSError, ImportError, subprocess.SubprocessError, AttributeError) as exc:
-        return None, str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    return lib, "compiled"
+_HELPER = native.Helper(_open, "the compiled reads", "using libsumo's bindings")
+_load = _HELPER.load
 
 
 def library() -> ModuleType | None:
     """The compiled reads, or None where they are off or cannot be had (``auto``)."""
-    chosen = mode()
-    if chosen == "off":
-        return None
-    lib, why = _load()
-    if lib is None:
-        if chosen == "on":
-            raise FastPathError(f"PEPCRL_FASTPATH=on, but the compiled reads failed: {why}")
-        _warn_once(why)
-    return lib
-
-
-@cache
-def _warn_once(why: str) -> None:
-    log.info("compiled libsumo reads unavailable (%s); using libsumo's bindings", why)
+    return _HELPER.library()
 
 
 def status() -> str:
     """One phrase: what the world steps with (``bench env`` prints it)."""
-    chosen = mode()
-    if chosen == "off":
-        return "bindings (PEPCRL_FASTPATH=off)"
-    lib, why = _load()
-    return "compiled reads" if lib is not None else f"bindings ({why})"
+    used, why = _HELPER.available()
+    return "compiled reads" if used else f"bindings ({why})"
 
 
 class LaneIndex:
