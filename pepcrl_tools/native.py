@@ -100,16 +100,23 @@ def _build(target: Path, command: list[str]) -> None:
             os.unlink(tmp)
 
 
-def build(stem: str, source: Path, includes: Sequence[Path], built_against: str = "") -> Path:
+def build(
+    stem: str,
+    source: Path,
+    includes: Sequence[Path],
+    built_against: str = "",
+    link: Sequence[str] = (),
+) -> Path:
     """The cached build of ``source`` (compiling it first where it is missing), named
-    ``STEM-<16 hex>.so``; OSError where there is no compiler or it fails."""
+    ``STEM-<16 hex>.so``, with the linker arguments ``link`` after it; OSError where there
+    is no compiler or it fails."""
     cxx = compiler()
     if cxx is None:
         raise OSError("no C++ compiler (set CXX, or install g++)")
     command = [cxx, *FLAGS]
     for path in (*includes, python_include()):
         command += ["-I", str(path)]
-    command.append(str(source))
+    command += [str(source), *link]
     key = hashlib.sha256()
     key.update(source.read_bytes())
     key.update("\0".join(command).encode())

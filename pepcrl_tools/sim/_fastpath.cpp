@@ -4,8 +4,8 @@
 // std::string, crosses SWIG's wrapper and boxes its result: about 0.1 us a call around
 // 0.05-0.1 us of SUMO's own work, and a world step makes hundreds of them (one per lane,
 // one per background vehicle at detail `full`). Here the same libsumo C++ functions the
-// bindings call are called on the same simulation (the symbols of libsumo's compiled
-// Python module, made global before this library is loaded), over ID lists converted
+// bindings call are called on the same simulation (this library is linked against
+// libsumo's compiled Python module, the copy already loaded), over ID lists converted
 // once, with the results written straight into numpy buffers. Same functions, same
 // values: `pepcrl_tools/sim/fastpath.py` loads it and falls back to the bindings.
 //

@@ -15,17 +15,16 @@ fraction of the cost (``benchmarks/fastpath_reads.py`` times both).
 It is compiled on first use against the headers the eclipse-sumo wheel ships and
 Python's own, into the cache of :mod:`pepcrl_tools.native` (which also holds the
 ``PEPCRL_FASTPATH`` switch: ``auto``, ``on`` or ``off``), under a name that also hashes
-libsumo's build. It is imported after libsumo's compiled module has been made global
-(``RTLD_NOLOAD | RTLD_GLOBAL``: no second copy is loaded), so its calls resolve to the
-running simulation. Frames and logs are the
-same either way (``tests/test_frames_fixture.py`` plays its episodes both ways,
+libsumo's build. It is linked against libsumo's compiled module (``-l:_libsumo.so`` with
+its folder as run path), so the dynamic loader resolves its libsumo calls to the copy
+Python already loaded, the running simulation, while libsumo's symbols stay local (made
+global, they had taken the place of other libraries' own, and a process that recorded
+and then used Rerun crashed at exit). Frames and logs are the same either way (``tests/test_frames_fixture.py`` plays its episodes both ways,
 ``tests/test_fastpath.py`` compares each read value by value); only the time differs.
 """
 
 from __future__ import annotations
 
-import ctypes
-import os
 from pathlib import Path
 from types import ModuleType
 
@@ -57,12 +56,14 @@ def _open() -> ModuleType:
         raise OSError(f"libsumo's headers are not in {include}")
     module = _libsumo_module()
     stat = module.stat()
+    # linked against libsumo's compiled module (found by its path, already loaded by
+    # Python): the library's libsumo symbols resolve to the simulation already running,
+    # and libsumo's symbols stay local to it (made global, they took the place of those
+    # of libraries loaded later, and rerun's crashed the process at exit)
+    link = [f"-L{module.parent}", f"-l:{module.name}", f"-Wl,-rpath,{module.parent}"]
     target = native.build(
-        "fastpath", SOURCE, [include], f"{module}\0{stat.st_size}\0{stat.st_mtime_ns}"
+        "fastpath", SOURCE, [include], f"{module}\0{stat.st_size}\0{stat.st_mtime_ns}", link
     )
-    # libsumo's compiled module, loaded by Python with local symbols, is made global so
-    # the library's undefined libsumo symbols resolve to the simulation already running
-    ctypes.CDLL(str(module), mode=os.RTLD_NOLOAD | os.RTLD_NOW | ctypes.RTLD_GLOBAL)
     lib = native.load("_fastpath", target)
     if lib.abi() != ABI:
         raise OSError(f"{target} is not this version's library")
