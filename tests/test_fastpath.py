@@ -279,3 +279,41 @@ def test_the_compiled_near_capture_test_agrees_with_the_rule_to_a_micrometre(
         if closest > 1e-4:
             far = reads.near_capture(n, rule, closest - 1e-5, length, SWEPT_SUBSTEPS)
             assert not far, f"trial {trial}: near at 10 um below the rule's distance"
+
+
+_STEP_THEN_RERUN = """
+import sys
+from pepcrl_tools.cli.main import main
+
+def run(*args):
+    sys.argv = ["pepcrl-tools", *args]
+    try:
+        main()
+    except SystemExit as exc:
+        return exc.code
+    return 0
+
+out = sys.argv[1]
+assert run("record", "--map", "tiny", "--scenario", "P3-E1", "--algo", "greedy",
+           "--episodes", "1", "--max-steps", "20", "--out", out) == 0
+assert run("view", out, "--spawn") == 2  # (no display: one line, exit 2)
+"""
+
+
+def test_a_process_that_steps_with_the_compiled_reads_then_uses_rerun_exits_cleanly(
+    tmp_path: Path,
+) -> None:
+    """libsumo's symbols stay local to it: made global, they took the place of Rerun's
+    own, and the process died at exit (double free, exit 134)."""
+    import os
+    import subprocess
+    import sys
+
+    _compiled()
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["PEPCRL_FASTPATH"] = "on"
+    done = subprocess.run(
+        [sys.executable, "-c", _STEP_THEN_RERUN, str(tmp_path / "run")],
+        env=env, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-800:]
