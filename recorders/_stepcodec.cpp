@@ -425,17 +425,21 @@ void put_record(std::string& out, uint16_t channel, uint32_t seq, uint64_t t, co
 
 template <class T>
 T* array_of(PyObject* a, Py_ssize_t need, const char* what) {
-    Py_buffer v;
-    if (PyObject_GetBuffer(a, &v, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) != 0) return nullptr;
-    T* p = static_cast<T*>(v.buf);
-    const Py_ssize_t have = v.len / static_cast<Py_ssize_t>(sizeof(T));
-    PyBuffer_Release(&v);  // (the caller keeps the array alive for the call)
-    if (have < need) {
-        PyErr_Format(PyExc_ValueError, "records: %s holds %zd values, needs %zd", what, have,
-                     need);
+    // (numpy's C API: its buffer export costs a few hundred ns a call)
+    constexpr int type = sizeof(T) == 8 && static_cast<T>(-1) < 0 ? NPY_INT64 : NPY_UINT64;
+    PyArrayObject* arr = reinterpret_cast<PyArrayObject*>(a);
+    if (!PyArray_Check(a) || PyArray_TYPE(arr) != type || !PyArray_IS_C_CONTIGUOUS(arr) ||
+        !PyArray_ISWRITEABLE(arr) || !PyArray_ISNOTSWAPPED(arr)) {
+        PyErr_Format(PyExc_TypeError, "append: %s must be a writable contiguous %s array",
+                     what, type == NPY_INT64 ? "int64" : "uint64");
         return nullptr;
     }
-    return p;
+    if (PyArray_SIZE(arr) < need) {
+        PyErr_Format(PyExc_ValueError, "append: %s holds %zd values, needs %zd", what,
+                     static_cast<Py_ssize_t>(PyArray_SIZE(arr)), need);
+        return nullptr;
+    }
+    return static_cast<T*>(PyArray_DATA(arr));
 }
 
 PyObject* py_append(PyObject*, PyObject* const* a, Py_ssize_t nargs) {
