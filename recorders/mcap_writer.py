@@ -45,6 +45,18 @@ def _map(items: dict[str, str]) -> bytes:
     return _U32.pack(len(body)) + body
 
 
+def _settle(futures: list[Future[None]]) -> None:
+    """Wait for each future in turn, dropping it from the list once done (raising what
+    it raised, once)."""
+    while futures:
+        first = futures[0]
+        try:
+            first.result()
+        finally:
+            if first.done():
+                futures.pop(0)
+
+
 def fsync(fileno: int) -> None:
     """``os.fsync``, where the file can be synced (not a pipe, say)."""
     with contextlib.suppress(OSError):
@@ -265,10 +277,9 @@ class McapWriter:
 
     def wait(self) -> None:
         """Wait for the chunks handed to the writer's thread (raising what writing one
-        raised); the stream is then this thread's again."""
-        writes, self._writes = self._writes, []
-        for f in writes:
-            f.result()
+        raised); the stream is then this thread's again. A chunk is forgotten only once
+        it is done: interrupted here (Ctrl-C), the next wait waits for it again."""
+        _settle(self._writes)
 
     def sync_later(self, fileno: int) -> None:
         """``os.fsync(fileno)`` on the writer's thread (at once without one); the next
@@ -281,9 +292,7 @@ class McapWriter:
     def wait_synced(self) -> None:
         """Wait for the chunks being written and the fsyncs started by :meth:`sync_later`."""
         self.wait()
-        syncs, self._syncs = self._syncs, []
-        for f in syncs:
-            f.result()
+        _settle(self._syncs)
 
     def finish(self) -> None:
         """Write the last chunk, the summary section and the footer (and stop the

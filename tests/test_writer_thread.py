@@ -139,3 +139,34 @@ def test_the_fsync_after_an_episode_runs_beside_and_flush_waits_for_it(
     w.flush()  # waits for the end's fsync, then syncs itself
     assert len(done) == 2
     w.close()
+
+
+def test_a_chunk_still_being_written_is_waited_for_again_after_an_interrupt() -> None:
+    """Ctrl-C while waiting for the writer's thread must not let the stepping thread write
+    the file while a chunk is still being written there: the chunk stays in the list."""
+    from concurrent.futures import Future
+
+    class Interrupted(Future[None]):
+        calls = 0
+
+        def result(self, timeout: float | None = None) -> None:
+            self.calls += 1
+            if self.calls == 1:
+                raise KeyboardInterrupt
+            return super().result(timeout)
+
+    writing = Interrupted()
+    futures: list[Future[None]] = [writing]
+    with pytest.raises(KeyboardInterrupt):
+        mw._settle(futures)
+    assert futures == [writing]
+    writing.set_result(None)
+    mw._settle(futures)
+    assert futures == []
+    failed, later = Future[None](), Future[None]()
+    failed.set_exception(OSError("No space left on device"))
+    later.set_result(None)
+    futures = [failed, later]
+    with pytest.raises(OSError):
+        mw._settle(futures)
+    assert futures == [later]  # (raised once; the next chunk is still waited for)
