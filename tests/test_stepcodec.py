@@ -18,6 +18,7 @@ import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -35,9 +36,12 @@ from recorders.schema import MESSAGES
 NET = b'<net version="1.20"><location netOffset="0,0"/></net>\n'
 
 
-def _compiled() -> None:
-    if stepcodec._load()[0] is None:
-        pytest.skip(f"the step codec cannot be built here: {stepcodec._load()[1]}")
+def _compiled() -> Any:
+    """The compiled codec, whatever PEPCRL_FASTPATH says (skips where it cannot be had)."""
+    lib, why = stepcodec._load()
+    if lib is None:
+        pytest.skip(f"the step codec cannot be built here: {why}")
+    return lib
 
 
 @contextmanager
@@ -91,7 +95,7 @@ class _Counted:
 def _both(episodes: list[tuple[int, list[StepFrame], list[dict]]], chunk: int, batch: int) -> bytes:
     """The log written by the compiled codec; asserts that it wrote messages and that
     Python writes the same bytes."""
-    counted = _Counted(stepcodec.library())
+    counted = _Counted(_compiled())
     real = stepcodec.library
     stepcodec.library = lambda: counted  # type: ignore[assignment]
     try:
@@ -193,8 +197,7 @@ def test_a_frame_the_codec_does_not_read_is_written_by_python_from_there(tmp_pat
         frames[20], background_xy=frames[20].background_xy.astype(np.float16)
     )
     data = _both([(1, frames, _extras(rng, frames, 0.3))], 1500, 256)
-    lib = stepcodec.library()
-    assert lib is not None
+    lib = _compiled()
     rows, seqs = np.empty(9, np.uint64), np.zeros(3, np.int64)
 
     def append(frame: StepFrame) -> tuple[int, int, bool]:
@@ -212,9 +215,7 @@ def test_a_frame_the_codec_does_not_read_is_written_by_python_from_there(tmp_pat
 def test_the_chunk_closes_after_the_message_that_fills_it() -> None:
     """The codec stops after the message that passes the room it is given, as
     ``McapWriter.add_message`` closes a chunk after it."""
-    _compiled()
-    lib = stepcodec.library()
-    assert lib is not None
+    lib = _compiled()
     rng = np.random.default_rng(8)
     frames = [_with_background(rng, _frame(rng, 3, 2, 8, i + 1, False), 5) for i in range(6)]
     rows = np.empty(3 * 15, np.uint64)
@@ -244,9 +245,8 @@ def test_the_chunk_closes_after_the_message_that_fills_it() -> None:
 
 
 def test_the_library_writes_the_schemas_field_numbers() -> None:
-    _compiled()
-    lib = stepcodec.library()
-    assert lib is not None and lib.layout() == stepcodec.schema_layout()
+    lib = _compiled()
+    assert lib.layout() == stepcodec.schema_layout()
     for message, fields in stepcodec._LAYOUT:
         assert set(fields) == {f.name for f in MESSAGES[message].DESCRIPTOR.fields}, message
 
