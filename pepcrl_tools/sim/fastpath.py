@@ -19,8 +19,9 @@ libsumo's build. It is linked against libsumo's compiled module (``-l:_libsumo.s
 its folder as run path), so the dynamic loader resolves its libsumo calls to the copy
 Python already loaded, the running simulation, while libsumo's symbols stay local (made
 global, they had taken the place of other libraries' own, and a process that recorded
-and then used Rerun crashed at exit). Frames and logs are the same either way (``tests/test_frames_fixture.py`` plays its episodes both ways,
-``tests/test_fastpath.py`` compares each read value by value); only the time differs.
+and then used Rerun crashed at exit). Frames and logs are the same either way
+(``tests/test_frames_fixture.py`` plays its episodes both ways, ``tests/test_fastpath.py``
+compares each read value by value); only the time differs.
 """
 
 from __future__ import annotations
