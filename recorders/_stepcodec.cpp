@@ -67,6 +67,13 @@ inline void put_tag(std::string& out, int number, int wire) {
     put_varint(out, static_cast<uint64_t>(number) << 3 | wire);
 }
 
+// a varint field, left out when zero (proto3)
+inline void put_nonzero(std::string& out, int number, uint64_t v) {
+    if (!v) return;
+    put_tag(out, number, 0);
+    put_varint(out, v);
+}
+
 inline void put_raw(std::string& out, const void* p, size_t n) {
     out.append(static_cast<const char*>(p), n);
 }
@@ -326,14 +333,8 @@ int encode_step(PyObject* frame, uint64_t episode_id, PyObject* capture_tail, st
         const int r = open_arr(frame, f.name, f.kind, *f.arr);
         if (r <= 0) return r;
     }
-    if (episode_id) {
-        put_tag(out, S_EPISODE, 0);
-        put_varint(out, episode_id);
-    }
-    if (step) {
-        put_tag(out, S_STEP, 0);
-        put_varint(out, static_cast<uint64_t>(step));
-    }
+    put_nonzero(out, S_EPISODE, episode_id);
+    put_nonzero(out, S_STEP, static_cast<uint64_t>(step));
     uint64_t bits;
     std::memcpy(&bits, &sim_time, 8);
     if (bits) {
@@ -368,14 +369,8 @@ int encode_step(PyObject* frame, uint64_t episode_id, PyObject* capture_tail, st
     long long teleports, agent_teleports;
     if (get_int(frame, N_TELEPORTS, teleports) < 0) return -1;
     if (get_int(frame, N_AGENT_TELEPORTS, agent_teleports) < 0) return -1;
-    if (teleports) {
-        put_tag(out, S_TELEPORTS, 0);
-        put_varint(out, static_cast<uint64_t>(teleports));
-    }
-    if (agent_teleports) {
-        put_tag(out, S_AGENT_TELEPORTS, 0);
-        put_varint(out, static_cast<uint64_t>(agent_teleports));
-    }
+    put_nonzero(out, S_TELEPORTS, static_cast<uint64_t>(teleports));
+    put_nonzero(out, S_AGENT_TELEPORTS, static_cast<uint64_t>(agent_teleports));
     bool terminated, truncated;
     if (get_bool(frame, N_TERMINATED, terminated) < 0) return -1;
     if (get_bool(frame, N_TRUNCATED, truncated) < 0) return -1;
@@ -396,14 +391,8 @@ int encode_background(PyObject* xy_obj, uint64_t episode_id, long long step, std
     Arr xy;
     Py_INCREF(xy_obj);
     if (!xy.open(xy_obj, FLOAT) || (xy.n & 1)) return 0;
-    if (episode_id) {
-        put_tag(out, B_EPISODE, 0);
-        put_varint(out, episode_id);
-    }
-    if (step) {
-        put_tag(out, B_STEP, 0);
-        put_varint(out, static_cast<uint64_t>(step));
-    }
+    put_nonzero(out, B_EPISODE, episode_id);
+    put_nonzero(out, B_STEP, static_cast<uint64_t>(step));
     put_pairs(out, B_X, B_Y, xy);
     return 1;
 }

@@ -376,11 +376,17 @@ PyObject* py_names(PyObject*, PyObject* const* a, Py_ssize_t n) {
     return PyLong_FromVoidPtr(ids);
 }
 
-PyObject* py_free_names(PyObject*, PyObject* const* a, Py_ssize_t n) {
-    if (!args_ok(n, 1, "free_names")) return nullptr;
-    delete as<Names>(a[0]);
+// the free_* functions: delete the object behind a handle made by names/lane_index
+template <class T>
+PyObject* free_handle(PyObject* const* a, Py_ssize_t n, const char* what) {
+    if (!args_ok(n, 1, what)) return nullptr;
+    delete as<T>(a[0]);
     if (PyErr_Occurred()) return nullptr;
     Py_RETURN_NONE;
+}
+
+PyObject* py_free_names(PyObject*, PyObject* const* a, Py_ssize_t n) {
+    return free_handle<Names>(a, n, "free_names");
 }
 
 // lane_index(dict of str to int) -> handle; free_lane_index(handle)
@@ -408,10 +414,7 @@ PyObject* py_lane_index(PyObject*, PyObject* const* a, Py_ssize_t n) {
 }
 
 PyObject* py_free_lane_index(PyObject*, PyObject* const* a, Py_ssize_t n) {
-    if (!args_ok(n, 1, "free_lane_index")) return nullptr;
-    delete as<LaneIndex>(a[0]);
-    if (PyErr_Occurred()) return nullptr;
-    Py_RETURN_NONE;
+    return free_handle<LaneIndex>(a, n, "free_lane_index");
 }
 
 PyObject* py_lane_counts(PyObject*, PyObject* const* a, Py_ssize_t n) {
