@@ -72,9 +72,8 @@ _HELPER = native.Helper(_open, "the compiled step codec", "encoding frames in Py
 _load = _HELPER.load
 
 
-def library() -> ModuleType | None:
-    """The compiled codec, or None where it is off or cannot be had (``auto``)."""
-    return _HELPER.library()
+library = _HELPER.library
+"""The compiled module, or None where it is off or cannot be had (``auto``)."""
 
 
 def status() -> str:

@@ -75,9 +75,8 @@ _HELPER = native.Helper(_open, "the compiled reads", "using libsumo's bindings")
 _load = _HELPER.load
 
 
-def library() -> ModuleType | None:
-    """The compiled reads, or None where they are off or cannot be had (``auto``)."""
-    return _HELPER.library()
+library = _HELPER.library
+"""The compiled module, or None where it is off or cannot be had (``auto``)."""
 
 
 def status() -> str:
