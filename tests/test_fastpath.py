@@ -137,21 +137,15 @@ def test_unknown_ids_read_as_the_bindings_fallbacks_have_them(world: PursuitWorl
 
 
 def test_auto_falls_back_to_the_bindings_where_the_library_cannot_be_built(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+    monkeypatch: pytest.MonkeyPatch, no_compiler: Path
 ) -> None:
-    monkeypatch.setenv("PEPCRL_FASTPATH_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setenv("CXX", "false")  # a compiler that always fails
-    fastpath._load.cache_clear()
-    try:
-        monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
-        assert fastpath.library() is None
-        assert fastpath.status().startswith("bindings (false failed")
-        monkeypatch.setenv("PEPCRL_FASTPATH", "on")
-        with pytest.raises(fastpath.FastPathError, match="PEPCRL_FASTPATH=on"):
-            fastpath.library()
-        assert not list((tmp_path / "cache").glob("*.so"))  # nothing half-built left
-    finally:
-        fastpath._load.cache_clear()
+    monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
+    assert fastpath.library() is None
+    assert fastpath.status().startswith("bindings (false failed")
+    monkeypatch.setenv("PEPCRL_FASTPATH", "on")
+    with pytest.raises(fastpath.FastPathError, match="PEPCRL_FASTPATH=on"):
+        fastpath.library()
+    assert not list(no_compiler.glob("*.so"))  # nothing half-built left
 
 
 def test_the_library_is_built_once_into_its_cache(

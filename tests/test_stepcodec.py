@@ -252,21 +252,16 @@ def test_the_library_writes_the_schemas_field_numbers() -> None:
 
 
 def test_the_python_path_where_the_codec_cannot_be_built(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, no_compiler: Path
 ) -> None:
-    monkeypatch.setenv("PEPCRL_FASTPATH_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setenv("CXX", "false")  # a compiler that always fails
-    stepcodec._load.cache_clear()
-    try:
-        monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
-        assert stepcodec.library() is None
-        assert stepcodec.status().startswith("Python (false failed")
-        rng = np.random.default_rng(2)
-        frames = [_frame(rng, 3, 2, 8, i, False) for i in range(4)]
-        (tmp_path / "log.mcap").write_bytes(_log([(0, frames, [{}] * 4)], 1 << 20, 256))
-        assert [e.frames for e in open_run(tmp_path / "log.mcap").episodes] == [4]
-        monkeypatch.setenv("PEPCRL_FASTPATH", "on")
-        with pytest.raises(FastPathError, match="step codec failed"):
-            stepcodec.library()
-    finally:
-        stepcodec._load.cache_clear()
+    monkeypatch.setenv("PEPCRL_FASTPATH", "auto")
+    assert stepcodec.library() is None
+    assert stepcodec.status().startswith("Python (false failed")
+    rng = np.random.default_rng(2)
+    frames = [_frame(rng, 3, 2, 8, i, False) for i in range(4)]
+    (tmp_path / "log.mcap").write_bytes(_log([(0, frames, [{}] * 4)], 1 << 20, 256))
+    assert [e.frames for e in open_run(tmp_path / "log.mcap").episodes] == [4]
+    monkeypatch.setenv("PEPCRL_FASTPATH", "on")
+    with pytest.raises(FastPathError, match="step codec failed"):
+        stepcodec.library()
+    assert not list(no_compiler.glob("*.so"))  # nothing half-built left
