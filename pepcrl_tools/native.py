@@ -175,14 +175,17 @@ class Helper:
         return lib is not None, why
 
 
-def load(name: str, path: Path) -> ModuleType:
-    """Import the extension module ``name`` (its ``PyInit_`` name) from ``path``."""
+def load(name: str, path: Path, abi: int) -> ModuleType:
+    """Import the extension module ``name`` (its ``PyInit_`` name) from ``path``; OSError
+    unless its ``abi()`` is ``abi`` (the version its Python side drives)."""
     loader = importlib.machinery.ExtensionFileLoader(name, str(path))
     spec = importlib.util.spec_from_file_location(name, path, loader=loader)
     if spec is None:
         raise OSError(f"{path} cannot be imported")
     module = importlib.util.module_from_spec(spec)
     loader.exec_module(module)
+    if module.abi() != abi:
+        raise OSError(f"{path} is not this version's library")
     return module
 
 

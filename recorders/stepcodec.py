@@ -60,9 +60,7 @@ def _open() -> ModuleType:
     import numpy as np
 
     target = native.build("stepcodec", SOURCE, [Path(np.get_include())], np.__version__)
-    lib = native.load("_stepcodec", target)
-    if lib.abi() != ABI:
-        raise OSError(f"{target} is not this version's library")
+    lib = native.load("_stepcodec", target, ABI)
     if lib.layout() != schema_layout():
         raise OSError(f"{target} writes other field numbers than the schema's")
     return lib
@@ -70,8 +68,6 @@ def _open() -> ModuleType:
 
 _HELPER = native.Helper(_open, "the compiled step codec", "encoding frames in Python")
 _load = _HELPER.load
-
-
 library = _HELPER.library
 """The compiled module, or None where it is off or cannot be had (``auto``)."""
 

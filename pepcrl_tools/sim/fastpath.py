@@ -65,16 +65,12 @@ def _open() -> ModuleType:
     target = native.build(
         "fastpath", SOURCE, [include], f"{module}\0{stat.st_size}\0{stat.st_mtime_ns}", link
     )
-    lib = native.load("_fastpath", target)
-    if lib.abi() != ABI:
-        raise OSError(f"{target} is not this version's library")
+    lib = native.load("_fastpath", target, ABI)
     return lib
 
 
 _HELPER = native.Helper(_open, "the compiled reads", "using libsumo's bindings")
 _load = _HELPER.load
-
-
 library = _HELPER.library
 """The compiled module, or None where it is off or cannot be had (``auto``)."""
 
