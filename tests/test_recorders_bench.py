@@ -37,3 +37,32 @@ def test_bench_record_codec_compares_both_writers_and_readers() -> None:
     for row in f.recovery[1:]:  # damaged copies: never all episodes, ours never fewer
         assert row.ours < 3 and row.ours >= max(row.mcap_seeking, row.mcap_stream)
     assert len(f.hand_bg_us) == len(f.upb_bg_us) == 3
+
+
+def test_pass_orders_balance_positions_and_neighbours() -> None:
+    from collections import Counter
+
+    from pepcrl_tools.bench.record import pass_orders
+
+    kinds = ("plain", "same", "recorded")
+    orders = [pass_orders(k, kinds) for k in range(6)]
+    assert all(sorted(o) == sorted(kinds) for o in orders)
+    for place in range(3):  # each pass twice in each place over two rounds of rotations
+        assert Counter(o[place] for o in orders) == {k: 2 for k in kinds}
+    follows = Counter((o[i], o[i + 1]) for o in orders for i in range(2))
+    assert len(follows) == 6 and set(follows.values()) == {2}  # every ordered pair, twice
+    assert [pass_orders(k, ("a", "b")) for k in range(4)] == [
+        ("a", "b"), ("b", "a"), ("b", "a"), ("a", "b"),
+    ]  # fmt: skip
+
+
+def test_bench_record_splits_observing_from_writing_on_the_same_episodes() -> None:
+    b = run(map_name="grid3x3", episodes=2, max_steps=12, detail="full", encodings=False)
+    assert b.source == "world" and b.baseline_detail == "agents" and b.steps_match
+    assert b.same_detail_seconds is not None and b.same_detail_seconds > 0
+    assert len(b.episode_overheads_pct) == len(b.same_detail_overheads_pct) == 2
+    same = b.same_detail_overhead_pct
+    assert same == (b.recorded_seconds - b.same_detail_seconds) / b.same_detail_seconds * 100
+    agents_only = run(map_name="grid3x3", episodes=1, max_steps=5, detail="agents",
+                      encodings=False)  # fmt: skip
+    assert agents_only.same_detail_seconds is None and agents_only.same_detail_median_pct is None

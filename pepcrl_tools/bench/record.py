@@ -6,9 +6,12 @@ Plays the same episodes (same seeds, same map) with and without a
 * episode wall time without and with recording, and the overhead in % of the first.
   The pass without recording runs a world at detail ``agents`` (``baseline_detail``):
   a world that is not logged has no reason to read every background position, so
-  the overhead includes the cost of observing for the log, not only of writing it
-  (``--baseline-detail full`` gives the old, writer-only figure). Both worlds play the
-  same episodes (detail changes what is read, never what is simulated);
+  the overhead includes the cost of observing for the log, not only of writing it.
+  Where the recorded detail is another (``full``, the default), each episode is also
+  played unrecorded at that detail, and the overhead against it is the writer's alone:
+  the two figures split the cost into observing for the log and writing it, on the same
+  episodes. All worlds play the same episodes (detail changes what is read, never what
+  is simulated), each episode's passes in a rotating order;
   also the time spent inside the writer itself (the part of the overhead that is
   recording, free of the run-to-run noise of SUMO);
 * bytes per step on disk (all files of the run over all frames);
@@ -68,10 +71,34 @@ class RecordBench:
     """Both passes of every episode took the same number of steps."""
     episode_overheads_pct: list[float] = field(default_factory=list)
     """Per episode: (recorded - plain) / plain, in %."""
+    same_detail_seconds: float | None = None
+    """Where ``baseline_detail`` is not ``detail``: the same episodes unrecorded at
+    ``detail`` (the writer-only baseline); else None."""
+    same_detail_overheads_pct: list[float] = field(default_factory=list)
+    """Per episode: (recorded - unrecorded at ``detail``) / that, in %."""
 
     @property
     def median_overhead_pct(self) -> float:
         return float(np.median(self.episode_overheads_pct)) if self.episode_overheads_pct else 0.0
+
+    @property
+    def overhead_quartiles_pct(self) -> tuple[float, float]:
+        """The per-episode overheads' first and third quartiles."""
+        return _quartiles(self.episode_overheads_pct)
+
+    @property
+    def same_detail_overhead_pct(self) -> float | None:
+        """Against the writer-only baseline, from the summed wall times (None without it)."""
+        if self.same_detail_seconds is None:
+            return None
+        return (self.recorded_seconds - self.same_detail_seconds) / self.same_detail_seconds * 100
+
+    @property
+    def same_detail_median_pct(self) -> float | None:
+        """Against the writer-only baseline, the median over episodes (None without it)."""
+        if not self.same_detail_overheads_pct:
+            return None
+        return float(np.median(self.same_detail_overheads_pct))
 
     @property
     def overhead_pct(self) -> float:
@@ -88,6 +115,23 @@ class RecordBench:
     @property
     def reader_rows_per_s(self) -> float:
         return self.rows / self.read_seconds
+
+
+def _quartiles(values: list[float]) -> tuple[float, float]:
+    if not values:
+        return (0.0, 0.0)
+    q1, q3 = np.percentile(values, [25, 75])
+    return float(q1), float(q3)
+
+
+def pass_orders(k: int, kinds: tuple[str, ...]) -> tuple[str, ...]:
+    """The order episode ``k`` plays its passes in: rotations of ``kinds``, reversed on
+    every other round of rotations, so each pass comes first, last and (of three) in the
+    middle equally often and follows each other pass equally often."""
+    n = len(kinds)
+    r = k % n
+    order = kinds[r:] + kinds[:r]
+    return order[::-1] if (k // n) % 2 else order
 
 
 class _TimedSink:
@@ -210,9 +254,11 @@ def run(
         policy = _NullPolicy(sc.n_pursuers)
         algo = "none"
     seeds = [seed + k for k in range(episodes)]
-    plain = recorded = writer = 0.0
+    plain = recorded = writer = same = 0.0
     per_episode: list[float] = []
+    per_episode_same: list[float] = []
     steps_match = True
+    kinds = ("plain", "recorded") if plain_world is world else ("plain", "same", "recorded")
     with tempfile.TemporaryDirectory(prefix="pepcrl-bench-record-") as tmp:
         run_dir = out if out is not None else Path(tmp) / "run"
         manifest = {"seed": seed, "map_name": name, "scenario": sc.name, "algo": algo,
@@ -226,15 +272,19 @@ def run(
                 if plain_world is not world:
                     run_episode(plain_world, policy, seeds[0])
                 for k, s in enumerate(seeds):
-                    order = (False, True) if k % 2 == 0 else (True, False)
                     steps = []
-                    dt_plain = dt_rec = 0.0
-                    for record in order:
-                        if not record:
+                    dt_plain = dt_rec = dt_same = 0.0
+                    for kind in pass_orders(k, kinds):
+                        if kind == "plain":
                             t = time.perf_counter()
                             summary = run_episode(plain_world, policy, s)
                             dt_plain = time.perf_counter() - t
                             plain += dt_plain
+                        elif kind == "same":
+                            t = time.perf_counter()
+                            summary = run_episode(world, policy, s)  # (unrecorded)
+                            dt_same = time.perf_counter() - t
+                            same += dt_same
                         else:
                             t = time.perf_counter()
                             ep = w.begin_episode(
@@ -260,8 +310,10 @@ def run(
                             recorded += dt_rec
                             writer += sink.seconds + begin + end
                         steps.append(summary.steps)
-                    steps_match &= steps[0] == steps[1]
+                    steps_match &= len(set(steps)) == 1
                     per_episode.append((dt_rec - dt_plain) / dt_plain * 100)
+                    if dt_same:
+                        per_episode_same.append((dt_rec - dt_same) / dt_same * 100)
         finally:
             world.close()
             if plain_world is not world:
@@ -315,6 +367,8 @@ def run(
         codec=codec_figures,
         steps_match=steps_match,
         episode_overheads_pct=per_episode,
+        same_detail_seconds=same if "same" in kinds else None,
+        same_detail_overheads_pct=per_episode_same,
     )
 
 
@@ -354,6 +408,21 @@ def report(b: RecordBench) -> None:
         f"<= {OVERHEAD_TARGET_PCT:.0f} % "
         + (ok if b.median_overhead_pct <= OVERHEAD_TARGET_PCT else bad),
     )
+    q1, q3 = b.overhead_quartiles_pct
+    t.add_row("  per-episode quartiles", f"{q1:+.2f} to {q3:+.2f} %", "")
+    if b.same_detail_seconds is not None:
+        t.add_row(
+            f"episode wall time, no recording (detail {b.detail})",
+            f"{b.same_detail_seconds / per:.3f} s",
+            "",
+        )
+        q1, q3 = _quartiles(b.same_detail_overheads_pct)
+        t.add_row(
+            f"overhead against detail {b.detail} unrecorded (the writer's alone), median "
+            "over episodes",
+            f"{b.same_detail_median_pct:+.2f} % ({q1:+.2f} to {q3:+.2f})",
+            "",
+        )
     t.add_row(
         "time inside the writer",
         f"{b.writer_pct:.2f} % ({b.writer_seconds / max(b.frames, 1) * 1e6:.0f} us/step)",
