@@ -156,14 +156,7 @@ def observe(
         if on_lane:
             bv_all = bv_all - np.bincount(on_lane, minlength=len(bv_all))
         bv = np.minimum(np.maximum(bv_all, 0), _INT16_MAX).astype(np.int16)
-    bg_xy = None
-    if w.config.detail == "full":
-        pts = w._fast.positions() if w._fast is not None else None
-        if pts is None:
-            positions = map(_raw.vehicle_getPosition, w._bg_sorted)  # (see sim.background)
-            xy_bg = itertools.chain.from_iterable(positions)
-            pts = np.fromiter(xy_bg, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
-        bg_xy = pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion
+    bg_xy = background_xy(w)
     return StepFrame(
         step=w._step,
         sim_time=float(w._step_time),
@@ -186,6 +179,19 @@ def observe(
         background_xy=bg_xy,
         captures=captures,
     )
+
+
+def background_xy(w: PursuitWorld) -> np.ndarray | None:
+    """At detail ``full``, the (B', 2) float32 positions of the background vehicles on
+    the road, in ID order (those still waiting for insertion left out); else None."""
+    if w.config.detail != "full":
+        return None
+    pts = w._fast.positions() if w._fast is not None else None
+    if pts is None:
+        positions = map(_raw.vehicle_getPosition, w._bg_sorted)  # (see sim.background)
+        xy_bg = itertools.chain.from_iterable(positions)
+        pts = np.fromiter(xy_bg, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
+    return pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion
 
 
 def score(
