@@ -57,7 +57,7 @@ def _drive(w: PursuitWorld, steps: int) -> Iterator[int]:
 
 def test_every_compiled_read_equals_the_bindings_value_by_value(world: PursuitWorld) -> None:
     w = world
-    internal_seen = jams_seen = False
+    internal_seen = jams_seen = waiting_seen = False
     for k in _drive(w, 60):
         fast = w._fast
         assert fast is not None
@@ -67,6 +67,8 @@ def test_every_compiled_read_equals_the_bindings_value_by_value(world: PursuitWo
         assert got is not None and np.array_equal(got, want.astype(np.int64)), f"step {k}"
         xy = itertools.chain.from_iterable(map(raw.vehicle_getPosition, w._bg_sorted))
         want_xy = np.fromiter(xy, np.float32).reshape(-1, 2)
+        waiting_seen |= bool((want_xy[:, 0] <= -1e9).any())
+        want_xy = want_xy[want_xy[:, 0] > -1e9]  # (not yet inserted: left out)
         got_xy = fast.positions()
         assert got_xy is not None and np.array_equal(got_xy, want_xy), f"step {k}"
         present = [v for v in w._bg_ids if v in set(libsumo.vehicle.getIDList())]
@@ -98,8 +100,8 @@ def test_every_compiled_read_equals_the_bindings_value_by_value(world: PursuitWo
         assert got_agents[3] is not None and np.array_equal(got_agents[3], bv.astype(np.int16))
         internal_seen |= 1 in got_agents[1]
     # the drive saw agents on junction-internal lanes, where the lane position reads 0,
-    # and vehicles at the jam fuse
-    assert internal_seen and jams_seen
+    # vehicles at the jam fuse, and background vehicles waiting to be inserted again
+    assert internal_seen and jams_seen and waiting_seen
 
 
 def test_unknown_ids_read_as_the_bindings_fallbacks_have_them(world: PursuitWorld) -> None:

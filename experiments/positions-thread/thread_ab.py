@@ -47,7 +47,8 @@ for ep in range(6):
                 break
         res[on].append((time.perf_counter() - t0) / 25)
 for on in (False, True):
-    print("helper on " if on else "helper off", f"median {statistics.median(res[on]) * 1e6:.1f} us/step")
-ratios = [a / b for a, b in zip(res[True], res[False])]
+    label = "helper on " if on else "helper off"
+    print(label, f"median {statistics.median(res[on]) * 1e6:.1f} us/step")
+ratios = [a / b for a, b in zip(res[True], res[False], strict=False)]
 print(f"on/off median of paired blocks {statistics.median(ratios):.4f}")
 print(f"stepping thread's wait in positions_wait: median {statistics.median(waits) * 1e6:.1f} us")

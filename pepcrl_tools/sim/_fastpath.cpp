@@ -33,7 +33,7 @@ const Names& names(const void* handle) { return *static_cast<const Names*>(handl
 
 namespace {
 
-constexpr int ABI = 11;
+constexpr int ABI = 12;
 
 // Vehicles on each normal lane: out[target[i]] += lane_getLastStepVehicleNumber(lanes[i])
 // for every counted lane i (normal and junction-internal), out having n_out entries.
@@ -113,19 +113,27 @@ int64_t fp_jam_poll(const void* vehicles, const int64_t* rows, int64_t n, double
     return count;
 }
 
-// 2-D positions of every vehicle, as float32 (x, y) pairs (the cast numpy makes).
+// 2-D positions of the vehicles on the road, in order, as float32 (x, y) pairs (the
+// cast numpy makes) packed from out[0]: a vehicle SUMO has not inserted yet reads
+// INVALID_DOUBLE_VALUE (-2^30) and is left out, as the world's fallback drops an x of
+// -1e9 or less (compared in float32). Returns how many were kept, or -(1 + i) where
+// vehicle i's getter threw.
 int64_t fp_positions(const void* vehicles, float* out) {
     const Names& ids = names(vehicles);
+    int64_t kept = 0;
     for (size_t i = 0; i < ids.size(); ++i) {
         try {
             const libsumo::TraCIPosition p = libsumo::Vehicle::getPosition(ids[i], false);
-            out[2 * i] = static_cast<float>(p.x);
-            out[2 * i + 1] = static_cast<float>(p.y);
+            const float x = static_cast<float>(p.x);
+            if (!(x > -1e9f)) continue;
+            out[2 * kept] = x;
+            out[2 * kept + 1] = static_cast<float>(p.y);
+            ++kept;
         } catch (...) {
-            return 1 + static_cast<int64_t>(i);
+            return -1 - static_cast<int64_t>(i);
         }
     }
-    return 0;
+    return kept;
 }
 
 using LaneIndex = std::unordered_map<std::string, int32_t>;

@@ -35,7 +35,7 @@ from pepcrl_tools import native
 from pepcrl_tools.native import FastPathError, mode
 
 SOURCE = Path(__file__).with_name("_fastpath.cpp")
-ABI = 11
+ABI = 12
 """What ``abi()`` of a library this module can drive returns."""
 
 
@@ -316,11 +316,13 @@ class Reads:
         return self._out[:count].tolist()
 
     def positions(self) -> np.ndarray | None:
-        """(B, 2) float32 positions of the background vehicles in ID order (a view of a
-        buffer the next call overwrites)."""
-        if self._lib.positions(*self._xy_args):
+        """(B', 2) float32 positions of the background vehicles on the road, in ID order
+        (one SUMO has not inserted yet is left out): a view of a buffer the next call
+        overwrites."""
+        kept = self._lib.positions(*self._xy_args)
+        if kept < 0:
             return None
-        return self._xy.reshape(-1, 2)
+        return self._xy[: 2 * kept].reshape(-1, 2)
 
 
 __all__ = ["ABI", "FastPathError", "Names", "Reads", "library", "mode", "status"]

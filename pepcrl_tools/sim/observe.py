@@ -187,10 +187,11 @@ def background_xy(w: PursuitWorld) -> np.ndarray | None:
     if w.config.detail != "full":
         return None
     pts = w._fast.positions() if w._fast is not None else None
-    if pts is None:
-        positions = map(_raw.vehicle_getPosition, w._bg_sorted)  # (see sim.background)
-        xy_bg = itertools.chain.from_iterable(positions)
-        pts = np.fromiter(xy_bg, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
+    if pts is not None:
+        return pts.copy()  # (the compiled read leaves out those not yet inserted)
+    positions = map(_raw.vehicle_getPosition, w._bg_sorted)  # (see sim.background)
+    xy_bg = itertools.chain.from_iterable(positions)
+    pts = np.fromiter(xy_bg, np.float32, 2 * len(w._bg_sorted)).reshape(-1, 2)
     return pts[pts[:, 0] > -1e9]  # drop vehicles still waiting for insertion
 
 
