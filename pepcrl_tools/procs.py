@@ -1,19 +1,89 @@
 """Worker-process hygiene shared by every pool of the toolkit (episode recording and
 training rollouts): a worker ignores Ctrl-C, which the terminal sends to the whole
 process group and which is the parent's to handle, stops on SIGTERM, and exits as soon
-as its parent does, even after a SIGKILL. Imports nothing of ours."""
+as its parent does, even after a SIGKILL. And the sections that keep an interrupt out of
+the log writer's bookkeeping (:func:`defer_interrupt`, :func:`section`). Imports
+nothing of ours."""
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
 import ctypes.util
+import functools
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+MAIN_THREAD = threading.main_thread().ident
+"""Signal handlers run in the main thread only, so only its sections count."""
+
+
+class _Sections:
+    """How deep the main thread is in the log writer's calls, and the exception a signal
+    handler left for the outermost one to raise as it returns."""
+
+    __slots__ = ("depth", "pending")
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.pending: BaseException | None = None
+
+
+SECTIONS = _Sections()
+"""A handler that raises (``pepcrl_tools.runner.interrupt_handlers``) does so between any
+two bytecodes of the main thread. Inside the log writer that can fall between a record
+and its index entry, or between the compiled step codec's return and the count of the
+records it holds; the abort that follows would then finish the file with a chunk and
+its index that disagree. So the writer's calls from the main thread are sections
+(:func:`section`, or the same few lines inline in ``EpisodeWriter.write_step``), and a
+handler asks :func:`defer_interrupt` before it raises."""
+
+
+def defer_interrupt(exc: BaseException) -> bool:
+    """For a signal handler about to raise ``exc``: True where the main thread is inside
+    a writer section, which then raises ``exc`` as it returns, the writer whole (the
+    first exception deferred is kept, later ones dropped); False: raise it now."""
+    s = SECTIONS
+    if s.depth and threading.get_ident() == MAIN_THREAD:
+        if s.pending is None:
+            s.pending = exc
+        return True
+    return False
+
+
+def raise_deferred() -> None:
+    """Raise the exception a handler deferred, if any (the outermost section's end)."""
+    s = SECTIONS
+    exc, s.pending = s.pending, None
+    if exc is not None:
+        raise exc
+
+
+def section(func: F) -> F:
+    """Decorator: ``func``, called from the main thread, runs as a writer section (an
+    interrupt that arrives meanwhile is raised when it returns). Elsewhere, as is."""
+
+    @functools.wraps(func)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        if threading.get_ident() != MAIN_THREAD:
+            return func(*args, **kwargs)
+        s = SECTIONS
+        s.depth += 1
+        try:
+            return func(*args, **kwargs)
+        finally:
+            s.depth -= 1
+            if s.pending is not None and not s.depth:
+                raise_deferred()
+
+    return run  # type: ignore[return-value]
 
 
 def die_with_parent(parent_pid: int) -> None:

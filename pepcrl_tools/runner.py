@@ -36,7 +36,7 @@ from typing import Any, NoReturn, Protocol
 import numpy as np
 
 from pepcrl_tools.policy import Decision, Policy
-from pepcrl_tools.procs import children_ignore_sigint, quiet_worker
+from pepcrl_tools.procs import children_ignore_sigint, defer_interrupt, quiet_worker
 from pepcrl_tools.sim.config import Scenario, SimConfig
 from pepcrl_tools.sim.network import RoadNetwork
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
@@ -214,9 +214,11 @@ class Interrupted(KeyboardInterrupt):
 @contextlib.contextmanager
 def interrupt_handlers() -> Iterator[None]:
     """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread (SIGTERM would
-    otherwise kill the process without closing its files). Once one has arrived, later
-    ones are ignored, so the clean-up it starts (closing files, stopping workers, all
-    bounded by timeouts) is not cut short. Outside the main thread this does nothing."""
+    otherwise kill the process without closing its files), at once or, inside a call of
+    the log writer, as that call returns (:func:`pepcrl_tools.procs.defer_interrupt`).
+    Once one has arrived, later ones are ignored, so the clean-up it starts (closing
+    files, stopping workers, all bounded by timeouts) is not cut short. Outside the main
+    thread this does nothing."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -226,7 +228,10 @@ def interrupt_handlers() -> Iterator[None]:
         if seen:
             return
         seen.append(signum)
-        raise Interrupted(signum)
+        exc = Interrupted(signum)
+        if defer_interrupt(exc):  # (inside the log writer: raised as its call returns)
+            return
+        raise exc
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

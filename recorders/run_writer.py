@@ -15,6 +15,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from pepcrl_tools.procs import section
 from recorders import writer as _writer
 from recorders.episode_writer import EpisodeWriter
 from recorders.errors import LogError
@@ -335,28 +336,34 @@ class RunWriter:
                 cur = self._open_next()
         return cur
 
+    @section
     def begin_episode(self, meta: EpisodeMeta | Mapping[str, Any] | Any) -> EpisodeWriter:
         """Start an episode (in a new file if the rotation rule says so)."""
         m = coerce_meta(meta)
         return self._rotating(m.epoch).begin_episode(m)
 
+    @section
     def write_update(self, **kwargs: Any) -> None:
         """See :meth:`LogWriter.write_update`."""
         self._rotating(int(kwargs.get("epoch", -1))).write_update(**kwargs)
 
+    @section
     def write_pn_update(self, **kwargs: Any) -> None:
         """See :meth:`LogWriter.write_pn_update`."""
         self._rotating(int(kwargs.get("epoch", -1))).write_pn_update(**kwargs)
 
+    @section
     def write_checkpoint(self, **kwargs: Any) -> None:
         """See :meth:`LogWriter.write_checkpoint`."""
         self._rotating(int(kwargs.get("epoch", -1))).write_checkpoint(**kwargs)
 
+    @section
     def flush(self) -> None:
         """Make everything written so far durable (closes the current chunk)."""
         if self._log is not None:
             self._log.flush()
 
+    @section
     def close(self, reason: str = "closed", *, failed: bool = False) -> None:
         """Abort an open episode with ``reason`` and finish the current file.
 

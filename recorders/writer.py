@@ -37,7 +37,13 @@ close and the next episode's end wait for it. Learner records written outside an
 episode become durable at the next episode end, checkpoint, :meth:`RunWriter.flush` or
 close. An exception or KeyboardInterrupt inside ``with RunWriter(...)`` writes an
 ``/episode/aborted`` marker for the episode in progress and finishes the file with its
-index and footer.
+index and footer. The writer's calls from the main thread are sections
+(:func:`pepcrl_tools.procs.section`): a signal handler that asks
+:func:`pepcrl_tools.procs.defer_interrupt` before it raises, as the CLI's does, has its
+exception raised as the writer's call returns, never between a record and its index
+entry (which would leave the aborted file's last chunk and its index disagreeing).
+Python's own SIGINT handler does not ask; a program that records under it should
+install one that does.
 
 Encoding and the writer's thread
 --------------------------------
@@ -82,6 +88,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from pepcrl_tools.procs import section
 from pepcrl_tools.sim.types import Capture
 from recorders import stepcodec
 from recorders.episode_writer import EpisodeWriter
@@ -181,6 +188,7 @@ class LogWriter:
         t = clock * _NS
         self._mcap.add_message(channel, log_time=t, data=data, publish_time=t, sequence=seq)
 
+    @section
     def flush(self) -> None:
         """Close the current chunk and push everything to the stream, and to disk if
         fsync (waiting for an fsync an episode's end left running)."""
@@ -220,6 +228,7 @@ class LogWriter:
         return self._episode is not None
 
     # -- episodes ----------------------------------------------------------------------
+    @section
     def begin_episode(self, meta: EpisodeMeta | Mapping[str, Any] | Any) -> EpisodeWriter:
         """Start an episode; write its frames with the returned handle."""
         if self._episode is not None:
@@ -276,6 +285,7 @@ class LogWriter:
         if epoch >= 0:
             self.epochs.add(epoch)
 
+    @section
     def write_update(
         self,
         *,
@@ -327,6 +337,7 @@ class LogWriter:
         )
         self._learner_bytes("/learner/update", data, int(epoch))
 
+    @section
     def write_pn_update(
         self,
         *,
@@ -347,6 +358,7 @@ class LogWriter:
         )
         self._learner("/learner/pn", msg, int(epoch))
 
+    @section
     def write_checkpoint(self, *, epoch: int, agent: int, sha256: str, path: str | Path) -> None:
         """A saved checkpoint (agent -1 for the PN or a whole-learner file); made durable now."""
         msg = MESSAGES["Checkpoint"](
@@ -357,6 +369,7 @@ class LogWriter:
             self.flush()
 
     # -- closing -----------------------------------------------------------------------
+    @section
     def close(self, reason: str = "closed") -> None:
         """Abort an open episode (marker on ``/episode/aborted``), then finish the file."""
         if self._closed:
