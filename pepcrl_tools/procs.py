@@ -2,8 +2,8 @@
 training rollouts): a worker ignores Ctrl-C, which the terminal sends to the whole
 process group and which is the parent's to handle, stops on SIGTERM, and exits as soon
 as its parent does, even after a SIGKILL. And the sections that keep an interrupt out of
-the log writer's bookkeeping (:func:`defer_interrupt`, :func:`section`). Imports
-nothing of ours."""
+the log writer's bookkeeping (:func:`defer_interrupt`, :func:`section`,
+:func:`hold_sigint`). Imports nothing of ours."""
 
 from __future__ import annotations
 
@@ -64,6 +64,45 @@ def raise_deferred() -> None:
     exc, s.pending = s.pending, None
     if exc is not None:
         raise exc
+
+
+def _deferring_sigint(signum: int, frame: object) -> None:
+    """Python's default SIGINT handler, but asking :func:`defer_interrupt` first."""
+    exc = KeyboardInterrupt()
+    if defer_interrupt(exc):
+        return
+    raise exc
+
+
+class _Holds:
+    count = 0
+
+
+def hold_sigint() -> bool:
+    """Taken by a log writer as it opens: where the main thread's SIGINT handler is
+    Python's default (a script or notebook that records without the CLI), it is swapped
+    for one that defers to the writer's sections as the CLI's does, until the last
+    writer that took a hold releases it (:func:`release_sigint`). Another handler, or a
+    call from another thread, is left alone. Returns whether a hold was taken."""
+    if threading.get_ident() != MAIN_THREAD:
+        return False
+    if _Holds.count == 0:
+        if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+            return False
+        signal.signal(signal.SIGINT, _deferring_sigint)
+    elif signal.getsignal(signal.SIGINT) is not _deferring_sigint:
+        return False  # (someone set their own handler since: theirs stays)
+    _Holds.count += 1
+    return True
+
+
+def release_sigint() -> None:
+    """Give back a hold :func:`hold_sigint` took; the last one puts Python's default
+    handler back, unless someone set another handler meanwhile."""
+    _Holds.count = max(0, _Holds.count - 1)
+    if _Holds.count == 0 and threading.get_ident() == MAIN_THREAD:
+        if signal.getsignal(signal.SIGINT) is _deferring_sigint:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def section(func: F) -> F:

@@ -42,8 +42,10 @@ index and footer. The writer's calls from the main thread are sections
 :func:`pepcrl_tools.procs.defer_interrupt` before it raises, as the CLI's does, has its
 exception raised as the writer's call returns, never between a record and its index
 entry (which would leave the aborted file's last chunk and its index disagreeing).
-Python's own SIGINT handler does not ask; a program that records under it should
-install one that does.
+Where the main thread's SIGINT handler is Python's default (a script or notebook that
+records without the CLI), an open writer swaps it for one that asks the same, and the
+last writer to close puts the default back (:func:`pepcrl_tools.procs.hold_sigint`); a
+handler of the program's own is left alone.
 
 Encoding and the writer's thread
 --------------------------------
@@ -88,7 +90,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from pepcrl_tools.procs import section
+from pepcrl_tools.procs import hold_sigint, release_sigint, section
 from pepcrl_tools.sim.types import Capture
 from recorders import stepcodec
 from recorders.episode_writer import EpisodeWriter
@@ -156,6 +158,8 @@ class LogWriter:
         self.next_pn_update = 0
         self._episode: EpisodeWriter | None = None
         self._closed = False
+        self._sigint_held = hold_sigint()
+        """Whether this writer took Python's default SIGINT handler over (procs)."""
         self._seq: dict[int, int] = {}
         self._mcap = McapWriter(stream, chunk_size=chunk_size, background=background)
         self._codec = stepcodec.library()
@@ -374,14 +378,19 @@ class LogWriter:
         """Abort an open episode (marker on ``/episode/aborted``), then finish the file."""
         if self._closed:
             return
-        if self._episode is not None:
-            self._episode.abort(reason)
-        self._mcap.finish()
-        self._closed = True
-        self._stream.flush()
-        fd = self._fileno()
-        if fd is not None:
-            fsync(fd)
+        try:
+            if self._episode is not None:
+                self._episode.abort(reason)
+            self._mcap.finish()
+            self._closed = True
+            self._stream.flush()
+            fd = self._fileno()
+            if fd is not None:
+                fsync(fd)
+        finally:
+            if self._sigint_held:
+                self._sigint_held = False
+                release_sigint()
 
     def __enter__(self) -> LogWriter:
         return self

@@ -9,11 +9,14 @@ and its index that disagreed (seen once in CI: "message index of the chunk ... d
 match it"). The writer's calls are now sections (``pepcrl_tools.procs.section``) and the
 handler defers to them. Here the handler's own decision is taken at every bytecode of
 the writer's code in turn, by an opcode tracer (a real signal can land only at some of
-those), for the step codec and the Python path, and the log is read back each time.
+those), for the step codec and the Python path, and the log is read back each time; and
+the same under Python's default SIGINT handler, which an open writer swaps for one that
+defers (``pepcrl_tools.procs.hold_sigint``).
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -35,6 +38,18 @@ WRITER_FILES = {
         recorders.mcap_writer, recorders.stepcodec, recorders.step_batch, procs,
     )  # fmt: skip
 }
+
+
+@pytest.fixture(autouse=True)
+def _fresh_sections() -> Any:
+    """Each test from a clean slate: the interrupts that
+    ``test_without_the_sections_some_interrupt_damages_the_log`` raises at once can land
+    inside the sections' own bookkeeping and leave it off."""
+    handler = signal.getsignal(signal.SIGINT)
+    yield
+    procs.SECTIONS.depth, procs.SECTIONS.pending = 0, None
+    procs._Holds.count = 0
+    signal.signal(signal.SIGINT, handler)
 
 
 def _meta(episode_id: int) -> dict[str, object]:
@@ -156,3 +171,45 @@ def test_without_the_sections_some_interrupt_damages_the_log(tmp_path: Path) -> 
         and _damage(tmp_path / f"at{at}")
     ]
     assert damaged
+
+
+def _installed_handler(exc: BaseException) -> bool:
+    """What a real Ctrl-C does under whatever SIGINT handler is installed now: run it
+    (it raises, or defers and returns)."""
+    handler = signal.getsignal(signal.SIGINT)
+    assert callable(handler)
+    handler(signal.SIGINT, None)
+    return True
+
+
+def test_under_pythons_default_handler_an_open_writer_defers_ctrl_c_too(tmp_path: Path) -> None:
+    """A script or notebook recording without the CLI: Python's default SIGINT handler
+    is swapped, while a writer is open, for one that defers to the writer's sections,
+    and put back when the last writer closes."""
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    raised = 0
+    for at in _points(tmp_path):
+        run_dir = tmp_path / f"at{at}"
+        got, _ = _record(run_dir, at, _installed_handler)
+        raised += got
+        assert _damage(run_dir) == [], f"Ctrl-C at the writer's bytecode {at}"
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert raised > 100
+
+
+def test_a_programs_own_sigint_handler_is_left_alone() -> None:
+    def own(signum: int, frame: object) -> None:
+        pass
+
+    old = signal.signal(signal.SIGINT, own)
+    try:
+        assert not procs.hold_sigint()
+        assert signal.getsignal(signal.SIGINT) is own
+    finally:
+        signal.signal(signal.SIGINT, old)
+    # nested holds: the default comes back with the last release only
+    assert procs.hold_sigint() and procs.hold_sigint()
+    procs.release_sigint()
+    assert signal.getsignal(signal.SIGINT) is procs._deferring_sigint
+    procs.release_sigint()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
