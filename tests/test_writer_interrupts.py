@@ -24,13 +24,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from madeup_log import NET, meta
 
 import recorders
 from pepcrl_tools import procs
 from pepcrl_tools.testing.frames import summarize, synthetic_frames
 from recorders import RunWriter, open_run
 
-NET = b'<net version="1.20"><location netOffset="0,0"/></net>\n'
 WRITER_FILES = {
     str(Path(m.__file__).resolve())
     for m in (
@@ -42,10 +42,13 @@ WRITER_FILES = {
 
 @pytest.fixture(autouse=True)
 def _fresh_sections() -> Any:
-    """Each test from a clean slate: the interrupts that
-    ``test_without_the_sections_some_interrupt_damages_the_log`` raises at once can land
-    inside the sections' own bookkeeping and leave it off."""
+    """Each test from a clean slate, Python's default SIGINT handler in place: the
+    interrupts that ``test_without_the_sections_some_interrupt_damages_the_log`` raises
+    at once can land inside the sections' own bookkeeping and leave it off."""
     handler = signal.getsignal(signal.SIGINT)
+    # (a writer another test left open keeps its hold on the default handler)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    procs._Holds.count = 0
     yield
     procs.SECTIONS.depth, procs.SECTIONS.pending = 0, None
     procs._Holds.count = 0
@@ -53,11 +56,7 @@ def _fresh_sections() -> Any:
 
 
 def _meta(episode_id: int) -> dict[str, object]:
-    return {
-        "run_id": "intr", "episode_id": episode_id, "seed": episode_id,
-        "map_name": "made-up", "map_sha256": recorders.map_sha256(NET), "scenario": "P4-E2",
-        "algo": "greedy", "kind": "eval", "sim_config": {"max_steps": 800, "detail": "full"},
-    }  # fmt: skip
+    return meta(episode_id, run_id="intr")
 
 
 FRAMES = [

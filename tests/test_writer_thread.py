@@ -18,21 +18,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from madeup_log import NET, meta
 
-import recorders
 import recorders.mcap_writer as mw
 from pepcrl_tools.testing.frames import summarize, synthetic_frames
 from recorders import LogWriter, open_run
 
-NET = b'<net version="1.20"><location netOffset="0,0"/></net>\n'
-
 
 def _meta(episode_id: int) -> dict[str, object]:
-    return {
-        "run_id": "thread", "episode_id": episode_id, "seed": episode_id,
-        "map_name": "made-up", "map_sha256": recorders.map_sha256(NET), "scenario": "P4-E2",
-        "algo": "greedy", "kind": "eval", "sim_config": {"max_steps": 800, "detail": "full"},
-    }  # fmt: skip
+    return meta(episode_id, run_id="thread")
 
 
 def _frames(seed: int, steps: int = 120) -> list:
