@@ -167,12 +167,13 @@ class Helper:
                 log.info("%s unavailable (%s); %s", self.what, why, self.fallback)
         return lib
 
-    def available(self) -> tuple[bool, str]:
-        """(whether the module is used, why not): for one-line status reports."""
+    def status(self, used: str, fallback: str) -> str:
+        """One phrase for a status report: ``used`` where the module is used, else
+        ``fallback (why not)``."""
         if mode() == "off":
-            return False, "PEPCRL_FASTPATH=off"
+            return f"{fallback} (PEPCRL_FASTPATH=off)"
         lib, why = self.load()
-        return lib is not None, why
+        return used if lib is not None else f"{fallback} ({why})"
 
 
 def load(name: str, path: Path, abi: int) -> ModuleType:

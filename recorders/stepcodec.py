@@ -74,8 +74,7 @@ library = _HELPER.library
 
 def status() -> str:
     """One phrase: how the writer encodes frames (``bench record`` prints it)."""
-    used, why = _HELPER.available()
-    return "compiled" if used else f"Python ({why})"
+    return _HELPER.status("compiled", "Python")
 
 
 _T_CAPTURES = _varint(MESSAGES["Step"].DESCRIPTOR.fields_by_name["captures"].number << 3 | 2)

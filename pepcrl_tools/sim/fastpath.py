@@ -77,8 +77,7 @@ library = _HELPER.library
 
 def status() -> str:
     """One phrase: what the world steps with (``bench env`` prints it)."""
-    used, why = _HELPER.available()
-    return "compiled reads" if used else f"bindings ({why})"
+    return _HELPER.status("compiled reads", "bindings")
 
 
 class LaneIndex:
