@@ -42,8 +42,8 @@ two bytecodes of the main thread. Inside the log writer that can fall between a 
 and its index entry, or between the compiled step codec's return and the count of the
 records it holds; the abort that follows would then finish the file with a chunk and
 its index that disagree. So the writer's calls from the main thread are sections
-(:func:`section`, or the same few lines inline in ``EpisodeWriter.write_step``), and a
-handler asks :func:`defer_interrupt` before it raises."""
+(:func:`section`, ``EpisodeWriter.write_step`` among them), and a handler asks
+:func:`defer_interrupt` before it raises."""
 
 
 def defer_interrupt(exc: BaseException) -> bool:

@@ -6,12 +6,11 @@ format, time base, batching and crash-safety rules are in that module's docstrin
 
 from __future__ import annotations
 
-import threading
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pepcrl_tools.procs import MAIN_THREAD, SECTIONS, raise_deferred, section
+from pepcrl_tools.procs import section
 from pepcrl_tools.sim.types import EpisodeSummary, StepFrame
 from recorders import stepcodec
 from recorders.errors import LogError
@@ -53,6 +52,7 @@ class EpisodeWriter:
         self._seqs = np.zeros(3, np.int64)
         self._room = 0
 
+    @section
     def write_step(
         self,
         frame: StepFrame,
@@ -65,60 +65,50 @@ class EpisodeWriter:
         """Record one frame (step 0 is the reset state) and the policy's optional outputs:
         ``q_values`` (N, 3), ``attention`` W_g (N, M), ``feature`` F (D,), an actor's
         ``action_probs`` (N, 3) and a critic's ``values`` (N,) (schema 1.2)."""
-        # a writer section (pepcrl_tools.procs.SECTIONS), inline: it runs once a frame
-        main = threading.get_ident() == MAIN_THREAD
-        if main:
-            SECTIONS.depth += 1
-        try:
-            if self._done:
-                raise LogError(f"episode {self._id} has already ended")
-            step = int(frame.step)
-            if step <= self._last_step:
-                raise LogError(f"episode {self._id}: step {step} after step {self._last_step}")
-            n, m = self._n, self._m
-            if frame.pursuer_lane.shape != (n,) or frame.evader_lane.shape != (m,):
+        if self._done:
+            raise LogError(f"episode {self._id} has already ended")
+        step = int(frame.step)
+        if step <= self._last_step:
+            raise LogError(f"episode {self._id}: step {step} after step {self._last_step}")
+        n, m = self._n, self._m
+        if frame.pursuer_lane.shape != (n,) or frame.evader_lane.shape != (m,):
+            raise LogError(
+                f"episode {self._id}: frame has {frame.pursuer_lane.shape[0]} pursuers and "
+                f"{frame.evader_lane.shape[0]} evaders, meta says {n} and {m}"
+            )
+        q = a = f = None
+        if q_values is not None:
+            q = np.array(q_values, np.float32)
+            if q.ndim != 2 or q.shape[0] != n:
+                raise LogError(f"episode {self._id}: q_values shape {q.shape}, want ({n}, A)")
+        if attention is not None:
+            a = np.array(attention, np.float32)
+            if a.shape != (n, m):
+                raise LogError(f"episode {self._id}: attention shape {a.shape}, want {(n, m)}")
+        if feature is not None:
+            f = np.array(feature, np.float32).ravel()
+        extra = None
+        if action_probs is not None or values is not None:
+            pr = None if action_probs is None else np.array(action_probs, np.float32)
+            v = None if values is None else np.array(values, np.float32).ravel()
+            if pr is not None and (pr.ndim != 2 or pr.shape[0] != n):
                 raise LogError(
-                    f"episode {self._id}: frame has {frame.pursuer_lane.shape[0]} pursuers and "
-                    f"{frame.evader_lane.shape[0]} evaders, meta says {n} and {m}"
+                    f"episode {self._id}: action_probs shape {pr.shape}, want ({n}, A)"
                 )
-            q = a = f = None
-            if q_values is not None:
-                q = np.array(q_values, np.float32)
-                if q.ndim != 2 or q.shape[0] != n:
-                    raise LogError(f"episode {self._id}: q_values shape {q.shape}, want ({n}, A)")
-            if attention is not None:
-                a = np.array(attention, np.float32)
-                if a.shape != (n, m):
-                    raise LogError(f"episode {self._id}: attention shape {a.shape}, want {(n, m)}")
-            if feature is not None:
-                f = np.array(feature, np.float32).ravel()
-            extra = None
-            if action_probs is not None or values is not None:
-                pr = None if action_probs is None else np.array(action_probs, np.float32)
-                v = None if values is None else np.array(values, np.float32).ravel()
-                if pr is not None and (pr.ndim != 2 or pr.shape[0] != n):
-                    raise LogError(
-                        f"episode {self._id}: action_probs shape {pr.shape}, want ({n}, A)"
-                    )
-                if v is not None and v.shape != (n,):
-                    raise LogError(f"episode {self._id}: values shape {v.shape}, want ({n},)")
-                extra = (pr, v)
-            self._last_step = step
-            self.frames += 1
-            self._log._now = self._clock0 + step
-            if self._codec is not None and not self._pending:
-                part = self._compiled(frame, q, a, f, extra)
-                if part >= 3:
-                    return
-                self._pending_part = part  # (from here on, Python, up to the next drain)
-            self._pending.append((frame, q, a, f, extra))
-            if len(self._pending) >= self._log.batch_frames:
-                self._drain()
-        finally:
-            if main:
-                SECTIONS.depth -= 1
-                if SECTIONS.pending is not None and not SECTIONS.depth:
-                    raise_deferred()
+            if v is not None and v.shape != (n,):
+                raise LogError(f"episode {self._id}: values shape {v.shape}, want ({n},)")
+            extra = (pr, v)
+        self._last_step = step
+        self.frames += 1
+        self._log._now = self._clock0 + step
+        if self._codec is not None and not self._pending:
+            part = self._compiled(frame, q, a, f, extra)
+            if part >= 3:
+                return
+            self._pending_part = part  # (from here on, Python, up to the next drain)
+        self._pending.append((frame, q, a, f, extra))
+        if len(self._pending) >= self._log.batch_frames:
+            self._drain()
 
     def _compiled(self, frame: StepFrame, q: Any, a: Any, f: Any, extra: Any) -> int:
         """A frame's messages through the compiled codec, into the records it holds until
