@@ -1,6 +1,7 @@
 # Two commands do everything on a fresh machine:
 #   make demo   sets up .venv, trains pepcrl briefly on grid3x3 P6-E3, evaluates it beside
 #               greedy and random, reports them (--paper, plots) and saves one episode as .rrd
+#               (the evaluation it views is recorded at --detail full, for the traffic dots)
 #   make test   sets up .venv and runs the default test suite
 # torch is installed first, pinned, so pip takes the local CPU wheel instead of a CUDA build.
 
@@ -35,7 +36,7 @@ demo: venv
 	echo "== 1/5 train pepcrl for $(DEMO_EPOCHS) epochs"; \
 	$(BIN)/pepcrl-tools record $(DEMO_WORLD) --algo pepcrl --epochs $(DEMO_EPOCHS) $(DEMO_TRAIN) --seed 1 --out $(DEMO)/pepcrl; \
 	echo "== 2/5 evaluate its last checkpoint, greedy and random on the same $(DEMO_EVAL) episode seeds"; \
-	$(BIN)/pepcrl-tools record $(DEMO_WORLD) --checkpoint $(DEMO)/pepcrl --episodes $(DEMO_EVAL) --seed 7 --out $(DEMO)/pepcrl-eval; \
+	$(BIN)/pepcrl-tools record $(DEMO_WORLD) --checkpoint $(DEMO)/pepcrl --episodes $(DEMO_EVAL) --seed 7 --detail full --out $(DEMO)/pepcrl-eval; \
 	$(BIN)/pepcrl-tools record $(DEMO_WORLD) --algo greedy --episodes $(DEMO_EVAL) --seed 7 --out $(DEMO)/greedy; \
 	$(BIN)/pepcrl-tools record $(DEMO_WORLD) --algo random --episodes $(DEMO_EVAL) --seed 7 --out $(DEMO)/random; \
 	echo "== 3/5 report: Table III beside the paper's figures; plots (training curves, PN loss, case study, congestion)"; \

@@ -1,6 +1,6 @@
 """``bench record`` run several times: every run's overhead figures, then their median.
 
-    .venv/bin/python benchmarks/record_runs.py [--runs 3] [--episodes 20] [--detail full]
+    .venv/bin/python benchmarks/record_runs.py [--runs 3] [--episodes 20] [--detail agents]
         [--baseline-detail agents] [--map grid3x3]
 
 Each run is one ``pepcrl_tools.bench.record.run`` (grid3x3 P6-E3 greedy, recorded at
@@ -23,7 +23,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--detail", default="full", choices=("full", "agents"))
+    ap.add_argument("--detail", default="agents", choices=("full", "agents"))
     ap.add_argument("--baseline-detail", default="agents", choices=("full", "agents"))
     ap.add_argument("--map", default="grid3x3")
     args = ap.parse_args()

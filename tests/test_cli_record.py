@@ -39,6 +39,25 @@ def test_record_greedy_grid3x3_episode(tmp_path):
     assert "recorded 1 episodes" in res.output
 
 
+@pytest.mark.parametrize("flag, full", [((), False), (("--detail", "full"), True)])
+def test_record_detail_default_and_full(tmp_path, flag, full):
+    """``record`` logs at detail ``agents`` unless told ``--detail full``: BV_t every
+    step either way, every background vehicle's position only at ``full``."""
+    from recorders import open_run
+
+    out = tmp_path / "run"
+    res = _record("--map", "tiny", "--scenario", "P3-E1", "--algo", "greedy", "--episodes",
+                  "1", "--max-steps", "8", *flag, "--out", str(out))  # fmt: skip
+    assert res.exit_code == 0, res.output
+    run = open_run(out)
+    ref = run.episodes[0]
+    assert ref.sim_config["detail"] == ("full" if full else "agents")
+    data = run.load_episode(ref)
+    assert data.n_frames == 9 and data.frame(8).bv.size > 0
+    xy = data.background_xy
+    assert (xy is not None and len(xy) == 9 and xy[8].shape[1] == 2) if full else xy is None
+
+
 def _assert_one_line_error(res, *needles: str) -> None:
     assert res.exit_code == 2, res.output
     text = res.output.strip()

@@ -9,7 +9,7 @@ from pepcrl_tools.cli.main import app
 
 
 def test_bench_record_figures_on_synthetic_frames() -> None:
-    b = run(synthetic=True, episodes=2, max_steps=20)
+    b = run(synthetic=True, episodes=2, max_steps=20, detail="full")  # (background xy)
     assert b.source == "synthetic" and b.frames == 2 * 21 and b.rows == 2 * 21 * 6
     assert b.plain_seconds > 0 and b.writer_seconds > 0 and b.bytes_per_step > 100
     assert b.reader_rows_per_s > 0
@@ -28,7 +28,7 @@ def test_bench_record_command_prints_its_figures() -> None:
 
 
 def test_bench_record_codec_compares_both_writers_and_readers() -> None:
-    b = run(synthetic=True, episodes=3, max_steps=30, encodings=False, codec=True)
+    b = run(synthetic=True, episodes=3, max_steps=30, encodings=False, codec=True, detail="full")
     f = b.codec
     assert f is not None and f.same_bytes  # our writer gives the mcap package's bytes
     assert f.messages > 3 * 31 and f.episodes == 3

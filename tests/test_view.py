@@ -83,10 +83,13 @@ def run_cli(*args: str, timeout: int = 120) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Two greedy episodes on the tiny map, recorded by `pepcrl-tools record`."""
+    """Two greedy episodes on the tiny map, recorded by `pepcrl-tools record` at detail
+    full (the background vehicles' positions too)."""
     out = tmp_path_factory.mktemp("view") / "run"
     result = invoke(
         "record",
+        "--detail",
+        "full",
         "--map",
         "tiny",
         "--scenario",

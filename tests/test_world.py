@@ -57,6 +57,28 @@ def test_same_seed_same_trajectory_other_seed_differs(tiny):
     assert not all(_same(x, y) for x, y in zip(a, c, strict=False))
 
 
+def test_detail_changes_what_is_read_never_what_is_simulated(tiny):
+    """The same seed at detail ``agents`` and ``full`` gives the same episode, frame for
+    frame; only ``full`` carries the background vehicles' positions (``record``'s default
+    is ``agents``, so this is what a log at either detail can be compared on)."""
+    net, n_bg = tiny
+    sc = Scenario.parse("P3-E1")
+    got = {}
+    for detail in ("agents", "full"):
+        world = PursuitWorld(net, sc, SimConfig(max_steps=120, detail=detail), n_background=n_bg)
+        try:
+            got[detail] = _trajectory(world, make_heuristic("random", net, sc), seed=5, steps=120)
+        finally:
+            world.close()
+    a, f = got["agents"], got["full"]
+    assert len(a) == len(f) > 40
+    assert all(x.background_xy is None for x in a)
+    assert all(x.background_xy is not None and len(x.background_xy) > 0 for x in f[1:])
+    assert all(
+        _same(x, dataclasses.replace(y, background_xy=None)) for x, y in zip(a, f, strict=True)
+    )
+
+
 def test_reset_places_agents_at_diagonal_corners_at_rest(tiny):
     net, n_bg = tiny
     sc = Scenario.parse("P3-E2")

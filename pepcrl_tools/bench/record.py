@@ -7,13 +7,13 @@ Plays the same episodes (same seeds, same map) with and without a
   The pass without recording runs a world at detail ``agents`` (``baseline_detail``):
   a world that is not logged has no reason to read every background position, so
   the overhead includes the cost of observing for the log, not only of writing it.
-  Where the recorded detail is another (``full``, the default), each episode is also
-  played unrecorded at that detail, and the overhead against it is the writer's alone:
-  the two figures split the cost into observing for the log and writing it, on the same
-  episodes. All worlds play the same episodes (detail changes what is read, never what
-  is simulated), each episode's passes in a rotating order;
-  also the time spent inside the writer itself (the part of the overhead that is
-  recording, free of the run-to-run noise of SUMO);
+  The recorded detail is ``record``'s default, ``agents``; where it is another
+  (``--detail full``), each episode is also played unrecorded at that detail, and the
+  overhead against it is the writer's alone: the two figures split the cost into
+  observing for the log and writing it, on the same episodes. All worlds play the same
+  episodes (detail changes what is read, never what is simulated), each episode's
+  passes in a rotating order; also the time spent inside the writer itself (the part
+  of the overhead that is recording, free of the run-to-run noise of SUMO);
 * bytes per step on disk (all files of the run over all frames);
 * reader throughput: ``recorders.steps_frame`` over the recorded run, in pursuer-steps
   (rows) per second into Polars;
@@ -209,7 +209,7 @@ def run(
     seed: int = 0,
     episodes: int = 5,
     max_steps: int = 800,
-    detail: str = "full",
+    detail: str = "agents",
     synthetic: bool = False,
     out: Path | None = None,
     encodings: bool = True,
@@ -254,6 +254,7 @@ def run(
         policy = _NullPolicy(sc.n_pursuers)
         algo = "none"
     seeds = [seed + k for k in range(episodes)]
+    net_sha = map_sha256(net_xml)  # (once, as record's set-up has it)
     plain = recorded = writer = same = 0.0
     per_episode: list[float] = []
     per_episode_same: list[float] = []
@@ -293,7 +294,7 @@ def run(
                                     "episode_id": k,
                                     "seed": s,
                                     "map_name": name,
-                                    "map_sha256": map_sha256(net_xml),
+                                    "map_sha256": net_sha,
                                     "scenario": sc,
                                     "algo": algo,
                                     "kind": "eval",
@@ -466,7 +467,9 @@ def bench_record(
     seed: Annotated[int, typer.Option(help="Seed of the first episode.")] = 0,
     episodes: Annotated[int, typer.Option(help="Episodes timed (each played twice).")] = 5,
     max_steps: Annotated[int, typer.Option(help="Step limit per episode.")] = 800,
-    detail: Annotated[str, typer.Option(help="'full' (background xy) or 'agents'.")] = "full",
+    detail: Annotated[
+        str, typer.Option(help="Recorded detail: 'agents' (record's default) or 'full'.")
+    ] = "agents",
     synthetic: Annotated[bool, typer.Option(help="Record made-up frames, no SUMO.")] = False,
     keep: Annotated[Path | None, typer.Option(help="Keep the recorded run in this folder.")] = None,
     baseline_detail: Annotated[

@@ -132,8 +132,12 @@ def record(
     ] = 1,
     capture: Annotated[str, typer.Option(help="Capture rule: swept (default) or point.")] = "swept",
     detail: Annotated[
-        str, typer.Option(help="full, or agents (no background positions).")
-    ] = "full",
+        str,
+        typer.Option(
+            help="agents (the lane counts BV_t, no background positions), or full (also "
+            "every background vehicle's position each step, for the view's traffic dots)."
+        ),
+    ] = "agents",
     background: Annotated[
         int | None,
         typer.Option(min=0, help="Background vehicles (default: the map's own count)."),

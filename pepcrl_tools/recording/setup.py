@@ -115,7 +115,7 @@ def build_setup(
     map_name: str | None = "grid3x3",
     net: Path | None = None,
     capture: CaptureRule = "swept",
-    detail: Detail = "full",
+    detail: Detail = "agents",
     background: int | None = None,
     max_steps: int = 800,
     pursuer_start: str | None = None,
