@@ -44,13 +44,16 @@ if __name__ == "__main__":  # worker processes (spawn) import this file again
 PYEOF
 
 CASES=(
-  "greedy|record --map grid3x3 --scenario P6-E3 --algo greedy --episodes 2 --seed 3"
-  "random2w|record --map grid3x3 --scenario P6-E3 --algo random --episodes 2 --seed 5 --workers 2"
-  "pepcrl|record --map tiny --scenario P3-E1 --algo pepcrl --epochs 3 --episodes-per-epoch 1 --max-cap 3 --updates-per-epoch 3 --test-episodes 1 --max-steps 60 --seed 7"
-  "dqn|record --map tiny --scenario P3-E1 --algo dqn --epochs 3 --episodes-per-epoch 1 --max-cap 3 --updates-per-epoch 3 --test-episodes 1 --max-steps 60 --seed 11"
-  "pepcrl-eval|record --map tiny --scenario P3-E1 --checkpoint @CUR@/pepcrl/run --episodes 2 --max-steps 60 --seed 9"
+  "greedy|record --map grid3x3 --scenario P6-E3 --algo greedy --episodes 2 --seed 3 --detail full"
+  "greedy-agents|record --map grid3x3 --scenario P6-E3 --algo greedy --episodes 2 --seed 3 --detail agents"
+  "random2w|record --map grid3x3 --scenario P6-E3 --algo random --episodes 2 --seed 5 --workers 2 --detail full"
+  "pepcrl|record --map tiny --scenario P3-E1 --algo pepcrl --epochs 3 --episodes-per-epoch 1 --max-cap 3 --updates-per-epoch 3 --test-episodes 1 --max-steps 60 --seed 7 --detail full"
+  "dqn|record --map tiny --scenario P3-E1 --algo dqn --epochs 3 --episodes-per-epoch 1 --max-cap 3 --updates-per-epoch 3 --test-episodes 1 --max-steps 60 --seed 11 --detail agents"
+  "pepcrl-eval|record --map tiny --scenario P3-E1 --checkpoint @CUR@/pepcrl/run --episodes 2 --max-steps 60 --seed 9 --detail full"
 )
 # @CUR@ is the folder of this side's runs: a case may evaluate an earlier case's run.
+# Every case names its --detail: record's default changed from full to agents (session
+# 22), and a revision on either side of that change then records the same thing.
 
 for side in a b; do
   rev=$A; [ "$side" = b ] && rev=$B
