@@ -122,17 +122,23 @@ def main() -> None:
                     row["TOTAL"] = total
                     rows[kind].append({key: v / steps * 1e6 for key, v in row.items()})
     world.close()
-    print(f"grid3x3 P6-E3 greedy, detail {args.detail}, {args.episodes} episodes"
-          f"{', no fsync' if args.no_fsync else ''}: us per step")
-    print(f"  {'part':22s} {'plain':>8s} {'recorded':>9s}   recorded - plain, paired "
-          f"(median, quartiles)")
+    print(
+        f"grid3x3 P6-E3 greedy, detail {args.detail}, {args.episodes} episodes"
+        f"{', no fsync' if args.no_fsync else ''}: us per step"
+    )
+    print(
+        f"  {'part':22s} {'plain':>8s} {'recorded':>9s}   recorded - plain, paired "
+        f"(median, quartiles)"
+    )
     for key in (*PARTS, "TOTAL"):
         p = [r[key] for r in rows["plain"]]
         q = [r[key] for r in rows["recorded"]]
         d = [b - a for a, b in zip(p, q, strict=True)]
         q1, q3 = np.percentile(d, [25, 75])
-        print(f"  {key:22s} {statistics.median(p):8.1f} {statistics.median(q):9.1f}   "
-              f"{statistics.median(d):+7.1f} ({q1:+.1f} to {q3:+.1f})")
+        print(
+            f"  {key:22s} {statistics.median(p):8.1f} {statistics.median(q):9.1f}   "
+            f"{statistics.median(d):+7.1f} ({q1:+.1f} to {q3:+.1f})"
+        )
     tot = [(b["TOTAL"] - a["TOTAL"]) / a["TOTAL"] * 100
            for a, b in zip(rows["plain"], rows["recorded"], strict=True)]  # fmt: skip
     print(f"  overhead per episode: median {statistics.median(tot):+.2f} %")
