@@ -96,7 +96,13 @@ def run_episode(
 
 
 def _write(sink: StepSink, frame: StepFrame, decision: Decision | None) -> None:
-    if decision is None:
+    if decision is None or (
+        decision.q_values is None
+        and decision.attention is None
+        and decision.feature is None
+        and decision.action_probs is None
+        and decision.values is None
+    ):  # (a heuristic's decision has no outputs: no keywords to build and unpack)
         sink.write_step(frame)
     else:
         sink.write_step(
