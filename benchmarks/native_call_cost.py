@@ -70,32 +70,19 @@ def _change_target(steps: int) -> int:
 
 
 def _codec() -> int:
-    import maps
-    from pepcrl_tools.agents.heuristics import make_heuristic
+    from pepcrl_tools.bench.record import greedy_setup
     from pepcrl_tools.runner import run_episode
-    from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig
-    from pepcrl_tools.sim.world import PursuitWorld
-    from recorders import RunWriter, map_sha256, stepcodec
+    from recorders import RunWriter
 
-    net_file, n_bg, name = maps.resolve("grid3x3")
-    xml = Path(net_file).read_bytes()
-    net = RoadNetwork.from_bytes(xml, name=net_file)
-    sc = Scenario.parse("P6-E3")
-    cfg = SimConfig(detail="agents", max_steps=150)
-    world = PursuitWorld(net, sc, cfg, n_background=n_bg)
-    policy = make_heuristic("greedy", net, sc, 0)
-    stepcodec.library()
+    setup = greedy_setup(detail="agents", max_steps=150)
     frames = 0
     with tempfile.TemporaryDirectory() as tmp:
-        with RunWriter(Path(tmp) / "r", manifest={}, net_xml=xml) as w:
+        with RunWriter(Path(tmp) / "r", manifest={}, net_xml=setup.net_xml) as w:
             for k in range(2):
-                ep = w.begin_episode({"run_id": "r", "episode_id": k, "seed": k,
-                                      "map_name": name, "map_sha256": map_sha256(xml),
-                                      "scenario": sc, "algo": "greedy", "kind": "eval",
-                                      "sim_config": cfg})  # fmt: skip
-                ep.end(run_episode(world, policy, k, sink=ep))
+                ep = w.begin_episode(setup.meta(k, k))
+                ep.end(run_episode(setup.world, setup.policy, k, sink=ep))
                 frames += ep.frames
-    world.close()
+    setup.world.close()
     return frames
 
 

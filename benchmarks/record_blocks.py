@@ -35,13 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-import maps
 from analysis.stats import mean_interval
-from pepcrl_tools.agents.heuristics import make_heuristic
+from pepcrl_tools.bench.record import greedy_setup
 from pepcrl_tools.runner import _write
-from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig
-from pepcrl_tools.sim.world import PursuitWorld
-from recorders import RunWriter, map_sha256, stepcodec
+from recorders import RunWriter
 
 BLOCK = 25
 
@@ -51,15 +48,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--detail", default="agents", choices=("agents", "full"))
     args = ap.parse_args()
-    net_file, n_bg, name = maps.resolve("grid3x3")
-    net_xml = Path(net_file).read_bytes()
-    net = RoadNetwork.from_bytes(net_xml, name=net_file)
-    sc = Scenario.parse("P6-E3")
-    config = SimConfig(detail=args.detail)
-    world = PursuitWorld(net, sc, config, n_background=n_bg)
-    policy = make_heuristic("greedy", net, sc, 0)
-    sha = map_sha256(net_xml)
-    stepcodec.library()
+    setup = greedy_setup(detail=args.detail)
+    world, policy, config = setup.world, setup.policy, setup.config
     on_us: list[float] = []
     off_us: list[float] = []
     diff_us: list[float] = []
@@ -67,18 +57,14 @@ def main() -> None:
     fixed_s = 0.0
     written = stepped = 0
     with tempfile.TemporaryDirectory(prefix="pepcrl-record-blocks-") as tmp:
-        manifest = {"seed": 0, "map_name": name, "scenario": sc.name, "algo": "greedy",
-                    "sim_config": config.to_dict(), "bench": "record_blocks"}  # fmt: skip
-        with RunWriter(Path(tmp) / "run", manifest=manifest, net_xml=net_xml) as w:
+        manifest = {"bench": "record_blocks", "sim_config": config.to_dict()}
+        with RunWriter(Path(tmp) / "run", manifest=manifest, net_xml=setup.net_xml) as w:
             for k in range(-1, args.episodes):  # (episode -1 warms up, untimed)
                 seed = max(k, 0)
                 frame = world.reset(seed=seed)
                 policy.reset(seed)
                 t = time.perf_counter()
-                ep = w.begin_episode({"run_id": "run", "episode_id": k + 1, "seed": seed,
-                                      "map_name": name, "map_sha256": sha, "scenario": sc,
-                                      "algo": "greedy", "kind": "eval",
-                                      "sim_config": config})  # fmt: skip
+                ep = w.begin_episode(setup.meta(k + 1, seed))
                 begin = time.perf_counter() - t
                 pair: dict[bool, float] = {}
                 block = 0

@@ -27,13 +27,9 @@ from typing import Any
 import libsumo
 import numpy as np
 
-import maps
-from pepcrl_tools.agents.heuristics import make_heuristic
-from pepcrl_tools.bench.record import pass_orders
+from pepcrl_tools.bench.record import TimedSink, greedy_setup, pass_orders
 from pepcrl_tools.runner import run_episode
-from pepcrl_tools.sim import RoadNetwork, Scenario, SimConfig
-from pepcrl_tools.sim.world import PursuitWorld
-from recorders import RunWriter, map_sha256, stepcodec
+from recorders import RunWriter
 
 PARTS = ("simulationStep", "world step, the rest", "reset", "policy", "writer", "loop, the rest")
 
@@ -44,13 +40,8 @@ def main() -> None:
     ap.add_argument("--detail", default="agents", choices=("agents", "full"))
     ap.add_argument("--no-fsync", action="store_true", help="RunWriter(fsync=False)")
     args = ap.parse_args()
-    net_file, n_bg, name = maps.resolve("grid3x3")
-    net_xml = Path(net_file).read_bytes()
-    net = RoadNetwork.from_bytes(net_xml, name=net_file)
-    sc = Scenario.parse("P6-E3")
-    config = SimConfig(detail=args.detail)
-    world = PursuitWorld(net, sc, config, n_background=n_bg)
-    policy = make_heuristic("greedy", net, sc, 0)
+    setup = greedy_setup(detail=args.detail)
+    world, policy, config = setup.world, setup.policy, setup.config
     acc: dict[str, float] = {}
 
     def add(key: str, dt: float) -> None:
@@ -73,23 +64,13 @@ def main() -> None:
     timed(world, "reset", "reset")
     timed(policy, "act", "policy")
 
-    class Sink:
-        def __init__(self, ep: Any) -> None:
-            self.ep = ep
-
-        def write_step(self, frame: Any, *a: Any, **k: Any) -> None:
-            t = time.perf_counter()
-            self.ep.write_step(frame, *a, **k)
-            add("writer", time.perf_counter() - t)
-
     rows: dict[str, list[dict[str, float]]] = {"plain": [], "recorded": []}
-    sha = map_sha256(net_xml)
-    stepcodec.library()
     with tempfile.TemporaryDirectory(prefix="pepcrl-record-where-") as tmp:
-        manifest = {"seed": 0, "map_name": name, "scenario": sc.name, "algo": "greedy",
-                    "sim_config": config.to_dict(), "bench": "record_where"}  # fmt: skip
         run_dir = Path(tmp) / "run"
-        with RunWriter(run_dir, manifest=manifest, net_xml=net_xml, fsync=not args.no_fsync) as w:
+        manifest = {"bench": "record_where", "sim_config": config.to_dict()}
+        with RunWriter(
+            run_dir, manifest=manifest, net_xml=setup.net_xml, fsync=not args.no_fsync
+        ) as w:
             run_episode(world, policy, 0)  # warm-up, untimed
             for k in range(args.episodes):
                 for kind in pass_orders(k, ("plain", "recorded")):
@@ -99,12 +80,11 @@ def main() -> None:
                         s = run_episode(world, policy, k)
                     else:
                         t0 = time.perf_counter()
-                        ep = w.begin_episode({"run_id": "run", "episode_id": k, "seed": k,
-                                              "map_name": name, "map_sha256": sha,
-                                              "scenario": sc, "algo": "greedy", "kind": "eval",
-                                              "sim_config": config})  # fmt: skip
+                        ep = w.begin_episode(setup.meta(k, k))
                         add("writer", time.perf_counter() - t0)
-                        s = run_episode(world, policy, k, sink=Sink(ep))
+                        sink = TimedSink(ep)
+                        s = run_episode(world, policy, k, sink=sink)
+                        add("writer", sink.seconds)
                         t0 = time.perf_counter()
                         ep.end(s)
                         add("writer", time.perf_counter() - t0)

@@ -124,6 +124,53 @@ def _quartiles(values: list[float]) -> tuple[float, float]:
     return float(q1), float(q3)
 
 
+@dataclass(kw_only=True)
+class GreedySetup:
+    """One map's world and greedy policy as ``bench record`` plays them, and the meta of
+    the episodes it records (``benchmarks/record_where.py``, ``record_blocks.py``,
+    ``native_call_cost.py`` build theirs here)."""
+
+    world: Any
+    policy: Any
+    net_xml: bytes
+    map_name: str
+    map_sha256: str
+    scenario: Any
+    config: Any
+
+    def meta(self, episode_id: int, seed: int, run_id: str = "run") -> dict[str, Any]:
+        """The meta of episode ``episode_id`` (played from ``seed``) of a greedy run."""
+        return {"run_id": run_id, "episode_id": episode_id, "seed": seed,
+                "map_name": self.map_name, "map_sha256": self.map_sha256,
+                "scenario": self.scenario, "algo": "greedy", "kind": "eval",
+                "sim_config": self.config}  # fmt: skip
+
+
+def greedy_setup(
+    map_name: str = "grid3x3", scenario: str = "P6-E3", *, detail: str = "agents",
+    max_steps: int = 800, seed: int = 0,
+) -> GreedySetup:  # fmt: skip
+    """The world (the map's own background count) and the greedy interceptor of
+    ``map_name``, at ``detail``; the step codec loaded before any timing."""
+    import maps
+    from pepcrl_tools.agents.heuristics import make_heuristic
+    from pepcrl_tools.sim.config import Scenario, SimConfig
+    from pepcrl_tools.sim.network import RoadNetwork
+    from pepcrl_tools.sim.world import PursuitWorld
+    from recorders import map_sha256, stepcodec
+
+    net_file, n_bg, name = maps.resolve(map_name)
+    net_xml = Path(net_file).read_bytes()
+    net = RoadNetwork.from_bytes(net_xml, name=net_file)
+    sc = Scenario.parse(scenario)
+    config = SimConfig(max_steps=max_steps, detail=detail)  # type: ignore[arg-type]
+    world = PursuitWorld(net, sc, config, n_background=n_bg)
+    stepcodec.library()
+    return GreedySetup(world=world, policy=make_heuristic("greedy", net, sc, seed),
+                       net_xml=net_xml, map_name=name, map_sha256=map_sha256(net_xml),
+                       scenario=sc, config=config)  # fmt: skip
+
+
 def pass_orders(k: int, kinds: tuple[str, ...]) -> tuple[str, ...]:
     """The order episode ``k`` plays its passes in: rotations of ``kinds``, reversed on
     every other round of rotations, so each pass comes first, last and (of three) in the
@@ -134,7 +181,7 @@ def pass_orders(k: int, kinds: tuple[str, ...]) -> tuple[str, ...]:
     return order[::-1] if (k // n) % 2 else order
 
 
-class _TimedSink:
+class TimedSink:
     """Forwards frames to an episode writer and adds up the time spent in it."""
 
     def __init__(self, ep: Any) -> None:
@@ -301,7 +348,7 @@ def run(
                                     "sim_config": config,
                                 }  # fmt: skip
                             )
-                            sink = _TimedSink(ep)
+                            sink = TimedSink(ep)
                             begin = time.perf_counter() - t
                             summary = run_episode(world, policy, s, sink=sink)
                             t_end = time.perf_counter()
