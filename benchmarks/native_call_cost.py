@@ -70,11 +70,11 @@ def _change_target(steps: int) -> int:
 
 
 def _codec() -> int:
-    from pepcrl_tools.bench.record import greedy_setup
+    from pepcrl_tools.bench.record import bench_setup
     from pepcrl_tools.runner import run_episode
     from recorders import RunWriter
 
-    setup = greedy_setup(detail="agents", max_steps=150)
+    setup = bench_setup(detail="agents", max_steps=150)
     frames = 0
     with tempfile.TemporaryDirectory() as tmp:
         with RunWriter(Path(tmp) / "r", manifest={}, net_xml=setup.net_xml) as w:

@@ -5,7 +5,7 @@ machine two plays of the same seeded episode a second apart differ by 5 to 15 %,
 3-run median moves by more than the effect. Here each greedy episode (grid3x3 P6-E3,
 ``--detail``, default ``agents``) is played once, its steps cut into blocks of 25, and
 every other block is recorded: its frames go to an open episode of a ``RunWriter``
-through the runner's own hand-over (``runner._write``), the other blocks' frames go
+through the runner's own hand-over (``runner.write_frame``), the other blocks' frames go
 nowhere. Adjacent blocks run the same world a moment apart, so each (recorded,
 unrecorded) pair's difference in time per step is the writer's cost with little of the
 machine's drift in it; but two blocks are different stretches of the episode (other
@@ -36,8 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from analysis.stats import mean_interval
-from pepcrl_tools.bench.record import greedy_setup
-from pepcrl_tools.runner import _write
+from pepcrl_tools.bench.record import bench_setup
+from pepcrl_tools.runner import write_frame
 from recorders import RunWriter
 
 BLOCK = 25
@@ -48,7 +48,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--detail", default="agents", choices=("agents", "full"))
     args = ap.parse_args()
-    setup = greedy_setup(detail=args.detail)
+    setup = bench_setup(detail=args.detail)
     world, policy, config = setup.world, setup.policy, setup.config
     on_us: list[float] = []
     off_us: list[float] = []
@@ -76,7 +76,7 @@ def main() -> None:
                     while steps < BLOCK:
                         decision = policy.act(frame)
                         if recorded:
-                            _write(ep, frame, decision)
+                            write_frame(ep, frame, decision)
                         frame = world.step(decision.actions, decision.targets)
                         steps += 1
                         if frame.terminated or frame.truncated:

@@ -22,12 +22,12 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
 
 import libsumo
 import numpy as np
 
-from pepcrl_tools.bench.record import TimedSink, greedy_setup, pass_orders
+from pepcrl_tools.bench.ceiling import timed
+from pepcrl_tools.bench.record import TimedSink, bench_setup, pass_orders
 from pepcrl_tools.runner import run_episode
 from recorders import RunWriter
 
@@ -40,29 +40,17 @@ def main() -> None:
     ap.add_argument("--detail", default="agents", choices=("agents", "full"))
     ap.add_argument("--no-fsync", action="store_true", help="RunWriter(fsync=False)")
     args = ap.parse_args()
-    setup = greedy_setup(detail=args.detail)
+    setup = bench_setup(detail=args.detail)
     world, policy, config = setup.world, setup.policy, setup.config
-    acc: dict[str, float] = {}
+    acc: dict[str, list[float]] = {}  # part -> [seconds, calls] (bench.ceiling.timed)
+    for owner, attr, key in ((libsumo, "simulationStep", "simulationStep"),
+                             (world, "step", "world step"), (world, "reset", "reset"),
+                             (policy, "act", "policy")):  # fmt: skip
+        setattr(owner, attr, timed(getattr(owner, attr), acc.setdefault(key, [0.0, 0.0])))
+    acc["writer"] = [0.0, 0.0]
 
     def add(key: str, dt: float) -> None:
-        acc[key] = acc.get(key, 0.0) + dt
-
-    def timed(owner: Any, attr: str, key: str) -> None:
-        f = getattr(owner, attr)
-
-        def run(*a: Any, **k: Any) -> Any:
-            t = time.perf_counter()
-            try:
-                return f(*a, **k)
-            finally:
-                add(key, time.perf_counter() - t)
-
-        setattr(owner, attr, run)
-
-    timed(libsumo, "simulationStep", "simulationStep")
-    timed(world, "step", "world step")
-    timed(world, "reset", "reset")
-    timed(policy, "act", "policy")
+        acc[key][0] += dt
 
     rows: dict[str, list[dict[str, float]]] = {"plain": [], "recorded": []}
     with tempfile.TemporaryDirectory(prefix="pepcrl-record-where-") as tmp:
@@ -74,7 +62,8 @@ def main() -> None:
             run_episode(world, policy, 0)  # warm-up, untimed
             for k in range(args.episodes):
                 for kind in pass_orders(k, ("plain", "recorded")):
-                    acc.clear()
+                    for slot in acc.values():
+                        slot[0] = slot[1] = 0.0
                     t = time.perf_counter()
                     if kind == "plain":
                         s = run_episode(world, policy, k)
@@ -90,13 +79,13 @@ def main() -> None:
                         add("writer", time.perf_counter() - t0)
                     total = time.perf_counter() - t
                     steps = max(s.steps, 1)
+                    sec = {key: slot[0] for key, slot in acc.items()}
                     row = {
-                        "simulationStep": acc.get("simulationStep", 0.0),
-                        "world step, the rest": acc.get("world step", 0.0)
-                        - acc.get("simulationStep", 0.0),
-                        "reset": acc.get("reset", 0.0),
-                        "policy": acc.get("policy", 0.0),
-                        "writer": acc.get("writer", 0.0),
+                        "simulationStep": sec["simulationStep"],
+                        "world step, the rest": sec["world step"] - sec["simulationStep"],
+                        "reset": sec["reset"],
+                        "policy": sec["policy"],
+                        "writer": sec["writer"],
                     }
                     row["loop, the rest"] = total - sum(row.values())
                     row["TOTAL"] = total

@@ -84,7 +84,7 @@ def run_episode(
         over = frame.terminated or frame.truncated
         decision = None if over else policy.act(frame)
         if sink is not None:
-            _write(sink, frame, decision)
+            write_frame(sink, frame, decision)
         if on_step is not None:
             on_step(frame, decision)
         if decision is None:
@@ -95,7 +95,9 @@ def run_episode(
     return summary
 
 
-def _write(sink: StepSink, frame: StepFrame, decision: Decision | None) -> None:
+def write_frame(sink: StepSink, frame: StepFrame, decision: Decision | None) -> None:
+    """Frame ``frame`` to ``sink`` with the policy outputs ``decision`` computed on it (none
+    for the last frame), as :func:`run_episode` hands every frame over."""
     if decision is None or (
         decision.q_values is None
         and decision.attention is None

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import recorders.episode_writer as ew
-from pepcrl_tools.bench.record import TimedSink, greedy_setup
+from pepcrl_tools.bench.record import TimedSink, bench_setup
 from pepcrl_tools.runner import run_episode
 from recorders import RunWriter
 
@@ -23,7 +23,7 @@ from recorders import RunWriter
 def main() -> None:
     if not hasattr(ew, "COMPILED_BATCH"):
         sys.exit("apply experiments/codec-batch/batch.patch first")
-    setup = greedy_setup(detail=sys.argv[1] if len(sys.argv) > 1 else "agents")
+    setup = bench_setup(detail=sys.argv[1] if len(sys.argv) > 1 else "agents")
     world, pol = setup.world, setup.policy
     res: dict[int, list[float]] = {1: [], 32: []}
     with tempfile.TemporaryDirectory() as tmp:

@@ -124,34 +124,55 @@ def _quartiles(values: list[float]) -> tuple[float, float]:
     return float(q1), float(q3)
 
 
+def episode_meta(
+    *, run_id: str, episode_id: int, seed: int, map_name: str, map_sha256: str,
+    scenario: Any, algo: str, config: Any,
+) -> dict[str, Any]:  # fmt: skip
+    """The meta of one evaluation episode that ``bench record`` and the benchmarks built
+    on it record."""
+    return {"run_id": run_id, "episode_id": episode_id, "seed": seed, "map_name": map_name,
+            "map_sha256": map_sha256, "scenario": scenario, "algo": algo, "kind": "eval",
+            "sim_config": config}  # fmt: skip
+
+
 @dataclass(kw_only=True)
-class GreedySetup:
-    """One map's world and greedy policy as ``bench record`` plays them, and the meta of
-    the episodes it records (``benchmarks/record_where.py``, ``record_blocks.py``,
-    ``native_call_cost.py`` build theirs here)."""
+class BenchSetup:
+    """One map's world and heuristic policy as ``bench record`` plays them, and the meta
+    of the episodes it records (``benchmarks/record_where.py``, ``record_blocks.py`` and
+    ``native_call_cost.py`` build theirs here too)."""
 
     world: Any
     policy: Any
+    net: Any
+    n_background: int | None
     net_xml: bytes
     map_name: str
     map_sha256: str
     scenario: Any
     config: Any
+    algo: str
+
+    def world_at(self, detail: str) -> Any:
+        """Another world of the same map, vehicles and scenario at ``detail``."""
+        from pepcrl_tools.sim.world import PursuitWorld
+
+        config = dataclasses.replace(self.config, detail=detail)
+        return PursuitWorld(self.net, self.scenario, config, n_background=self.n_background)
 
     def meta(self, episode_id: int, seed: int, run_id: str = "run") -> dict[str, Any]:
-        """The meta of episode ``episode_id`` (played from ``seed``) of a greedy run."""
-        return {"run_id": run_id, "episode_id": episode_id, "seed": seed,
-                "map_name": self.map_name, "map_sha256": self.map_sha256,
-                "scenario": self.scenario, "algo": "greedy", "kind": "eval",
-                "sim_config": self.config}  # fmt: skip
+        """The meta of episode ``episode_id``, played from ``seed``."""
+        return episode_meta(run_id=run_id, episode_id=episode_id, seed=seed,
+                            map_name=self.map_name, map_sha256=self.map_sha256,
+                            scenario=self.scenario, algo=self.algo,
+                            config=self.config)  # fmt: skip
 
 
-def greedy_setup(
+def bench_setup(
     map_name: str = "grid3x3", scenario: str = "P6-E3", *, detail: str = "agents",
-    max_steps: int = 800, seed: int = 0,
-) -> GreedySetup:  # fmt: skip
-    """The world (the map's own background count) and the greedy interceptor of
-    ``map_name``, at ``detail``; the step codec loaded before any timing."""
+    max_steps: int = 800, seed: int = 0, algo: str = "greedy",
+) -> BenchSetup:  # fmt: skip
+    """The world of ``map_name`` (its own background count) at ``detail`` and the
+    heuristic ``algo`` (seeded with ``seed``); the step codec loaded before any timing."""
     import maps
     from pepcrl_tools.agents.heuristics import make_heuristic
     from pepcrl_tools.sim.config import Scenario, SimConfig
@@ -166,9 +187,10 @@ def greedy_setup(
     config = SimConfig(max_steps=max_steps, detail=detail)  # type: ignore[arg-type]
     world = PursuitWorld(net, sc, config, n_background=n_bg)
     stepcodec.library()
-    return GreedySetup(world=world, policy=make_heuristic("greedy", net, sc, seed),
-                       net_xml=net_xml, map_name=name, map_sha256=map_sha256(net_xml),
-                       scenario=sc, config=config)  # fmt: skip
+    return BenchSetup(world=world, policy=make_heuristic(algo, net, sc, seed), net=net,
+                      n_background=n_bg, net_xml=net_xml, map_name=name,
+                      map_sha256=map_sha256(net_xml), scenario=sc, config=config,
+                      algo=algo)  # fmt: skip
 
 
 def pass_orders(k: int, kinds: tuple[str, ...]) -> tuple[str, ...]:
@@ -276,20 +298,11 @@ def run(
     policy: Any
     if not synthetic:
         try:
-            import maps
-            from pepcrl_tools.agents.heuristics import make_heuristic
-            from pepcrl_tools.sim.network import RoadNetwork
-            from pepcrl_tools.sim.world import PursuitWorld
-
-            net_file, n_bg, name = maps.resolve(map_name)
-            net_xml = Path(net_file).read_bytes()
-            net = RoadNetwork.from_bytes(net_xml, name=net_file)
-            world = PursuitWorld(net, sc, config, n_background=n_bg)
-            plain_world = world
-            if baseline_detail != detail:
-                plain_config = dataclasses.replace(config, detail=baseline_detail)  # type: ignore[arg-type]
-                plain_world = PursuitWorld(net, sc, plain_config, n_background=n_bg)
-            policy = make_heuristic(algo, net, sc, seed)
+            setup = bench_setup(map_name, scenario, detail=detail, max_steps=max_steps,
+                                seed=seed, algo=algo)  # fmt: skip
+            world, policy, config = setup.world, setup.policy, setup.config
+            name, net_xml = setup.map_name, setup.net_xml
+            plain_world = world if baseline_detail == detail else setup.world_at(baseline_detail)
         except ImportError:
             synthetic = True
     if synthetic:
@@ -336,17 +349,9 @@ def run(
                         else:
                             t = time.perf_counter()
                             ep = w.begin_episode(
-                                {
-                                    "run_id": run_dir.name,
-                                    "episode_id": k,
-                                    "seed": s,
-                                    "map_name": name,
-                                    "map_sha256": net_sha,
-                                    "scenario": sc,
-                                    "algo": algo,
-                                    "kind": "eval",
-                                    "sim_config": config,
-                                }  # fmt: skip
+                                episode_meta(run_id=run_dir.name, episode_id=k, seed=s,
+                                             map_name=name, map_sha256=net_sha, scenario=sc,
+                                             algo=algo, config=config)  # fmt: skip
                             )
                             sink = TimedSink(ep)
                             begin = time.perf_counter() - t
